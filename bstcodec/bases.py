@@ -1,0 +1,56 @@
+"""The two orthonormal bases of the bilinear model: DCT-II in time, PCA in shape.
+
+The DCT basis (paper eq. 10) is never stored: a decoder rebuilds it from the
+segment length. ``dct``/``idct`` apply Θᵀ and Θ along the first axis with
+scipy's orthonormal DCT-II, which is exactly eq. 10.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.fft
+
+
+def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Apply Θᵀ (orthonormal DCT-II, eq. 10) along ``axis``."""
+    return scipy.fft.dct(x, type=2, norm="ortho", axis=axis)
+
+
+def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
+    """Apply Θ to the first ``c.shape[axis]`` DCT coefficients, giving ``n`` samples."""
+    if c.shape[axis] == 0:
+        shape = list(c.shape)
+        shape[axis] = n
+        return np.zeros(shape)
+    return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
+
+
+def dct_matrix(n: int, k: int | None = None) -> np.ndarray:
+    """Return the first ``k`` DCT-II basis vectors of length ``n`` as columns (eq. 10)."""
+    k = n if k is None else k
+    f = np.arange(n)[:, None]
+    u = np.arange(k)[None, :]
+    theta = np.sqrt(2.0 / n) * np.cos(np.pi * (2 * f + 1) * u / (2 * n))
+    theta[:, 0] = 1.0 / np.sqrt(n)
+    return theta
+
+
+def pca(xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal axes of the mean-centred rows of ``xc`` (F x D).
+
+    Uses the D x D scatter matrix (eigh), far cheaper than an SVD of F x D.
+
+    Returns
+    -------
+    energy, basis
+        Energies (squared singular values, descending) and the D x D matrix of
+        axes as columns, each signed so that its largest entry is positive.
+    """
+    scatter = xc.T @ xc
+    energy, vectors = np.linalg.eigh(scatter)
+    order = np.argsort(energy)[::-1]
+    energy = np.clip(energy[order], 0.0, None)
+    vectors = vectors[:, order]
+    flip = vectors[np.argmax(np.abs(vectors), axis=0), np.arange(vectors.shape[1])] < 0
+    vectors[:, flip] *= -1.0
+    return energy, vectors

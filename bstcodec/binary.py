@@ -1,0 +1,166 @@
+"""Little-endian primitives with bounds checks, for building and parsing payloads.
+
+Every read is checked against the bytes that remain, so a declared length can
+never make the reader allocate or read beyond its input.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from .errors import FormatError
+
+#: A varint (unsigned LEB128) has at most this many bytes (values < 2**63).
+VARINT_MAX_BYTES = 9
+_VARINT_PAYLOAD_BITS = 7
+_VARINT_CONTINUE = 0x80
+
+
+class ByteWriter:
+    """Accumulates a little-endian payload."""
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = []
+
+    def u8(self, value: int) -> None:
+        self._parts.append(struct.pack("<B", value))
+
+    def u16(self, value: int) -> None:
+        self._parts.append(struct.pack("<H", value))
+
+    def u32(self, value: int) -> None:
+        self._parts.append(struct.pack("<I", value))
+
+    def i64(self, value: int) -> None:
+        self._parts.append(struct.pack("<q", value))
+
+    def f64(self, value: float) -> None:
+        self._parts.append(struct.pack("<d", value))
+
+    def varint(self, value: int) -> None:
+        """Append an unsigned LEB128 integer."""
+        if value < 0 or value >= 1 << (_VARINT_PAYLOAD_BITS * VARINT_MAX_BYTES):
+            raise ValueError(f"varint out of range: {value}")
+        out = bytearray()
+        while True:
+            byte = value & 0x7F
+            value >>= _VARINT_PAYLOAD_BITS
+            if value:
+                out.append(byte | _VARINT_CONTINUE)
+            else:
+                out.append(byte)
+                break
+        self._parts.append(bytes(out))
+
+    def text(self, value: str) -> None:
+        """Append a UTF-8 string prefixed by its varint byte length."""
+        data = value.encode("utf-8")
+        self.varint(len(data))
+        self.raw(data)
+
+    def raw(self, data: bytes) -> None:
+        self._parts.append(bytes(data))
+
+    def getvalue(self) -> bytes:
+        return b"".join(self._parts)
+
+
+class ByteReader:
+    """Reads a payload, raising :class:`FormatError` with the absolute offset.
+
+    Parameters
+    ----------
+    data
+        The payload.
+    offset
+        Absolute file offset of ``data[0]``, for error messages.
+    chunk
+        Chunk type being read, for error messages.
+    """
+
+    def __init__(self, data: bytes | memoryview, offset: int = 0, chunk: str | None = None):
+        self._data = memoryview(data)
+        self._pos = 0
+        self.base = offset
+        self.chunk = chunk
+
+    @property
+    def offset(self) -> int:
+        """Absolute file offset of the next byte."""
+        return self.base + self._pos
+
+    def remaining(self) -> int:
+        return len(self._data) - self._pos
+
+    def error(self, message: str) -> FormatError:
+        """Return a :class:`FormatError` located at the current position."""
+        return FormatError(message, offset=self.offset, chunk=self.chunk)
+
+    def take(self, n: int, what: str = "data") -> memoryview:
+        """Return the next ``n`` bytes."""
+        if n < 0 or n > self.remaining():
+            raise self.error(f"{what} needs {n} bytes but only {self.remaining()} remain")
+        view = self._data[self._pos : self._pos + n]
+        self._pos += n
+        return view
+
+    def _unpack(self, fmt: str, what: str):
+        size = struct.calcsize(fmt)
+        return struct.unpack(fmt, self.take(size, what))[0]
+
+    def u8(self, what: str = "u8") -> int:
+        return self._unpack("<B", what)
+
+    def u16(self, what: str = "u16") -> int:
+        return self._unpack("<H", what)
+
+    def u32(self, what: str = "u32") -> int:
+        return self._unpack("<I", what)
+
+    def i64(self, what: str = "i64") -> int:
+        return self._unpack("<q", what)
+
+    def f64(self, what: str = "f64") -> float:
+        return self._unpack("<d", what)
+
+    def finite(self, what: str, *, positive: bool = False) -> float:
+        """Read an f64 that must be finite (and > 0 when ``positive``)."""
+        value = self.f64(what)
+        if not math.isfinite(value) or (positive and value <= 0):
+            raise self.error(f"{what} must be {'positive and ' if positive else ''}finite, got {value!r}")
+        return value
+
+    def varint(self, what: str = "varint", limit: int | None = None) -> int:
+        """Read an unsigned LEB128 integer, optionally no larger than ``limit``."""
+        start = self.offset
+        value = 0
+        for i in range(VARINT_MAX_BYTES):
+            byte = self.u8(what)
+            value |= (byte & 0x7F) << (_VARINT_PAYLOAD_BITS * i)
+            if not byte & _VARINT_CONTINUE:
+                if i and byte == 0:
+                    raise FormatError(f"{what}: non-minimal varint", offset=start, chunk=self.chunk)
+                break
+        else:
+            raise FormatError(f"{what}: varint longer than {VARINT_MAX_BYTES} bytes", offset=start, chunk=self.chunk)
+        if limit is not None and value > limit:
+            raise FormatError(f"{what} is {value}, above the limit {limit}", offset=start, chunk=self.chunk)
+        return value
+
+    def text(self, what: str = "text", limit: int = 1 << 16) -> str:
+        """Read a varint-length-prefixed UTF-8 string."""
+        n = self.varint(f"{what} length", limit)
+        data = bytes(self.take(n, what))
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise self.error(f"{what} is not valid UTF-8") from exc
+
+    def rest(self) -> memoryview:
+        """Return every remaining byte."""
+        return self.take(self.remaining())
+
+    def expect_end(self, what: str = "payload") -> None:
+        if self.remaining():
+            raise self.error(f"{self.remaining()} unexpected bytes at the end of the {what}")

@@ -1,0 +1,267 @@
+"""The ``bstc`` command line.
+
+Exit status: 0 success, 1 usage error, 2 bad input data (unreadable or corrupt
+file), 3 budget cannot be met, 4 output cannot be written, 70 internal error,
+130 interrupted. Errors are one line on stderr; ``--debug`` adds the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import traceback
+import warnings
+from pathlib import Path
+
+from .errors import EXIT_OK, BstError, UsageError
+
+EXIT_INTERNAL = 70
+EXIT_INTERRUPTED = 130
+PROG = "bstc"
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are :class:`UsageError` (exit 1, one line)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _common() -> argparse.ArgumentParser:
+    common = _Parser(add_help=False)
+    common.add_argument("--debug", action="store_true", help="show a traceback on errors")
+    common.add_argument("-q", "--quiet", action="store_true", help="no warnings, no summary")
+    common.add_argument("-v", "--verbose", action="store_true", help="print a summary of each result")
+    return common
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = _common()
+    parser = _Parser(
+        prog=PROG,
+        description="Compress motion-capture recordings with the bilinear spatiotemporal basis model.",
+        epilog="exit status: 0 ok, 1 usage, 2 bad input data, 3 budget cannot be met, 4 cannot write output",
+        parents=[common],
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"bstcodec {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    enc = sub.add_parser("encode", parents=[common], help="compress a recording into .bst")
+    enc.add_argument("input", help="input recording (.c3d), or - for standard input")
+    enc.add_argument("output", nargs="?", help="output .bst (default: input with .bst), or - for standard output")
+    budget = enc.add_mutually_exclusive_group()
+    budget.add_argument("--rmse", help="3D RMSE budget: 2mm, 0.2cm, 0.002m (bare number: mm; default 1mm)")
+    budget.add_argument("--bytes", help="file size budget: 20000, 20k, 1.5M")
+    enc.add_argument("--model", choices=("auto", "paper"), help="auto (default) or the paper's rectangular model")
+    enc.add_argument("--alpha", type=float, help="paper model: share of shape vectors (default 0.2, the 20-80 rule)")
+    enc.add_argument("--search", action="store_true", help="paper model: optimal alpha search instead of 20-80")
+    enc.add_argument("--ks", type=int, help="paper model: number of PCA shape vectors")
+    enc.add_argument("--kt", type=int, help="paper model: number of DCT trajectory vectors")
+    enc.add_argument("--segment", type=int, help="auto model: DCT segment length in frames")
+    enc.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    enc.set_defaults(func=cmd_encode)
+
+    dec = sub.add_parser("decode", parents=[common], help="decompress a .bst file")
+    dec.add_argument("input", help="input .bst, or - for standard input")
+    dec.add_argument("output", nargs="?", help="output recording (.c3d; default: input with .c3d), or -")
+    dec.add_argument("--frames", help="decode only frames START:STOP (0-based, stop excluded)")
+    dec.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    dec.set_defaults(func=cmd_decode)
+
+    info = sub.add_parser("info", parents=[common], help="describe a .bst file")
+    info.add_argument("input", help=".bst file, or -")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    info.set_defaults(func=cmd_info)
+
+    ver = sub.add_parser("verify", parents=[common], help="check every CRC and decode (exit 0 only if sound)")
+    ver.add_argument("inputs", nargs="+", help=".bst files")
+    ver.set_defaults(func=cmd_verify)
+
+    demo = sub.add_parser("demo", parents=[common], help="encode and decode the bundled sample recording")
+    demo.add_argument("-o", "--out", default="bstc-demo", help="directory for the demo files (default: bstc-demo)")
+    demo.add_argument("--rmse", default="2mm", help="RMSE budget (default 2mm)")
+    demo.add_argument("-f", "--force", action="store_true", help="overwrite files in the directory")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _default_output(path: str, suffix: str) -> str:
+    if path == "-":
+        return "-"
+    return str(Path(path).with_suffix(suffix))
+
+
+def _read_motion(path: str):
+    from . import fileio
+    from .io import read
+
+    suffix = Path(path).suffix.lower() if path != "-" else ".c3d"
+    with fileio.input_path(path, suffix) as p:
+        return read(p), (p.stat().st_size if p.exists() else None)
+
+
+def cmd_encode(args) -> int:
+    from . import fileio
+    from .codec import encode
+
+    output = args.output or _default_output(args.input, ".bst")
+    fileio.check_output(output, args.force)
+    motion, size = _read_motion(args.input)
+    data = encode(
+        motion,
+        rmse=args.rmse,
+        bytes=args.bytes,
+        model=args.model,
+        alpha=args.alpha,
+        search=args.search,
+        ks=args.ks,
+        kt=args.kt,
+        segment=args.segment,
+        source_bytes=size,
+    )
+    fileio.write_output_bytes(output, data, args.force)
+    if args.verbose and not args.quiet:
+        _print_summary(data, output)
+    return EXIT_OK
+
+
+def _parse_frames(text: str | None) -> slice | None:
+    if text is None:
+        return None
+    try:
+        start, stop = text.split(":")
+        return slice(int(start) if start else None, int(stop) if stop else None)
+    except ValueError as exc:
+        raise UsageError(f"--frames expects START:STOP, got {text!r}") from exc
+
+
+def cmd_decode(args) -> int:
+    from . import fileio
+    from .codec import decode
+    from .io import write
+
+    output = args.output or _default_output(args.input, ".c3d")
+    fileio.check_output(output, args.force)
+    data = fileio.read_input_bytes(args.input)
+    motion = decode(data, frames=_parse_frames(args.frames))
+    suffix = ".c3d" if output == "-" else Path(output).suffix
+    with fileio.atomic_output(output, args.force, suffix=suffix) as tmp:
+        write(motion, tmp)
+    return EXIT_OK
+
+
+def cmd_info(args) -> int:
+    from . import fileio
+    from .info import render, summary
+
+    info = summary(fileio.read_input_bytes(args.input))
+    print(json.dumps(info, indent=2, sort_keys=True) if args.json else render(info, args.input))
+    return EXIT_OK
+
+
+def cmd_verify(args) -> int:
+    from . import fileio
+    from .codec import decode
+    from .errors import BstError as _BstError
+
+    status = EXIT_OK
+    for path in args.inputs:
+        try:
+            data = fileio.read_input_bytes(path)
+            motion = decode(data)
+        except _BstError as exc:
+            print(f"{path}: FAILED: {exc}", file=sys.stderr)
+            status = max(status, exc.exit_code)
+            continue
+        if not args.quiet:
+            print(f"{path}: OK ({len(data)} bytes, {motion.n_frames} frames x {motion.n_markers} markers)")
+    return status
+
+
+def cmd_demo(args) -> int:
+    from . import fileio
+    from .codec import decode, encode, error_of
+    from .io import read, write
+    from .samples import DEMO_SAMPLE
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bst, c3d = out / (DEMO_SAMPLE.stem + ".bst"), out / (DEMO_SAMPLE.stem + ".decoded.c3d")
+    for p in (bst, c3d):
+        fileio.check_output(str(p), args.force)
+    motion = read(DEMO_SAMPLE)
+    data = encode(motion, rmse=args.rmse, source_bytes=DEMO_SAMPLE.stat().st_size)
+    fileio.write_output_bytes(str(bst), data, args.force)
+    decoded = decode(data)
+    with fileio.atomic_output(str(c3d), args.force, suffix=".c3d") as tmp:
+        write(decoded, tmp)
+    rmse, worst = error_of(motion, decoded)
+    source = DEMO_SAMPLE.stat().st_size
+    print(f"sample    {DEMO_SAMPLE.name}: {motion.n_frames} frames x {motion.n_markers} markers, {source} bytes")
+    print(f"encoded   {bst}: {len(data)} bytes ({source / len(data):.1f}x smaller than the C3D)")
+    print(f"decoded   {c3d}: 3D RMSE {rmse:.3f} mm (budget {args.rmse}), max error {worst:.2f} mm")
+    return EXIT_OK
+
+
+def _print_summary(data: bytes, name: str) -> None:
+    from .info import render, summary
+
+    print(render(summary(data), name), file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``bstc``; return the exit status."""
+    argv = sys.argv[1:] if argv is None else argv
+    debug = "--debug" in argv
+    quiet = "-q" in argv or "--quiet" in argv
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return 1
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            status = args.func(args)
+        if not quiet:
+            for w in _unique(caught):
+                print(f"{PROG}: warning: {w.message}", file=sys.stderr)
+        return status
+    except BstError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception as exc:  # noqa: BLE001 - last line of defence: one line, no traceback
+        if debug:
+            traceback.print_exc()
+        print(f"{PROG}: internal error: {type(exc).__name__}: {exc} (run with --debug for details)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _unique(caught) -> list:
+    seen, out = set(), []
+    for w in caught:
+        key = str(w.message)
+        if key not in seen:
+            seen.add(key)
+            out.append(w)
+    return out
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

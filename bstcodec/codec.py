@@ -1,0 +1,224 @@
+"""Public encode/decode: Motion ⇄ ``.bst`` bytes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import bitstream, container, model
+from .bitstream import Coded, Header
+from .budget import PAPER_ALPHA, ModelChoice, Solver
+from .errors import BudgetError, FormatError, InputError, UsageError
+from .motion import Motion, max_error_3d, rmse_3d, valid_mask
+from .units import mm_per_unit, parse_length, parse_size
+
+#: RMSE budget used when neither ``rmse`` nor ``bytes`` is given (mm).
+DEFAULT_RMSE_MM = 1.0
+MODELS = ("auto", "paper")
+#: Significant digits of the floats in the ``stat`` chunk.
+STATS_DIGITS = 6
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _choice(model_name: str | None, alpha, search, ks, kt, segment) -> ModelChoice:
+    paper_options = alpha is not None or search or ks is not None or kt is not None
+    if model_name is None:
+        model_name = "paper" if paper_options else "auto"
+    if model_name not in MODELS:
+        raise UsageError(f"unknown model {model_name!r} (use {' or '.join(MODELS)})")
+    if model_name == "auto" and paper_options:
+        raise UsageError("--alpha, --search, --ks and --kt select the paper model; they cannot be used with --model auto")
+    if model_name == "paper" and segment is not None:
+        raise UsageError("--segment applies to the auto model only (the paper model uses one global DCT)")
+    for name, value in (("ks", ks), ("kt", kt), ("segment", segment)):
+        if value is not None and (not isinstance(value, (int, np.integer)) or value < 1):
+            raise UsageError(f"{name} must be a positive integer, got {value!r}")
+    if alpha is not None and not 0 < float(alpha) < 1:
+        raise UsageError(f"alpha must be strictly between 0 and 1, got {alpha}")
+    if search and (ks is not None or kt is not None):
+        raise UsageError("--search chooses Ks and Kt itself; do not give --ks/--kt with it")
+    return ModelChoice(
+        kind=model_name,
+        alpha=PAPER_ALPHA if alpha is None else float(alpha),
+        search=bool(search),
+        ks=ks,
+        kt=kt,
+        segment=segment,
+    )
+
+
+def check_motion(motion: Motion) -> None:
+    """Refuse recordings the codec cannot represent, with a clear message."""
+    pts = motion.points
+    if motion.n_frames == 0:
+        raise InputError("the recording has no frames")
+    if motion.n_frames > bitstream.MAX_FRAMES:
+        raise InputError(f"the recording has {motion.n_frames} frames; at most {bitstream.MAX_FRAMES} are supported")
+    if motion.n_markers > bitstream.MAX_MARKERS:
+        raise InputError(f"the recording has {motion.n_markers} markers; at most {bitstream.MAX_MARKERS} are supported")
+    inf = np.isinf(pts)
+    if inf.any():
+        f, p, _ = np.argwhere(inf)[0]
+        raise InputError(f"infinite coordinate at frame {f}, marker {p} ({motion.labels[p]!r}); use NaN for missing")
+    for label in motion.labels:
+        if len(label.encode("utf-8")) > bitstream.MAX_LABEL_BYTES:
+            raise InputError(f"label longer than {bitstream.MAX_LABEL_BYTES} bytes: {label[:40]!r}...")
+    mm_per_unit(motion.units)
+
+
+def encode(
+    motion: Motion,
+    *,
+    rmse: float | str | None = None,
+    bytes: int | str | None = None,  # noqa: A002 - the public name asked for
+    model: str | None = None,
+    alpha: float | None = None,
+    search: bool = False,
+    ks: int | None = None,
+    kt: int | None = None,
+    segment: int | None = None,
+    source_bytes: int | None = None,
+) -> bytes:
+    """Compress ``motion`` into ``.bst`` bytes.
+
+    Parameters
+    ----------
+    motion
+        The recording.
+    rmse
+        3D RMSE budget over the valid samples, in mm (``2``, ``"2mm"``, ``"0.2cm"``).
+        The result is the smallest file meeting it, verified by decoding.
+    bytes
+        Size budget for the whole file (``20000``, ``"20k"``): the best
+        reconstruction that fits. Exclusive with ``rmse``.
+    model
+        ``"auto"`` (default: segmented DCT, quantiser-chosen coefficients) or
+        ``"paper"`` (one global DCT and a rectangular Ks x Kt block).
+    alpha, search, ks, kt
+        Paper model: the share α of eq. 11 (default 0.2, the 20-80 rule), the
+        optimal-α search of §3.3, or a fixed model size.
+    segment
+        Auto model: force this DCT segment length in frames.
+    source_bytes
+        Size of the source file, recorded for ``info``.
+    """
+    if rmse is not None and bytes is not None:
+        raise UsageError("give either an RMSE or a byte budget, not both")
+    choice = _choice(model, alpha, search, ks, kt, segment)
+    check_motion(motion)
+    target_rmse = parse_length(rmse) if rmse is not None else None
+    target_bytes = parse_size(bytes) if bytes is not None else None
+    if target_rmse is None and target_bytes is None:
+        target_rmse = DEFAULT_RMSE_MM
+
+    analysis = model_analysis(motion)
+    header = Header(
+        n_frames=motion.n_frames,
+        n_markers=motion.n_markers,
+        rate=motion.rate,
+        first_frame=motion.first_frame,
+        units=motion.units,
+        mm_per_unit=mm_per_unit(motion.units),
+    )
+    solver = Solver(analysis, header, motion.labels, choice)
+    stats = _stats_template(choice, target_rmse, target_bytes, source_bytes)
+    if target_bytes is not None:
+        reserve = len(container.frame(bitstream.STATS, _stats_json(_with_errors(stats, 1.0, 1.0, None))))
+        result = solver.solve_bytes(target_bytes, overhead=reserve)
+    else:
+        result = solver.solve_rmse(target_rmse)
+    coded = result.coded
+    data = bitstream.write(coded)
+    decoded = decode(data)
+    mask = valid_mask(motion.points)
+    achieved = rmse_3d(motion.points, decoded.points, mask)
+    worst = max_error_3d(motion.points, decoded.points, mask)
+    if target_rmse is not None and achieved > target_rmse:
+        raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
+    coded.stats = _with_errors(stats, achieved, worst, coded)
+    out = bitstream.write(coded)
+    if target_bytes is not None and len(out) > target_bytes:
+        coded.stats = {}
+        out = data
+    return out
+
+
+def model_analysis(motion: Motion) -> model.Analysis:
+    return model.analyse(motion.points)
+
+
+def _stats_template(choice: ModelChoice, rmse, size, source_bytes) -> dict:
+    stats = {"encoder": f"bstcodec {_version()}", "model": choice.kind}
+    if choice.kind == "paper":
+        stats["rule"] = "search" if choice.search else ("fixed" if choice.ks or choice.kt else f"alpha={choice.alpha:g}")
+    if rmse is not None:
+        stats["target_rmse_mm"] = rmse
+    if size is not None:
+        stats["target_bytes"] = size
+    if source_bytes is not None:
+        stats["source_bytes"] = int(source_bytes)
+    return stats
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.{STATS_DIGITS}g}")
+
+
+def _with_errors(stats: dict, achieved: float, worst: float, coded: Coded | None) -> dict:
+    out = dict(stats)
+    out["rmse_mm"] = _round(achieved)
+    out["max_error_mm"] = _round(worst)
+    return out
+
+
+def _stats_json(stats: dict) -> bytes:
+    import json
+
+    return json.dumps(stats, sort_keys=True, separators=(",", ":")).encode()
+
+
+def decode(data: bytes, *, frames: slice | None = None) -> Motion:
+    """Decode ``.bst`` bytes into a :class:`Motion`.
+
+    Parameters
+    ----------
+    data
+        The whole file.
+    frames
+        Optional frame range (``slice(start, stop)``, 0-based within the
+        recording); only the DCT segments it touches are decoded. The result's
+        ``first_frame`` is shifted by ``start``.
+    """
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise UsageError("decode expects bytes")
+    parsed = bitstream.read(bytes(data), frames=frames)
+    coded = parsed.coded
+    points = model.synthesize(coded, parsed.segments)
+    f0 = int(coded.segment_starts()[parsed.segments.start])
+    valid = np.zeros(points.shape[:2], dtype=bool)
+    valid[:, coded.modelled] = coded.mask[f0 : f0 + points.shape[0]]
+    if not np.isfinite(points[valid]).all():
+        raise FormatError("the reconstruction is not finite (corrupt steps or coefficients)")
+    start = 0
+    if frames is not None:
+        _, start, stop = bitstream.segment_range(coded.segment_lengths, frames)
+        points = points[start - f0 : stop - f0]
+    return Motion(
+        points=points,
+        labels=coded.labels,
+        rate=coded.header.rate,
+        first_frame=coded.header.first_frame + start,
+        units=coded.header.units,
+    )
+
+
+def error_of(original: Motion, decoded: Motion) -> tuple[float, float]:
+    """(3D RMSE, max error) in mm of ``decoded`` against ``original`` on its valid samples."""
+    mask = valid_mask(original.points)
+    return rmse_3d(original.points, decoded.points, mask), max_error_3d(original.points, decoded.points, mask)
+
+

@@ -1,0 +1,304 @@
+"""Entropy coding of integer streams: tokens, frozen tables, rANS.
+
+Every integer the format stores goes through one mechanism (``spec/bst-format.md``,
+section "Symbol blocks"):
+
+1. an integer q (|q| < 2**31) becomes a *token* (0..138) and up to 29 *extra
+   bits*: small magnitudes have a token each, larger ones a half-octave class;
+2. each value is coded with one of 96 frozen token tables (two-sided geometric
+   distributions of increasing scale, ``data/token_weights.csv``); the encoder
+   picks the table per group of values and stores its index;
+3. tokens go through one rANS stream per symbol block (64-bit state, 32-bit
+   words, 24-bit probabilities; constriction's ``AnsCoder``), extra bits through
+   a plain MSB-first bit stream.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from .binary import ByteReader, ByteWriter
+
+#: Magnitudes up to this value have their own token.
+DIRECT_MAX = 15
+#: First and last octave k of the class tokens: class values lie in [2**k, 2**(k+1)).
+CLASS_FIRST_OCTAVE = 4
+CLASS_LAST_OCTAVE = 30
+#: Each octave is split in two classes (its lower and upper half).
+CLASSES_PER_OCTAVE = 2
+N_CLASSES = CLASSES_PER_OCTAVE * (CLASS_LAST_OCTAVE - CLASS_FIRST_OCTAVE + 1)
+FIRST_CLASS_TOKEN = 1 + 2 * DIRECT_MAX
+N_TOKENS = FIRST_CLASS_TOKEN + 2 * N_CLASSES
+#: Largest magnitude a symbol can carry.
+MAX_MAGNITUDE = 2 ** (CLASS_LAST_OCTAVE + 1) - 1
+
+#: Probabilities are integers out of 2**PRECISION_BITS (constriction's default ANS).
+PRECISION_BITS = 24
+N_TABLES = 96
+TABLES_PER_OCTAVE = 4
+#: Table t has Laplace scale 2 ** ((t - SCALE_OFFSET) / TABLES_PER_OCTAVE) quantiser steps.
+SCALE_OFFSET = 24
+#: A broad table (scale 64) used for header-like values in symbol blocks.
+FIXED_TABLE = SCALE_OFFSET + 6 * TABLES_PER_OCTAVE
+
+TABLE_FILE = Path(__file__).resolve().parent / "data" / "token_weights.csv"
+
+_WORD_BYTES = 4
+_BITS_PER_BYTE = 8
+
+
+def token_ranges() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return, per token, the magnitude range [lo, hi) it stands for and its sign (+1/-1/0)."""
+    lo = np.zeros(N_TOKENS, dtype=np.float64)
+    hi = np.ones(N_TOKENS, dtype=np.float64)
+    sign = np.zeros(N_TOKENS, dtype=np.int64)
+    m = np.arange(1, DIRECT_MAX + 1)
+    for s, offset in ((1, -1), (-1, 0)):
+        lo[2 * m + offset] = m
+        hi[2 * m + offset] = m + 1
+        sign[2 * m + offset] = s
+    c = np.arange(N_CLASSES)
+    k = CLASS_FIRST_OCTAVE + c // CLASSES_PER_OCTAVE
+    start = 2.0**k + (c % CLASSES_PER_OCTAVE) * 2.0 ** (k - 1)
+    for s, offset in ((1, 0), (-1, 1)):
+        tok = FIRST_CLASS_TOKEN + 2 * c + offset
+        lo[tok] = start
+        hi[tok] = start + 2.0 ** (k - 1)
+        sign[tok] = s
+    return lo, hi, sign
+
+
+def _extra_bits_per_token() -> np.ndarray:
+    widths = np.zeros(N_TOKENS, dtype=np.int64)
+    c = np.arange(N_CLASSES)
+    k = CLASS_FIRST_OCTAVE + c // CLASSES_PER_OCTAVE
+    widths[FIRST_CLASS_TOKEN + 2 * c] = k - 1
+    widths[FIRST_CLASS_TOKEN + 2 * c + 1] = k - 1
+    return widths
+
+
+EXTRA_BITS = _extra_bits_per_token()
+_CLASS_BASE = token_ranges()[0].astype(np.int64)
+_TOKEN_SIGN = token_ranges()[2]
+
+
+def magnitude_class(m: np.ndarray) -> np.ndarray:
+    """Class of non-negative integers: m itself up to DIRECT_MAX, then two per octave.
+
+    For m >= 2**CLASS_FIRST_OCTAVE with k = floor(log2 m) and h the bit below the
+    leading one, the class is DIRECT_MAX + 1 + 2 * (k - CLASS_FIRST_OCTAVE) + h.
+    """
+    m = np.asarray(m, dtype=np.int64)
+    cls = m.copy()
+    big = m > DIRECT_MAX
+    if big.any():
+        mb = m[big]
+        k = np.frexp(mb.astype(np.float64))[1].astype(np.int64) - 1
+        half = (mb >> (k - 1)) & 1
+        cls[big] = DIRECT_MAX + 1 + CLASSES_PER_OCTAVE * (k - CLASS_FIRST_OCTAVE) + half
+    return cls
+
+
+def tokenize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split integers into tokens and the extra-bit values of their classes.
+
+    The token of q is 0 for q = 0, else 2 * magnitude_class(|q|) - 1 + (q < 0).
+    """
+    q = np.asarray(values, dtype=np.int64)
+    m = np.abs(q)
+    if m.size and int(m.max()) > MAX_MAGNITUDE:
+        raise ValueError(f"symbol magnitude {int(m.max())} exceeds {MAX_MAGNITUDE}")
+    tokens = np.where(m == 0, 0, 2 * magnitude_class(m) - 1 + (q < 0))
+    extra = m - _CLASS_BASE[tokens]
+    return tokens, extra
+
+
+def detokenize(tokens: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`tokenize`."""
+    return _TOKEN_SIGN[tokens] * (_CLASS_BASE[tokens] + extra)
+
+
+@functools.cache
+def weights() -> np.ndarray:
+    """The (N_TABLES, N_TOKENS) integer weights; frequency = weight + 1."""
+    table = np.loadtxt(TABLE_FILE, delimiter=",", dtype=np.int64)
+    assert table.shape == (N_TABLES, N_TOKENS)
+    assert (table.sum(axis=1) == 2**PRECISION_BITS - N_TOKENS).all()
+    return table
+
+
+@functools.cache
+def cost_table() -> np.ndarray:
+    """Ideal cost in bits of each token under each table, extra bits included."""
+    return PRECISION_BITS - np.log2(weights() + 1.0) + EXTRA_BITS[None, :]
+
+
+@functools.cache
+def _model(table: int):
+    import constriction
+
+    return constriction.stream.model.Categorical(weights()[table].astype(np.float64), perfect=False)
+
+
+def cost_bits(values: np.ndarray, tables: np.ndarray | int) -> float:
+    """Ideal coded size in bits of ``values`` under the given tables."""
+    tokens, _ = tokenize(values)
+    return float(cost_table()[tables, tokens].sum())
+
+
+def best_tables(values: np.ndarray, groups: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pick the cheapest table for each group of values.
+
+    Parameters
+    ----------
+    values
+        Integers to code.
+    groups
+        Group index (0..n_groups-1) of each value.
+    n_groups
+        Number of groups.
+
+    Returns
+    -------
+    tables, bits
+        Best table per group (``FIXED_TABLE`` for empty groups) and its cost in bits.
+    """
+    tokens, _ = tokenize(values)
+    hist = np.bincount(np.asarray(groups, dtype=np.int64) * N_TOKENS + tokens, minlength=n_groups * N_TOKENS)
+    cost = hist.reshape(n_groups, N_TOKENS).astype(np.float64) @ cost_table().T
+    tables = np.argmin(cost, axis=1)
+    tables[hist.reshape(n_groups, N_TOKENS).sum(axis=1) == 0] = FIXED_TABLE
+    return tables, cost[np.arange(n_groups), tables]
+
+
+def best_table(values: np.ndarray) -> int:
+    """Cheapest single table for all of ``values``."""
+    return int(best_tables(values, np.zeros(len(values), dtype=np.int64), 1)[0][0])
+
+
+def _pack_bits(values: np.ndarray, widths: np.ndarray) -> bytes:
+    total = int(widths.sum())
+    if total == 0:
+        return b""
+    field = np.repeat(np.arange(len(widths)), widths)
+    starts = np.cumsum(widths) - widths
+    shift = widths[field] - 1 - (np.arange(total) - starts[field])
+    bits = ((values[field] >> shift) & 1).astype(np.uint8)
+    return np.packbits(bits).tobytes()
+
+
+class SymbolWriter:
+    """Collects groups of integers and serialises them as one symbol block.
+
+    Values are decoded in the order groups were added; inside a group, by
+    ascending table index, then by position (stable).
+    """
+
+    def __init__(self) -> None:
+        self._runs: list[tuple[int, np.ndarray]] = []
+        self._extra: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def add(self, values: np.ndarray, tables: np.ndarray | int) -> None:
+        """Append a group: ``values[i]`` is coded with ``tables[i]`` (or one table for all)."""
+        values = np.asarray(values, dtype=np.int64).ravel()
+        tables = np.broadcast_to(np.asarray(tables, dtype=np.int64).ravel(), values.shape)
+        if values.size == 0:
+            return
+        if tables.min() < 0 or tables.max() >= N_TABLES:
+            raise ValueError("table index out of range")
+        order = np.argsort(tables, kind="stable")
+        tokens, extra = tokenize(values[order])
+        sorted_tables = tables[order]
+        bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
+        for run, t in zip(np.split(tokens, bounds), sorted_tables[np.r_[0, bounds]]):
+            self._runs.append((int(t), run.astype(np.int32)))
+        self._extra.append((extra, EXTRA_BITS[tokens]))
+
+    def getvalue(self) -> bytes:
+        """Return ``varint n_words | n_words x u32 | varint n_raw | raw bytes``."""
+        import constriction
+
+        coder = constriction.stream.stack.AnsCoder()
+        for table, tokens in reversed(self._runs):
+            coder.encode_reverse(tokens, _model(table))
+        words = np.asarray(coder.get_compressed(), dtype="<u4")
+        if self._extra:
+            raw = _pack_bits(np.concatenate([e for e, _ in self._extra]), np.concatenate([w for _, w in self._extra]))
+        else:
+            raw = b""
+        out = ByteWriter()
+        out.varint(len(words))
+        out.raw(words.tobytes())
+        out.varint(len(raw))
+        out.raw(raw)
+        return out.getvalue()
+
+
+class SymbolReader:
+    """Reads a symbol block written by :class:`SymbolWriter`.
+
+    Call :meth:`read` for each group in the order they were written, then
+    :meth:`finish`, which checks that the block was consumed exactly.
+    """
+
+    def __init__(self, reader: ByteReader):
+        import constriction
+
+        self._reader = reader
+        n_words = reader.varint("rANS word count", reader.remaining() // _WORD_BYTES)
+        start = reader.offset
+        words = np.frombuffer(bytes(reader.take(n_words * _WORD_BYTES, "rANS words")), dtype="<u4")
+        if n_words and words[-1] == 0:
+            raise reader.error("rANS stream ends in a zero word")
+        self._words_offset = start
+        self._coder = constriction.stream.stack.AnsCoder(words.astype(np.uint32))
+        n_raw = reader.varint("extra-bit byte count", reader.remaining())
+        self._bits = np.unpackbits(np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8))
+        self._bitpos = 0
+
+    def read(self, count: int, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
+        """Decode ``count`` integers coded with ``tables`` (one per value, or one for all)."""
+        tables = np.broadcast_to(np.asarray(tables, dtype=np.int64), (count,))
+        if count == 0:
+            return np.zeros(0, dtype=np.int64)
+        if tables.min() < 0 or tables.max() >= N_TABLES:
+            raise self._reader.error(f"{what}: table index out of range")
+        order = np.argsort(tables, kind="stable")
+        sorted_tables = tables[order]
+        bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
+        parts = []
+        for start, stop in zip(np.r_[0, bounds], np.r_[bounds, count]):
+            parts.append(self._coder.decode(_model(int(sorted_tables[start])), int(stop - start)))
+        tokens = np.concatenate(parts).astype(np.int64)
+        widths = EXTRA_BITS[tokens]
+        extra = self._read_bits(widths, what)
+        values = np.empty(count, dtype=np.int64)
+        values[order] = detokenize(tokens, extra)
+        return values
+
+    def _read_bits(self, widths: np.ndarray, what: str) -> np.ndarray:
+        total = int(widths.sum())
+        if total > len(self._bits) - self._bitpos:
+            raise self._reader.error(f"{what}: extra bits run past the end of the block")
+        out = np.zeros(len(widths), dtype=np.int64)
+        if total:
+            nz = np.flatnonzero(widths)
+            w = widths[nz]
+            bits = self._bits[self._bitpos : self._bitpos + total].astype(np.int64)
+            field = np.repeat(np.arange(len(w)), w)
+            starts = np.cumsum(w) - w
+            shift = w[field] - 1 - (np.arange(total) - starts[field])
+            out[nz] = np.add.reduceat(bits << shift, starts)
+        self._bitpos += total
+        return out
+
+    def finish(self, what: str = "symbol block") -> None:
+        """Check that every word and every extra bit was used."""
+        if not self._coder.is_empty():
+            raise self._reader.error(f"{what}: rANS stream not exhausted (corrupt data)")
+        used_bytes = -(-self._bitpos // _BITS_PER_BYTE)
+        if used_bytes * _BITS_PER_BYTE != len(self._bits) or self._bits[self._bitpos :].any():
+            raise self._reader.error(f"{what}: extra-bit stream has unused or non-zero padding bits")

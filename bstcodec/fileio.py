@@ -1,0 +1,87 @@
+"""Safe file handling for the command line: atomic outputs, ``-`` for pipes."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import InputError, OutputError
+
+STDIO = "-"
+
+
+def read_input_bytes(path: str) -> bytes:
+    """Bytes of ``path``, or of standard input for ``-``."""
+    if path == STDIO:
+        return sys.stdin.buffer.read()
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        return p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+
+
+@contextlib.contextmanager
+def input_path(path: str, suffix: str) -> Iterator[Path]:
+    """A real path for ``path``; standard input is spooled to a temporary file."""
+    if path != STDIO:
+        yield Path(path)
+        return
+    with tempfile.TemporaryDirectory(prefix="bstc-") as tmp:
+        spooled = Path(tmp) / f"stdin{suffix}"
+        with open(spooled, "wb") as fh:
+            shutil.copyfileobj(sys.stdin.buffer, fh)
+        yield spooled
+
+
+def check_output(path: str, force: bool) -> None:
+    """Refuse to overwrite an existing output unless ``force``."""
+    if path == STDIO:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError(f"{path}: is a directory")
+    if p.exists() and not force:
+        raise OutputError(f"{path}: already exists (use -f/--force to overwrite)")
+    if not p.parent.exists():
+        raise OutputError(f"{p.parent}: no such directory")
+
+
+@contextlib.contextmanager
+def atomic_output(path: str, force: bool, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path that becomes ``path`` only if the block succeeds.
+
+    For ``-`` the finished file is copied to standard output. On any failure the
+    temporary file is removed, so no partial output is ever left behind.
+    """
+    check_output(path, force)
+    directory = Path(tempfile.gettempdir()) if path == STDIO else Path(path).resolve().parent
+    fd, tmp_name = tempfile.mkstemp(prefix=".bstc-", suffix=".tmp" + suffix, dir=directory)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        if path == STDIO:
+            with open(tmp, "rb") as fh:
+                shutil.copyfileobj(fh, sys.stdout.buffer)
+            sys.stdout.buffer.flush()
+        else:
+            if Path(path).exists() and not force:
+                raise OutputError(f"{path}: appeared while writing (use -f/--force to overwrite)")
+            os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_output_bytes(path: str, data: bytes, force: bool) -> None:
+    """Write ``data`` atomically to ``path`` (or standard output)."""
+    with atomic_output(path, force) as tmp:
+        tmp.write_bytes(data)

@@ -1,0 +1,94 @@
+"""What a ``.bst`` file holds: the summary behind ``bstc info`` and ``bstc verify``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import bitstream, container
+from .bitstream import SHAPE_STORED
+from .motion import XYZ
+
+#: Bytes of one float32 coordinate, the reference for compression ratios.
+FLOAT32_BYTES = 4
+
+
+def summary(data: bytes) -> dict:
+    """Return a JSON-ready description of a file (parses and decodes every chunk)."""
+    parsed = bitstream.read(data)
+    coded = parsed.coded
+    h = coded.header
+    stats = coded.stats
+    kts = np.array([q.shape[0] for q in coded.coefs], dtype=np.int64)
+    n_samples = h.n_frames * h.n_markers
+    valid = int(coded.mask.sum())
+    chunk_bytes: dict[str, int] = {}
+    for chunk in parsed.chunks:
+        chunk_bytes[chunk.type] = chunk_bytes.get(chunk.type, 0) + len(chunk.payload) + container.CHUNK_OVERHEAD
+    kt_max = int(kts.max()) if kts.size else 0
+    ks = coded.ks
+    out = {
+        "bytes": len(data),
+        "format_version": f"{bitstream.FORMAT_MAJOR}.{bitstream.FORMAT_MINOR}",
+        "frames": h.n_frames,
+        "markers": h.n_markers,
+        "rate_hz": h.rate,
+        "duration_s": h.n_frames / h.rate,
+        "first_frame": h.first_frame,
+        "units": h.units,
+        "missing_fraction": 1 - valid / n_samples if n_samples else 0.0,
+        "model": stats.get("model", "paper" if coded.flags & bitstream.FLAG_PAPER else "auto"),
+        "shape_basis": "pca" if coded.shape_kind == SHAPE_STORED else "identity",
+        "ks": ks,
+        "kt_max": kt_max,
+        "kt_mean": float(kts.mean()) if kts.size else 0.0,
+        "alpha": ks / (ks + kt_max) if ks + kt_max else 0.0,
+        "segments": len(coded.segment_lengths),
+        "segment_frames": int(coded.segment_lengths.max()),
+        "coefficients": int(kts.sum()) * ks,
+        "coef_step_mm": coded.coef_step,
+        "mean_step_mm": coded.mean_step,
+        "chunks": chunk_bytes,
+        "ratio_float32": n_samples * XYZ * FLOAT32_BYTES / len(data),
+    }
+    if coded.shape_kind == SHAPE_STORED and ks:
+        steps = np.ldexp(coded.basis_step, coded.basis_exp)
+        out["basis_step_range"] = [float(steps.min()), float(steps.max())]
+    for key in ("rmse_mm", "max_error_mm", "target_rmse_mm", "target_bytes", "encoder", "rule", "source_bytes"):
+        if key in stats:
+            out[key] = stats[key]
+    if "source_bytes" in stats and stats["source_bytes"]:
+        out["ratio_source"] = stats["source_bytes"] / len(data)
+    if parsed.unknown:
+        out["unknown_chunks"] = parsed.unknown
+    return out
+
+
+def render(info: dict, name: str) -> str:
+    """Human-readable lines for ``bstc info``."""
+    lines = [
+        f"file      {name}: {info['bytes']} bytes, .bst format {info['format_version']}",
+        f"motion    {info['frames']} frames x {info['markers']} markers @ {info['rate_hz']:g} Hz "
+        f"({info['duration_s']:.2f} s), first frame {info['first_frame']}, units {info['units']}",
+        f"missing   {100 * info['missing_fraction']:.1f} % of samples",
+        f"model     {info['model']}: {info['shape_basis']} shape basis Ks = {info['ks']}, "
+        f"{info['segments']} DCT segment(s) of <= {info['segment_frames']} frames, "
+        f"Kt <= {info['kt_max']} (mean {info['kt_mean']:.1f}), alpha = {info['alpha']:.3f}, "
+        f"{info['coefficients']} coefficients",
+        f"steps     coefficients {info['coef_step_mm']:.4g} mm, mean {info['mean_step_mm']:.4g} mm"
+        + (
+            f", basis {info['basis_step_range'][0]:.3g}..{info['basis_step_range'][1]:.3g}"
+            if "basis_step_range" in info
+            else ""
+        ),
+    ]
+    if "rmse_mm" in info:
+        target = f" (target RMSE {info['target_rmse_mm']:g} mm)" if "target_rmse_mm" in info else ""
+        if "target_bytes" in info:
+            target = f" (target size {info['target_bytes']} bytes)"
+        lines.append(f"error     3D RMSE {info['rmse_mm']:.4g} mm, max {info['max_error_mm']:.4g} mm{target}")
+    lines.append("chunks    " + ", ".join(f"{k} {v}" for k, v in info["chunks"].items()))
+    ratio = f"ratio     {info['ratio_float32']:.1f}x float32 points"
+    if "ratio_source" in info:
+        ratio += f", {info['ratio_source']:.1f}x the source file ({info['source_bytes']} bytes)"
+    lines.append(ratio)
+    return "\n".join(lines)

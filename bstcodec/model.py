@@ -1,0 +1,160 @@
+"""The bilinear spatiotemporal model: S ≈ mean + Θ C Bᵀ, per DCT segment.
+
+Analysis (encoder): gap filling, PCA shape basis, DCT coefficients and the
+Parseval error tables used to choose model sizes without reconstructing.
+Synthesis (decoder): rebuild the points from a :class:`~bstcodec.bitstream.Coded`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from . import bases
+from .bitstream import Coded
+from .motion import XYZ, valid_mask
+
+
+@dataclass
+class Analysis:
+    """A recording prepared for modelling.
+
+    Attributes
+    ----------
+    x
+        (F, 3Pm) coordinates of the modelled markers, gaps filled.
+    valid
+        (F, Pm) validity of each modelled sample.
+    modelled
+        Indices of the markers with at least one valid sample.
+    """
+
+    x: np.ndarray
+    valid: np.ndarray
+    modelled: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.x.shape[1]
+
+    @cached_property
+    def valid_coords(self) -> np.ndarray:
+        """(F, 3Pm) validity per coordinate."""
+        return np.repeat(self.valid, XYZ, axis=1)
+
+    @cached_property
+    def n_valid(self) -> int:
+        return int(self.valid.sum())
+
+    @cached_property
+    def mean(self) -> np.ndarray:
+        return self.x.mean(axis=0) if self.n_frames else np.zeros(self.dim)
+
+    @cached_property
+    def pca(self) -> tuple[np.ndarray, np.ndarray]:
+        """(energy, basis) of the centred data, see :func:`bases.pca`."""
+        return bases.pca(self.x - self.mean)
+
+    def refilled(self, reconstruction: np.ndarray) -> Analysis:
+        """Return a copy whose missing samples are replaced by ``reconstruction`` (F, 3Pm)."""
+        x = np.where(self.valid_coords, self.x, reconstruction)
+        return Analysis(x, self.valid, self.modelled)
+
+    def squared_error(self, reconstruction: np.ndarray) -> float:
+        """Sum over valid samples of the squared 3D distance to ``reconstruction``."""
+        diff = np.where(self.valid_coords, reconstruction - self.x, 0.0)
+        return float(np.einsum("ij,ij->", diff, diff))
+
+
+def analyse(points: np.ndarray) -> Analysis:
+    """Select the modelled markers and fill their gaps by linear interpolation in time.
+
+    Before the first and after the last valid sample a marker holds its nearest
+    valid position. The bilinear fit later refines the fill (fit, fill, refit).
+    """
+    valid = valid_mask(points)
+    modelled = np.flatnonzero(valid.any(axis=0))
+    valid = valid[:, modelled]
+    x = np.array(points[:, modelled, :], dtype=np.float64)
+    frames = np.arange(points.shape[0])
+    for j in np.flatnonzero(~valid.all(axis=0)):
+        ok = valid[:, j]
+        for c in range(XYZ):
+            x[~ok, j, c] = np.interp(frames[~ok], frames[ok], x[ok, j, c])
+    return Analysis(x.reshape(points.shape[0], -1), valid, modelled)
+
+
+def segment_lengths(n_frames: int, length: int) -> np.ndarray:
+    """Split ``n_frames`` into segments of ``length`` frames (the last may be shorter)."""
+    full, rest = divmod(n_frames, length)
+    lengths = [length] * full + ([rest] if rest else [])
+    return np.array(lengths, dtype=np.int64)
+
+
+def equal_runs(lengths: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Group consecutive segments of equal length.
+
+    Returns
+    -------
+    list of (first_segment, n_segments, length, first_frame)
+    """
+    runs = []
+    seg = frame = 0
+    boundaries = np.flatnonzero(np.diff(lengths)) + 1
+    for start, stop in zip(np.r_[0, boundaries], np.r_[boundaries, len(lengths)]):
+        n, length = int(stop - start), int(lengths[start])
+        runs.append((seg, n, length, frame))
+        seg += n
+        frame += n * length
+    return runs
+
+
+def transform(w: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:
+    """DCT-II of each segment of ``w`` (F x K) along time: list of (L_s x K) arrays."""
+    out: list[np.ndarray] = []
+    for _, n, length, frame in equal_runs(lengths):
+        block = w[frame : frame + n * length].reshape(n, length, w.shape[1])
+        out.extend(bases.dct(block, axis=1))
+    return out
+
+
+def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarray:
+    """Reconstruct the modelled coordinates (frames of ``segments`` x 3Pm)."""
+    lengths = coded.segment_lengths
+    segments = range(len(lengths)) if segments is None else segments
+    basis = coded.basis()
+    mean = coded.mean()
+    parts = []
+    sub = lengths[segments.start : segments.stop]
+    for first, n, length, _ in equal_runs(sub):
+        blocks = [coded.coefs[segments.start + first + i] for i in range(n)]
+        kt = max(b.shape[0] for b in blocks)
+        stack = np.zeros((n, kt, coded.ks))
+        for i, b in enumerate(blocks):
+            stack[i, : b.shape[0]] = b
+        w = bases.idct(stack * coded.coef_step, length, axis=1).reshape(n * length, coded.ks)
+        parts.append(w @ basis.T + mean)
+    if not parts:
+        return np.zeros((0, XYZ * coded.n_modelled))
+    return np.concatenate(parts, axis=0)
+
+
+def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
+    """Reconstruct (F', P, 3) points in mm with NaN for missing samples."""
+    lengths = coded.segment_lengths
+    segments = range(len(lengths)) if segments is None else segments
+    starts = coded.segment_starts()
+    f0 = int(starts[segments.start]) if len(segments) else 0
+    f1 = int(starts[segments.stop - 1] + lengths[segments.stop - 1]) if len(segments) else 0
+    out = np.full((f1 - f0, coded.header.n_markers, XYZ), np.nan)
+    if coded.n_modelled:
+        x = synthesize_modelled(coded, segments).reshape(f1 - f0, coded.n_modelled, XYZ)
+        x[~coded.mask[f0:f1]] = np.nan
+        out[:, coded.modelled] = x
+    return out
