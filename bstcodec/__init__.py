@@ -14,6 +14,7 @@ from .codec import decode, encode, error_of
 from .errors import (
     BstError,
     BudgetError,
+    DataLossWarning,
     FormatError,
     InputError,
     IntegrityError,
@@ -27,6 +28,7 @@ from .motion import Motion, max_error_3d, rmse_3d, valid_mask
 __all__ = [
     "BstError",
     "BudgetError",
+    "DataLossWarning",
     "FormatError",
     "InputError",
     "IntegrityError",

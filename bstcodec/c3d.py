@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, UnsupportedError
+from .errors import DataLossWarning, InputError, UnsupportedError
 from .motion import XYZ, Motion
 from .units import mm_per_unit
 
@@ -20,10 +20,6 @@ MISSING_RESIDUAL = -1.0
 HOMOGENEOUS = 4
 #: ezc3d's camera-mask rows per point.
 CAMERA_MASK_ROWS = 7
-
-
-class DroppedDataWarning(UserWarning):
-    """Data of the source file that the output will not carry."""
 
 
 def _open(path: str | os.PathLike):
@@ -86,7 +82,7 @@ def read_c3d(path: str | os.PathLike) -> Motion:
     if n_analog:
         warnings.warn(
             f"{path}: {n_analog} analog channels and the C3D parameters are not stored in .bst yet",
-            DroppedDataWarning,
+            DataLossWarning,
             stacklevel=2,
         )
     return Motion(

@@ -85,7 +85,44 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--rmse", default="2mm", help="RMSE budget (default 2mm)")
     demo.add_argument("-f", "--force", action="store_true", help="overwrite files in the directory")
     demo.set_defaults(func=cmd_demo)
+
+    # --- study (issue 4): options owned by bstcodec/study.py ---
+    study = sub.add_parser("study", parents=[common], help="reproduce the paper's experiments on recordings")
+    study.add_argument("inputs", nargs="+", help="recordings (.c3d)")
+    study.add_argument("--out", required=True, help="report directory")
+    study.add_argument("-f", "--force", action="store_true", help="overwrite files in the report directory")
+    study.set_defaults(func=_lazy("study"))
+    # --- end study ---
+
+    # --- view (issue 8): options owned by bstcodec/view.py ---
+    view = sub.add_parser("view", parents=[common], help="write a self-contained HTML player of a recording")
+    view.add_argument("input", help=".bst (or .c3d) recording")
+    view.add_argument("--compare", help="original recording to overlay, coloured by error")
+    view.add_argument("-o", "--output", help="output .html (default: input with .html)")
+    view.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    view.set_defaults(func=_lazy("view"))
+    # --- end view ---
+
+    # --- plot (issue 8): options owned by bstcodec/plot.py ---
+    plot = sub.add_parser("plot", parents=[common], help="write PNG figures of the error of a decoded recording")
+    plot.add_argument("input", help=".bst recording")
+    plot.add_argument("--compare", required=True, help="original recording")
+    plot.add_argument("-o", "--out", required=True, help="output directory")
+    plot.add_argument("-f", "--force", action="store_true", help="overwrite files in the directory")
+    plot.set_defaults(func=_lazy("plot"))
+    # --- end plot ---
     return parser
+
+
+def _lazy(module: str):
+    """Command implemented by ``bstcodec.<module>.run(args) -> int``, imported on use."""
+
+    def run(args) -> int:
+        import importlib
+
+        return importlib.import_module(f"bstcodec.{module}").run(args)
+
+    return run
 
 
 # --------------------------------------------------------------------------- commands

@@ -75,3 +75,7 @@ class OutputError(BstError):
     """An output cannot be written (exists without --force, permissions, ...)."""
 
     exit_code = EXIT_IO
+
+
+class DataLossWarning(UserWarning):
+    """Data of the source that an output will not carry (always reported, never silent)."""
