@@ -1,39 +1,184 @@
-"""Reading and writing recordings by file extension."""
+"""Reading and writing recordings by file extension.
+
+========================  ======  ======  =====================================
+extension                 read    write   layout
+========================  ======  ======  =====================================
+``.c3d``                  yes     yes     :mod:`bstcodec.c3d`
+``.bst``                  yes     --      :mod:`bstcodec.codec` (decoded)
+``.trc``                  yes     yes     :mod:`bstcodec.formats.trc`
+``.csv``                  yes     yes     :mod:`bstcodec.formats.csvfile`
+``.npy``, ``.npz``        yes     yes     :mod:`bstcodec.formats.numpy_files`
+``.h5``, ``.hdf5``        yes     yes     :mod:`bstcodec.formats.hdf5`
+========================  ======  ======  =====================================
+
+An HDF5 path may name a dataset inside the file: ``trial.h5:/subject1/walk``
+(see :func:`split_dataset_path`).
+"""
 
 from __future__ import annotations
 
 import os
+import re
+from collections.abc import Callable
 from pathlib import Path
 
-from .errors import UsageError
+from . import formats
+from .errors import InputError, OutputError, UsageError
 from .motion import Motion
 
 #: Extensions the readers and writers know.
 C3D_EXTENSIONS = (".c3d",)
 BST_EXTENSIONS = (".bst",)
+TRC_EXTENSIONS = (".trc",)
+CSV_EXTENSIONS = (".csv",)
+NPY_EXTENSIONS = (".npy",)
+NPZ_EXTENSIONS = (".npz",)
+HDF5_EXTENSIONS = (".h5", ".hdf5")
+
+#: ``file.h5`` or ``file.h5:/group/dataset``: the shortest prefix ending in an
+#: HDF5 extension that is followed by ``:`` or the end.
+_HDF5_PATH = re.compile(
+    r"^(?P<file>.+?(?:" + "|".join(re.escape(ext) for ext in HDF5_EXTENSIONS) + r"))(?::(?P<dataset>.*))?$",
+    re.IGNORECASE | re.DOTALL,
+)
+
+Reader = Callable[[Path, float | None], Motion]
+Writer = Callable[[Motion, Path], None]
 
 
+def split_dataset_path(path: str | os.PathLike) -> tuple[Path, str | None]:
+    """Split an HDF5 ``file.h5:/group/dataset`` path into the file and the dataset.
 
-def read(path: str | os.PathLike) -> Motion:
-    """Read a recording (``.c3d``, or ``.bst`` which is decoded)."""
-    suffix = Path(path).suffix.lower()
-    if suffix in BST_EXTENSIONS:
-        from .codec import decode
+    Returns ``(Path("file.h5"), "/group/dataset")``; ``(Path(path), None)`` for
+    ``file.h5`` alone and for any other path.
 
-        return decode(Path(path).read_bytes())
-    if suffix in C3D_EXTENSIONS:
-        from .c3d import read_c3d
+    Raises
+    ------
+    UsageError
+        For an empty dataset name (``file.h5:``).
+    """
+    match = _HDF5_PATH.match(os.fspath(path))
+    if match is None or match.group("dataset") is None:
+        return Path(path), None
+    if not match.group("dataset").strip("/"):
+        raise UsageError(f"{path}: empty dataset name after ':' (use file.h5:/group/dataset)")
+    return Path(match.group("file")), match.group("dataset")
 
-        return read_c3d(path)
-    raise UsageError(f"{path}: unknown input format {suffix!r} (expected .c3d or .bst)")
+
+def _read_bst(path: Path, rate: float | None) -> Motion:
+    from .codec import decode
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    return decode(path.read_bytes())
 
 
-def write(motion: Motion, path: str | os.PathLike) -> None:
-    """Write a recording; the extension chooses the format (``.c3d``)."""
-    suffix = Path(path).suffix.lower()
-    if suffix in C3D_EXTENSIONS:
-        from .c3d import write_c3d
+def _read_c3d(path: Path, rate: float | None) -> Motion:
+    from .c3d import read_c3d
 
-        write_c3d(motion, path)
+    return read_c3d(path)
+
+
+def _read_trc(path: Path, rate: float | None) -> Motion:
+    return formats.read_trc(path)
+
+
+def _write_c3d(motion: Motion, path: Path) -> None:
+    from .c3d import write_c3d
+
+    write_c3d(motion, path)
+
+
+def _table(entries: list[tuple[tuple[str, ...], object]]) -> dict:
+    return {ext: handler for extensions, handler in entries for ext in extensions}
+
+
+#: Reader of each extension: ``reader(path, rate) -> Motion`` (HDF5 is handled apart).
+READERS: dict[str, Reader] = _table(
+    [
+        (BST_EXTENSIONS, _read_bst),
+        (C3D_EXTENSIONS, _read_c3d),
+        (TRC_EXTENSIONS, _read_trc),
+        (CSV_EXTENSIONS, lambda path, rate: formats.read_csv(path, rate=rate)),
+        (NPY_EXTENSIONS, lambda path, rate: formats.read_npy(path, rate=rate)),
+        (NPZ_EXTENSIONS, lambda path, rate: formats.read_npz(path, rate=rate)),
+    ]
+)
+#: Writer of each extension: ``writer(motion, path)`` (HDF5 is handled apart).
+WRITERS: dict[str, Writer] = _table(
+    [
+        (C3D_EXTENSIONS, _write_c3d),
+        (TRC_EXTENSIONS, formats.write_trc),
+        (CSV_EXTENSIONS, formats.write_csv),
+        (NPY_EXTENSIONS, formats.write_npy),
+        (NPZ_EXTENSIONS, formats.write_npz),
+    ]
+)
+
+
+def _known(extensions) -> str:
+    return ", ".join(sorted(extensions))
+
+
+def read(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
+    """Read a recording; the extension chooses the format (``.bst`` is decoded).
+
+    Parameters
+    ----------
+    path
+        The file; for HDF5 optionally ``file.h5:/group/dataset``.
+    rate
+        Frame rate in Hz for files that record none (``.npy``, and ``.npz``,
+        ``.h5`` or ``.csv`` files from other tools); ignored otherwise.
+
+    Raises
+    ------
+    UsageError
+        For an unknown extension, or a file without a rate and no ``rate``.
+    InputError
+        For a malformed file.
+    """
+    file, dataset = split_dataset_path(path)
+    suffix = file.suffix.lower()
+    if suffix in HDF5_EXTENSIONS:
+        return formats.read_hdf5(file, dataset, rate=rate)
+    if suffix not in READERS:
+        raise UsageError(f"{path}: unknown input format {suffix!r} (expected {_known([*READERS, *HDF5_EXTENSIONS])})")
+    return READERS[suffix](file, rate)
+
+
+def write(motion: Motion, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """Write a recording; the extension chooses the format.
+
+    A format that cannot hold part of ``motion`` says so with one
+    :class:`~bstcodec.errors.DataLossWarning`.
+
+    Parameters
+    ----------
+    motion
+        The recording.
+    path
+        The output file (replaced if it exists); for HDF5 ``file.h5`` or
+        ``file.h5:/group/dataset``, added to the file if it exists.
+    overwrite
+        HDF5 only: replace an existing dataset instead of raising
+        :class:`~bstcodec.errors.OutputError`.
+
+    Raises
+    ------
+    UsageError
+        For an unknown extension.
+    OutputError
+        When the file cannot be written.
+    """
+    file, dataset = split_dataset_path(path)
+    suffix = file.suffix.lower()
+    if suffix in HDF5_EXTENSIONS:
+        formats.write_hdf5(motion, file, dataset, overwrite=overwrite)
         return
-    raise UsageError(f"{path}: unknown output format {suffix!r} (expected .c3d)")
+    if suffix not in WRITERS:
+        raise UsageError(f"{path}: unknown output format {suffix!r} (expected {_known([*WRITERS, *HDF5_EXTENSIONS])})")
+    try:
+        WRITERS[suffix](motion, file)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from exc
