@@ -54,3 +54,31 @@ def pca(xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     flip = vectors[np.argmax(np.abs(vectors), axis=0), np.arange(vectors.shape[1])] < 0
     vectors[:, flip] *= -1.0
     return energy, vectors
+
+
+def reflect(tail: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Right-multiply ``tail`` (D x m) by the Householder reflection that maps e_1 to unit ``u``.
+
+    The first column of the result is ``tail @ u``; the others stay orthogonal to it.
+    """
+    w = u.copy()
+    w[0] -= 1.0
+    norm = float(w @ w)
+    if norm == 0.0:
+        return tail
+    return tail - (2.0 / norm) * np.outer(tail @ w, w)
+
+
+def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
+    """Orthonormal D x Ks basis from Householder coordinates.
+
+    Column j is ``Q_j[:, j:] @ (x_j / |x_j|)`` where ``x_j`` has D - j entries and
+    Q_j is the product of the reflections of the previous columns (Q_0 = I). The
+    result is orthonormal by construction, whatever the (quantised) x_j.
+    """
+    q = np.eye(dim)
+    for j, x in enumerate(coords):
+        norm = float(np.sqrt(x @ x))
+        u = x / norm if norm > 0 else np.eye(len(x))[0]
+        q[:, j:] = reflect(q[:, j:], u)
+    return q[:, : len(coords)]

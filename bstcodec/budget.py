@@ -1,52 +1,69 @@
 """Budget solvers: the smallest file under an RMSE, the best file under a size.
 
 Model sizes come from Parseval tables (the squared error of dropping a block of
-coefficients is their energy), the quantiser step from a bracketed secant search
-on the decoder's real reconstruction error, so every answer is verified.
+coefficients is their energy) and the quantiser step from a search in the
+coefficient domain (:func:`encoder.coef_error`); the chosen encoding is then
+reconstructed and its error on the valid samples checked, so every answer is
+verified.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from . import bitstream, model
 from .bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
-from .encoder import Plan, build, reconstruct
+from .encoder import Plan, coef_error, finish, prepare, reconstruct
 from .errors import BudgetError, UsageError
+from .quantisation import ROUND_NEAREST, representable_step
 
 #: The paper's default share of shape basis vectors ("20-80").
 PAPER_ALPHA = 0.2
 #: Shares of the error budget tried for model truncation in the paper model
 #: (the rest goes to quantisation); the smallest file wins.
 PAPER_TRUNCATION_SHARES = (0.3, 0.5, 0.7, 0.85)
+#: Number of N values scanned (geometrically) by the paper model's size rules.
+PAPER_N_GRID = 2000
 #: The solver aims this fraction below the squared-error budget, so that writing
 #: the decoded points as float32 cannot push the error over it.
 TARGET_MARGIN = 1e-4
-#: Secant iterations on the quantiser step, and the bracket ratio that ends them.
-STEP_ITERATIONS = 10
-STEP_TOLERANCE = 1.02
-#: Fit, fill, refit: passes that replace the gaps by the decoded reconstruction.
-FILL_PASSES = 2
+#: Step search: iterations, and the bracket ratio that ends it.
+STEP_ITERATIONS = 30
+STEP_TOLERANCE = 1.005
+#: Verification rounds (reconstruct, correct the valid/all error ratio), and the
+#: factor by which a failed round raises the ratio beyond the one it measured.
+VERIFY_ROUNDS = 8
+SHARE_MARGIN = 1.003
+#: When the pruned basis leaves more than this share of the error budget outside
+#: its span, prepare again with a finer reference step (at most PRUNING_RETRIES times).
+OUTSIDE_SHARE = 0.8
+PRUNING_RETRIES = 20
+#: Re-quantise the basis when the final step strays this far from its reference.
+REFERENCE_DRIFT = 1.5
 #: Candidate DCT segment lengths of the default model (plus one global DCT).
 SEGMENT_LENGTHS = (32, 64, 128, 256, 512, 1024, 2048)
-#: Dead-zone rounding offsets tried by the default model.
-ROUNDINGS = (0.5, 0.35)
+#: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction.
+FILL_PASSES = 1
 #: Bisection steps of the byte-budget search over the RMSE target.
-BYTES_ITERATIONS = 14
-#: Smallest RMSE the lossy coder accepts relative to the data's spread.
-MIN_RELATIVE_RMSE = 1e-9
+BYTES_ITERATIONS = 16
+#: Smallest RMSE the lossy coder accepts, relative to the data's spread.
+MIN_RELATIVE_RMSE = 1e-7
+#: Resolution of the log-energy histogram used for step guesses and rate proxies.
+HIST_BINS_PER_OCTAVE = 8
 
 
 @dataclass
 class Result:
-    """A solved encoding: what is stored and the error it achieves."""
+    """A solved encoding: what is stored, its size and its squared error on valid samples."""
 
     coded: Coded
     size: int
     sq_error: float
+    reconstruction: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -66,8 +83,48 @@ class ModelChoice:
     segment: int | None = None
 
 
-def encoded_size(coded: Coded) -> int:
-    return len(bitstream.write(coded))
+class EnergyHistogram:
+    """Log-binned energies of a set of coefficients, for fast step guesses and rate proxies."""
+
+    def __init__(self, c: np.ndarray):
+        e = (c * c).ravel()
+        e = e[e > 0]
+        self.zeros = c.size - e.size
+        if e.size == 0:
+            self.count = np.zeros(1)
+            self.energy = np.zeros(1)
+            self.offset = 0
+            return
+        bins = np.floor(np.log2(e) * HIST_BINS_PER_OCTAVE).astype(np.int64)
+        self.offset = int(bins.min())
+        bins -= self.offset
+        self.count = np.bincount(bins).astype(np.float64)
+        self.energy = np.bincount(bins, weights=e)
+
+    def level(self) -> np.ndarray:
+        """Representative energy of each bin."""
+        return 2.0 ** ((np.arange(len(self.count)) + self.offset + 0.5) / HIST_BINS_PER_OCTAVE)
+
+    def water_filling_error(self, step: float) -> float:
+        """Squared error if each coefficient costs min(c², step²/12)."""
+        d = step * step / 12
+        below = self.level() < d
+        return float(self.energy[below].sum() + self.count[~below].sum() * d)
+
+    def step_for(self, target: float) -> float:
+        """Largest step whose water-filling error is <= ``target``."""
+        lo, hi = 1e-12, float(np.sqrt(12 * self.level()[-1])) * 4 + 1e-9
+        for _ in range(80):
+            mid = math.sqrt(lo * hi)
+            if self.water_filling_error(mid) <= target:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def rate_proxy(self, step: float) -> float:
+        """Bits of entropy-coding the quantised coefficients, approximately: sum of log2(1 + |c| / step)."""
+        return float(np.sum(self.count * np.log2(1.0 + np.sqrt(self.level()) / step)))
 
 
 class Solver:
@@ -78,182 +135,220 @@ class Solver:
         self.header = header
         self.labels = labels
         self.choice = choice
-        spread = float(np.sqrt(np.mean((analysis.x - analysis.mean) ** 2) * 3)) if analysis.x.size else 0.0
+        a = analysis
+        spread = float(np.sqrt(np.mean((a.x - a.mean) ** 2) * 3)) if a.x.size else 0.0
         self.min_rmse = max(spread, 1.0) * MIN_RELATIVE_RMSE
+        self._full: dict[tuple[int, int], np.ndarray] = {}
+        self._hist: dict[tuple[int, int], EnergyHistogram] = {}
 
-    # ------------------------------------------------------------------ helpers
+    # ------------------------------------------------------------------ shared precomputation
 
-    def _evaluate(self, analysis: model.Analysis, plan: Plan) -> tuple[Coded, float, np.ndarray]:
-        coded = build(analysis, plan, self.header, self.labels)
-        recon = reconstruct(coded)
-        return coded, analysis.squared_error(recon), recon
+    @cached_property
+    def _centred(self) -> np.ndarray:
+        return self.analysis.x - self.analysis.mean
 
-    def _fit_step(self, analysis: model.Analysis, plan: Plan, target: float, guess: float):
-        """Largest step (within STEP_TOLERANCE) whose error is <= target; None if none is."""
-        lo = hi = None  # (step, coded, err, recon) feasible / infeasible
-        step = guess
-        for _ in range(STEP_ITERATIONS):
-            coded, err, recon = self._evaluate(analysis, plan.with_step(step))
-            if err <= target:
-                if lo is None or step > lo[0]:
-                    lo = (step, coded, err, recon)
-            elif hi is None or step < hi[0]:
-                hi = (step, coded, err, recon)
-            if lo is not None and hi is not None and hi[0] / lo[0] < STEP_TOLERANCE:
-                break
-            step = self._next_step(step, err, target, lo, hi)
-        if lo is None:
-            return None
-        return lo
+    @cached_property
+    def _valid_share(self) -> float:
+        a = self.analysis
+        return float(a.valid_coords.mean()) if a.x.size else 1.0
 
-    @staticmethod
-    def _next_step(step, err, target, lo, hi) -> float:
-        # Error grows roughly like step**p with p between 1 and 2: aim with p = 1.5.
-        ratio = (target / err) ** (1 / 1.5) if err > 0 else 4.0
-        proposal = step * min(max(ratio, 0.25), 4.0)
-        if lo is not None and hi is not None:
-            low, high = lo[0], hi[0]
-            if not low < proposal < high:
-                proposal = math.sqrt(low * high)
-        elif lo is not None and proposal <= lo[0]:
-            proposal = lo[0] * 1.5
-        elif hi is not None and proposal >= hi[0]:
-            proposal = hi[0] / 1.5
-        return proposal
+    def full_coefs(self, shape: int, length: int) -> np.ndarray:
+        """Coefficients on the exact basis (PCA or identity) for segments of ``length``."""
+        key = (shape, length)
+        if key not in self._full:
+            w = self._centred @ self.analysis.pca[1] if shape == SHAPE_STORED else self._centred
+            self._full[key] = model.transform(w, model.segment_lengths(self.analysis.n_frames, length))
+        return self._full[key]
 
-    def _initial_step(self, coefs: np.ndarray, target_all: float) -> float:
-        """Step for which water-filling (error min(c², Δ²/12) per coefficient) meets the target."""
-        e = np.sort(coefs.ravel() ** 2)
-        csum = np.concatenate([[0.0], np.cumsum(e)])
-        lo, hi = 1e-12, max(float(np.sqrt(12 * e[-1])) if e.size else 1.0, 1e-9)
-        for _ in range(60):
-            mid = math.sqrt(lo * hi)
-            d = mid * mid / 12
-            k = int(np.searchsorted(e, d))
-            if csum[k] + (len(e) - k) * d <= target_all:
-                lo = mid
-            else:
-                hi = mid
-        return lo
-
-    def _target_all(self, target: float) -> float:
-        """Squared error over all (valid and filled) entries that matches ``target`` on valid ones."""
-        share = self.analysis.valid_coords.mean() if self.analysis.x.size else 1.0
-        return target / max(share, 1e-12)
+    def histogram(self, shape: int, length: int) -> EnergyHistogram:
+        key = (shape, length)
+        if key not in self._hist:
+            self._hist[key] = EnergyHistogram(self.full_coefs(shape, length))
+        return self._hist[key]
 
     # ------------------------------------------------------------------ RMSE budget
 
     def solve_rmse(self, rmse: float) -> Result:
         """Smallest file whose 3D RMSE over the valid samples is <= ``rmse``."""
         if rmse < self.min_rmse:
-            raise BudgetError(f"RMSE {rmse:g} mm is below what the lossy coder can resolve here; use --lossless")
+            raise BudgetError(f"an RMSE of {rmse:g} mm is below what the lossy coder resolves here; use --lossless")
         target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
         if self.analysis.dim == 0:
-            plan = Plan(coef_step=1.0, segment=self.analysis.n_frames, shape=SHAPE_IDENTITY)
-            coded, err, _ = self._evaluate(self.analysis, plan)
-            return Result(coded, encoded_size(coded), err)
+            return self._solve(Plan(segment=self.analysis.n_frames, shape=SHAPE_IDENTITY), target, 1.0)
         plans = self._paper_plans(target) if self.choice.kind == "paper" else self._auto_plans(target)
         best: Result | None = None
-        for plan, guess in plans:
-            result = self._solve_plan(plan, guess, target)
-            if result is not None and (best is None or result.size < best.size):
-                best = result
-        if best is None:
-            raise BudgetError(f"cannot reach an RMSE of {rmse:g} mm with this model size")
-        return best
-
-    def _solve_plan(self, plan: Plan, guess: float, target: float) -> Result | None:
-        analysis = self.analysis
-        best: Result | None = None
-        passes = FILL_PASSES if not analysis.valid.all() else 0
-        for _ in range(passes + 1):
-            found = self._fit_step(analysis, plan, target, guess)
-            if found is None:
-                break
-            step, coded, err, recon = found
-            result = Result(coded, encoded_size(coded), err)
+        for plan, guess, expected in plans:
+            result = self._solve(plan, target, guess, expected)
             if best is None or result.size < best.size:
                 best = result
-            analysis = analysis.refilled(recon)
-            guess = step
+        if self.choice.kind == "auto" and not self.analysis.valid.all():
+            best = self._refill(best, target)
         return best
 
-    def _auto_plans(self, target: float) -> list[tuple[Plan, float]]:
+    def _refill(self, best: Result, target: float) -> Result:
+        """Fit, fill, refit: code the gaps as the decoded model predicts them, then solve again."""
+        plan = _plan_of(best.coded)
+        for _ in range(FILL_PASSES):
+            solver = Solver(self.analysis.refilled(best.reconstruction), self.header, self.labels, self.choice)
+            guess = solver.histogram(plan.shape, plan.segment).step_for(target / self._valid_share)
+            result = solver._solve(plan, target, guess)
+            if result.size >= best.size:
+                break
+            best = result
+        return best
+
+    def _solve(self, plan: Plan, target: float, guess: float, expected: float = 0.0) -> Result:
+        """Largest step meeting ``target`` for ``plan``, verified by reconstruction."""
         a = self.analysis
-        f = a.n_frames
+        share = self._valid_share
+        stage = self._stage(plan, guess, target / share, expected)
+        for _ in range(VERIFY_ROUNDS):
+            step = self._search_step(stage, target / share, guess)
+            if not REFERENCE_DRIFT**-1 < step / stage.reference_step < REFERENCE_DRIFT:
+                stage = self._stage(plan, step, target / share, expected)
+                step = self._search_step(stage, target / share, step)
+            coded = finish(stage, step, self.header, self.labels)
+            recon = reconstruct(coded)
+            err = a.squared_error(recon)
+            if err <= target:
+                return Result(coded, len(bitstream.write(coded)), err, recon)
+            all_err = coef_error(stage, step)
+            share = max(err / all_err * SHARE_MARGIN, share * SHARE_MARGIN) if all_err > 0 else share * 2
+            guess = step
+        raise BudgetError("the RMSE budget cannot be met (the model cannot reach it)")
+
+    def _stage(self, plan: Plan, reference: float, target_all: float, expected: float = 0.0):
+        """:func:`prepare`, refining the reference step until the basis leaves room for the budget.
+
+        ``expected`` is the error the model size alone accepts (the paper
+        model's truncation); the quantised basis and mean may add at most
+        OUTSIDE_SHARE of the rest.
+        """
+        full = self.full_coefs(plan.shape, plan.segment) if not plan.paper and plan.shape == SHAPE_STORED else None
+        allowed = expected + OUTSIDE_SHARE * (target_all - expected)
+        stage = prepare(self.analysis, plan, reference, target_all, full)
+        for _ in range(PRUNING_RETRIES):
+            hopeless = stage.outside + float(np.einsum("ij,ij->", stage.coefs, stage.coefs)) > target_all
+            if plan.shape != SHAPE_STORED or stage.outside < allowed or not hopeless:
+                break
+            reference /= 2  # the basis is too coarse, or the pruning kept too few components
+            stage = prepare(self.analysis, plan, reference, target_all, full)
+        return stage
+
+    def _search_step(self, stage, target_all: float, guess: float) -> float:
+        """Largest step with coef_error <= target_all (bracketed geometric search).
+
+        Steps beyond the one that zeroes every coefficient change nothing, so the
+        search stops there.
+        """
+        top = float(np.abs(stage.coefs).max(initial=0.0)) / (1 - stage.plan.rounding) * (1 + STEP_TOLERANCE) / 2
+        top = max(top, self.min_rmse)
+        if coef_error(stage, top) <= target_all:
+            return top
+        floor = representable_step(stage.coefs, 0.0)
+        lo, hi = None, top
+        step = min(guess, top)
+        for _ in range(STEP_ITERATIONS):
+            if step < floor:
+                break
+            if coef_error(stage, step) <= target_all:
+                lo = step
+                step = math.sqrt(step * hi)
+            else:
+                hi = step
+                step = step / 2 if lo is None else math.sqrt(lo * step)
+            if lo is not None and hi / lo < STEP_TOLERANCE:
+                break
+        if lo is None:
+            raise BudgetError("the RMSE budget cannot be met with this model size (increase --ks/--kt)")
+        return lo
+
+    def _auto_plans(self, target: float) -> list[tuple[Plan, float, float]]:
+        """Per shape basis kind, the segment length a rate proxy ranks best, with its step guess.
+
+        The proxy ranks segment lengths well but not basis kinds, so one
+        candidate per kind is solved exactly.
+        """
+        f = self.analysis.n_frames
         lengths = [self.choice.segment] if self.choice.segment else [n for n in SEGMENT_LENGTHS if n < f] + [f]
+        target_all = target / self._valid_share
         plans = []
         for shape in (SHAPE_STORED, SHAPE_IDENTITY):
+            ranked = []
             for length in lengths:
-                for rounding in ROUNDINGS:
-                    plans.append(Plan(coef_step=1.0, segment=length, shape=shape, rounding=rounding))
-        return [(p, self._guess(p, target)) for p in plans]
-
-    def _guess(self, plan: Plan, target: float) -> float:
-        a = self.analysis
-        w = (a.x - a.mean) @ a.pca[1] if plan.shape == SHAPE_STORED else a.x - a.mean
-        coefs = np.concatenate([c.ravel() for c in model.transform(w, model.segment_lengths(a.n_frames, plan.segment))])
-        return self._initial_step(coefs, self._target_all(target))
+                hist = self.histogram(shape, length)
+                step = hist.step_for(target_all)
+                ranked.append((hist.rate_proxy(step), length, step))
+            _, length, step = min(ranked)
+            plans.append((Plan(segment=length, shape=shape), step, 0.0))
+        return plans
 
     # ------------------------------------------------------------------ paper model
 
-    def _paper_plans(self, target: float) -> list[tuple[Plan, float]]:
+    def _paper_plans(self, target: float) -> list[tuple[Plan, float, float]]:
         a = self.analysis
         f, d = a.n_frames, a.dim
-        energy_table = self._paper_energy()
-        total = energy_table[-1, -1]
-        target_all = self._target_all(target)
+        table = self._paper_energy()
+        total = table[-1, -1]
+        target_all = target / self._valid_share
         choice = self.choice
         if choice.ks is not None or choice.kt is not None:
-            ks = min(choice.ks or d, d)
-            kt = min(choice.kt or f, f)
+            ks, kt = min(choice.ks or d, d), min(choice.kt or f, f)
+            left = (total - table[kt, ks]) * self._valid_share
+            if left > target:
+                floor = math.sqrt(left / max(a.n_valid, 1))
+                raise BudgetError(
+                    f"Ks = {ks} x Kt = {kt} alone leaves a 3D RMSE of about {floor:.3g} mm; "
+                    "increase --ks/--kt or the RMSE budget"
+                )
             pairs = [(ks, kt)]
         else:
             pairs = []
             for share in PAPER_TRUNCATION_SHARES:
-                pair = self._paper_size(energy_table, total - share * target_all)
+                pair = self._paper_size(table, total - share * target_all)
                 if pair not in pairs:
                     pairs.append(pair)
         plans = []
         for ks, kt in pairs:
-            plan = Plan(coef_step=1.0, segment=f, shape=SHAPE_STORED, ks=ks, kt=kt)
-            kept = energy_table[kt, ks]
-            quant_budget = max(target_all - (total - kept), 0.0)
+            quant_budget = max(target_all - (total - table[kt, ks]), 0.0)
             guess = math.sqrt(12 * quant_budget / max(ks * kt, 1)) if quant_budget > 0 else 1e-6
-            plans.append((plan, guess))
+            plan = Plan(segment=f, shape=SHAPE_STORED, rounding=ROUND_NEAREST, ks=ks, kt=kt, n_p=1, n_g=1)
+            plans.append((plan, max(guess, self.min_rmse), (total - table[kt, ks]) * self._valid_share))
         return plans
 
     def _paper_energy(self) -> np.ndarray:
         """(F+1) x (D+1) table: energy kept by the first Kt DCT rows x Ks PCA columns."""
-        a = self.analysis
-        c = model.transform((a.x - a.mean) @ a.pca[1], np.array([a.n_frames]))[0]
+        c = self.full_coefs(SHAPE_STORED, self.analysis.n_frames)
         table = np.zeros((c.shape[0] + 1, c.shape[1] + 1))
         table[1:, 1:] = np.cumsum(np.cumsum(c * c, axis=0), axis=1)
         return table
 
     def _paper_size(self, table: np.ndarray, needed: float) -> tuple[int, int]:
         """Smallest N (and its Ks, Kt) whose kept energy is >= ``needed``."""
-        candidates = paper_sizes(table.shape[0] - 1, table.shape[1] - 1, self.choice.alpha, self.choice.search, table)
-        for n, ks, kt in candidates:
+        f, d = table.shape[0] - 1, table.shape[1] - 1
+        candidates = paper_sizes(f, d, self.choice.alpha, self.choice.search, table)
+        for _, ks, kt in candidates:
             if table[kt, ks] >= needed:
                 return ks, kt
-        n, ks, kt = candidates[-1]
-        return ks, kt
+        return candidates[-1][1], candidates[-1][2]
 
     # ------------------------------------------------------------------ byte budget
 
     def solve_bytes(self, size: int, overhead: int = 0) -> Result:
         """Best reconstruction whose file (plus ``overhead`` bytes) fits in ``size`` bytes."""
         a = self.analysis
-        coarsest = max(float(np.sqrt(np.sum((a.x - a.mean) ** 2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
-        loose = self._rmse(coarsest)
+        n = max(a.n_valid, 1)
+        coarsest = max(float(np.sqrt(np.sum(self._centred**2) / n)) * 2, self.min_rmse * 10, 1e-3)
+        loose = self.solve_rmse(coarsest)
         if loose.size + overhead > size:
-            raise BudgetError(f"cannot fit in {size} bytes: the smallest file reachable is {loose.size + overhead} bytes")
+            raise BudgetError(
+                f"cannot fit in {size} bytes: the smallest file reachable is {loose.size + overhead} bytes"
+            )
         fit, lo, hi = loose, self.min_rmse * 10, coarsest
         for _ in range(BYTES_ITERATIONS):
             mid = math.sqrt(lo * hi)
             try:
-                result = self._rmse(mid)
+                result = self.solve_rmse(mid)
             except BudgetError:
                 lo = mid
                 continue
@@ -263,11 +358,15 @@ class Solver:
                 lo = mid
         return fit
 
-    def _rmse(self, rmse: float) -> Result:
-        return self.solve_rmse(rmse)
+
+def _plan_of(coded: Coded) -> Plan:
+    lengths = coded.segment_lengths
+    return Plan(segment=int(lengths.max()), shape=coded.shape.kind)
 
 
-def paper_sizes(f: int, d: int, alpha: float, search: bool, table: np.ndarray | None = None) -> list[tuple[int, int, int]]:
+def paper_sizes(
+    f: int, d: int, alpha: float, search: bool, table: np.ndarray | None = None
+) -> list[tuple[int, int, int]]:
     """(N, Ks, Kt) candidates in increasing N for the paper's model.
 
     With ``search`` False, eq. 11: Ks = round(sqrt(N alpha / (1 - alpha))),
@@ -276,15 +375,15 @@ def paper_sizes(f: int, d: int, alpha: float, search: bool, table: np.ndarray | 
     """
     if not 0 < alpha < 1:
         raise UsageError(f"alpha must be between 0 and 1, got {alpha}")
-    out = []
     n_max = f * d
-    ns = np.unique(np.round(np.geomspace(1, n_max, num=min(n_max, 2000))).astype(np.int64)) if n_max else []
-    for n in ns:
+    if n_max == 0:
+        return [(0, 0, 0)]
+    out = []
+    for n in np.unique(np.round(np.geomspace(1, n_max, num=min(n_max, PAPER_N_GRID))).astype(np.int64)):
         n = int(n)
         if search and table is not None:
             ks_min = math.ceil(n / f) if n > f else 1
-            ks_max = min(n, d)
-            ks = np.arange(ks_min, ks_max + 1)
+            ks = np.arange(ks_min, min(n, d) + 1)
             kt = np.clip(np.round(n / ks).astype(np.int64), 1, f)
             k = int(np.argmax(table[kt, ks]))
             out.append((n, int(ks[k]), int(kt[k])))
@@ -293,4 +392,3 @@ def paper_sizes(f: int, d: int, alpha: float, search: bool, table: np.ndarray | 
             kt = min(max(int(round(n / ks)), 1), f)
             out.append((n, ks, kt))
     return out
-

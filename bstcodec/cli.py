@@ -91,6 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("inputs", nargs="+", help="recordings (.c3d)")
     study.add_argument("--out", required=True, help="report directory")
     study.add_argument("-f", "--force", action="store_true", help="overwrite files in the report directory")
+    study.add_argument(
+        "--no-codec",
+        action="store_true",
+        help="skip measuring real .bst sizes of PCA-DCT at the optimal alpha (faster)",
+    )
     study.set_defaults(func=_lazy("study"))
     # --- end study ---
 
@@ -99,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("input", help=".bst (or .c3d) recording")
     view.add_argument("--compare", help="original recording to overlay, coloured by error")
     view.add_argument("-o", "--output", help="output .html (default: input with .html)")
+    view.add_argument(
+        "--up", choices=("auto", "x", "y", "z"), default="auto", help="vertical axis (default: guessed from the data)"
+    )
     view.add_argument("-f", "--force", action="store_true", help="overwrite the output")
     view.set_defaults(func=_lazy("view"))
     # --- end view ---
@@ -108,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("input", help=".bst recording")
     plot.add_argument("--compare", required=True, help="original recording")
     plot.add_argument("-o", "--out", required=True, help="output directory")
+    plot.add_argument(
+        "--budgets",
+        default="0.5,1,2,4",
+        help="RMSE budgets of the rate-distortion curve, comma-separated (default 0.5,1,2,4 mm; 'none' to skip it)",
+    )
+    plot.add_argument("--worst", type=int, default=3, help="number of worst markers whose trajectories are drawn")
     plot.add_argument("-f", "--force", action="store_true", help="overwrite files in the directory")
     plot.set_defaults(func=_lazy("plot"))
     # --- end plot ---

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import bitstream, container, model
-from .bitstream import Coded, Header
+from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .errors import BudgetError, FormatError, InputError, UsageError
 from .motion import Motion, max_error_3d, rmse_3d, valid_mask
@@ -14,8 +14,6 @@ from .units import mm_per_unit, parse_length, parse_size
 #: RMSE budget used when neither ``rmse`` nor ``bytes`` is given (mm).
 DEFAULT_RMSE_MM = 1.0
 MODELS = ("auto", "paper")
-#: Significant digits of the floats in the ``stat`` chunk.
-STATS_DIGITS = 6
 
 
 def _version() -> str:
@@ -31,7 +29,9 @@ def _choice(model_name: str | None, alpha, search, ks, kt, segment) -> ModelChoi
     if model_name not in MODELS:
         raise UsageError(f"unknown model {model_name!r} (use {' or '.join(MODELS)})")
     if model_name == "auto" and paper_options:
-        raise UsageError("--alpha, --search, --ks and --kt select the paper model; they cannot be used with --model auto")
+        raise UsageError(
+            "--alpha, --search, --ks and --kt select the paper model; they cannot be used with --model auto"
+        )
     if model_name == "paper" and segment is not None:
         raise UsageError("--segment applies to the auto model only (the paper model uses one global DCT)")
     for name, value in (("ks", ks), ("kt", kt), ("segment", segment)):
@@ -125,9 +125,9 @@ def encode(
         mm_per_unit=mm_per_unit(motion.units),
     )
     solver = Solver(analysis, header, motion.labels, choice)
-    stats = _stats_template(choice, target_rmse, target_bytes, source_bytes)
+    stats = _stats(choice, target_rmse, target_bytes, source_bytes)
     if target_bytes is not None:
-        reserve = len(container.frame(bitstream.STATS, _stats_json(_with_errors(stats, 1.0, 1.0, None))))
+        reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
         result = solver.solve_bytes(target_bytes, overhead=reserve)
     else:
         result = solver.solve_rmse(target_rmse)
@@ -139,10 +139,10 @@ def encode(
     worst = max_error_3d(motion.points, decoded.points, mask)
     if target_rmse is not None and achieved > target_rmse:
         raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
-    coded.stats = _with_errors(stats, achieved, worst, coded)
+    stats.rmse_mm, stats.max_error_mm = achieved, worst
+    coded.stats = stats
     out = bitstream.write(coded)
     if target_bytes is not None and len(out) > target_bytes:
-        coded.stats = {}
         out = data
     return out
 
@@ -151,34 +151,19 @@ def model_analysis(motion: Motion) -> model.Analysis:
     return model.analyse(motion.points)
 
 
-def _stats_template(choice: ModelChoice, rmse, size, source_bytes) -> dict:
-    stats = {"encoder": f"bstcodec {_version()}", "model": choice.kind}
+def _stats(choice: ModelChoice, rmse: float | None, size: int | None, source_bytes: int | None) -> bitstream.Stats:
+    rule = ""
     if choice.kind == "paper":
-        stats["rule"] = "search" if choice.search else ("fixed" if choice.ks or choice.kt else f"alpha={choice.alpha:g}")
-    if rmse is not None:
-        stats["target_rmse_mm"] = rmse
-    if size is not None:
-        stats["target_bytes"] = size
-    if source_bytes is not None:
-        stats["source_bytes"] = int(source_bytes)
-    return stats
-
-
-def _round(x: float) -> float:
-    return float(f"{x:.{STATS_DIGITS}g}")
-
-
-def _with_errors(stats: dict, achieved: float, worst: float, coded: Coded | None) -> dict:
-    out = dict(stats)
-    out["rmse_mm"] = _round(achieved)
-    out["max_error_mm"] = _round(worst)
-    return out
-
-
-def _stats_json(stats: dict) -> bytes:
-    import json
-
-    return json.dumps(stats, sort_keys=True, separators=(",", ":")).encode()
+        rule = "search" if choice.search else ("fixed" if choice.ks or choice.kt else "alpha")
+    return bitstream.Stats(
+        model=choice.kind,
+        rule=rule,
+        alpha=choice.alpha if rule == "alpha" else 0.0,
+        target_rmse_mm=rmse or 0.0,
+        target_bytes=size or 0,
+        source_bytes=int(source_bytes or 0),
+        encoder=f"bstcodec {_version()}",
+    )
 
 
 def decode(data: bytes, *, frames: slice | None = None) -> Motion:
@@ -220,5 +205,3 @@ def error_of(original: Motion, decoded: Motion) -> tuple[float, float]:
     """(3D RMSE, max error) in mm of ``decoded`` against ``original`` on its valid samples."""
     mask = valid_mask(original.points)
     return rmse_3d(original.points, decoded.points, mask), max_error_3d(original.points, decoded.points, mask)
-
-

@@ -1,8 +1,13 @@
-"""From an analysed recording and a plan (steps, sizes) to the values a file stores.
+"""From an analysed recording and a plan to the values a file stores.
 
 The data flows one way: :class:`~bstcodec.model.Analysis` → shape basis and
-coefficients (model) → integers (quantisation) → table choice (entropy coding)
-→ :class:`~bstcodec.bitstream.Coded`, which :mod:`bstcodec.bitstream` writes.
+coefficients (model, :func:`prepare`) → integers (quantisation) → table choice
+(entropy coding) → :class:`~bstcodec.bitstream.Coded` (:func:`finish`).
+
+Because the stored shape basis is exactly orthonormal (Householder coordinates)
+and the DCT is orthonormal, the squared error over all entries of a quantised
+model is, by Parseval, the energy outside the basis plus the coefficient
+quantisation error: :func:`coef_error` evaluates a step without reconstructing.
 """
 
 from __future__ import annotations
@@ -12,29 +17,32 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import model
-from .bitstream import (
-    FLAG_PAPER,
-    N_BANDS,
-    SHAPE_IDENTITY,
-    SHAPE_STORED,
-    TABLE_MAP_START,
-    Coded,
-    Header,
-    coef_bands,
-)
-from .entropy import best_tables
-from .quantisation import ROUND_NEAREST, basis_exponents, quantise
+from . import model, tablemodel
+from .bitstream import FLAG_PAPER, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
+from .quantisation import basis_exponents, quantise, quantise_basis, representable_step
+
+#: Rate–distortion slope used to drop PCA components that do not pay for their
+#: basis column: keep component k only if the squared error it removes exceeds
+#: RD_SLOPE * step² per bit it costs (high-rate slope of an entropy-coded
+#: uniform quantiser: 2 ln 2 / 12).
+RD_SLOPE = 2 * math.log(2) / 12
+#: Estimated bits of a zero and (beyond log2 |q|) of a non-zero coefficient.
+ZERO_BITS = 0.2
+NONZERO_BITS = 2.5
+#: Estimated bits of a basis entry beyond log2 of its range.
+BASIS_ENTRY_BITS = 2.0
+#: Largest share of the error budget the mean shape's quantisation may take.
+MEAN_ERROR_SHARE = 0.05
+#: Default dead-zone rounding offset of the coefficient quantiser (0.5 = nearest).
+DEADZONE_ROUNDING = 0.4
 
 
 @dataclass(frozen=True)
 class Plan:
-    """Everything the encoder decides besides the data.
+    """Everything the encoder decides besides the data and the step.
 
     Attributes
     ----------
-    coef_step
-        Quantiser step Δ of the coefficients (mm).
     segment
         DCT segment length in frames (the frame count for one global DCT).
     shape
@@ -42,20 +50,23 @@ class Plan:
     rounding
         Quantiser rounding offset (0.5 = nearest; less = dead zone).
     basis_factor
-        Basis column k gets step ``basis_factor * Δ / sigma_k``.
+        Basis column k gets step ``basis_factor * Δ0 / sigma_k``.
     mean_factor
-        Mean shape step is ``mean_factor * Δ / sqrt(F)``.
+        Mean shape step is ``mean_factor * Δ0 / sqrt(F)``.
+    n_p, n_g
+        Band groups of the component levels and of the segment gains (tablemodel).
     ks, kt
         Fixed rectangular model size (the paper's model); ``None`` lets the
-        quantiser decide which coefficients survive.
+        quantiser and the rate–distortion pruning decide.
     """
 
-    coef_step: float
     segment: int
     shape: int = SHAPE_STORED
-    rounding: float = ROUND_NEAREST
+    rounding: float = DEADZONE_ROUNDING
     basis_factor: float = 1.0
     mean_factor: float = 1.0
+    n_p: int = 4
+    n_g: int = 8
     ks: int | None = None
     kt: int | None = None
 
@@ -63,100 +74,130 @@ class Plan:
     def paper(self) -> bool:
         return self.ks is not None
 
-    def with_step(self, step: float) -> Plan:
-        return replace(self, coef_step=float(step))
+    def replace(self, **changes) -> Plan:
+        return replace(self, **changes)
 
 
-def build(analysis: model.Analysis, plan: Plan, header: Header, labels: list[str]) -> Coded:
-    """Quantise the model of ``analysis`` under ``plan``."""
-    step = plan.coef_step
+@dataclass
+class Stage:
+    """A model whose mean and basis are quantised; the coefficients are not yet.
+
+    ``coefs`` is F x Ks in :func:`model.transform` layout; ``outside`` the squared
+    error of the (quantised-mean-centred) data outside the basis span.
+    """
+
+    analysis: model.Analysis
+    plan: Plan
+    lengths: np.ndarray
+    shape: Shape
+    ks: int
+    reference_step: float
+    coefs: np.ndarray
+    outside: float
+
+
+def prepare(
+    analysis: model.Analysis,
+    plan: Plan,
+    reference_step: float,
+    target_all: float,
+    full: np.ndarray | None = None,
+) -> Stage:
+    """Quantise the mean and the shape basis for coefficient steps near ``reference_step``.
+
+    The mean step is ``mean_factor * reference_step / sqrt(F)`` (an error δ in the
+    mean costs F δ², like a DC coefficient error δ sqrt(F)), but no coarser than
+    what keeps its error within MEAN_ERROR_SHARE of ``target_all``. ``full`` (the
+    coefficients on the exact PCA basis, transform layout) lets the
+    rate–distortion pruning choose Ks without another transform.
+    """
     f, d = analysis.n_frames, analysis.dim
     lengths = model.segment_lengths(f, plan.segment)
-    mean_step = plan.mean_factor * step / math.sqrt(f)
+    cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
+    mean_step = representable_step(analysis.mean, min(plan.mean_factor * reference_step / math.sqrt(f), cap))
     mean_q = quantise(analysis.mean, mean_step)
     xc = analysis.x - mean_q * mean_step
-
     if plan.shape == SHAPE_IDENTITY:
-        ks = d
+        ks, basis = d, None
+        shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
         w = xc
-        basis_exp = np.zeros(0, dtype=np.int64)
-        basis_q = np.zeros((d, 0), dtype=np.int64)
     else:
         energy, vectors = analysis.pca
-        ks = plan.ks if plan.paper else _needed_components(xc @ vectors, lengths, plan)
-        basis_exp = basis_exponents(energy[:ks], step, plan.basis_factor)
-        steps = np.ldexp(step, basis_exp)
-        basis_q = quantise(vectors[:, :ks], steps[None, :])
-        basis = basis_q * steps
-        w = xc @ np.linalg.pinv(basis.T) if ks else np.zeros((f, 0))
+        if plan.paper:
+            ks = min(plan.ks, d)
+        else:
+            if full is None:
+                full = model.transform(xc @ vectors, lengths)
+            ks = useful_components(full, energy, reference_step, plan)
+        exps = basis_exponents(energy[:ks], reference_step, plan.basis_factor, d)
+        coords, basis = quantise_basis(vectors[:, :ks], np.ldexp(reference_step, exps))
+        shape = Shape(SHAPE_STORED, mean_step, mean_q, reference_step, exps, coords)
+        w = xc @ basis
+    coefs = model.transform(w, lengths)
+    if plan.kt is not None:
+        keep = np.concatenate([np.arange(n) < plan.kt for n in lengths])
+        coefs[~keep] = 0.0
+    outside = float(np.einsum("ij,ij->", xc, xc) - np.einsum("ij,ij->", coefs, coefs))
+    return Stage(analysis, plan, lengths, shape, ks, reference_step, coefs, max(outside, 0.0))
 
-    coefs = [quantise(c, step, plan.rounding) for c in model.transform(w, lengths)]
-    coefs = [_truncate_rows(q, plan.kt) for q in coefs]
-    table_map = _choose_tables(coefs, lengths, ks)
+
+def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: Plan) -> int:
+    """Number of leading PCA components worth their cost (rate–distortion pruning).
+
+    Component k removes sum(c² - (c - ĉ)²) of squared error and costs its
+    coefficients' bits plus D - k basis entries; the prefix with the largest
+    total (removed error - RD_SLOPE * step² * bits) wins.
+    """
+    d = full.shape[1]
+    if d == 0:
+        return 0
+    q = quantise(full, step, plan.rounding)
+    err = full - q * step
+    gain = np.einsum("ij,ij->j", full, full) - np.einsum("ij,ij->j", err, err)
+    bits = np.where(q != 0, np.log2(np.abs(q) + 1.0) + NONZERO_BITS, ZERO_BITS).sum(axis=0)
+    entries = d - np.arange(d)
+    entry_range = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))
+    bits = bits + entries * (np.log2(np.maximum(entry_range, 1.0)) + BASIS_ENTRY_BITS)
+    benefit = np.cumsum(gain - RD_SLOPE * step * step * bits)
+    best = int(np.argmax(benefit))
+    return best + 1 if benefit[best] > 0 else 0
+
+
+def coef_error(stage: Stage, step: float) -> float:
+    """Squared error over all entries (gaps included) of coding ``stage`` with ``step``."""
+    c = stage.coefs
+    err = c - quantise(c, step, stage.plan.rounding) * step
+    return stage.outside + float(np.einsum("ij,ij->", err, err))
+
+
+def finish(stage: Stage, step: float, header: Header, labels: list[str]) -> Coded:
+    """Quantise the coefficients with ``step`` and choose their tables."""
+    plan = stage.plan
+    q_all = quantise(stage.coefs, step, plan.rounding)
+    split = model.split_segments(q_all, stage.lengths)
+    blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [_truncate_rows(q) for q in split]
+    tables, gains = tablemodel.fit(blocks, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
     return Coded(
         header=header,
         labels=labels,
-        modelled=analysis.modelled,
-        mask=analysis.valid,
-        segment_lengths=lengths,
-        shape_kind=plan.shape,
-        ks=ks,
-        coef_step=step,
-        table_map=table_map,
-        mean_step=mean_step,
-        mean_q=mean_q,
-        basis_step=step,
-        basis_exp=basis_exp,
-        basis_q=basis_q,
-        coefs=coefs,
-        gains=np.zeros(len(lengths), dtype=np.int64),
+        modelled=stage.analysis.modelled,
+        mask=stage.analysis.valid,
+        coef_step=float(step),
+        ks=stage.ks,
+        shape=stage.shape,
+        tables=tables,
+        segments=[Segment(int(n), g, q) for n, g, q in zip(stage.lengths, gains, blocks, strict=True)],
         flags=FLAG_PAPER if plan.paper else 0,
     )
 
 
-def _needed_components(w: np.ndarray, lengths: np.ndarray, plan: Plan) -> int:
-    """Number of leading PCA components with a non-zero quantised coefficient."""
-    nonzero = np.zeros(w.shape[1], dtype=bool)
-    for c in model.transform(w, lengths):
-        nonzero |= (np.abs(c) / plan.coef_step + plan.rounding >= 1).any(axis=0)
-    idx = np.flatnonzero(nonzero)
-    return int(idx[-1]) + 1 if idx.size else 0
-
-
-def _truncate_rows(q: np.ndarray, kt: int | None) -> np.ndarray:
-    """Keep the first ``kt`` rows (paper model) or up to the last non-zero row."""
-    if kt is not None:
-        return q[: min(kt, q.shape[0])]
+def _truncate_rows(q: np.ndarray) -> np.ndarray:
+    """Keep the rows up to the last non-zero one."""
     rows = np.flatnonzero(q.any(axis=1))
     return q[: int(rows[-1]) + 1 if rows.size else 0]
-
-
-def _choose_tables(coefs: list[np.ndarray], lengths: np.ndarray, ks: int) -> np.ndarray:
-    """Cheapest table per (component, band); unused entries repeat their left neighbour."""
-    table_map = np.zeros((ks, N_BANDS), dtype=np.int64)
-    if ks == 0:
-        return table_map
-    values, groups = [], []
-    for q, length in zip(coefs, lengths):
-        if q.size:
-            bands = coef_bands(q.shape[0], int(length))
-            values.append(q.ravel())
-            groups.append((np.arange(ks)[None, :] * N_BANDS + bands[:, None]).ravel())
-    if not values:
-        return table_map + TABLE_MAP_START
-    tables, _ = best_tables(np.concatenate(values), np.concatenate(groups), ks * N_BANDS)
-    used = np.zeros(ks * N_BANDS, dtype=bool)
-    used[np.unique(np.concatenate(groups))] = True
-    return _fill_unused(tables, used).reshape(ks, N_BANDS)
-
-
-def _fill_unused(tables: np.ndarray, used: np.ndarray) -> np.ndarray:
-    """Replace unused entries by the previous used one (cheapest to code as deltas)."""
-    idx = np.where(used, np.arange(len(tables)), -1)
-    np.maximum.accumulate(idx, out=idx)
-    return np.where(idx >= 0, tables[np.maximum(idx, 0)], TABLE_MAP_START)
 
 
 def reconstruct(coded: Coded) -> np.ndarray:
     """The decoder's (F, 3Pm) reconstruction of the modelled markers."""
     return model.synthesize_modelled(coded)
+

@@ -213,7 +213,7 @@ class SymbolWriter:
         tokens, extra = tokenize(values[order])
         sorted_tables = tables[order]
         bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
-        for run, t in zip(np.split(tokens, bounds), sorted_tables[np.r_[0, bounds]]):
+        for run, t in zip(np.split(tokens, bounds), sorted_tables[np.r_[0, bounds]], strict=True):
             self._runs.append((int(t), run.astype(np.int32)))
         self._extra.append((extra, EXTRA_BITS[tokens]))
 
@@ -270,7 +270,7 @@ class SymbolReader:
         sorted_tables = tables[order]
         bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
         parts = []
-        for start, stop in zip(np.r_[0, bounds], np.r_[bounds, count]):
+        for start, stop in zip(np.r_[0, bounds], np.r_[bounds, count], strict=True):
             parts.append(self._coder.decode(_model(int(sorted_tables[start])), int(stop - start)))
         tokens = np.concatenate(parts).astype(np.int64)
         widths = EXTRA_BITS[tokens]

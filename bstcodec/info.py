@@ -17,10 +17,8 @@ def summary(data: bytes) -> dict:
     parsed = bitstream.read(data)
     coded = parsed.coded
     h = coded.header
-    stats = coded.stats
-    kts = np.array([q.shape[0] for q in coded.coefs], dtype=np.int64)
+    kts = np.array([seg.q.shape[0] for seg in coded.segments], dtype=np.int64)
     n_samples = h.n_frames * h.n_markers
-    valid = int(coded.mask.sum())
     chunk_bytes: dict[str, int] = {}
     for chunk in parsed.chunks:
         chunk_bytes[chunk.type] = chunk_bytes.get(chunk.type, 0) + len(chunk.payload) + container.CHUNK_OVERHEAD
@@ -35,29 +33,38 @@ def summary(data: bytes) -> dict:
         "duration_s": h.n_frames / h.rate,
         "first_frame": h.first_frame,
         "units": h.units,
-        "missing_fraction": 1 - valid / n_samples if n_samples else 0.0,
-        "model": stats.get("model", "paper" if coded.flags & bitstream.FLAG_PAPER else "auto"),
-        "shape_basis": "pca" if coded.shape_kind == SHAPE_STORED else "identity",
+        "missing_fraction": 1 - int(coded.mask.sum()) / n_samples if n_samples else 0.0,
+        "model": "paper" if coded.flags & bitstream.FLAG_PAPER else "auto",
+        "shape_basis": "pca" if coded.shape.kind == SHAPE_STORED else "identity",
         "ks": ks,
         "kt_max": kt_max,
         "kt_mean": float(kts.mean()) if kts.size else 0.0,
         "alpha": ks / (ks + kt_max) if ks + kt_max else 0.0,
-        "segments": len(coded.segment_lengths),
+        "segments": len(coded.segments),
         "segment_frames": int(coded.segment_lengths.max()),
         "coefficients": int(kts.sum()) * ks,
         "coef_step_mm": coded.coef_step,
-        "mean_step_mm": coded.mean_step,
+        "mean_step_mm": coded.shape.mean_step,
         "chunks": chunk_bytes,
         "ratio_float32": n_samples * XYZ * FLOAT32_BYTES / len(data),
     }
-    if coded.shape_kind == SHAPE_STORED and ks:
-        steps = np.ldexp(coded.basis_step, coded.basis_exp)
+    if coded.shape.kind == SHAPE_STORED and ks:
+        steps = np.ldexp(coded.shape.basis_step, coded.shape.basis_exp)
         out["basis_step_range"] = [float(steps.min()), float(steps.max())]
-    for key in ("rmse_mm", "max_error_mm", "target_rmse_mm", "target_bytes", "encoder", "rule", "source_bytes"):
-        if key in stats:
-            out[key] = stats[key]
-    if "source_bytes" in stats and stats["source_bytes"]:
-        out["ratio_source"] = stats["source_bytes"] / len(data)
+    st = coded.stats
+    if st is not None:
+        out["encoder"] = st.encoder
+        out["rmse_mm"] = st.rmse_mm
+        out["max_error_mm"] = st.max_error_mm
+        if st.rule:
+            out["rule"] = st.rule + (f" {st.alpha:g}" if st.rule == "alpha" else "")
+        if st.target_rmse_mm:
+            out["target_rmse_mm"] = st.target_rmse_mm
+        if st.target_bytes:
+            out["target_bytes"] = st.target_bytes
+        if st.source_bytes:
+            out["source_bytes"] = st.source_bytes
+            out["ratio_source"] = st.source_bytes / len(data)
     if parsed.unknown:
         out["unknown_chunks"] = parsed.unknown
     return out

@@ -107,7 +107,7 @@ def equal_runs(lengths: np.ndarray) -> list[tuple[int, int, int, int]]:
     runs = []
     seg = frame = 0
     boundaries = np.flatnonzero(np.diff(lengths)) + 1
-    for start, stop in zip(np.r_[0, boundaries], np.r_[boundaries, len(lengths)]):
+    for start, stop in zip(np.r_[0, boundaries], np.r_[boundaries, len(lengths)], strict=True):
         n, length = int(stop - start), int(lengths[start])
         runs.append((seg, n, length, frame))
         seg += n
@@ -115,25 +115,35 @@ def equal_runs(lengths: np.ndarray) -> list[tuple[int, int, int, int]]:
     return runs
 
 
-def transform(w: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:
-    """DCT-II of each segment of ``w`` (F x K) along time: list of (L_s x K) arrays."""
-    out: list[np.ndarray] = []
+def transform(w: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """DCT-II of each segment of ``w`` (F x K) along time.
+
+    Returns an F x K array in the same layout: the rows of segment s hold its
+    DCT coefficients u = 0 .. L_s - 1.
+    """
+    out = np.zeros(w.shape, dtype=np.float64)
+    if w.shape[1] == 0:
+        return out
     for _, n, length, frame in equal_runs(lengths):
         block = w[frame : frame + n * length].reshape(n, length, w.shape[1])
-        out.extend(bases.dct(block, axis=1))
+        out[frame : frame + n * length] = bases.dct(block, axis=1).reshape(n * length, w.shape[1])
     return out
+
+
+def split_segments(c: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:
+    """Views of the per-segment blocks of an array in :func:`transform` layout."""
+    return np.split(c, np.cumsum(lengths)[:-1], axis=0)
 
 
 def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarray:
     """Reconstruct the modelled coordinates (frames of ``segments`` x 3Pm)."""
-    lengths = coded.segment_lengths
-    segments = range(len(lengths)) if segments is None else segments
-    basis = coded.basis()
-    mean = coded.mean()
+    segments = range(len(coded.segments)) if segments is None else segments
+    chosen = coded.segments[segments.start : segments.stop]
+    basis = coded.shape.basis(coded.dim)[:, : coded.ks]
+    mean = coded.shape.mean()
     parts = []
-    sub = lengths[segments.start : segments.stop]
-    for first, n, length, _ in equal_runs(sub):
-        blocks = [coded.coefs[segments.start + first + i] for i in range(n)]
+    for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
+        blocks = [chosen[first + i].q for i in range(n)]
         kt = max(b.shape[0] for b in blocks)
         stack = np.zeros((n, kt, coded.ks))
         for i, b in enumerate(blocks):
@@ -141,17 +151,16 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
         w = bases.idct(stack * coded.coef_step, length, axis=1).reshape(n * length, coded.ks)
         parts.append(w @ basis.T + mean)
     if not parts:
-        return np.zeros((0, XYZ * coded.n_modelled))
+        return np.zeros((0, coded.dim))
     return np.concatenate(parts, axis=0)
 
 
 def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
     """Reconstruct (F', P, 3) points in mm with NaN for missing samples."""
-    lengths = coded.segment_lengths
-    segments = range(len(lengths)) if segments is None else segments
+    segments = range(len(coded.segments)) if segments is None else segments
     starts = coded.segment_starts()
-    f0 = int(starts[segments.start]) if len(segments) else 0
-    f1 = int(starts[segments.stop - 1] + lengths[segments.stop - 1]) if len(segments) else 0
+    f0 = int(starts[segments.start])
+    f1 = int(starts[segments.stop - 1] + coded.segments[segments.stop - 1].length)
     out = np.full((f1 - f0, coded.header.n_markers, XYZ), np.nan)
     if coded.n_modelled:
         x = synthesize_modelled(coded, segments).reshape(f1 - f0, coded.n_modelled, XYZ)

@@ -10,6 +10,8 @@ from .errors import BudgetError
 
 #: Rounding offset of a plain round-to-nearest quantiser.
 ROUND_NEAREST = 0.5
+#: Quantised magnitudes stay below MAX_MAGNITUDE / 2 when steps come from representable_step.
+STEP_HEADROOM = MAX_MAGNITUDE / 2
 
 
 def quantise(x: np.ndarray, step: float, rounding: float = ROUND_NEAREST) -> np.ndarray:
@@ -25,6 +27,12 @@ def quantise(x: np.ndarray, step: float, rounding: float = ROUND_NEAREST) -> np.
     return (np.sign(x) * np.floor(scaled)).astype(np.int64)
 
 
+def representable_step(values: np.ndarray, step: float) -> float:
+    """``step``, enlarged if needed so that every quantised value fits in a symbol."""
+    peak = float(np.abs(values).max(initial=0.0))
+    return max(step, peak / STEP_HEADROOM)
+
+
 def pow2_exponents(ideal: np.ndarray, base: float) -> np.ndarray:
     """Integer e with ``ldexp(base, e)`` nearest (in log scale) to each ideal step."""
     with np.errstate(divide="ignore"):
@@ -33,13 +41,48 @@ def pow2_exponents(ideal: np.ndarray, base: float) -> np.ndarray:
     return np.clip(e, -MAX_STEP_EXPONENT, MAX_STEP_EXPONENT).astype(np.int64)
 
 
-def basis_exponents(energy: np.ndarray, coef_step: float, factor: float) -> np.ndarray:
-    """Step exponents of the basis columns, relative to ``coef_step``.
+def basis_exponents(energy: np.ndarray, coef_step: float, factor: float, dim: int) -> np.ndarray:
+    """Step exponents of the Ks basis columns, relative to ``coef_step``.
 
-    An error δ in every entry of column k adds about energy_k * δ² to the squared
-    reconstruction error, as a coefficient error of δ·sqrt(energy_k) would: so the
-    step of column k is ``factor * coef_step / sqrt(energy_k)``, rounded to a power
-    of two times ``coef_step``.
+    A step δ on the D - k Householder coordinates of column k adds about
+    energy_k (D - Ks) δ² / 12 of squared error (the part of the error leaving the
+    basis span) for D - k entries; equating its rate–distortion slope with the
+    coefficients' (Δ² / 12 per coefficient) gives
+    δ_k = factor * Δ / sqrt(energy_k) * sqrt((D - k) / (D - Ks)), rounded to a
+    power of two times Δ.
     """
+    ks = len(energy)
     sigma = np.sqrt(np.maximum(energy, np.finfo(float).tiny))
-    return pow2_exponents(factor * coef_step / sigma, coef_step)
+    spread = np.sqrt((dim - np.arange(ks)) / max(dim - ks, 1))
+    ideal = factor * coef_step / sigma * spread
+    # Unit-vector entries are <= 1: keep every step >= 1 / STEP_HEADROOM.
+    return np.maximum(pow2_exponents(ideal, coef_step), pow2_exponents(1 / STEP_HEADROOM, coef_step))
+
+
+def quantise_basis(vectors: np.ndarray, steps: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """Quantise orthonormal columns as Householder coordinates (see :func:`bases.householder_basis`).
+
+    Column j is expressed in the orthogonal complement of the already *decoded*
+    columns, so that quantisation errors do not accumulate.
+
+    Returns
+    -------
+    coords, basis
+        The integer coordinates of each column (D - j of them) and the decoded basis.
+    """
+    from .bases import reflect
+
+    dim, ks = vectors.shape
+    q = np.eye(dim)
+    coords: list[np.ndarray] = []
+    for j in range(ks):
+        x = q[:, j:].T @ vectors[:, j]
+        norm = float(np.sqrt(x @ x))
+        x = x / norm if norm > 0 else np.eye(dim - j)[0]
+        qi = quantise(x, steps[j])
+        if not qi.any():
+            qi[int(np.argmax(np.abs(x)))] = 1 if x[int(np.argmax(np.abs(x)))] >= 0 else -1
+        coords.append(qi)
+        xi = qi.astype(np.float64)
+        q[:, j:] = reflect(q[:, j:], xi / np.sqrt(xi @ xi))
+    return coords, q[:, :ks]

@@ -1,0 +1,134 @@
+"""The probability model of the coefficients: which token table codes each one.
+
+Coefficient (u, k) of segment s (length L) is coded with table
+
+    clip(P[k, gp(b)] + B[b] + G[s, gg(b)], 0, N_TABLES - 1),   b = band(u, L)
+
+where ``band`` groups DCT rows by normalised frequency u / L (half-octave bands,
+DC alone), ``gp(b) = b * NP // N_BANDS`` and ``gg(b) = b * NG // N_BANDS`` merge
+bands into NP and NG groups. P is the level of each PCA component, B the shape
+of the spectrum, G the loudness of each segment: an additive model in the log
+domain (table t has Laplace scale 2**(t/4) up to a constant).
+
+``coef_tables`` is the format (decoder and encoder); ``fit`` is an encoder's
+choice of P, B and G, by coordinate descent on the exact coded size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .entropy import FIXED_TABLE, N_TABLES, N_TOKENS, cost_table, magnitude_class, tokenize
+
+#: Row u > 0 of a segment of length L is in band 1 + magnitude_class((u << BAND_RESOLUTION_BITS) // L).
+BAND_RESOLUTION_BITS = 10
+N_BANDS = 1 + int(magnitude_class(np.array([(1 << BAND_RESOLUTION_BITS) - 1]))[0]) + 1
+#: P is predicted from the previous component, starting from this table.
+P_START = FIXED_TABLE
+#: Offsets tried per coordinate-descent step for G, and for P and B.
+GAIN_OFFSETS = np.arange(-8, 9)
+LEVEL_OFFSETS = np.arange(-4, 5)
+#: Coordinate-descent rounds over (G, B, P).
+FIT_ROUNDS = 2
+
+
+@dataclass
+class TableModel:
+    """P (Ks x NP) and B (N_BANDS); the segment gains G live with the segments."""
+
+    n_p: int
+    n_g: int
+    p: np.ndarray
+    b: np.ndarray
+
+
+def bands(kt: int, length: int) -> np.ndarray:
+    """Band of each DCT row u < kt of a segment of ``length`` frames."""
+    u = np.arange(kt, dtype=np.int64)
+    out = 1 + magnitude_class((u << BAND_RESOLUTION_BITS) // length)
+    out[u == 0] = 0
+    return out
+
+
+def group(b: np.ndarray, n: int) -> np.ndarray:
+    """Band group of bands ``b`` when N_BANDS bands are merged into ``n`` groups."""
+    return (b * n) // N_BANDS
+
+
+def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> np.ndarray:
+    """(kt, Ks) table indices of one segment's coefficients."""
+    b = bands(kt, length)
+    t = model.p[:, group(b, model.n_p)].T + model.b[b][:, None] + gains[group(b, model.n_g)][:, None]
+    return np.clip(t, 0, N_TABLES - 1)
+
+
+def fit(coefs: list[np.ndarray], lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:
+    """Choose P, B and G for quantised coefficients (list of kt_s x Ks arrays).
+
+    Returns the model and the (n_segments, NG) gains.
+    """
+    n_seg = len(coefs)
+    p = np.full((ks, n_p), P_START, dtype=np.int64)
+    bb = np.zeros(N_BANDS, dtype=np.int64)
+    gains = np.zeros((n_seg, n_g), dtype=np.int64)
+    flat = _flatten(coefs, lengths, ks)
+    if flat is None or ks == 0:
+        return TableModel(n_p, n_g, p, bb), gains
+    tok, k, b, s = flat
+    key_p = k * n_p + group(b, n_p)
+    key_g = s * n_g + group(b, n_g)
+    cost = cost_table()
+    hist = np.bincount(key_p * N_TOKENS + tok, minlength=ks * n_p * N_TOKENS).reshape(ks * n_p, N_TOKENS)
+    p_flat = np.argmin(hist.astype(np.float64) @ cost.T, axis=1)
+    g_flat = gains.ravel()
+    for _ in range(FIT_ROUNDS):
+        base = p_flat[key_p] + bb[b]
+        g_flat = _best_offsets(cost, tok, base, key_g, n_seg * n_g, GAIN_OFFSETS, g_flat)
+        base = p_flat[key_p] + g_flat[key_g]
+        bb = _best_offsets(cost, tok, base, b, N_BANDS, LEVEL_OFFSETS, bb)
+        base = bb[b] + g_flat[key_g]
+        p_flat = _best_offsets(cost, tok, base, key_p, ks * n_p, LEVEL_OFFSETS, p_flat)
+    used_p = np.bincount(key_p, minlength=ks * n_p) > 0
+    p = _fill_unused_columns(p_flat.reshape(ks, n_p), used_p.reshape(ks, n_p))
+    used_b = np.bincount(b, minlength=N_BANDS) > 0
+    bb = np.where(used_b, bb, 0)
+    g_flat = np.where(np.bincount(key_g, minlength=n_seg * n_g) > 0, g_flat, 0)
+    return TableModel(n_p, n_g, p, bb), g_flat.reshape(n_seg, n_g)
+
+
+def _flatten(coefs, lengths, ks):
+    toks, ks_, bs, ss = [], [], [], []
+    for s, (q, length) in enumerate(zip(coefs, lengths, strict=True)):
+        if not q.size:
+            continue
+        toks.append(tokenize(q.ravel())[0])
+        ks_.append(np.tile(np.arange(ks), q.shape[0]))
+        bs.append(np.repeat(bands(q.shape[0], int(length)), ks))
+        ss.append(np.full(q.size, s))
+    if not toks:
+        return None
+    return tuple(np.concatenate(x) for x in (toks, ks_, bs, ss))
+
+
+def _best_offsets(cost, tok, base, key, n_keys, offsets, current) -> np.ndarray:
+    """For each key, the value (current + offset) minimising the cost given ``base``."""
+    best = np.full(n_keys, np.inf)
+    out = current.copy()
+    for o in offsets:
+        value = current + o
+        c = np.bincount(key, weights=cost[np.clip(base + value[key], 0, N_TABLES - 1), tok], minlength=n_keys)
+        better = c < best
+        best[better] = c[better]
+        out[better] = value[better]
+    return out
+
+
+def _fill_unused_columns(p: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """Unused entries copy the previous component's value (a zero delta)."""
+    out = p.copy()
+    for k in range(p.shape[0]):
+        prev = out[k - 1] if k else np.full(p.shape[1], P_START)
+        out[k] = np.where(used[k], p[k], prev)
+    return out
