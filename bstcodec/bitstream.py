@@ -17,7 +17,7 @@ from . import container
 from .bases import householder_basis
 from .binary import ByteReader, ByteWriter
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table
-from .errors import FormatError, UnsupportedError, UsageError
+from .errors import FormatError, UsageError
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables
 
@@ -421,7 +421,7 @@ def _read_head(chunk: container.Chunk) -> Header:
     r = _reader(chunk)
     major, minor = r.u16("format major version"), r.u16("format minor version")
     if major != FORMAT_MAJOR:
-        raise UnsupportedError(f"format version {major}.{minor} is not supported (this decoder reads {FORMAT_MAJOR}.x)")
+        raise FormatError(f"format version {major}.{minor} is not supported (this decoder reads {FORMAT_MAJOR}.x)")
     n_frames = r.u32("frame count")
     n_markers = r.u32("marker count")
     if n_frames < 1:
@@ -470,7 +470,7 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
     r = _reader(chunk)
     kind = r.u8("model kind")
     if kind != MODEL_BILINEAR:
-        raise UnsupportedError(f"model kind {kind} is not supported")
+        raise FormatError(f"model kind {kind} is not supported")
     flags = r.u8("model flags")
     if flags & ~FLAG_PAPER:
         raise r.error(f"unknown model flags {flags:#x}")
@@ -557,7 +557,7 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int) -> Shape:
     r = _reader(chunk)
     kind = r.u8("shape basis kind")
     if kind not in (SHAPE_IDENTITY, SHAPE_STORED):
-        raise UnsupportedError(f"shape basis kind {kind} is not supported")
+        raise FormatError(f"shape basis kind {kind} is not supported")
     if kind == SHAPE_IDENTITY and ks != dim:
         raise r.error(f"identity shape basis needs Ks = {dim}, MODL says {ks}")
     mean_step = r.finite("mean step", positive=True)

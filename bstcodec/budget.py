@@ -48,8 +48,15 @@ REFERENCE_DRIFT = 1.5
 SEGMENT_LENGTHS = (32, 64, 128, 256, 512, 1024, 2048)
 #: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction.
 FILL_PASSES = 1
-#: Bisection steps of the byte-budget search over the RMSE target.
-BYTES_ITERATIONS = 16
+#: Byte-budget search: at most BYTES_ITERATIONS solves; it stops when the file
+#: is within BYTES_TOLERANCE of the budget or the RMSE bracket is this tight.
+BYTES_ITERATIONS = 12
+BYTES_TOLERANCE = 0.01
+BYTES_RMSE_TOLERANCE = 1.01
+#: Secant steps stay this share of the bracket away from its ends.
+BYTES_SECANT_GUARD = 0.05
+#: First RMSE tried (mm).
+BYTES_FIRST_GUESS_MM = 1.0
 #: Smallest RMSE the lossy coder accepts, relative to the data's spread.
 MIN_RELATIVE_RMSE = 1e-7
 #: Resolution of the log-energy histogram used for step guesses and rate proxies.
@@ -177,10 +184,17 @@ class Solver:
             return self._solve(Plan(segment=self.analysis.n_frames, shape=SHAPE_IDENTITY), target, 1.0)
         plans = self._paper_plans(target) if self.choice.kind == "paper" else self._auto_plans(target)
         best: Result | None = None
+        failure: BudgetError | None = None
         for plan, guess, expected in plans:
-            result = self._solve(plan, target, guess, expected)
+            try:
+                result = self._solve(plan, target, guess, expected)
+            except BudgetError as exc:  # another candidate may still reach the target
+                failure = failure or exc
+                continue
             if best is None or result.size < best.size:
                 best = result
+        if best is None:
+            raise failure
         if self.choice.kind == "auto" and not self.analysis.valid.all():
             best = self._refill(best, target)
         return best
@@ -335,28 +349,64 @@ class Solver:
     # ------------------------------------------------------------------ byte budget
 
     def solve_bytes(self, size: int, overhead: int = 0) -> Result:
-        """Best reconstruction whose file (plus ``overhead`` bytes) fits in ``size`` bytes."""
+        """Best reconstruction whose file (plus ``overhead`` bytes) fits in ``size`` bytes.
+
+        Searches the RMSE target: file size falls smoothly with it (about a power
+        law), so a bracketed secant on (log RMSE, log size) needs few solves. The
+        model kind and segment length are chosen by the first solve and kept.
+        """
+        budget_bytes = size - overhead
         a = self.analysis
-        n = max(a.n_valid, 1)
-        coarsest = max(float(np.sqrt(np.sum(self._centred**2) / n)) * 2, self.min_rmse * 10, 1e-3)
+        coarsest = max(float(np.sqrt(np.sum(self._centred**2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
         loose = self.solve_rmse(coarsest)
-        if loose.size + overhead > size:
-            raise BudgetError(
-                f"cannot fit in {size} bytes: the smallest file reachable is {loose.size + overhead} bytes"
-            )
-        fit, lo, hi = loose, self.min_rmse * 10, coarsest
+        if loose.size > budget_bytes:
+            raise BudgetError(f"cannot fit in {size} bytes: the smallest file reachable is {loose.size + overhead} bytes")
+        fits = [(coarsest, loose)]
+        misses: list[tuple[float, Result]] = []
+        rmse = min(coarsest / 2, BYTES_FIRST_GUESS_MM)
+        fixed = None
         for _ in range(BYTES_ITERATIONS):
-            mid = math.sqrt(lo * hi)
             try:
-                result = self.solve_rmse(mid)
+                result = self.solve_rmse(rmse) if fixed is None else self._solve_fixed(fixed, rmse)
             except BudgetError:
-                lo = mid
+                misses.append((rmse, None))
+                rmse = math.sqrt(rmse * min(r for r, _ in fits))
                 continue
-            if result.size + overhead <= size:
-                fit, hi = result, mid
-            else:
-                lo = mid
-        return fit
+            if fixed is None and self.choice.kind == "auto":
+                fixed = _plan_of(result.coded)
+            (fits if result.size <= budget_bytes else misses).append((rmse, result))
+            best_fit = min(fits, key=lambda x: x[0])
+            if best_fit[1].size >= budget_bytes * (1 - BYTES_TOLERANCE):
+                break
+            rmse = self._next_rmse(fits, misses, budget_bytes)
+            if rmse is None:
+                break
+        return min(fits, key=lambda x: x[0])[1]
+
+    def _solve_fixed(self, plan: Plan, rmse: float) -> Result:
+        target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
+        guess = self.histogram(plan.shape, plan.segment).step_for(target / self._valid_share)
+        return self._solve(plan, target, guess)
+
+    @staticmethod
+    def _next_rmse(fits, misses, budget_bytes: float) -> float | None:
+        """Secant (in log-log) between the tightest fitting and the closest missing target."""
+        lo_r, lo = min(fits, key=lambda x: x[0])  # smallest RMSE that fits
+        sized = [(r, m) for r, m in misses if m is not None and r < lo_r]
+        if sized:
+            hi_r, hi = max(sized, key=lambda x: x[0])
+            if lo_r / hi_r < BYTES_RMSE_TOLERANCE:
+                return None
+            x0, y0 = math.log(hi_r), math.log(hi.size)
+            x1, y1 = math.log(lo_r), math.log(lo.size)
+            x = x0 + (math.log(budget_bytes) - y0) * (x1 - x0) / (y1 - y0) if y1 != y0 else (x0 + x1) / 2
+            margin = BYTES_SECANT_GUARD * (x1 - x0)
+            return math.exp(min(max(x, x0 + margin), x1 - margin))
+        failed = [r for r, m in misses if m is None and r < lo_r]
+        floor = max(failed) if failed else 0.0
+        # No miss below yet: extrapolate with the usual slope (size ~ rmse ** -1).
+        guess = lo_r * (lo.size / budget_bytes)
+        return max(guess, math.sqrt(floor * lo_r)) if floor else guess
 
 
 def _plan_of(coded: Coded) -> Plan:

@@ -114,7 +114,8 @@ def prepare(
     f, d = analysis.n_frames, analysis.dim
     lengths = model.segment_lengths(f, plan.segment)
     cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
-    mean_step = representable_step(analysis.mean, min(plan.mean_factor * reference_step / math.sqrt(f), cap))
+    mean_step = min(plan.mean_factor * reference_step / math.sqrt(f), cap)
+    mean_step = representable_step(analysis.mean, mean_step if mean_step > 0 else 1.0)
     mean_q = quantise(analysis.mean, mean_step)
     xc = analysis.x - mean_q * mean_step
     if plan.shape == SHAPE_IDENTITY:

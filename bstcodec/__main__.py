@@ -1,0 +1,5 @@
+"""``python -m bstcodec`` runs the ``bstc`` command line."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,124 @@
+"""The bstc command line, through a subprocess: outputs, exit codes, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import bstcodec
+
+BSTC = [sys.executable, "-m", "bstcodec"]
+
+
+def run(*args: str, cwd: Path | None = None, stdin: bytes | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([*BSTC, *args], cwd=cwd, input=stdin, capture_output=True, timeout=300)
+
+
+def one_line_error(proc: subprocess.CompletedProcess) -> str:
+    err = proc.stderr.decode()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def test_demo(tmp_path):
+    proc = run("demo", "-o", str(tmp_path / "demo"))
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert (tmp_path / "demo" / "walking_optitrack.bst").stat().st_size > 0
+    assert (tmp_path / "demo" / "walking_optitrack.decoded.c3d").exists()
+    assert "3D RMSE" in proc.stdout.decode()
+
+
+def test_encode_decode_info_verify(tmp_path, small_sample):
+    bst, c3d = tmp_path / "s.bst", tmp_path / "s.c3d"
+    assert run("encode", str(small_sample), str(bst), "--rmse", "1mm").returncode == 0
+    assert run("decode", str(bst), str(c3d)).returncode == 0
+    original, decoded = bstcodec.read(small_sample), bstcodec.read(c3d)
+    assert bstcodec.error_of(original, decoded)[0] <= 1.0
+    assert decoded.labels == original.labels
+    proc = run("info", str(bst), "--json")
+    info = json.loads(proc.stdout)
+    assert info["frames"] == original.n_frames and info["markers"] == original.n_markers
+    assert info["rmse_mm"] <= 1.0
+    assert run("info", str(bst)).stdout.decode().count("\n") >= 6
+    proc = run("verify", str(bst))
+    assert proc.returncode == 0 and "OK" in proc.stdout.decode()
+
+
+def test_default_output_name_and_quiet(tmp_path, small_sample):
+    src = tmp_path / "walk.c3d"
+    src.write_bytes(small_sample.read_bytes())
+    proc = run("encode", str(src))
+    assert proc.returncode == 0 and proc.stdout == b""
+    assert (tmp_path / "walk.bst").exists()
+
+
+def test_refuses_to_overwrite_without_force(tmp_path, small_sample):
+    out = tmp_path / "x.bst"
+    out.write_bytes(b"precious")
+    proc = run("encode", str(small_sample), str(out))
+    assert proc.returncode == 4
+    assert "--force" in one_line_error(proc)
+    assert out.read_bytes() == b"precious"
+    assert run("encode", str(small_sample), str(out), "-f").returncode == 0
+    assert out.read_bytes()[:4] == b"\x89BST"
+
+
+def test_pipes(tmp_path, small_sample):
+    proc = run("encode", "-", "-", "--rmse", "2", stdin=small_sample.read_bytes())
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert proc.stdout[:4] == b"\x89BST"
+    back = run("decode", "-", "-", stdin=proc.stdout)
+    assert back.returncode == 0
+    (tmp_path / "p.c3d").write_bytes(back.stdout)
+    assert bstcodec.read(tmp_path / "p.c3d").n_frames == bstcodec.read(small_sample).n_frames
+
+
+@pytest.mark.parametrize(
+    "args, status",
+    [
+        (("encode", "missing.c3d", "o.bst"), 2),
+        (("encode", "{sample}", "o.bst", "--rmse", "2 parsecs"), 1),
+        (("encode", "{sample}", "o.bst", "--rmse", "1e-15mm"), 3),
+        (("encode", "{sample}", "o.bst", "--bytes", "10"), 3),
+        (("encode", "{sample}", "o.bst", "--rmse", "1", "--bytes", "1k"), 1),
+        (("encode", "{sample}", "o.bst", "--model", "auto", "--ks", "3"), 1),
+        (("decode", "{sample}", "o.c3d"), 2),
+        (("frobnicate",), 1),
+        (("info", "missing.bst"), 2),
+    ],
+)
+def test_errors_are_one_line_with_meaningful_status(tmp_path, small_sample, args, status):
+    proc = run(*(a.format(sample=small_sample) for a in args), cwd=tmp_path)
+    assert proc.returncode == status, proc.stderr.decode()
+    assert one_line_error(proc).startswith("bstc: error:")
+    assert not (tmp_path / "o.bst").exists() and not (tmp_path / "o.c3d").exists()
+
+
+def test_corrupt_file_leaves_no_output(tmp_path, small_sample):
+    bst = tmp_path / "s.bst"
+    run("encode", str(small_sample), str(bst))
+    data = bytearray(bst.read_bytes())
+    data[len(data) // 2] ^= 0x10
+    bst.write_bytes(bytes(data))
+    proc = run("decode", str(bst), str(tmp_path / "out.c3d"))
+    assert proc.returncode == 2
+    assert "CRC" in one_line_error(proc)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.bst"]
+    assert run("verify", str(bst)).returncode == 2
+
+
+def test_debug_shows_traceback(tmp_path):
+    proc = run("--debug", "encode", str(tmp_path / "missing.c3d"))
+    assert proc.returncode == 2
+    assert "Traceback" in proc.stderr.decode()
+
+
+def test_help_and_version():
+    assert run("--help").returncode == 0
+    assert bstcodec.__version__ in run("--version").stdout.decode()

@@ -1,0 +1,143 @@
+"""Damaged and hostile .bst data: always a BstError (never another exception), fast.
+
+Plain mutations are caught by the CRCs; mutations with the CRC recomputed reach
+the payload parsers, which must refuse them or decode something well-formed.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import bstcodec
+from bstcodec import container
+
+#: A decode of these small files must finish well within this (seconds).
+DECODE_TIME_LIMIT = 1.0
+
+
+def _sample() -> bytes:
+    rng = np.random.default_rng(7)
+    t = np.linspace(0, 3, 300)[:, None, None]
+    pts = rng.normal(0, 300, (1, 6, 3)) + 40 * np.sin(2 * np.pi * rng.uniform(0.2, 2, (1, 6, 3)) * t)
+    pts[50:80, 2] = np.nan
+    return bstcodec.encode(bstcodec.Motion(pts, list("abcdef"), 100.0), rmse=0.5, segment=64)
+
+
+SAMPLE = _sample()
+CHUNKS = list(container.iter_chunks(SAMPLE))
+
+
+def _decode_or_refuse(data: bytes) -> bstcodec.Motion | None:
+    start = time.perf_counter()
+    try:
+        motion = bstcodec.decode(data)
+    except bstcodec.FormatError:
+        motion = None
+    assert time.perf_counter() - start < DECODE_TIME_LIMIT
+    return motion
+
+
+@given(pos=st.integers(0, len(SAMPLE) - 1), bit=st.integers(0, 7))
+def test_any_bit_flip_is_refused(pos, bit):
+    data = bytearray(SAMPLE)
+    data[pos] ^= 1 << bit
+    with pytest.raises(bstcodec.FormatError):
+        bstcodec.decode(bytes(data))
+
+
+@given(cut=st.integers(0, len(SAMPLE) - 1))
+def test_any_truncation_is_refused(cut):
+    with pytest.raises(bstcodec.FormatError):
+        bstcodec.decode(SAMPLE[:cut])
+
+
+@given(pos=st.integers(0, len(SAMPLE)), junk=st.binary(min_size=1, max_size=16))
+def test_inserted_bytes_are_refused(pos, junk):
+    with pytest.raises(bstcodec.FormatError):
+        bstcodec.decode(SAMPLE[:pos] + junk + SAMPLE[pos:])
+
+
+def _rebuild(index: int, payload: bytes) -> bytes:
+    parts = [(c.type, c.payload) for c in CHUNKS[:-1]]
+    parts[index] = (parts[index][0], payload)
+    return container.assemble(parts)
+
+
+@settings(max_examples=200)
+@given(index=st.integers(0, len(CHUNKS) - 2), data=st.data())
+def test_payload_mutations_with_valid_crc(index, data):
+    """Mutate one chunk payload and recompute its CRC: refused, or decoded well-formed."""
+    payload = bytearray(CHUNKS[index].payload)
+    kind = data.draw(st.sampled_from(["flip", "byte", "truncate", "extend"]))
+    if kind == "flip" and payload:
+        pos = data.draw(st.integers(0, len(payload) - 1))
+        payload[pos] ^= 1 << data.draw(st.integers(0, 7))
+    elif kind == "byte" and payload:
+        payload[data.draw(st.integers(0, len(payload) - 1))] = data.draw(st.integers(0, 255))
+    elif kind == "truncate":
+        payload = payload[: data.draw(st.integers(0, len(payload)))]
+    else:
+        payload += data.draw(st.binary(min_size=1, max_size=8))
+    motion = _decode_or_refuse(_rebuild(index, bytes(payload)))
+    if motion is not None:
+        valid = np.isfinite(motion.points).all(axis=2)
+        assert motion.points.shape[2] == 3
+        assert np.isfinite(motion.points[valid]).all()
+
+
+@settings(max_examples=100)
+@given(
+    types=st.lists(
+        st.sampled_from(["HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "stat", "BEND", "Xyzw", "abcd"]), max_size=8
+    ),
+    payloads=st.lists(st.binary(max_size=40), min_size=8, max_size=8),
+)
+def test_random_chunk_sequences(types, payloads):
+    data = container.SIGNATURE + b"".join(container.frame(t, p) for t, p in zip(types, payloads, strict=False))
+    _decode_or_refuse(data)
+
+
+@given(st.binary(max_size=200))
+def test_random_bytes(blob):
+    _decode_or_refuse(blob)
+    _decode_or_refuse(container.SIGNATURE + blob)
+
+
+def test_huge_declared_sizes_are_refused_before_allocating():
+    head = bytearray(CHUNKS[0].payload)
+    head[4:8] = (2**32 - 1).to_bytes(4, "little")  # frames
+    head[8:12] = (65535).to_bytes(4, "little")  # markers
+    with pytest.raises(bstcodec.FormatError, match="implausible"):
+        bstcodec.decode(_rebuild(0, bytes(head)))
+
+
+def test_oversized_chunk_length_is_refused():
+    data = bytearray(SAMPLE)
+    pos = len(container.SIGNATURE)
+    data[pos : pos + 4] = (2**31).to_bytes(4, "little")
+    with pytest.raises(bstcodec.FormatError, match="remain"):
+        bstcodec.decode(bytes(data))
+
+
+def test_crc_covers_the_type():
+    data = bytearray(SAMPLE)
+    pos = len(container.SIGNATURE) + 4
+    data[pos : pos + 4] = b"HEAE"
+    with pytest.raises(bstcodec.FormatError):
+        bstcodec.decode(bytes(data))
+    assert zlib.crc32(b"HEAD" + CHUNKS[0].payload) != zlib.crc32(b"HEAE" + CHUNKS[0].payload)
+
+
+def test_error_names_chunk_and_offset():
+    data = bytearray(SAMPLE)
+    data[CHUNKS[2].offset + 3] ^= 0xFF
+    with pytest.raises(bstcodec.IntegrityError) as info:
+        bstcodec.decode(bytes(data))
+    assert info.value.chunk == CHUNKS[2].type
+    assert info.value.offset == CHUNKS[2].offset - 8

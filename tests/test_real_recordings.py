@@ -1,0 +1,118 @@
+"""The real recordings of ../shared/data/mocap (skipped where that folder is absent),
+and the bundled samples (always): the done-when of the core issue, measured independently."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import ezc3d
+import numpy as np
+import pytest
+
+import bstcodec
+from bstcodec.units import mm_per_unit
+
+from .conftest import shared_recordings
+
+BSTC = [sys.executable, "-m", "bstcodec"]
+TOP = shared_recordings()
+FORMATS = shared_recordings("formats")
+UNREADABLE = {"sgi_int.c3d", "sgi_real.c3d", "no_points_rotation.c3d"}
+# Until analog channels and C3D parameters are stored, reading such files warns (checked in test_c3d).
+pytestmark = pytest.mark.filterwarnings("ignore::bstcodec.DataLossWarning")
+
+
+def independent_points(path) -> tuple[np.ndarray, dict]:
+    """Points (mm) and metadata read with ezc3d alone; missing = NaN, residual < 0 or (0, 0, 0)."""
+    c = ezc3d.c3d(str(path))
+    p = c["parameters"]["POINT"]
+    factor = mm_per_unit(p["UNITS"]["value"][0] if len(p["UNITS"]["value"]) else "mm")
+    pts = np.transpose(c["data"]["points"][:3], (2, 1, 0)) * factor
+    res = np.transpose(c["data"]["meta_points"]["residuals"][0], (1, 0))
+    missing = (res < 0) | ~np.isfinite(pts).all(axis=2) | (pts == 0).all(axis=2)
+    labels = []
+    for name in ("LABELS", "LABELS2", "LABELS3"):
+        if name in p:
+            labels += [str(x).strip() for x in p[name]["value"]]
+    meta = {
+        "labels": labels[: pts.shape[1]],
+        "rate": float(c["header"]["points"]["frame_rate"]),
+        "first_frame": int(c["header"]["points"]["first_frame"]),
+    }
+    return np.where(missing[..., None], np.nan, pts), meta
+
+
+def rmse(a: np.ndarray, b: np.ndarray) -> float:
+    ok = np.isfinite(a).all(axis=2)
+    return float(np.sqrt(np.mean(np.sum((a[ok] - b[ok]) ** 2, axis=1))))
+
+
+def cli_round_trip(src, tmp_path, target: float):
+    bst, out = tmp_path / "r.bst", tmp_path / "r.c3d"
+    for args in (["encode", str(src), str(bst), "--rmse", f"{target}mm"], ["decode", str(bst), str(out)]):
+        proc = subprocess.run([*BSTC, "-q", *args], capture_output=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr.decode()
+    return out
+
+
+def check_decoded(src, out, target: float) -> None:
+    original, meta = independent_points(src)
+    decoded, dmeta = independent_points(out)
+    assert decoded.shape == original.shape
+    assert dmeta == meta
+    assert np.array_equal(np.isnan(decoded).any(axis=2), np.isnan(original).any(axis=2))
+    assert rmse(original, decoded) <= target
+
+
+@pytest.mark.parametrize("path", TOP, ids=[p.name for p in TOP])
+def test_shared_recording_via_cli(path, tmp_path):
+    out = cli_round_trip(path, tmp_path, 1.0)
+    check_decoded(path, out, 1.0)
+
+
+@pytest.mark.parametrize("target", [0.5, 2.0])
+@pytest.mark.parametrize("path", TOP, ids=[p.name for p in TOP])
+def test_shared_recording_budgets(path, target, tmp_path):
+    decoded = bstcodec.decode(bstcodec.encode(bstcodec.read(path), rmse=target))
+    out = tmp_path / "d.c3d"
+    bstcodec.write(decoded, out)
+    check_decoded(path, out, target)
+
+
+@pytest.mark.parametrize("target", [0.5, 1.0, 2.0])
+def test_bundled_sample(demo_sample, tmp_path, target):
+    out = cli_round_trip(demo_sample, tmp_path, target)
+    check_decoded(demo_sample, out, target)
+
+
+@pytest.mark.parametrize("path", FORMATS, ids=[p.name for p in FORMATS])
+def test_format_variants(path, tmp_path):
+    if path.name in UNREADABLE:
+        proc = subprocess.run([*BSTC, "encode", str(path), str(tmp_path / "x.bst")], capture_output=True, timeout=60)
+        assert proc.returncode == 2
+        err = proc.stderr.decode().strip()
+        assert len(err.splitlines()) == 1 and ("SGI" in err or "no 3D points" in err)
+        assert not (tmp_path / "x.bst").exists()
+        return
+    out = cli_round_trip(path, tmp_path, 1.0)
+    check_decoded(path, out, 1.0)
+
+
+@pytest.mark.parametrize(
+    "reference, variants",
+    [
+        ("pc_real.c3d", ("pc_int.c3d", "dec_int.c3d", "dec_real.c3d")),
+        ("Eb015pr.c3d", ("Eb015pi.c3d", "Eb015vi.c3d", "Eb015vr.c3d", "EB015PI.c3d", "TESTAPI.c3d", "TESTDPI.c3d")),
+    ],
+)
+def test_format_variants_hold_the_same_points(shared_mocap, reference, variants):
+    """Intel/DEC x int/float files of one recording read as the same points, to one integer step."""
+    folder = shared_mocap / "formats"
+    ref = bstcodec.read(folder / reference).points
+    step = abs(float(ezc3d.c3d(str(folder / reference))["parameters"]["POINT"]["SCALE"]["value"][0]))
+    for name in variants:
+        pts = bstcodec.read(folder / name).points
+        assert np.array_equal(np.isnan(pts).any(axis=2), np.isnan(ref).any(axis=2))
+        ok = np.isfinite(ref).all(axis=2)
+        assert np.abs(pts[ok] - ref[ok]).max() <= step * 1.001
