@@ -14,7 +14,7 @@ import traceback
 import warnings
 from pathlib import Path
 
-from .errors import EXIT_OK, BstError, UsageError
+from .errors import EXIT_OK, BstError, OutputError, UsageError
 
 EXIT_INTERNAL = 70
 EXIT_INTERRUPTED = 130
@@ -50,8 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     enc = sub.add_parser("encode", parents=[common], help="compress a recording into .bst")
-    enc.add_argument("input", help="input recording (.c3d), or - for standard input")
-    enc.add_argument("output", nargs="?", help="output .bst (default: input with .bst), or - for standard output")
+    enc.add_argument("input", help="input recording (.c3d, .trc, .npz, ...), or - for standard input")
+    enc.add_argument(
+        "output", nargs="*", help="output .bst (default: input with .bst), or -; with --out, more inputs"
+    )
     budget = enc.add_mutually_exclusive_group()
     budget.add_argument("--rmse", help="3D RMSE budget: 2mm, 0.2cm, 0.002m (bare number: mm; default 1mm)")
     budget.add_argument("--bytes", help="file size budget: 20000, 20k, 1.5M")
@@ -61,14 +63,19 @@ def build_parser() -> argparse.ArgumentParser:
     enc.add_argument("--ks", type=int, help="paper model: number of PCA shape vectors")
     enc.add_argument("--kt", type=int, help="paper model: number of DCT trajectory vectors")
     enc.add_argument("--segment", type=int, help="auto model: DCT segment length in frames")
+    enc.add_argument("--rate", type=float, help="frame rate (Hz) for inputs that store none (.npy)")
     enc.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    _batch_options(enc, ".bst")
     enc.set_defaults(func=cmd_encode)
 
     dec = sub.add_parser("decode", parents=[common], help="decompress a .bst file")
     dec.add_argument("input", help="input .bst, or - for standard input")
-    dec.add_argument("output", nargs="?", help="output recording (.c3d; default: input with .c3d), or -")
+    dec.add_argument(
+        "output", nargs="*", help="output recording (.c3d, .trc, .npy, .npz, .h5, .csv), or -; with --out, more inputs"
+    )
     dec.add_argument("--frames", help="decode only frames START:STOP (0-based, stop excluded)")
     dec.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    _batch_options(dec, ".c3d")
     dec.set_defaults(func=cmd_decode)
 
     info = sub.add_parser("info", parents=[common], help="describe a .bst file")
@@ -128,6 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _batch_options(parser: argparse.ArgumentParser, suffix: str) -> None:
+    """Batch mode (bstcodec/batch.py): inputs are files, directories or globs."""
+    group = parser.add_argument_group("batch mode (when --out is given)")
+    group.add_argument("--out", help="output directory: encode/decode every input file into it")
+    group.add_argument("--jobs", type=int, default=1, help="parallel worker processes (default 1)")
+    group.add_argument("--to", default=suffix, help=f"output extension in batch mode (default {suffix})")
+
+
 def _lazy(module: str):
     """Command implemented by ``bstcodec.<module>.run(args) -> int``, imported on use."""
 
@@ -143,27 +158,43 @@ def _lazy(module: str):
 
 
 def _default_output(path: str, suffix: str) -> str:
+    from .io import split_dataset_path
+
     if path == "-":
         return "-"
-    return str(Path(path).with_suffix(suffix))
+    return str(split_dataset_path(path)[0].with_suffix(suffix))
 
 
-def _read_motion(path: str):
+def _read_motion(path: str, rate: float | None = None):
     from . import fileio
-    from .io import read
+    from .io import read, split_dataset_path
 
+    if path != "-" and split_dataset_path(path)[1] is not None:
+        file = split_dataset_path(path)[0]
+        return read(path, rate=rate), (file.stat().st_size if file.exists() else None)
     suffix = Path(path).suffix.lower() if path != "-" else ".c3d"
     with fileio.input_path(path, suffix) as p:
-        return read(p), (p.stat().st_size if p.exists() else None)
+        return read(p, rate=rate), (p.stat().st_size if p.exists() else None)
+
+
+def _single_output(args, suffix: str) -> str:
+    """The output of a one-file command; batch mode goes to bstcodec.batch."""
+    if len(args.output) > 1:
+        raise UsageError("several inputs need --out DIR (batch mode)")
+    return args.output[0] if args.output else _default_output(args.input, suffix)
 
 
 def cmd_encode(args) -> int:
     from . import fileio
     from .codec import encode
 
-    output = args.output or _default_output(args.input, ".bst")
+    if args.out is not None:
+        from .batch import run_encode
+
+        return run_encode(args)
+    output = _single_output(args, ".bst")
     fileio.check_output(output, args.force)
-    motion, size = _read_motion(args.input)
+    motion, size = _read_motion(args.input, args.rate)
     data = encode(
         motion,
         rmse=args.rmse,
@@ -195,12 +226,23 @@ def _parse_frames(text: str | None) -> slice | None:
 def cmd_decode(args) -> int:
     from . import fileio
     from .codec import decode
-    from .io import write
+    from .io import split_dataset_path, write
 
-    output = args.output or _default_output(args.input, ".c3d")
-    fileio.check_output(output, args.force)
+    if args.out is not None:
+        from .batch import run_decode
+
+        return run_decode(args)
+    output = _single_output(args, ".c3d")
+    file, dataset = split_dataset_path(output) if output != "-" else (None, None)
+    if dataset is None:
+        fileio.check_output(output, args.force)
     data = fileio.read_input_bytes(args.input)
     motion = decode(data, frames=_parse_frames(args.frames))
+    if dataset is not None:  # a dataset inside an HDF5 file: written in place, staged by the writer
+        if not file.parent.is_dir():
+            raise OutputError(f"{file.parent}: no such directory")
+        write(motion, output, overwrite=args.force)
+        return EXIT_OK
     suffix = ".c3d" if output == "-" else Path(output).suffix
     with fileio.atomic_output(output, args.force, suffix=suffix) as tmp:
         write(motion, tmp)

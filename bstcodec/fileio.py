@@ -58,14 +58,19 @@ def check_output(path: str, force: bool) -> None:
 def atomic_output(path: str, force: bool, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path that becomes ``path`` only if the block succeeds.
 
-    For ``-`` the finished file is copied to standard output. On any failure the
-    temporary file is removed, so no partial output is ever left behind.
+    The temporary file has the final file name, inside a private directory next
+    to the output (so writers that record their file name record the right one,
+    and the rename is atomic). For ``-`` the finished file is copied to standard
+    output. On any failure the temporary directory is removed, so no partial
+    output is ever left behind.
     """
     check_output(path, force)
-    directory = Path(tempfile.gettempdir()) if path == STDIO else Path(path).resolve().parent
-    fd, tmp_name = tempfile.mkstemp(prefix=".bstc-", suffix=".tmp" + suffix, dir=directory)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    if path == STDIO:
+        directory, name = Path(tempfile.gettempdir()), f"stdout{suffix}"
+    else:
+        directory, name = Path(path).resolve().parent, Path(path).name
+    tmpdir = Path(tempfile.mkdtemp(prefix=".bstc-", dir=directory))
+    tmp = tmpdir / name
     try:
         yield tmp
         if path == STDIO:
@@ -77,8 +82,7 @@ def atomic_output(path: str, force: bool, suffix: str = "") -> Iterator[Path]:
                 raise OutputError(f"{path}: appeared while writing (use -f/--force to overwrite)")
             os.replace(tmp, path)
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 def write_output_bytes(path: str, data: bytes, force: bool) -> None:
