@@ -348,8 +348,8 @@ class ParsedFile:
     segments: range
 
 
-#: Critical chunk types handled by other modules (analogs, parameters, ...), registered there.
-EXTRA_CHUNK_TYPES: set[str] = set()
+#: Critical chunk types handled by other modules: C3D parameters, analogs, point meta data.
+EXTRA_CHUNK_TYPES = {"PARM", "ANLG", "PMET"}
 
 
 def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:

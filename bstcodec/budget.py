@@ -26,6 +26,8 @@ PAPER_ALPHA = 0.2
 #: Shares of the error budget tried for model truncation in the paper model
 #: (the rest goes to quantisation); the smallest file wins.
 PAPER_TRUNCATION_SHARES = (0.3, 0.5, 0.7, 0.85)
+#: Shares tried, in order, if none of those reaches the target (0: the full model).
+PAPER_FALLBACK_SHARES = (0.1, 0.01, 0.0)
 #: Number of N values scanned (geometrically) by the paper model's size rules.
 PAPER_N_GRID = 2000
 #: The solver aims this fraction below the squared-error budget, so that writing
@@ -71,6 +73,7 @@ class Result:
     size: int
     sq_error: float
     reconstruction: np.ndarray
+    plan: Plan
 
 
 @dataclass(frozen=True)
@@ -193,19 +196,33 @@ class Solver:
                 continue
             if best is None or result.size < best.size:
                 best = result
+        if best is None and self.choice.kind == "paper" and self.choice.ks is None and self.choice.kt is None:
+            best = self._paper_fallback(target)
         if best is None:
             raise failure
-        if self.choice.kind == "auto" and not self.analysis.valid.all():
+        if not self.analysis.valid.all():
             best = self._refill(best, target)
         return best
 
+    def _paper_fallback(self, target: float) -> Result | None:
+        """Larger paper models, when gaps make truncation cost more on valid samples than estimated."""
+        for plan, guess, expected in self._paper_plans(target, PAPER_FALLBACK_SHARES):
+            try:
+                return self._solve(plan, target, guess, expected)
+            except BudgetError:
+                continue
+        return None
+
     def _refill(self, best: Result, target: float) -> Result:
         """Fit, fill, refit: code the gaps as the decoded model predicts them, then solve again."""
-        plan = _plan_of(best.coded)
+        plan = best.plan
         for _ in range(FILL_PASSES):
             solver = Solver(self.analysis.refilled(best.reconstruction), self.header, self.labels, self.choice)
             guess = solver.histogram(plan.shape, plan.segment).step_for(target / self._valid_share)
-            result = solver._solve(plan, target, guess)
+            try:
+                result = solver._solve(plan, target, guess)
+            except BudgetError:
+                break
             if result.size >= best.size:
                 break
             best = result
@@ -217,15 +234,22 @@ class Solver:
         share = self._valid_share
         stage = self._stage(plan, guess, target / share, expected)
         for _ in range(VERIFY_ROUNDS):
-            step = self._search_step(stage, target / share, guess)
+            try:
+                step = self._search_step(stage, target / share, guess)
+            except BudgetError:  # the quantised basis and mean leave no room: refine them
+                stage = self._stage(plan, stage.reference_step / 2, target / share, expected)
+                continue
             if not REFERENCE_DRIFT**-1 < step / stage.reference_step < REFERENCE_DRIFT:
-                stage = self._stage(plan, step, target / share, expected)
-                step = self._search_step(stage, target / share, step)
+                try:  # re-quantise the basis for the step found; keep the old one if that fails
+                    moved = self._stage(plan, step, target / share, expected)
+                    stage, step = moved, self._search_step(moved, target / share, step)
+                except BudgetError:
+                    pass
             coded = finish(stage, step, self.header, self.labels)
             recon = reconstruct(coded)
             err = a.squared_error(recon)
             if err <= target:
-                return Result(coded, len(bitstream.write(coded)), err, recon)
+                return Result(coded, len(bitstream.write(coded)), err, recon, plan)
             all_err = coef_error(stage, step)
             share = max(err / all_err * SHARE_MARGIN, share * SHARE_MARGIN) if all_err > 0 else share * 2
             guess = step
@@ -299,7 +323,7 @@ class Solver:
 
     # ------------------------------------------------------------------ paper model
 
-    def _paper_plans(self, target: float) -> list[tuple[Plan, float, float]]:
+    def _paper_plans(self, target: float, shares=PAPER_TRUNCATION_SHARES) -> list[tuple[Plan, float, float]]:
         a = self.analysis
         f, d = a.n_frames, a.dim
         table = self._paper_energy()
@@ -318,7 +342,7 @@ class Solver:
             pairs = [(ks, kt)]
         else:
             pairs = []
-            for share in PAPER_TRUNCATION_SHARES:
+            for share in shares:
                 pair = self._paper_size(table, total - share * target_all)
                 if pair not in pairs:
                     pairs.append(pair)
@@ -344,7 +368,7 @@ class Solver:
         for _, ks, kt in candidates:
             if table[kt, ks] >= needed:
                 return ks, kt
-        return candidates[-1][1], candidates[-1][2]
+        return d, f  # the rule's sizes never keep enough: the full model does
 
     # ------------------------------------------------------------------ byte budget
 
@@ -373,7 +397,7 @@ class Solver:
                 rmse = math.sqrt(rmse * min(r for r, _ in fits))
                 continue
             if fixed is None and self.choice.kind == "auto":
-                fixed = _plan_of(result.coded)
+                fixed = result.plan
             (fits if result.size <= budget_bytes else misses).append((rmse, result))
             best_fit = min(fits, key=lambda x: x[0])
             if best_fit[1].size >= budget_bytes * (1 - BYTES_TOLERANCE):
@@ -407,11 +431,6 @@ class Solver:
         # No miss below yet: extrapolate with the usual slope (size ~ rmse ** -1).
         guess = lo_r * (lo.size / budget_bytes)
         return max(guess, math.sqrt(floor * lo_r)) if floor else guess
-
-
-def _plan_of(coded: Coded) -> Plan:
-    lengths = coded.segment_lengths
-    return Plan(segment=int(lengths.max()), shape=coded.shape.kind)
 
 
 def paper_sizes(

@@ -64,6 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     enc.add_argument("--kt", type=int, help="paper model: number of DCT trajectory vectors")
     enc.add_argument("--segment", type=int, help="auto model: DCT segment length in frames")
     enc.add_argument("--rate", type=float, help="frame rate (Hz) for inputs that store none (.npy)")
+    enc.add_argument("--analogs", choices=("lossless", "lossy", "drop"), default="lossless",
+                     help="analog channels: lossless (default), lossy (with --analog-error) or drop")
+    enc.add_argument("--analog-error", type=float, help="largest error per analog sample, in the channel's units")
+    enc.add_argument("--drop-analogs", action="store_const", const="drop", dest="analogs",
+                     help="do not store analog channels (same as --analogs drop)")
     enc.add_argument("-f", "--force", action="store_true", help="overwrite the output")
     _batch_options(enc, ".bst")
     enc.set_defaults(func=cmd_encode)
@@ -141,6 +146,9 @@ def _batch_options(parser: argparse.ArgumentParser, suffix: str) -> None:
     group.add_argument("--out", help="output directory: encode/decode every input file into it")
     group.add_argument("--jobs", type=int, default=1, help="parallel worker processes (default 1)")
     group.add_argument("--to", default=suffix, help=f"output extension in batch mode (default {suffix})")
+    group.add_argument(
+        "--recursive", action="store_true", help="look into sub-directories of directory inputs (mirrored in --out)"
+    )
 
 
 def _lazy(module: str):
@@ -184,30 +192,55 @@ def _single_output(args, suffix: str) -> str:
     return args.output[0] if args.output else _default_output(args.input, suffix)
 
 
-def cmd_encode(args) -> int:
+#: Options of ``bstc encode`` passed to :func:`bstcodec.encode` as keyword arguments.
+ENCODE_OPTIONS = ("rmse", "bytes", "model", "alpha", "search", "ks", "kt", "segment")
+
+
+def encode_options(args) -> dict:
+    """The :func:`bstcodec.encode` keyword arguments of parsed ``bstc encode`` arguments."""
+    return {name: getattr(args, name) for name in ENCODE_OPTIONS}
+
+
+def encode_path(source: str, output: str, *, force: bool = False, rate: float | None = None, **options) -> bytes:
+    """Encode one recording file into one ``.bst`` file, atomically.
+
+    The single-file ``bstc encode`` and each file of a batch (:mod:`bstcodec.batch`) run this.
+
+    Parameters
+    ----------
+    source
+        Input recording (any readable extension, ``file.h5:/dataset``), or ``-`` for standard input.
+    output
+        Output ``.bst`` path, or ``-`` for standard output.
+    force
+        Overwrite an existing output.
+    rate
+        Frame rate (Hz) for inputs that store none.
+    **options
+        Keyword arguments of :func:`bstcodec.encode` (``rmse``, ``bytes``, ``model``, ...).
+
+    Returns
+    -------
+    bytes
+        The ``.bst`` data written.
+    """
     from . import fileio
     from .codec import encode
 
+    fileio.check_output(output, force)
+    motion, size = _read_motion(source, rate)
+    data = encode(motion, source_bytes=size, **options)
+    fileio.write_output_bytes(output, data, force)
+    return data
+
+
+def cmd_encode(args) -> int:
     if args.out is not None:
         from .batch import run_encode
 
         return run_encode(args)
     output = _single_output(args, ".bst")
-    fileio.check_output(output, args.force)
-    motion, size = _read_motion(args.input, args.rate)
-    data = encode(
-        motion,
-        rmse=args.rmse,
-        bytes=args.bytes,
-        model=args.model,
-        alpha=args.alpha,
-        search=args.search,
-        ks=args.ks,
-        kt=args.kt,
-        segment=args.segment,
-        source_bytes=size,
-    )
-    fileio.write_output_bytes(output, data, args.force)
+    data = encode_path(args.input, output, force=args.force, rate=args.rate, **encode_options(args))
     if args.verbose and not args.quiet:
         _print_summary(data, output)
     return EXIT_OK
@@ -223,29 +256,55 @@ def _parse_frames(text: str | None) -> slice | None:
         raise UsageError(f"--frames expects START:STOP, got {text!r}") from exc
 
 
-def cmd_decode(args) -> int:
+def decode_path(source: str, output: str, *, force: bool = False, frames: slice | None = None) -> bytes:
+    """Decode one ``.bst`` file into one recording file, atomically.
+
+    The single-file ``bstc decode`` and each file of a batch (:mod:`bstcodec.batch`) run this.
+
+    Parameters
+    ----------
+    source
+        Input ``.bst`` path, or ``-`` for standard input.
+    output
+        Output recording (the extension chooses the format; ``file.h5:/dataset`` adds a
+        dataset to an HDF5 file), or ``-`` for standard output (C3D).
+    force
+        Overwrite an existing output.
+    frames
+        Decode only this frame range.
+
+    Returns
+    -------
+    bytes
+        The ``.bst`` data that was decoded.
+    """
     from . import fileio
     from .codec import decode
     from .io import split_dataset_path, write
 
+    file, dataset = split_dataset_path(output) if output != "-" else (None, None)
+    if dataset is None:
+        fileio.check_output(output, force)
+    data = fileio.read_input_bytes(source)
+    motion = decode(data, frames=frames)
+    if dataset is not None:  # a dataset inside an HDF5 file: written in place, staged by the writer
+        if not file.parent.is_dir():
+            raise OutputError(f"{file.parent}: no such directory")
+        write(motion, output, overwrite=force)
+        return data
+    suffix = ".c3d" if output == "-" else Path(output).suffix
+    with fileio.atomic_output(output, force, suffix=suffix) as tmp:
+        write(motion, tmp)
+    return data
+
+
+def cmd_decode(args) -> int:
     if args.out is not None:
         from .batch import run_decode
 
         return run_decode(args)
     output = _single_output(args, ".c3d")
-    file, dataset = split_dataset_path(output) if output != "-" else (None, None)
-    if dataset is None:
-        fileio.check_output(output, args.force)
-    data = fileio.read_input_bytes(args.input)
-    motion = decode(data, frames=_parse_frames(args.frames))
-    if dataset is not None:  # a dataset inside an HDF5 file: written in place, staged by the writer
-        if not file.parent.is_dir():
-            raise OutputError(f"{file.parent}: no such directory")
-        write(motion, output, overwrite=args.force)
-        return EXIT_OK
-    suffix = ".c3d" if output == "-" else Path(output).suffix
-    with fileio.atomic_output(output, args.force, suffix=suffix) as tmp:
-        write(motion, tmp)
+    decode_path(args.input, output, force=args.force, frames=_parse_frames(args.frames))
     return EXIT_OK
 
 

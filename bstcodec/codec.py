@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container, model
+from . import bitstream, container, extras, model
 from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .errors import BudgetError, FormatError, InputError, UsageError
@@ -81,6 +81,8 @@ def encode(
     ks: int | None = None,
     kt: int | None = None,
     segment: int | None = None,
+    analogs: str = "lossless",
+    analog_error: float | None = None,
     source_bytes: int | None = None,
 ) -> bytes:
     """Compress ``motion`` into ``.bst`` bytes.
@@ -103,6 +105,9 @@ def encode(
         optimal-α search of §3.3, or a fixed model size.
     segment
         Auto model: force this DCT segment length in frames.
+    analogs
+        ``"lossless"`` (default), ``"lossy"`` (every sample within
+        ``analog_error``, in the channel's units) or ``"drop"``.
     source_bytes
         Size of the source file, recorded for ``info``.
     """
@@ -124,15 +129,17 @@ def encode(
         units=motion.units,
         mm_per_unit=mm_per_unit(motion.units),
     )
+    extra = extra_chunks(motion, analogs, analog_error)
     solver = Solver(analysis, header, motion.labels, choice)
     stats = _stats(choice, target_rmse, target_bytes, source_bytes)
     if target_bytes is not None:
         reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
+        reserve += sum(len(container.frame(t, p)) for t, p in extra)
         result = solver.solve_bytes(target_bytes, overhead=reserve)
     else:
         result = solver.solve_rmse(target_rmse)
     coded = result.coded
-    data = bitstream.write(coded)
+    data = bitstream.write(coded, extra)
     decoded = decode(data)
     mask = valid_mask(motion.points)
     achieved = rmse_3d(motion.points, decoded.points, mask)
@@ -141,10 +148,41 @@ def encode(
         raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
     stats.rmse_mm, stats.max_error_mm = achieved, worst
     coded.stats = stats
-    out = bitstream.write(coded)
+    out = bitstream.write(coded, extra)
     if target_bytes is not None and len(out) > target_bytes:
         out = data
     return out
+
+
+ANALOG_OPTIONS = ("lossless", "lossy", "drop")
+
+
+def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> list[tuple[str, bytes]]:
+    """PARM, ANLG and PMET chunks of ``motion.extras`` (what a C3D holds besides points)."""
+    if analogs not in ANALOG_OPTIONS:
+        raise UsageError(f"analogs must be one of {', '.join(ANALOG_OPTIONS)}, got {analogs!r}")
+    if (analogs == "lossy") != (analog_error is not None):
+        raise UsageError("--analogs lossy needs --analog-error (and --analog-error needs --analogs lossy)")
+    ex = motion.extras
+    if not isinstance(ex, extras.Extras):
+        return []
+    if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
+        raise UsageError(f"the analog error bound must be positive, got {analog_error}")
+    chunks = []
+    if ex.parameters:
+        chunks.append((extras.PARAMETERS, extras.parameters_payload(ex.parameters)))
+    if ex.analogs is not None and ex.analogs.size and analogs != "drop":
+        if ex.analogs.shape[1] % motion.n_frames:
+            raise InputError(f"{ex.analogs.shape[1]} analog samples are not a whole number per frame")
+        coded = ex.copy()
+        coded.analog_error = analog_error
+        try:
+            chunks.append((extras.ANALOGS, extras.analogs_payload(coded)))
+        except ValueError as exc:
+            raise UsageError(str(exc)) from exc
+    if ex.residuals is not None or ex.camera_masks is not None:
+        chunks.append((extras.POINT_META, extras.point_meta_payload(ex)))
+    return chunks
 
 
 def model_analysis(motion: Motion) -> model.Analysis:
@@ -188,7 +226,7 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
     valid[:, coded.modelled] = coded.mask[f0 : f0 + points.shape[0]]
     if not np.isfinite(points[valid]).all():
         raise FormatError("the reconstruction is not finite (corrupt steps or coefficients)")
-    start = 0
+    start, stop = 0, coded.header.n_frames
     if frames is not None:
         _, start, stop = bitstream.segment_range(coded.segment_lengths, frames)
         points = points[start - f0 : stop - f0]
@@ -198,7 +236,33 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
         rate=coded.header.rate,
         first_frame=coded.header.first_frame + start,
         units=coded.header.units,
+        extras=_read_extras(parsed, start, stop),
     )
+
+
+def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int) -> extras.Extras | None:
+    """The PARM/ANLG/PMET chunks of a file, cut to frames [start, stop)."""
+    h = parsed.coded.header
+    found = {c.type: c for c in parsed.chunks if c.type in extras.CHUNK_TYPES}
+    if not found:
+        return None
+    ex = extras.Extras()
+    if extras.PARAMETERS in found:
+        c = found[extras.PARAMETERS]
+        ex.parameters = extras.read_parameters(c.payload, c.offset)
+    if extras.ANALOGS in found:
+        c = found[extras.ANALOGS]
+        data = extras.read_analogs(c.payload, c.offset)
+        if data.shape[1] % h.n_frames:
+            raise FormatError("analog samples are not a whole number per frame", offset=c.offset, chunk=c.type)
+        per_frame = data.shape[1] // h.n_frames
+        ex.analogs = data[:, start * per_frame : stop * per_frame]
+    if extras.POINT_META in found:
+        c = found[extras.POINT_META]
+        residuals, cameras = extras.read_point_meta(c.payload, c.offset, h.n_frames, h.n_markers)
+        ex.residuals = None if residuals is None else residuals[start:stop]
+        ex.camera_masks = None if cameras is None else cameras[start:stop]
+    return ex
 
 
 def error_of(original: Motion, decoded: Motion) -> tuple[float, float]:

@@ -1,0 +1,248 @@
+"""What a C3D holds besides marker positions, and its chunks in ``.bst``.
+
+- ``PARM``: every parameter group and parameter (name, type, dimensions, value,
+  description, lock), serialised field by field (``spec/bst-format.md`` §15);
+- ``ANLG``: the analog channels (a channel block, :mod:`bstcodec.channels`);
+- ``PMET``: point residuals and camera masks, one channel per marker each.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+import zstandard
+
+from . import channels
+from .binary import ByteReader, ByteWriter
+from .errors import FormatError
+
+PARAMETERS = "PARM"
+ANALOGS = "ANLG"
+POINT_META = "PMET"
+CHUNK_TYPES = frozenset({PARAMETERS, ANALOGS, POINT_META})
+
+#: C3D parameter types as ezc3d reports them.
+TYPE_CHAR, TYPE_BYTE, TYPE_INT, TYPE_FLOAT = -1, 1, 2, 4
+PARAMETER_TYPES = (TYPE_CHAR, TYPE_BYTE, TYPE_INT, TYPE_FLOAT)
+#: ezc3d's group metadata key.
+METADATA = "__METADATA__"
+#: Limits on a parameter blob (declared size) and its contents.
+MAX_PARAMETER_BYTES = 1 << 28
+MAX_NAME_BYTES = 1 << 12
+MAX_DIMENSIONS = 7
+#: Camera-mask bits per sample (ezc3d: 7 cameras).
+CAMERA_BITS = 7
+_ZSTD_LEVEL = 19
+#: PMET holds residual channels then camera-mask channels.
+PMET_RESIDUALS, PMET_CAMERAS = 0, 1
+
+
+@dataclass
+class Extras:
+    """Non-point data of a C3D, kept verbatim.
+
+    Attributes
+    ----------
+    parameters
+        ezc3d-style nested dict: group -> {"__METADATA__": {"DESCRIPTION", "IS_LOCKED"},
+        name -> {"type", "description", "is_locked", "value"}}, in file order.
+    analogs
+        (channels, samples) float64 analog values as ezc3d reads them, or None.
+    analog_channels
+        How each analog channel is coded (set by the encoder or decoder).
+    residuals
+        (F, P) point residuals, or None.
+    camera_masks
+        (F, P) uint8 camera masks (bit i: camera i), or None.
+    """
+
+    parameters: dict = field(default_factory=dict)
+    analogs: np.ndarray | None = None
+    residuals: np.ndarray | None = None
+    camera_masks: np.ndarray | None = None
+    analog_error: float | None = None
+
+    def copy(self) -> Extras:
+        return copy.deepcopy(self)
+
+    def parameter(self, group: str, name: str, default=None):
+        try:
+            return self.parameters[group][name]["value"]
+        except KeyError:
+            return default
+
+    def analog_candidates(self) -> list[list[tuple[float, float, int]]]:
+        """(scale, gen, offset) triples worth trying per analog channel (C3D parameters, then 1)."""
+        n = 0 if self.analogs is None else self.analogs.shape[0]
+        scale = np.resize(np.asarray(self.parameter("ANALOG", "SCALE", [1.0]), dtype=np.float64), n)
+        offset = np.resize(np.asarray(self.parameter("ANALOG", "OFFSET", [0]), dtype=np.int64), n)
+        gen = np.asarray(self.parameter("ANALOG", "GEN_SCALE", [1.0]), dtype=np.float64)
+        g = float(gen[0]) if gen.size else 1.0
+        return [[(float(scale[i]), g, int(offset[i])), (1.0, 1.0, 0)] for i in range(n)]
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def _write_value(w: ByteWriter, kind: int, value) -> None:
+    if kind == TYPE_CHAR:
+        strings = [str(v) for v in value]
+        w.varint(len(strings))
+        for text in strings:
+            w.text(text)
+        return
+    array = np.asarray(value)
+    w.varint(array.ndim)
+    for n in array.shape:
+        w.varint(n)
+    flat = array.ravel(order="F")
+    if kind == TYPE_FLOAT:
+        w.raw(flat.astype("<f8").tobytes())
+    else:
+        w.raw(flat.astype("<i8").tobytes())
+
+
+def _read_value(r: ByteReader, kind: int):
+    if kind == TYPE_CHAR:
+        return [r.text("parameter string", MAX_PARAMETER_BYTES) for _ in range(r.varint("string count", r.remaining()))]
+    ndim = r.varint("parameter dimensions", MAX_DIMENSIONS)
+    shape = tuple(r.varint("parameter dimension", r.remaining()) for _ in range(ndim))
+    count = int(np.prod(shape)) if shape else 1
+    if count * 8 > r.remaining():
+        raise r.error("parameter value runs past the end of the chunk")
+    raw = bytes(r.take(count * 8, "parameter value"))
+    dtype = "<f8" if kind == TYPE_FLOAT else "<i8"
+    values = np.frombuffer(raw, dtype=dtype).astype(np.float64 if kind == TYPE_FLOAT else np.int64)
+    return values.reshape(shape, order="F")
+
+
+def parameters_payload(parameters: dict) -> bytes:
+    """PARM: varint size, then a zstd frame of the serialised groups."""
+    w = ByteWriter()
+    w.varint(len(parameters))
+    for group, content in parameters.items():
+        meta = content.get(METADATA, {})
+        w.text(group)
+        w.text(str(meta.get("DESCRIPTION", "")))
+        w.u8(bool(meta.get("IS_LOCKED", False)))
+        names = [n for n in content if n != METADATA]
+        w.varint(len(names))
+        for name in names:
+            p = content[name]
+            kind = int(p["type"])
+            w.text(name)
+            w.u8(kind & 0xFF)
+            w.text(str(p.get("description", "")))
+            w.u8(bool(p.get("is_locked", False)))
+            _write_value(w, kind, p["value"])
+    blob = w.getvalue()
+    out = ByteWriter()
+    out.varint(len(blob))
+    out.raw(zstandard.ZstdCompressor(level=_ZSTD_LEVEL).compress(blob))
+    return out.getvalue()
+
+
+def read_parameters(payload: bytes, offset: int) -> dict:
+    r = ByteReader(payload, offset, PARAMETERS)
+    size = r.varint("parameter blob size", MAX_PARAMETER_BYTES)
+    try:
+        blob = zstandard.ZstdDecompressor().decompress(bytes(r.rest()), max_output_size=size)
+    except zstandard.ZstdError as exc:
+        raise FormatError(f"parameters cannot be decompressed: {exc}", offset=offset, chunk=PARAMETERS) from exc
+    if len(blob) != size:
+        raise FormatError("parameter blob size does not match", offset=offset, chunk=PARAMETERS)
+    b = ByteReader(blob, offset, PARAMETERS)
+    groups: dict = {}
+    for _ in range(b.varint("group count", len(blob))):
+        name = b.text("group name", MAX_NAME_BYTES)
+        groups[name] = {
+            METADATA: {
+                "DESCRIPTION": b.text("group description", MAX_PARAMETER_BYTES),
+                "IS_LOCKED": bool(b.u8("group lock")),
+            }
+        }
+        for _ in range(b.varint("parameter count", len(blob))):
+            pname = b.text("parameter name", MAX_NAME_BYTES)
+            kind = int(np.array(b.u8("parameter type"), dtype=np.uint8).view(np.int8))
+            if kind not in PARAMETER_TYPES:
+                raise b.error(f"unknown parameter type {kind}")
+            description = b.text("parameter description", MAX_PARAMETER_BYTES)
+            locked = bool(b.u8("parameter lock"))
+            groups[name][pname] = {
+                "type": kind,
+                "description": description,
+                "is_locked": locked,
+                "value": _read_value(b, kind),
+            }
+    b.expect_end("parameters")
+    return groups
+
+
+# --------------------------------------------------------------------------- sampled data
+
+
+def analog_channels(extras: Extras) -> list[channels.Channel]:
+    """Lossless (or, with ``analog_error``, bounded-error) channels of the analogs."""
+    data = extras.analogs
+    if extras.analog_error is not None:
+        return [channels.quantised_channel(row, extras.analog_error) for row in data]
+    return [channels.fit_channel(row, cand) for row, cand in zip(data, extras.analog_candidates(), strict=True)]
+
+
+def analogs_payload(extras: Extras) -> bytes:
+    return channels.write_block(analog_channels(extras), extras.analogs.shape[1])
+
+
+def read_analogs(payload: bytes, offset: int) -> np.ndarray:
+    chans = channels.read_block(ByteReader(payload, offset, ANALOGS))
+    if not chans:
+        return np.zeros((0, 0))
+    return np.vstack([channels.values(ch) for ch in chans])
+
+
+def point_meta_payload(extras: Extras) -> bytes:
+    """PMET: u8 contents (bit 0 residuals, bit 1 camera masks), then one channel block each."""
+    w = ByteWriter()
+    flags = (extras.residuals is not None) | ((extras.camera_masks is not None) << 1)
+    w.u8(flags)
+    blocks = []
+    if extras.residuals is not None:
+        res = extras.residuals
+        blocks.append(channels.write_block([channels.fit_channel(c, [(1.0, 1.0, 0)]) for c in res.T], res.shape[0]))
+    if extras.camera_masks is not None:
+        cams = extras.camera_masks.astype(np.int64)
+        lattice = [channels.Channel(channels.MODE_LATTICE, ints=col) for col in cams.T]
+        blocks.append(channels.write_block(lattice, cams.shape[0]))
+    for block in blocks:
+        w.varint(len(block))
+        w.raw(block)
+    return w.getvalue()
+
+
+def read_point_meta(payload: bytes, offset: int, n_frames: int, n_markers: int) -> tuple:
+    r = ByteReader(payload, offset, POINT_META)
+    flags = r.u8("point meta contents")
+    if flags & ~3:
+        raise r.error(f"unknown point meta contents {flags:#x}")
+    residuals = cameras = None
+    if flags & 1:
+        residuals = _read_columns(r, n_frames, n_markers)
+    if flags & 2:
+        cameras = _read_columns(r, n_frames, n_markers)
+        if cameras.size and (cameras.min() < 0 or cameras.max() >= 1 << CAMERA_BITS):
+            raise r.error("camera mask out of range")
+        cameras = cameras.astype(np.uint8)
+    r.expect_end("PMET chunk")
+    return residuals, cameras
+
+
+def _read_columns(r: ByteReader, n_frames: int, n_markers: int) -> np.ndarray:
+    """Read one channel block (stored as its own length-delimited part) of n_markers columns."""
+    size = r.varint("channel block size", r.remaining())
+    block = ByteReader(r.take(size, "channel block"), r.offset - size, r.chunk)
+    chans = channels.read_block(block, n_markers, n_frames)
+    if not chans:
+        return np.zeros((n_frames, 0))
+    return np.column_stack([channels.values(ch) for ch in chans])
