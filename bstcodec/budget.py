@@ -384,7 +384,8 @@ class Solver:
         coarsest = max(float(np.sqrt(np.sum(self._centred**2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
         loose = self.solve_rmse(coarsest)
         if loose.size > budget_bytes:
-            raise BudgetError(f"cannot fit in {size} bytes: the smallest file reachable is {loose.size + overhead} bytes")
+            smallest = loose.size + overhead
+            raise BudgetError(f"cannot fit in {size} bytes: the smallest file reachable is {smallest} bytes")
         fits = [(coarsest, loose)]
         misses: list[tuple[float, Result]] = []
         rmse = min(coarsest / 2, BYTES_FIRST_GUESS_MM)
