@@ -349,7 +349,7 @@ class ParsedFile:
 
 
 #: Critical chunk types handled by other modules: C3D parameters, analogs, point meta data.
-EXTRA_CHUNK_TYPES = {"PARM", "ANLG", "PMET"}
+EXTRA_CHUNK_TYPES = {"PARM", "ANLG", "PMET", "EXAC"}
 
 
 def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:

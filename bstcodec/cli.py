@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     budget = enc.add_mutually_exclusive_group()
     budget.add_argument("--rmse", help="3D RMSE budget: 2mm, 0.2cm, 0.002m (bare number: mm; default 1mm)")
     budget.add_argument("--bytes", help="file size budget: 20000, 20k, 1.5M")
+    enc.add_argument("--lossless", action="store_true", help="reconstruct exactly the values the source stored")
+    enc.add_argument("--max-error", help="no valid sample farther than this from the original (e.g. 5mm)")
     enc.add_argument("--model", choices=("auto", "paper"), help="auto (default) or the paper's rectangular model")
     enc.add_argument("--alpha", type=float, help="paper model: share of shape vectors (default 0.2, the 20-80 rule)")
     enc.add_argument("--search", action="store_true", help="paper model: optimal alpha search instead of 20-80")
@@ -193,7 +195,20 @@ def _single_output(args, suffix: str) -> str:
 
 
 #: Options of ``bstc encode`` passed to :func:`bstcodec.encode` as keyword arguments.
-ENCODE_OPTIONS = ("rmse", "bytes", "model", "alpha", "search", "ks", "kt", "segment")
+ENCODE_OPTIONS = (
+    "rmse",
+    "bytes",
+    "model",
+    "alpha",
+    "search",
+    "ks",
+    "kt",
+    "segment",
+    "lossless",
+    "max_error",
+    "analogs",
+    "analog_error",
+)
 
 
 def encode_options(args) -> dict:

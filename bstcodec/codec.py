@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container, extras, model
+from . import bitstream, container, exact, extras, model
 from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .errors import BudgetError, FormatError, InputError, UsageError
@@ -81,6 +81,8 @@ def encode(
     ks: int | None = None,
     kt: int | None = None,
     segment: int | None = None,
+    lossless: bool = False,
+    max_error: float | str | None = None,
     analogs: str = "lossless",
     analog_error: float | None = None,
     source_bytes: int | None = None,
@@ -105,6 +107,11 @@ def encode(
         optimal-α search of §3.3, or a fixed model size.
     segment
         Auto model: force this DCT segment length in frames.
+    lossless
+        Reconstruct exactly the values the source stored (integers times
+        POINT:SCALE, or float32): the model predicts, integer residuals correct.
+    max_error
+        Largest 3D error of any valid sample (``"5mm"``), alone or with ``rmse``.
     analogs
         ``"lossless"`` (default), ``"lossy"`` (every sample within
         ``analog_error``, in the channel's units) or ``"drop"``.
@@ -113,11 +120,16 @@ def encode(
     """
     if rmse is not None and bytes is not None:
         raise UsageError("give either an RMSE or a byte budget, not both")
+    if lossless and (rmse is not None or bytes is not None or max_error is not None):
+        raise UsageError("--lossless takes no --rmse, --bytes or --max-error (the error is zero)")
+    if max_error is not None and bytes is not None:
+        raise UsageError("--max-error cannot be combined with --bytes")
     choice = _choice(model, alpha, search, ks, kt, segment)
     check_motion(motion)
     target_rmse = parse_length(rmse) if rmse is not None else None
     target_bytes = parse_size(bytes) if bytes is not None else None
-    if target_rmse is None and target_bytes is None:
+    bound = parse_length(max_error) if max_error is not None else None
+    if target_rmse is None and target_bytes is None and bound is None and not lossless:
         target_rmse = DEFAULT_RMSE_MM
 
     analysis = model_analysis(motion)
@@ -132,26 +144,86 @@ def encode(
     extra = extra_chunks(motion, analogs, analog_error)
     solver = Solver(analysis, header, motion.labels, choice)
     stats = _stats(choice, target_rmse, target_bytes, source_bytes)
-    if target_bytes is not None:
+    valid = valid_mask(motion.points)
+    if lossless or bound is not None:
+        coded, extra = _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound)
+    elif target_bytes is not None:
         reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
         reserve += sum(len(container.frame(t, p)) for t, p in extra)
-        result = solver.solve_bytes(target_bytes, overhead=reserve)
+        coded = solver.solve_bytes(target_bytes, overhead=reserve).coded
     else:
-        result = solver.solve_rmse(target_rmse)
-    coded = result.coded
+        coded = solver.solve_rmse(target_rmse).coded
     data = bitstream.write(coded, extra)
     decoded = decode(data)
-    mask = valid_mask(motion.points)
-    achieved = rmse_3d(motion.points, decoded.points, mask)
-    worst = max_error_3d(motion.points, decoded.points, mask)
-    if target_rmse is not None and achieved > target_rmse:
-        raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
+    achieved = rmse_3d(motion.points, decoded.points, valid)
+    worst = max_error_3d(motion.points, decoded.points, valid)
+    _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless)
     stats.rmse_mm, stats.max_error_mm = achieved, worst
     coded.stats = stats
     out = bitstream.write(coded, extra)
     if target_bytes is not None and len(out) > target_bytes:
         out = data
     return out
+
+
+#: RMSE of the lossy layer under --lossless, in quanta of the source (the integer
+#: step, or the float32 spacing at the median coordinate); the smallest file wins.
+LOSSLESS_LATTICE_QUANTA = (1.0, 2.0, 4.0, 8.0)
+LOSSLESS_FLOAT32_QUANTA = (64.0, 512.0, 4096.0, 32768.0)
+#: RMSE of the lossy layer under --max-error alone, as fractions of the bound.
+MAX_ERROR_LAYER_SHARES = (0.12, 0.2, 0.3, 0.45)
+
+
+def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
+    """Lossy layer plus an EXAC chunk; the RMSE of the layer minimising the total is searched."""
+    factor = header.mm_per_unit
+    if bound is None:
+        scale = None
+        ex = motion.extras
+        if isinstance(ex, extras.Extras):
+            value = np.asarray(ex.parameter("POINT", "SCALE", [0.0]), dtype=np.float64)
+            scale = float(value[0]) if value.size else None
+        kind, q = exact.source_storage(motion.points, valid, factor, scale)
+        if kind == exact.KIND_LATTICE:
+            layers = [q * factor * n for n in LOSSLESS_LATTICE_QUANTA]
+        else:
+            layers = [_float32_spacing(motion.points[valid] / factor) * factor * n for n in LOSSLESS_FLOAT32_QUANTA]
+    else:
+        layers = [target_rmse] if target_rmse is not None else [bound * f for f in MAX_ERROR_LAYER_SHARES]
+    best = None
+    for rmse in layers:
+        try:
+            coded = solver.solve_rmse(rmse).coded
+        except BudgetError:
+            continue
+        decoded = decode(bitstream.write(coded, extra)).points
+        if bound is None:
+            payload = exact.lossless_payload(motion.points, decoded, valid, factor, kind, q)
+        else:
+            payload = exact.max_error_payload(motion.points, decoded, valid, bound)
+        chunks = extra + [(exact.EXACT, payload)]
+        size = len(bitstream.write(coded, chunks))
+        if best is None or size < best[0]:
+            best = (size, coded, chunks)
+    if best is None:
+        raise BudgetError("no lossy layer could be built for the exact encoding")
+    return best[1], best[2]
+
+
+def _float32_spacing(coords: np.ndarray) -> float:
+    """Spacing of float32 values at the median coordinate magnitude (mm)."""
+    typical = float(np.median(np.abs(coords))) if coords.size else 1.0
+    return float(np.spacing(np.float32(max(typical, 1e-3))))
+
+
+def _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless) -> None:
+    """The encoder's promise, verified on its own decoded output."""
+    if target_rmse is not None and achieved > target_rmse:
+        raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
+    if bound is not None and worst > bound:
+        raise BudgetError(f"internal check failed: max error {worst:.6g} mm exceeds {bound:g} mm")
+    if lossless and not np.array_equal(decoded.points[valid], motion.points[valid]):
+        raise BudgetError("internal check failed: the lossless reconstruction is not exact")
 
 
 ANALOG_OPTIONS = ("lossless", "lossy", "drop")
@@ -220,7 +292,15 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
         raise UsageError("decode expects bytes")
     parsed = bitstream.read(bytes(data), frames=frames)
     coded = parsed.coded
+    exactness = [c for c in parsed.chunks if c.type == exact.EXACT]
+    if exactness and frames is not None:  # residuals index the whole recording: decode it all
+        parsed = bitstream.read(bytes(data))
+        coded = parsed.coded
     points = model.synthesize(coded, parsed.segments)
+    if exactness:
+        valid_all = np.zeros(points.shape[:2], dtype=bool)
+        valid_all[:, coded.modelled] = coded.mask
+        points = exact.apply(exactness[0].payload, exactness[0].offset, points, valid_all, coded.header.mm_per_unit)
     f0 = int(coded.segment_starts()[parsed.segments.start])
     valid = np.zeros(points.shape[:2], dtype=bool)
     valid[:, coded.modelled] = coded.mask[f0 : f0 + points.shape[0]]

@@ -1,0 +1,213 @@
+"""Exactness on top of the lossy model: lossless points, and a bound on every sample's error.
+
+``EXAC`` (``spec/bst-format.md`` §16) holds integer residuals of the valid
+samples against the decoded bilinear model, in the source's own units:
+
+- kind 0, lossless lattice: the source stored integers r times a quantum q
+  (integer C3D: POINT:SCALE); the model predicts ``round(x̂ / q)``;
+- kind 1, lossless float32: the source stored float32 values (float C3D);
+  the model predicts the nearest float32 of x̂ (as an order-preserving integer);
+- kind 2, maximum error: only the samples farther than a bound from the
+  original get a correction of a few steps of ``2 bound / sqrt(3)`` per axis.
+
+Decoders may compute x̂ with different floating-point rounding; where a
+prediction's rounding could go either way (x̂ within TIE_EPS of a rounding
+boundary) the encoder lists the sample and decoders round it down instead, so
+the reconstruction is exact on every platform.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .binary import ByteReader, ByteWriter
+from .channels import float32_to_ordered, ordered_to_float32
+from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables
+from .errors import InputError
+from .motion import XYZ
+
+EXACT = "EXAC"
+KIND_LATTICE = 0
+KIND_FLOAT32 = 1
+KIND_MAX_ERROR = 2
+KINDS = (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR)
+#: A prediction within this fraction of a step (or float32 spacing) of a rounding
+#: boundary is listed as a tie and rounded down by every decoder.
+TIE_EPS = 1e-3
+#: Correction steps are this much finer than 2 * bound / sqrt(3), so that float
+#: rounding in decoders cannot push a corrected sample over the bound.
+BOUND_MARGIN = 1e-6
+#: Lattice integers must fit in this magnitude.
+LATTICE_LIMIT = 1 << 30
+
+
+def _valid_coords(points: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(N, 3) coordinates of the valid samples, in (frame, marker) order."""
+    return points[valid]
+
+
+# --------------------------------------------------------------------------- source storage
+
+
+def source_storage(points_mm: np.ndarray, valid: np.ndarray, mm_per_unit: float, scale: float | None):
+    """(kind, quantum) that reproduces the source's stored values exactly.
+
+    Raises :class:`InputError` when the points are neither integers times the
+    C3D point scale nor float32 values in the source units.
+    """
+    units = _valid_coords(points_mm, valid) / mm_per_unit
+    if scale is not None and scale > 0:
+        r = np.round(units / scale)
+        if np.abs(r).max(initial=0) < LATTICE_LIMIT and np.array_equal(
+            r * scale * mm_per_unit, _valid_coords(points_mm, valid)
+        ):
+            return KIND_LATTICE, float(scale)
+    f32 = units.astype(np.float32)
+    if np.array_equal(f32.astype(np.float64) * mm_per_unit, _valid_coords(points_mm, valid)):
+        return KIND_FLOAT32, 0.0
+    raise InputError(
+        "--lossless needs points stored as integers times POINT:SCALE or as float32 values "
+        "(this recording holds other floating-point values)"
+    )
+
+
+# --------------------------------------------------------------------------- predictions
+
+
+def _lattice_prediction(x: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """(integer prediction, tie mask): round(x / q), ties where x / q is near k + 1/2."""
+    s = x / q
+    frac = s - np.floor(s)
+    tie = np.abs(frac - 0.5) < TIE_EPS
+    return np.floor(s + 0.5).astype(np.int64), tie
+
+
+def _lattice_rounded_down(x: np.ndarray, q: float) -> np.ndarray:
+    return np.floor(x / q).astype(np.int64)
+
+
+def _float32_prediction(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ordered float32 nearest x, tie mask): ties where x is near the midpoint of two float32s."""
+    f = x.astype(np.float32)
+    below = np.where(f.astype(np.float64) > x, np.nextafter(f, np.float32(-np.inf)), f)
+    above = np.nextafter(below, np.float32(np.inf))
+    lo, hi = below.astype(np.float64), above.astype(np.float64)
+    mid = (lo + hi) / 2
+    tie = np.abs(x - mid) < TIE_EPS * (hi - lo)
+    return float32_to_ordered(f), tie
+
+
+def _float32_rounded_down(x: np.ndarray) -> np.ndarray:
+    f = x.astype(np.float32)
+    return float32_to_ordered(np.where(f.astype(np.float64) > x, np.nextafter(f, np.float32(-np.inf)), f))
+
+
+def _predict(kind: int, x: np.ndarray, q: float, ties: np.ndarray) -> np.ndarray:
+    """The decoder's prediction: nearest, except at the listed ties (rounded down)."""
+    if kind == KIND_LATTICE:
+        p = np.floor(x / q + 0.5).astype(np.int64)
+        p[ties] = _lattice_rounded_down(x[ties], q)
+    else:
+        p = float32_to_ordered(x.astype(np.float32))
+        p[ties] = _float32_rounded_down(x[ties])
+    return p
+
+
+def _values(kind: int, r: np.ndarray, q: float) -> np.ndarray:
+    return r * q if kind == KIND_LATTICE else ordered_to_float32(r).astype(np.float64)
+
+
+# --------------------------------------------------------------------------- payloads
+
+
+def lossless_payload(original_mm, decoded_mm, valid, mm_per_unit: float, kind: int, q: float) -> bytes:
+    """EXAC kind 0/1: residuals of every valid coordinate against the decoded model."""
+    x = _valid_coords(decoded_mm, valid).ravel() / mm_per_unit
+    u = _valid_coords(original_mm, valid).ravel() / mm_per_unit
+    if kind == KIND_LATTICE:
+        r = np.round(u / q).astype(np.int64)
+        _, tie = _lattice_prediction(x, q)
+    else:
+        r = float32_to_ordered(u.astype(np.float32))
+        _, tie = _float32_prediction(x)
+    ties = np.flatnonzero(tie)
+    e = r - _predict(kind, x, q, tie)
+    if np.abs(e).max(initial=0) > MAX_MAGNITUDE:
+        raise InputError("the lossless residuals are too large (the lossy layer is too coarse)")
+    markers = np.nonzero(valid)[1]
+    return _write(
+        kind, q, ties, e, np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers)), XYZ * valid.shape[1]
+    )
+
+
+def max_error_payload(original_mm, decoded_mm, valid, bound_mm: float) -> bytes:
+    """EXAC kind 2: corrections of the valid samples farther than ``bound_mm``."""
+    step = 2 * bound_mm / math.sqrt(XYZ) * (1 - BOUND_MARGIN)
+    diff = _valid_coords(original_mm, valid) - _valid_coords(decoded_mm, valid)
+    far = np.flatnonzero(np.sqrt(np.sum(diff * diff, axis=1)) > bound_mm * (1 - BOUND_MARGIN))
+    c = np.round(diff[far] / step).astype(np.int64)
+    if np.abs(c).max(initial=0) > MAX_MAGNITUDE:
+        raise InputError("the maximum-error bound is too small for this recording")
+    markers = np.nonzero(valid)[1][far]
+    groups = np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(far))
+    return _write(KIND_MAX_ERROR, step, far, c.ravel(), groups, XYZ * valid.shape[1])
+
+
+def _write(kind: int, q: float, positions: np.ndarray, values: np.ndarray, groups: np.ndarray, n_groups: int) -> bytes:
+    """u8 kind | f64 quantum | symbol block (positions, per-(marker, axis) tables, values)."""
+    w = ByteWriter()
+    w.u8(kind)
+    w.f64(q)
+    gaps = np.diff(np.concatenate([[-1], positions])) - 1
+    t_gaps = best_table(gaps)
+    tables, _ = best_tables(values, groups, n_groups)
+    t_tables = best_table(tables)
+    s = SymbolWriter()
+    s.add([len(positions), t_gaps, t_tables], FIXED_TABLE)
+    s.add(gaps, t_gaps)
+    s.add(tables, t_tables)
+    s.add(values, tables[groups])
+    w.raw(s.getvalue())
+    return w.getvalue()
+
+
+def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray, mm_per_unit: float) -> np.ndarray:
+    """Return ``decoded_mm`` made exact (kinds 0, 1) or corrected (kind 2), for valid samples."""
+    r = ByteReader(payload, offset, EXACT)
+    kind = r.u8("exactness kind")
+    if kind not in KINDS:
+        raise r.error(f"unknown exactness kind {kind}")
+    q = r.finite("exactness step", positive=kind != KIND_FLOAT32)
+    n_valid = int(valid.sum())
+    s = SymbolReader(r)
+    count, t_gaps, t_tables = (int(v) for v in s.read(3, FIXED_TABLE, "exactness header"))
+    limit = n_valid if kind == KIND_MAX_ERROR else XYZ * n_valid
+    if not 0 <= count <= limit or not (0 <= t_gaps < N_TABLES and 0 <= t_tables < N_TABLES):
+        raise r.error("exactness header out of range")
+    positions = np.cumsum(s.read(count, t_gaps, "exactness positions") + 1) - 1
+    if count and (positions.min() < 0 or positions[-1] >= limit):
+        raise r.error("exactness position out of range")
+    n_groups = XYZ * valid.shape[1]
+    tables = s.read(n_groups, t_tables, "exactness tables")
+    if tables.size and (tables.min() < 0 or tables.max() >= N_TABLES):
+        raise r.error("exactness table out of range")
+    markers = np.nonzero(valid)[1]
+    out = decoded_mm.copy()
+    coords = _valid_coords(decoded_mm, valid)
+    if kind == KIND_MAX_ERROR:
+        groups = np.repeat(markers[positions], XYZ) * XYZ + np.tile(np.arange(XYZ), count)
+        c = s.read(count * XYZ, tables[groups], "corrections").reshape(count, XYZ)
+        coords[positions] += c * q
+    else:
+        groups = np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers))
+        e = s.read(n_valid * XYZ, tables[groups], "lossless residuals")
+        x = coords.ravel() / mm_per_unit
+        tie = np.zeros(len(x), dtype=bool)
+        tie[positions] = True
+        coords = (_values(kind, _predict(kind, x, q, tie) + e, q) * mm_per_unit).reshape(-1, XYZ)
+    s.finish("EXAC symbols")
+    r.expect_end("EXAC chunk")
+    out[valid] = coords
+    return out
