@@ -48,8 +48,10 @@ PRUNING_RETRIES = 20
 REFERENCE_DRIFT = 1.5
 #: Candidate DCT segment lengths of the default model (plus one global DCT).
 SEGMENT_LENGTHS = (32, 64, 128, 256, 512, 1024, 2048)
-#: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction.
+#: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction,
+#: when at least REFILL_MIN_MISSING of the coordinates are missing.
 FILL_PASSES = 1
+REFILL_MIN_MISSING = 0.02
 #: Byte-budget search: at most BYTES_ITERATIONS solves; it stops when the file
 #: is within BYTES_TOLERANCE of the budget or the RMSE bracket is this tight.
 BYTES_ITERATIONS = 12
@@ -61,8 +63,10 @@ BYTES_SECANT_GUARD = 0.05
 BYTES_FIRST_GUESS_MM = 1.0
 #: Smallest RMSE the lossy coder accepts, relative to the data's spread.
 MIN_RELATIVE_RMSE = 1e-7
-#: Resolution of the log-energy histogram used for step guesses and rate proxies.
+#: Resolution of the log-energy histogram used for step guesses and rate proxies,
+#: and the number of coefficients it samples at most.
 HIST_BINS_PER_OCTAVE = 8
+HIST_SAMPLES = 1 << 16
 
 
 @dataclass
@@ -97,9 +101,10 @@ class EnergyHistogram:
     """Log-binned energies of a set of coefficients, for fast step guesses and rate proxies."""
 
     def __init__(self, c: np.ndarray):
-        e = (c * c).ravel()
+        flat = c.ravel()
+        stride = max(1, flat.size // HIST_SAMPLES)  # a regular subsample, scaled back up
+        e = flat[::stride] ** 2
         e = e[e > 0]
-        self.zeros = c.size - e.size
         if e.size == 0:
             self.count = np.zeros(1)
             self.energy = np.zeros(1)
@@ -108,8 +113,8 @@ class EnergyHistogram:
         bins = np.floor(np.log2(e) * HIST_BINS_PER_OCTAVE).astype(np.int64)
         self.offset = int(bins.min())
         bins -= self.offset
-        self.count = np.bincount(bins).astype(np.float64)
-        self.energy = np.bincount(bins, weights=e)
+        self.count = np.bincount(bins).astype(np.float64) * stride
+        self.energy = np.bincount(bins, weights=e) * stride
 
     def level(self) -> np.ndarray:
         """Representative energy of each bin."""
@@ -162,11 +167,16 @@ class Solver:
         a = self.analysis
         return float(a.valid_coords.mean()) if a.x.size else 1.0
 
+    @cached_property
+    def _projected(self) -> np.ndarray:
+        """The centred data on the exact PCA basis."""
+        return self._centred @ self.analysis.pca[1]
+
     def full_coefs(self, shape: int, length: int) -> np.ndarray:
         """Coefficients on the exact basis (PCA or identity) for segments of ``length``."""
         key = (shape, length)
         if key not in self._full:
-            w = self._centred @ self.analysis.pca[1] if shape == SHAPE_STORED else self._centred
+            w = self._projected if shape == SHAPE_STORED else self._centred
             self._full[key] = model.transform(w, model.segment_lengths(self.analysis.n_frames, length))
         return self._full[key]
 
@@ -200,7 +210,7 @@ class Solver:
             best = self._paper_fallback(target)
         if best is None:
             raise failure
-        if not self.analysis.valid.all():
+        if 1 - self._valid_share >= REFILL_MIN_MISSING:
             best = self._refill(best, target)
         return best
 

@@ -9,6 +9,7 @@ from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .errors import BudgetError, FormatError, InputError, UsageError
 from .motion import Motion, max_error_3d, rmse_3d, valid_mask
+from .threads import one_blas_thread
 from .units import mm_per_unit, parse_length, parse_size
 
 #: RMSE budget used when neither ``rmse`` nor ``bytes`` is given (mm).
@@ -70,6 +71,7 @@ def check_motion(motion: Motion) -> None:
     mm_per_unit(motion.units)
 
 
+@one_blas_thread
 def encode(
     motion: Motion,
     *,
@@ -276,6 +278,7 @@ def _stats(choice: ModelChoice, rmse: float | None, size: int | None, source_byt
     )
 
 
+@one_blas_thread
 def decode(data: bytes, *, frames: slice | None = None) -> Motion:
     """Decode ``.bst`` bytes into a :class:`Motion`.
 
@@ -302,10 +305,6 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
         valid_all[:, coded.modelled] = coded.mask
         points = exact.apply(exactness[0].payload, exactness[0].offset, points, valid_all, coded.header.mm_per_unit)
     f0 = int(coded.segment_starts()[parsed.segments.start])
-    valid = np.zeros(points.shape[:2], dtype=bool)
-    valid[:, coded.modelled] = coded.mask[f0 : f0 + points.shape[0]]
-    if not np.isfinite(points[valid]).all():
-        raise FormatError("the reconstruction is not finite (corrupt steps or coefficients)")
     start, stop = 0, coded.header.n_frames
     if frames is not None:
         _, start, stop = bitstream.segment_range(coded.segment_lengths, frames)

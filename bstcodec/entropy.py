@@ -209,7 +209,7 @@ class SymbolWriter:
             return
         if tables.min() < 0 or tables.max() >= N_TABLES:
             raise ValueError("table index out of range")
-        order = np.argsort(tables, kind="stable")
+        order = np.argsort(tables.astype(np.uint8), kind="stable")  # radix sort: tables < 256
         tokens, extra = tokenize(values[order])
         sorted_tables = tables[order]
         bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
@@ -266,7 +266,7 @@ class SymbolReader:
             return np.zeros(0, dtype=np.int64)
         if tables.min() < 0 or tables.max() >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
-        order = np.argsort(tables, kind="stable")
+        order = np.argsort(tables.astype(np.uint8), kind="stable")  # radix sort: tables < 256
         sorted_tables = tables[order]
         bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
         parts = []

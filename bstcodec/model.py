@@ -14,6 +14,7 @@ import numpy as np
 
 from . import bases
 from .bitstream import Coded
+from .errors import FormatError
 from .motion import XYZ, valid_mask
 
 
@@ -156,14 +157,28 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
 
 
 def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
-    """Reconstruct (F', P, 3) points in mm with NaN for missing samples."""
+    """Reconstruct (F', P, 3) points in mm with NaN for missing samples.
+
+    Raises :class:`FormatError` if the reconstruction is not finite (corrupt
+    steps or coefficients).
+    """
     segments = range(len(coded.segments)) if segments is None else segments
     starts = coded.segment_starts()
     f0 = int(starts[segments.start])
     f1 = int(starts[segments.stop - 1] + coded.segments[segments.stop - 1].length)
-    out = np.full((f1 - f0, coded.header.n_markers, XYZ), np.nan)
-    if coded.n_modelled:
-        x = synthesize_modelled(coded, segments).reshape(f1 - f0, coded.n_modelled, XYZ)
-        x[~coded.mask[f0:f1]] = np.nan
+    n_frames, n_markers = f1 - f0, coded.header.n_markers
+    if not coded.n_modelled:
+        return np.full((n_frames, n_markers, XYZ), np.nan)
+    x = synthesize_modelled(coded, segments)
+    if not np.isfinite(x).all():
+        raise FormatError("the reconstruction is not finite (corrupt steps or coefficients)")
+    x = x.reshape(n_frames, coded.n_modelled, XYZ)
+    if coded.n_modelled == n_markers:  # modelled markers are all markers, in order
+        out = x
+    else:
+        out = np.full((n_frames, n_markers, XYZ), np.nan)
         out[:, coded.modelled] = x
+    missing = np.ones((n_frames, n_markers), dtype=bool)
+    missing[:, coded.modelled] = ~coded.mask[f0:f1]
+    np.copyto(out, np.nan, where=missing[..., None])
     return out

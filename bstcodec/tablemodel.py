@@ -67,58 +67,66 @@ def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> n
 def fit(coefs: list[np.ndarray], lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:
     """Choose P, B and G for quantised coefficients (list of kt_s x Ks arrays).
 
+    Coordinate descent on the exact coded size. Every term depends on the
+    coefficient only through its cell (segment, component, band) and token, so
+    the descent runs on the distinct (cell, token) pairs, weighted by count.
+
     Returns the model and the (n_segments, NG) gains.
     """
     n_seg = len(coefs)
     p = np.full((ks, n_p), P_START, dtype=np.int64)
     bb = np.zeros(N_BANDS, dtype=np.int64)
     gains = np.zeros((n_seg, n_g), dtype=np.int64)
-    flat = _flatten(coefs, lengths, ks)
-    if flat is None or ks == 0:
+    pairs = _cell_tokens(coefs, lengths, ks)
+    if pairs is None or ks == 0:
         return TableModel(n_p, n_g, p, bb), gains
-    tok, k, b, s = flat
+    tok, k, b, s, count = pairs
     key_p = k * n_p + group(b, n_p)
     key_g = s * n_g + group(b, n_g)
     cost = cost_table()
-    hist = np.bincount(key_p * N_TOKENS + tok, minlength=ks * n_p * N_TOKENS).reshape(ks * n_p, N_TOKENS)
-    p_flat = np.argmin(hist.astype(np.float64) @ cost.T, axis=1)
+    hist = np.bincount(key_p * N_TOKENS + tok, weights=count, minlength=ks * n_p * N_TOKENS)
+    p_flat = np.argmin(hist.reshape(ks * n_p, N_TOKENS) @ cost.T, axis=1)
     g_flat = gains.ravel()
     for _ in range(FIT_ROUNDS):
-        base = p_flat[key_p] + bb[b]
-        g_flat = _best_offsets(cost, tok, base, key_g, n_seg * n_g, GAIN_OFFSETS, g_flat)
-        base = p_flat[key_p] + g_flat[key_g]
-        bb = _best_offsets(cost, tok, base, b, N_BANDS, LEVEL_OFFSETS, bb)
-        base = bb[b] + g_flat[key_g]
-        p_flat = _best_offsets(cost, tok, base, key_p, ks * n_p, LEVEL_OFFSETS, p_flat)
+        g_flat = _best_offsets(cost, tok, count, p_flat[key_p] + bb[b], key_g, n_seg * n_g, GAIN_OFFSETS, g_flat)
+        bb = _best_offsets(cost, tok, count, p_flat[key_p] + g_flat[key_g], b, N_BANDS, LEVEL_OFFSETS, bb)
+        p_flat = _best_offsets(cost, tok, count, bb[b] + g_flat[key_g], key_p, ks * n_p, LEVEL_OFFSETS, p_flat)
     used_p = np.bincount(key_p, minlength=ks * n_p) > 0
     p = _fill_unused_columns(p_flat.reshape(ks, n_p), used_p.reshape(ks, n_p))
-    used_b = np.bincount(b, minlength=N_BANDS) > 0
-    bb = np.where(used_b, bb, 0)
+    bb = np.where(np.bincount(b, minlength=N_BANDS) > 0, bb, 0)
     g_flat = np.where(np.bincount(key_g, minlength=n_seg * n_g) > 0, g_flat, 0)
     return TableModel(n_p, n_g, p, bb), g_flat.reshape(n_seg, n_g)
 
 
-def _flatten(coefs, lengths, ks):
-    toks, ks_, bs, ss = [], [], [], []
+def _cell_tokens(coefs, lengths, ks):
+    """Distinct (token, component, band, segment) of the coefficients, with their counts."""
+    codes = []
     for s, (q, length) in enumerate(zip(coefs, lengths, strict=True)):
         if not q.size:
             continue
-        toks.append(tokenize(q.ravel())[0])
-        ks_.append(np.tile(np.arange(ks), q.shape[0]))
-        bs.append(np.repeat(bands(q.shape[0], int(length)), ks))
-        ss.append(np.full(q.size, s))
-    if not toks:
+        tok = tokenize(q.ravel())[0]
+        comp = np.tile(np.arange(ks), q.shape[0])
+        band = np.repeat(bands(q.shape[0], int(length)), ks)
+        codes.append(((s * ks + comp) * N_BANDS + band) * N_TOKENS + tok)
+    if not codes:
         return None
-    return tuple(np.concatenate(x) for x in (toks, ks_, bs, ss))
+    unique, count = np.unique(np.concatenate(codes), return_counts=True)
+    tok = unique % N_TOKENS
+    cell = unique // N_TOKENS
+    band = cell % N_BANDS
+    comp = (cell // N_BANDS) % ks
+    seg = cell // (N_BANDS * ks)
+    return tok, comp, band, seg, count.astype(np.float64)
 
 
-def _best_offsets(cost, tok, base, key, n_keys, offsets, current) -> np.ndarray:
+def _best_offsets(cost, tok, count, base, key, n_keys, offsets, current) -> np.ndarray:
     """For each key, the value (current + offset) minimising the cost given ``base``."""
     best = np.full(n_keys, np.inf)
     out = current.copy()
     for o in offsets:
         value = current + o
-        c = np.bincount(key, weights=cost[np.clip(base + value[key], 0, N_TABLES - 1), tok], minlength=n_keys)
+        t = np.clip(base + value[key], 0, N_TABLES - 1)
+        c = np.bincount(key, weights=count * cost[t, tok], minlength=n_keys)
         better = c < best
         best[better] = c[better]
         out[better] = value[better]
