@@ -1,0 +1,47 @@
+"""Smoke test of ``tools/bench.py --quick`` on the bundled small sample."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from bstcodec.samples import SMALL_SAMPLE
+
+BENCH = Path(__file__).resolve().parents[1] / "tools" / "bench.py"
+#: Methods every run must report (bstcodec models and lossy peers).
+EXPECTED_METHODS = {"bst", "bst-paper", "sz3", "zfp", "qd2-xz", "qd2-zstd"}
+
+
+def load_bench():
+    """Import ``tools/bench.py`` (not a package) as the module ``bench``."""
+    spec = importlib.util.spec_from_file_location("bench", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quick_bench_meets_every_target(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bench = load_bench()
+    out = tmp_path / "out"
+    assert bench.main(["--quick", str(SMALL_SAMPLE), "--out", str(out)]) == 0
+    capsys.readouterr()
+
+    for name in ("bench.md", "bench.json", "rate_distortion.png"):
+        assert (out / name).stat().st_size > 0, name
+    doc = json.loads((out / "bench.json").read_text())
+    (record,) = doc["recordings"]
+    assert record["float32_bytes"] == record["frames"] * record["markers"] * 3 * 4
+    results = record["results"]
+    assert {r["method"] for r in results} == EXPECTED_METHODS
+    for r in results:
+        assert r["error"] is None, r
+        assert r["nbytes"] > 0, r
+        assert r["rmse_mm"] <= r["target_mm"], r
+        if r["knob_fail"] is not None:  # the bisection is tight: a slightly larger knob misses
+            assert r["knob_fail"] / r["knob"] <= 1 + doc["knob_rel_tol"] + 1e-9, r
+    assert "| optotrak |" in (out / "bench.md").read_text()

@@ -1,0 +1,859 @@
+"""Side-by-side benchmark of bstcodec against general-purpose lossy compressors.
+
+For each recording and each target 3D RMSE, in one process:
+
+- bstcodec default (``bstcodec.encode(motion, rmse=R)``) and the paper model
+  (``model="paper"``): size = the whole ``.bst`` file;
+- SZ3 (pysz), ZFP (zfpy), uniform quantiser + 2nd-order temporal delta + xz / zstd:
+  the error knob of every layout/algorithm variant is bisected until the measured
+  3D RMSE meets the target (see ``tools/peers.py``), the smallest variant is kept;
+- lossless references: zstd -19 and xz -9e on the float32 points, the C3D file.
+
+Every reconstruction's error is measured here: 3D RMSE (mm) over the valid samples
+(``bstcodec.rmse_3d``). Ratios are against the float32 points (F * P * 3 * 4 bytes).
+
+    python tools/bench.py                          # /work/shared/data/mocap, 0.5/1/2 mm
+    python tools/bench.py a.c3d dir/ --targets 1,2 --out bench-out
+    python tools/bench.py --curves                 # also sweep 0.25..4 mm for the plot
+    python tools/bench.py --quick                  # smoke run: bundled sample, one target
+    python tools/bench.py --speed                  # timing on a ~5000-frame recording
+
+Outputs in ``--out``: ``bench.md``, ``bench.json``, ``rate_distortion.png``
+(``speed.md`` and ``speed.json`` with ``--speed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.metadata
+import json
+import lzma
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zstandard
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import peers  # noqa: E402
+
+import bstcodec  # noqa: E402
+import bstcodec.extras  # noqa: E402
+from bstcodec.samples import SMALL_SAMPLE  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+#: The team's shared recordings (top level only; ``formats/`` holds format oddities).
+DEFAULT_DATA = REPO.parent / "shared" / "data" / "mocap"
+DEFAULT_OUT = Path("bench-out")
+DEFAULT_TARGETS_MM = (0.5, 1.0, 2.0)
+#: Extra targets swept for the rate-distortion plot with ``--curves``.
+CURVE_TARGETS_MM = (0.25, 0.5, 1.0, 2.0, 4.0)
+#: The single target of ``--quick`` (unless ``--targets`` is given).
+QUICK_TARGET_MM = 2.0
+C3D_PATTERN = "*.c3d"
+#: Bytes per float32 coordinate.
+FLOAT32_BYTES = 4
+
+#: Bisection: stop when (failing knob) / (passing knob) <= 1 + this.
+KNOB_REL_TOL = 0.02
+#: Bisection: factor by which the knob grows or shrinks while bracketing the target.
+BRACKET_FACTOR = 2.0
+#: Bisection: at most this many bracketing steps (2**40: far beyond any sane knob).
+MAX_BRACKET_STEPS = 40
+
+#: bstcodec methods and their ``model`` argument (None: the encoder's default).
+BST_METHODS: dict[str, str | None] = {"bst": None, "bst-paper": "paper"}
+#: Lossy peers: method -> variants built from the filled float32 points.
+PEER_FAMILIES: dict[str, Callable[[np.ndarray], list[peers.Variant]]] = {
+    "sz3": peers.sz3_variants,
+    "zfp": peers.zfp_variants,
+    "qd2-xz": lambda x: [peers.quant_delta_variant(x, peers.XZ)],
+    "qd2-zstd": lambda x: [peers.quant_delta_variant(x, peers.ZSTD)],
+}
+LOSSY_METHODS = (*BST_METHODS, *PEER_FAMILIES)
+TITLES = {
+    "bst": "bstcodec",
+    "bst-paper": "bstcodec paper",
+    "sz3": "SZ3",
+    "zfp": "ZFP",
+    "qd2-xz": "quant+Δ²+xz",
+    "qd2-zstd": "quant+Δ²+zstd",
+}
+
+#: Plot: panels per row, inches per panel, resolution.
+PLOT_COLUMNS = 4
+PANEL_SIZE_IN = (4.0, 3.2)
+PLOT_DPI = 120
+GRID_ALPHA = 0.3
+LEGEND_FONT_SIZE = 7
+
+#: --speed: the recording is built from these (equal marker count, same labels).
+SPEED_SOURCES = ("kinematics_tennis_serve.c3d", "kinematics_tennis_serve_nan.c3d")
+SPEED_FRAMES = 5000
+SPEED_TARGET_MM = 2.0
+#: --speed: repetitions (median) of bstcodec encode/decode and of SZ3 compress/decompress.
+SPEED_REPS = 3
+SPEED_SZ3_REPS = 25
+SPEED_SZ3_ALGORITHM = "interp-lorenzo"
+
+#: Significant digits kept for floats in the tables.
+TABLE_DIGITS = 4
+
+
+def log(message: str) -> None:
+    """Progress on stderr."""
+    print(message, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- recordings
+
+
+@dataclass
+class Recording:
+    """A recording prepared for the bench.
+
+    Attributes
+    ----------
+    name, path
+        File stem and path.
+    motion
+        As read by ``bstcodec.read`` (mm, NaN missing).
+    mask
+        (F, P) valid samples; errors are measured there only.
+    filled
+        float32 (F, P, 3) with the missing samples filled: what the peers get.
+    c3d_bytes
+        Size of the source file (0 for a synthetic recording).
+    """
+
+    name: str
+    path: str
+    motion: bstcodec.Motion
+    mask: np.ndarray = field(repr=False)
+    filled: np.ndarray = field(repr=False)
+    c3d_bytes: int = 0
+
+    @property
+    def float32_bytes(self) -> int:
+        """Size of the points as float32: F * P * 3 * 4."""
+        return int(self.motion.points.size * FLOAT32_BYTES)
+
+    def error(self, points: np.ndarray) -> float:
+        """3D RMSE (mm) of ``points`` against the recording, on its valid samples."""
+        return bstcodec.rmse_3d(self.motion.points, points, self.mask)
+
+
+def read_motion(path: Path) -> bstcodec.Motion:
+    """``bstcodec.read``, points only: the peers compress points, so the compared files do too.
+
+    Analog channels and C3D parameters are benched separately (:func:`extras_sizes`).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bstcodec.DataLossWarning)
+        motion = bstcodec.read(path)
+    motion.extras = None
+    return motion
+
+
+def extras_sizes(path: Path) -> dict | None:
+    """Bytes of the analog channels: bstcodec's lossless ANLG chunk against xz and zstd of their float32."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bstcodec.DataLossWarning)
+        motion = bstcodec.read(path)
+    ex = motion.extras
+    if ex is None or ex.analogs is None or not ex.analogs.size:
+        return None
+    chunk = bstcodec.extras.analogs_payload(ex)
+    raw = ex.analogs.astype(np.float32).tobytes()
+    return {
+        "channels": int(ex.analogs.shape[0]),
+        "samples": int(ex.analogs.shape[1]),
+        "float32": len(raw),
+        "bstcodec": len(chunk),
+        "xz": len(lzma.compress(raw, preset=9 | lzma.PRESET_EXTREME)),
+        "zstd": len(zstandard.ZstdCompressor(level=19).compress(raw)),
+    }
+
+
+def lossless_bst(motion: bstcodec.Motion) -> int | None:
+    """Bytes of ``bstcodec.encode(motion, lossless=True)`` (None if the points are not int/float32)."""
+    try:
+        data = bstcodec.encode(motion, lossless=True)
+    except bstcodec.InputError:
+        return None
+    decoded = bstcodec.decode(data)
+    mask = bstcodec.valid_mask(motion.points)
+    if not np.array_equal(decoded.points[mask], motion.points[mask]):
+        raise AssertionError("bstcodec --lossless is not exact")
+    return len(data)
+
+
+def prepare(motion: bstcodec.Motion, name: str, path: str = "", c3d_bytes: int = 0) -> Recording:
+    """Wrap ``motion`` with its mask and the filled float32 array for the peers."""
+    mask = bstcodec.valid_mask(motion.points)
+    filled = peers.fill_missing(motion.points, mask)
+    return Recording(name, path, motion, mask, filled, c3d_bytes)
+
+
+def load(path: Path) -> Recording:
+    """Read and prepare one C3D file."""
+    return prepare(read_motion(path), path.stem, str(path), path.stat().st_size)
+
+
+def find_recordings(paths: Sequence[Path]) -> list[Path]:
+    """C3D files named, and the top-level ``*.c3d`` of the folders named."""
+    found: list[Path] = []
+    for path in paths:
+        found.extend(sorted(path.glob(C3D_PATTERN)) if path.is_dir() else [path])
+    return found
+
+
+# --------------------------------------------------------------------------- bisection
+
+
+class BisectionError(RuntimeError):
+    """The knob could not be brought under the target."""
+
+
+@dataclass(frozen=True)
+class Search:
+    """Outcome of :func:`bisect_knob`.
+
+    Attributes
+    ----------
+    knob
+        Largest knob found whose error meets the target.
+    knob_fail
+        Smallest knob found whose error misses it (``inf`` if none did).
+    evaluations
+        Number of error evaluations.
+    """
+
+    knob: float
+    knob_fail: float
+    evaluations: int
+
+
+def bisect_knob(error: Callable[[float], float], target: float, start: float) -> Search:
+    """Find the largest knob with ``error(knob) <= target``, to a relative :data:`KNOB_REL_TOL`.
+
+    The error is assumed to grow with the knob (not necessarily strictly or
+    smoothly): the knob is scaled by :data:`BRACKET_FACTOR` from ``start`` until the
+    target is bracketed, then bisected geometrically. The result always meets the
+    target; a knob :data:`KNOB_REL_TOL` above it was seen to miss it.
+
+    Raises
+    ------
+    BisectionError
+        If no knob down to ``start / BRACKET_FACTOR**MAX_BRACKET_STEPS`` meets the target.
+    """
+    evaluations = 0
+
+    def meets(knob: float) -> bool:
+        nonlocal evaluations
+        evaluations += 1
+        return error(knob) <= target
+
+    knob = start
+    passing = meets(knob)
+    factor = BRACKET_FACTOR if passing else 1.0 / BRACKET_FACTOR
+    for _ in range(MAX_BRACKET_STEPS):
+        nxt = knob * factor
+        if meets(nxt) != passing:
+            break
+        knob = nxt
+    else:
+        if not passing:
+            raise BisectionError(f"the error stays above {target} mm down to a knob of {knob:.3g}")
+        return Search(knob, math.inf, evaluations)
+    low, high = (knob, nxt) if passing else (nxt, knob)
+    while high / low > 1.0 + KNOB_REL_TOL:
+        mid = math.sqrt(low * high)
+        if meets(mid):
+            low = mid
+        else:
+            high = mid
+    return Search(low, high, evaluations)
+
+
+# --------------------------------------------------------------------------- methods
+
+
+@dataclass
+class Result:
+    """One method at one target on one recording (``nbytes`` is None when it failed)."""
+
+    method: str
+    target_mm: float
+    nbytes: int | None = None
+    rmse_mm: float | None = None
+    seconds: float = 0.0
+    variant: str | None = None
+    knob: float | None = None
+    knob_fail: float | None = None
+    evaluations: int | None = None
+    variants: dict[str, int] = field(default_factory=dict)
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """True when the method produced a result."""
+        return self.nbytes is not None
+
+
+def run_bst(rec: Recording, target: float, method: str) -> Result:
+    """Encode with bstcodec (``method`` selects the model), decode, measure."""
+    start = time.perf_counter()
+    try:
+        data = bstcodec.encode(rec.motion, rmse=target, model=BST_METHODS[method])
+        decoded = bstcodec.decode(data)
+    except bstcodec.BstError as exc:
+        return Result(method, target, seconds=time.perf_counter() - start, error=f"{type(exc).__name__}: {exc}")
+    return Result(method, target, len(data), rec.error(decoded.points), time.perf_counter() - start)
+
+
+def run_variant(rec: Recording, target: float, method: str, variant: peers.Variant) -> Result:
+    """Bisect one peer variant's knob to ``target``, then encode/decode at that knob and measure."""
+    start = time.perf_counter()
+
+    def error(knob: float) -> float:
+        points = variant.preview(knob) if variant.preview else variant.roundtrip(knob).points
+        return rec.error(points)
+
+    search = bisect_knob(error, target, variant.start * target)
+    coded = variant.roundtrip(search.knob)
+    return Result(
+        method,
+        target,
+        coded.nbytes,
+        rec.error(coded.points),
+        time.perf_counter() - start,
+        variant=variant.name,
+        knob=search.knob,
+        knob_fail=search.knob_fail if math.isfinite(search.knob_fail) else None,
+        evaluations=search.evaluations,
+    )
+
+
+def run_peer(rec: Recording, target: float, method: str, variants: list[peers.Variant]) -> Result:
+    """Every variant of a peer at ``target``; the smallest is the peer's result."""
+    results, failures = [], []
+    for variant in variants:
+        try:
+            results.append(run_variant(rec, target, method, variant))
+        except BisectionError as exc:
+            failures.append(f"{variant.name}: {exc}")
+    if not results:
+        return Result(method, target, error="; ".join(failures))
+    best = min(results, key=lambda r: r.nbytes)
+    best.seconds = sum(r.seconds for r in results)
+    best.variants = {r.variant: r.nbytes for r in results}
+    return best
+
+
+def bench_recording(rec: Recording, targets: Sequence[float]) -> list[Result]:
+    """All lossy methods at all targets on one recording."""
+    families = {method: build(rec.filled) for method, build in PEER_FAMILIES.items()}
+    results = []
+    for target in targets:
+        for method in BST_METHODS:
+            results.append(run_bst(rec, target, method))
+        for method, variants in families.items():
+            results.append(run_peer(rec, target, method, variants))
+        log(f"  {rec.name} @ {target:g} mm: " + ", ".join(_progress(r) for r in results[-len(LOSSY_METHODS) :]))
+    return results
+
+
+def _progress(r: Result) -> str:
+    return f"{r.method} {r.nbytes} B ({r.seconds:.1f} s)" if r.ok else f"{r.method} FAILED"
+
+
+# --------------------------------------------------------------------------- report
+
+
+def ratio(rec: Recording, nbytes: int | None) -> float | None:
+    """float32 points size / ``nbytes``."""
+    return rec.float32_bytes / nbytes if nbytes else None
+
+
+def find(results: list[Result], method: str, target: float) -> Result | None:
+    """The result of ``method`` at ``target``, if any."""
+    return next((r for r in results if r.method == method and r.target_mm == target), None)
+
+
+def best_peer(results: list[Result], target: float) -> Result | None:
+    """The smallest successful lossy peer at ``target``."""
+    found = [r for m in PEER_FAMILIES if (r := find(results, m, target)) and r.ok]
+    return min(found, key=lambda r: r.nbytes) if found else None
+
+
+def summarise(bench: list[tuple[Recording, list[Result]]], targets: Sequence[float]) -> dict:
+    """Geometric mean of best-peer bytes / bstcodec bytes, and where a peer is smaller."""
+    logs, smaller, missing = [], [], []
+    for rec, results in bench:
+        for target in targets:
+            bst, peer = find(results, "bst", target), best_peer(results, target)
+            if not (bst and bst.ok and peer):
+                missing.append([rec.name, target])
+                continue
+            logs.append(math.log(peer.nbytes / bst.nbytes))
+            smaller.extend(
+                {
+                    "recording": rec.name,
+                    "target_mm": target,
+                    "method": r.method,
+                    "bytes": r.nbytes,
+                    "bst_bytes": bst.nbytes,
+                }
+                for m in PEER_FAMILIES
+                if (r := find(results, m, target)) and r.ok and r.nbytes < bst.nbytes
+            )
+    geomean = math.exp(statistics.fmean(logs)) if logs else None
+    return {"geomean_best_peer_over_bst": geomean, "pairs": len(logs), "peer_smaller": smaller, "not_compared": missing}
+
+
+def _g(x: float | None) -> str:
+    return "—" if x is None else f"{x:.{TABLE_DIGITS}g}"
+
+
+def _cell(rec: Recording, r: Result | None) -> str:
+    if r is None or not r.ok:
+        return "failed" if r else "—"
+    return f"{r.nbytes} ({rec.float32_bytes / r.nbytes:.1f}x)"
+
+
+def _table(header: Sequence[str], rows: list[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
+def _shape(rec: Recording) -> str:
+    return f"{rec.motion.n_frames} x {rec.motion.n_markers}"
+
+
+def lossy_rows(bench: list[tuple[Recording, list[Result]]], targets: Sequence[float]) -> list[list[str]]:
+    """Rows of the bytes (ratio) table."""
+    rows = []
+    for rec, results in bench:
+        for t in targets:
+            bst, peer = find(results, "bst", t), best_peer(results, t)
+            rel = _g(peer.nbytes / bst.nbytes) if bst and bst.ok and peer else "—"
+            cells = [_cell(rec, find(results, m, t)) for m in LOSSY_METHODS]
+            rows.append([rec.name, _shape(rec), f"{t:g}", *cells, rel])
+    return rows
+
+
+def rmse_rows(bench: list[tuple[Recording, list[Result]]], targets: Sequence[float]) -> list[list[str]]:
+    """Rows of the achieved-RMSE table."""
+    rows = []
+    for rec, results in bench:
+        for t in targets:
+            cells = [_g(r.rmse_mm) if (r := find(results, m, t)) else "—" for m in LOSSY_METHODS]
+            rows.append([rec.name, f"{t:g}", *cells])
+    return rows
+
+
+def settings_rows(bench: list[tuple[Recording, list[Result]]], targets: Sequence[float]) -> list[list[str]]:
+    """Rows of the table of winning peer variants and knobs."""
+    rows = []
+    for rec, results in bench:
+        for t in targets:
+            cells = []
+            for m in PEER_FAMILIES:
+                r = find(results, m, t)
+                cells.append(f"{r.variant} @ {_g(r.knob)}" if r and r.ok else "—")
+            rows.append([rec.name, f"{t:g}", *cells])
+    return rows
+
+
+def render_markdown(
+    bench: list[tuple[Recording, list[Result]]], targets: Sequence[float], summary: dict, meta: dict
+) -> str:
+    """The ``bench.md`` report."""
+    lines = [
+        "# bstcodec side-by-side benchmark",
+        "",
+        f"`{meta['command']}` — {meta['date']}, bstcodec {meta['bstcodec']}, "
+        f"{meta['machine']['cpu']} ({meta['machine']['cores']} cores), numpy {meta['machine']['numpy']}.",
+        "",
+        "Bytes of the whole compressed output (ratio = float32 points, F·P·3·4 bytes, / size). "
+        "3D RMSE measured by the bench on the valid samples; peers get the points with gaps "
+        "filled by linear interpolation and are not charged for the mask. Peer knobs bisected "
+        f"to within {KNOB_REL_TOL:.0%} (a knob {KNOB_REL_TOL:.0%} larger misses the target).",
+        "",
+        "## Size at a target 3D RMSE: bytes (ratio)",
+        "",
+        *_table(
+            ["recording", "F x P", "target mm", *(TITLES[m] for m in LOSSY_METHODS), "best peer / bstcodec"],
+            lossy_rows(bench, targets),
+        ),
+        "",
+        "## Summary",
+        "",
+    ]
+    lines += summary_lines(summary)
+    lines += [
+        "",
+        "## Achieved 3D RMSE (mm)",
+        "",
+        *_table(["recording", "target mm", *(TITLES[m] for m in LOSSY_METHODS)], rmse_rows(bench, targets)),
+        "",
+        "## Lossless references: bytes (ratio)",
+        "",
+        *_table(
+            ["recording", "F x P", "valid", "float32 points", "zstd -19", "xz -9e", "bstcodec --lossless", "C3D file"],
+            [
+                [
+                    rec.name,
+                    _shape(rec),
+                    f"{rec.mask.mean():.1%}",
+                    str(rec.float32_bytes),
+                    *(_lossless_cell(rec, lossless.get(k)) for k in ("zstd-19", "xz-9e", "bstcodec --lossless")),
+                    f"{rec.c3d_bytes} ({rec.float32_bytes / rec.c3d_bytes:.2f}x)" if rec.c3d_bytes else "-",
+                ]
+                for (rec, _), lossless in zip(bench, meta["lossless"], strict=True)
+            ],
+        ),
+        "",
+        "bstcodec --lossless reproduces the stored values bit for bit (integers times POINT:SCALE, or "
+        "float32) on the valid samples; it is checked by decoding. Ratios against float32 points.",
+        "",
+        "## Analog channels, lossless: bytes (ratio to float32 analogs)",
+        "",
+        *_table(
+            ["recording", "channels x samples", "float32", "zstd -19", "xz -9e", "bstcodec ANLG"],
+            [
+                [
+                    rec.name,
+                    f"{a['channels']} x {a['samples']}",
+                    str(a["float32"]),
+                    *(f"{a[k]} ({a['float32'] / a[k]:.2f}x)" for k in ("zstd", "xz", "bstcodec")),
+                ]
+                for (rec, _), a in zip(bench, meta.get("analogs", []), strict=False)
+                if a
+            ],
+        ),
+        "",
+        "## Peer settings found (variant @ knob: SZ3 abs bound, ZFP tolerance, quantiser step; mm)",
+        "",
+        *_table(["recording", "target mm", *(TITLES[m] for m in PEER_FAMILIES)], settings_rows(bench, targets)),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _lossless_cell(rec: Recording, n: int | None) -> str:
+    return "-" if n is None else f"{n} ({rec.float32_bytes / n:.2f}x)"
+
+
+def summary_lines(summary: dict) -> list[str]:
+    """The summary paragraph of ``bench.md``."""
+    lines = [
+        f"Geometric mean over {summary['pairs']} (recording, target) pairs of best peer bytes / bstcodec "
+        f"default bytes: **{_g(summary['geomean_best_peer_over_bst'])}** (> 1: bstcodec is smaller).",
+        "",
+    ]
+    if summary["peer_smaller"]:
+        lines.append("Pairs where a peer is smaller than bstcodec default:")
+        lines += [
+            f"- {s['recording']} @ {s['target_mm']:g} mm: {TITLES[s['method']]} {s['bytes']} B < {s['bst_bytes']} B"
+            for s in summary["peer_smaller"]
+        ]
+    else:
+        lines.append("No peer is smaller than bstcodec default on any (recording, target).")
+    if summary["not_compared"]:
+        lines.append("")
+        pairs = ", ".join(f"{name} @ {t:g} mm" for name, t in summary["not_compared"])
+        lines.append(f"Not compared (a method failed): {pairs}")
+    return lines
+
+
+def plot_curves(bench: list[tuple[Recording, list[Result]]], targets: Sequence[float], path: Path) -> None:
+    """Size vs achieved RMSE, log-log, one panel per recording, a line per lossy method.
+
+    The x ticks are the swept ``targets``.
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
+
+    n = len(bench)
+    cols = min(n, PLOT_COLUMNS)
+    rows = math.ceil(n / cols)
+    fig = Figure(figsize=(PANEL_SIZE_IN[0] * cols, PANEL_SIZE_IN[1] * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, (rec, results) in zip(axes.flat, bench, strict=False):
+        for method in LOSSY_METHODS:
+            points = sorted((r.rmse_mm, r.nbytes) for r in results if r.method == method and r.ok and r.rmse_mm > 0)
+            if points:
+                x, y = zip(*points, strict=True)
+                ax.plot(x, y, marker="o", label=TITLES[method])
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(list(targets), [f"{t:g}" for t in targets])
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_title(f"{rec.name} ({_shape(rec)})", fontsize="small")
+        ax.set_xlabel("3D RMSE (mm)")
+        ax.set_ylabel("bytes")
+        ax.grid(True, which="both", alpha=GRID_ALPHA)
+    axes.flat[0].legend(fontsize=LEGEND_FONT_SIZE)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    fig.savefig(path, dpi=PLOT_DPI)
+
+
+# --------------------------------------------------------------------------- machine and speed
+
+
+def machine() -> dict:
+    """CPU model, cores, load and library versions."""
+    cpu = platform.processor() or "unknown"
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        lines = cpuinfo.read_text().splitlines()
+        names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
+        cpu = names[0] if names else cpu
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "load_average": [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "pysz": importlib.metadata.version("pysz"),
+        "zfpy": importlib.metadata.version("zfpy"),
+    }
+
+
+def speed_recording(folder: Path) -> bstcodec.Motion:
+    """About :data:`SPEED_FRAMES` real frames: the two tennis serves, alternately time-reversed.
+
+    ``kinematics_tennis_serve_nan`` is the same 1092 x 39 recording as
+    ``kinematics_tennis_serve`` with gaps, so playing every second copy backwards
+    keeps the positions continuous at the joins (serve ends where the reversed copy
+    starts, and so on); the result has real gaps too. Trimmed to SPEED_FRAMES.
+    """
+    first, second = (read_motion(folder / name) for name in SPEED_SOURCES)
+    if first.labels != second.labels:
+        raise ValueError(f"{SPEED_SOURCES} do not have the same markers")
+    pieces, frames = [], 0
+    while frames < SPEED_FRAMES:
+        piece = first.points if len(pieces) % 2 == 0 else second.points[::-1]
+        pieces.append(piece)
+        frames += piece.shape[0]
+    points = np.concatenate(pieces)[:SPEED_FRAMES]
+    return bstcodec.Motion(points=points, labels=first.labels, rate=first.rate, units=first.units)
+
+
+def median_time(fn: Callable[[], object], reps: int) -> tuple[float, object]:
+    """Median wall time (s) of ``reps`` calls of ``fn``, and its last result."""
+    times, out = [], None
+    for _ in range(reps):
+        start = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
+
+
+def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
+    """Time bstcodec encode/decode and SZ3 compress/decompress on the speed recording."""
+    motion = speed_recording(folder)
+    rec = prepare(motion, "speed")
+    log(f"speed: {motion.n_frames} x {motion.n_markers}, {rec.mask.mean():.2%} valid; bstcodec x {reps} ...")
+    encode_s, data = median_time(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM), reps)
+    decode_s, decoded = median_time(lambda: bstcodec.decode(data), reps)
+    variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
+    sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
+    algorithm = peers.SZ3_ALGORITHMS[SPEED_SZ3_ALGORITHM]
+    prep_s, layout = median_time(lambda: peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask)), sz3_reps)
+    sz3_encode_s, stream = median_time(lambda: peers.sz3_compress(layout, sz3.knob, algorithm), sz3_reps)
+    sz3_decode_s, _ = median_time(lambda: peers.sz3_decompress(stream, layout.shape), sz3_reps)
+    return {
+        "recording": f"{' + '.join(SPEED_SOURCES)} (every 2nd copy reversed), first {SPEED_FRAMES} frames",
+        "frames": motion.n_frames,
+        "markers": motion.n_markers,
+        "valid_fraction": float(rec.mask.mean()),
+        "target_mm": SPEED_TARGET_MM,
+        "reps": reps,
+        "sz3_reps": sz3_reps,
+        "bst_bytes": len(data),
+        "bst_rmse_mm": rec.error(decoded.points),
+        "bst_encode_s": encode_s,
+        "bst_decode_s": decode_s,
+        "sz3_layout": f"{peers.LAYOUT_1D.name}/{SPEED_SZ3_ALGORITHM}",
+        "sz3_abs_bound_mm": sz3.knob,
+        "sz3_bytes": sz3.nbytes,
+        "sz3_rmse_mm": sz3.rmse_mm,
+        "sz3_encode_s": sz3_encode_s,
+        "sz3_decode_s": sz3_decode_s,
+        "sz3_fill_and_layout_s": prep_s,
+        "encode_over_sz3": encode_s / sz3_encode_s,
+        "decode_over_sz3": decode_s / sz3_decode_s,
+        "machine": machine(),
+    }
+
+
+def render_speed(s: dict) -> str:
+    """Markdown for the ``--speed`` result."""
+    m = s["machine"]
+    rows = [
+        [
+            "bstcodec (rmse=2, search included)",
+            f"{s['bst_encode_s'] * 1e3:.1f}",
+            f"{s['bst_decode_s'] * 1e3:.2f}",
+            str(s["bst_bytes"]),
+            _g(s["bst_rmse_mm"]),
+        ],
+        [
+            f"SZ3 {s['sz3_layout']} abs {_g(s['sz3_abs_bound_mm'])} mm",
+            f"{s['sz3_encode_s'] * 1e3:.2f}",
+            f"{s['sz3_decode_s'] * 1e3:.2f}",
+            str(s["sz3_bytes"]),
+            _g(s["sz3_rmse_mm"]),
+        ],
+        ["ratio bstcodec / SZ3", f"{s['encode_over_sz3']:.0f}x", f"{s['decode_over_sz3']:.1f}x", "", ""],
+    ]
+    return "\n".join(
+        [
+            "# Speed",
+            "",
+            f"Recording: {s['recording']}: {s['frames']} x {s['markers']}, {s['valid_fraction']:.2%} valid.",
+            f"Median of {s['reps']} runs (bstcodec) and {s['sz3_reps']} runs (SZ3), same process, "
+            "file reading excluded;",
+            f"SZ3 times are the compress/decompress calls on the prepared 1-D float32 array "
+            f"(gap filling + layout: {s['sz3_fill_and_layout_s'] * 1e3:.2f} ms more).",
+            "",
+            *_table(["", "encode ms", "decode ms", "bytes", "3D RMSE mm"], rows),
+            "",
+            f"Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), load {m['load_average']}, "
+            f"{m['platform']}, Python {m['python']}, numpy {m['numpy']}, pysz {m['pysz']}.",
+            "",
+        ]
+    )
+
+
+# --------------------------------------------------------------------------- main
+
+
+def parse_targets(text: str) -> tuple[float, ...]:
+    """``"0.5,1,2"`` -> (0.5, 1.0, 2.0); every target must be positive."""
+    targets = tuple(float(t) for t in text.split(",") if t.strip())
+    if not targets or min(targets) <= 0:
+        raise argparse.ArgumentTypeError(f"targets must be positive numbers, got {text!r}")
+    return targets
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (repetition counts)."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    """Command-line options (see the module docstring)."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("paths", nargs="*", type=Path, help=f"C3D files or folders (default {DEFAULT_DATA})")
+    parser.add_argument("--targets", type=parse_targets, default=None, help="target 3D RMSEs in mm (default 0.5,1,2)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default bench-out/)")
+    parser.add_argument("--curves", action="store_true", help=f"also sweep {CURVE_TARGETS_MM} mm for the plot")
+    parser.add_argument("--quick", action="store_true", help="smoke run: one recording, one target")
+    parser.add_argument("--lossless", action="store_true", help="with --quick: still run the lossless comparisons")
+    parser.add_argument("--speed", action="store_true", help="timing mode on a ~5000-frame recording")
+    parser.add_argument("--reps", type=positive_int, default=SPEED_REPS, help="--speed: bstcodec repetitions")
+    parser.add_argument("--sz3-reps", type=positive_int, default=SPEED_SZ3_REPS, help="--speed: SZ3 repetitions")
+    return parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark; returns the exit status."""
+    args = parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.speed:
+        folder = next((p for p in args.paths if p.is_dir()), DEFAULT_DATA)
+        result = run_speed(folder, args.reps, args.sz3_reps)
+        (args.out / "speed.json").write_text(json.dumps(result, indent=2) + "\n")
+        text = render_speed(result)
+        (args.out / "speed.md").write_text(text)
+        print(text)
+        return 0
+
+    targets = args.targets or (DEFAULT_TARGETS_MM if not args.quick else (QUICK_TARGET_MM,))
+    paths = find_recordings(args.paths or ([SMALL_SAMPLE] if args.quick else [DEFAULT_DATA]))
+    if args.quick:
+        paths, targets = paths[:1], targets[:1]
+    if not paths:
+        log("no recordings found")
+        return 1
+    swept = sorted(set(targets) | set(CURVE_TARGETS_MM)) if args.curves else list(targets)
+
+    bench, lossless, analogs = [], [], []
+    quick_lossless = args.quick and not args.lossless
+    for path in paths:
+        log(f"{path.name} ...")
+        rec = load(path)
+        sizes = peers.lossless_sizes(rec.motion.points.astype(np.float32))
+        if not quick_lossless:
+            sizes["bstcodec --lossless"] = lossless_bst(rec.motion)
+        lossless.append(sizes)
+        analogs.append(extras_sizes(Path(rec.path)) if rec.path and not quick_lossless else None)
+        bench.append((rec, bench_recording(rec, swept)))
+
+    summary = summarise(bench, targets)
+    meta = {
+        "command": "python tools/bench.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "bstcodec": bstcodec.__version__,
+        "machine": machine(),
+        "lossless": lossless,
+        "analogs": analogs,
+    }
+    write_outputs(args.out, bench, targets, summary, meta)
+    print((args.out / "bench.md").read_text())
+    return 0
+
+
+def write_outputs(
+    out: Path, bench: list[tuple[Recording, list[Result]]], targets: Sequence[float], summary: dict, meta: dict
+) -> None:
+    """``bench.md``, ``bench.json`` and ``rate_distortion.png`` in ``out``."""
+    (out / "bench.md").write_text(render_markdown(bench, targets, summary, meta))
+    records = [
+        {
+            "name": rec.name,
+            "path": rec.path,
+            "frames": rec.motion.n_frames,
+            "markers": rec.motion.n_markers,
+            "valid_fraction": float(rec.mask.mean()),
+            "float32_bytes": rec.float32_bytes,
+            "c3d_bytes": rec.c3d_bytes,
+            "lossless": lossless,
+            "results": [{**asdict(r), "ratio": ratio(rec, r.nbytes)} for r in results],
+        }
+        for (rec, results), lossless in zip(bench, meta["lossless"], strict=True)
+    ]
+    doc = {
+        **{k: v for k, v in meta.items() if k != "lossless"},
+        "targets_mm": list(targets),
+        "knob_rel_tol": KNOB_REL_TOL,
+        "summary": summary,
+        "recordings": records,
+    }
+    (out / "bench.json").write_text(json.dumps(doc, indent=2) + "\n")
+    swept = sorted({r.target_mm for _, results in bench for r in results})
+    plot_curves(bench, swept, out / "rate_distortion.png")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
