@@ -46,7 +46,11 @@ def pca(xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Energies (squared singular values, descending) and the D x D matrix of
         axes as columns, each signed so that its largest entry is positive.
     """
-    scatter = xc.T @ xc
+    return pca_of_scatter(xc.T @ xc)
+
+
+def pca_of_scatter(scatter: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pca` from the D x D scatter matrix of the centred data."""
     energy, vectors = np.linalg.eigh(scatter)
     order = np.argsort(energy)[::-1]
     energy = np.clip(energy[order], 0.0, None)

@@ -141,6 +141,9 @@ class Coded:
     segments: list[Segment]
     flags: int = 0
     stats: Stats | None = None
+    #: Set by a block-wise encoder: the gains table and the already-built COEF payloads.
+    gain_table_index: int | None = None
+    coef_payloads: list[bytes] | None = None
 
     @property
     def n_modelled(self) -> int:
@@ -171,9 +174,13 @@ def write(coded: Coded, extra_chunks: list[tuple[str, bytes]] | None = None) -> 
         (MASK, _mask_payload(coded.mask)),
         (SHAPE, _shape_payload(coded)),
     ]
-    for first in range(0, len(coded.segments), SEGMENTS_PER_CHUNK):
-        stop = min(first + SEGMENTS_PER_CHUNK, len(coded.segments))
-        chunks.append((COEFFICIENTS, _coef_payload(coded, first, stop)))
+    if coded.coef_payloads is not None:
+        chunks.extend((COEFFICIENTS, payload) for payload in coded.coef_payloads)
+    else:
+        t_gain = gain_table(coded)
+        for first in range(0, len(coded.segments), SEGMENTS_PER_CHUNK):
+            stop = min(first + SEGMENTS_PER_CHUNK, len(coded.segments))
+            chunks.append((COEFFICIENTS, coef_payload(coded.tables, t_gain, first, coded.segments[first:stop])))
     chunks.extend(extra_chunks or [])
     if coded.stats is not None:
         chunks.append((STATS, stats_payload(coded.stats)))
@@ -234,6 +241,10 @@ def _model_payload(coded: Coded) -> bytes:
     return w.getvalue()
 
 
+#: Markers whose mask runs are extracted at a time (bounds the temporary arrays).
+MASK_MARKER_BATCH = 8
+
+
 def mask_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split an (F, Pm) validity mask into per-marker run counts and explicit runs.
 
@@ -245,10 +256,15 @@ def mask_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     -------
     counts, valid_runs, gap_runs
     """
-    n_frames, n_markers = mask.shape
-    if n_markers == 0:
+    parts = [_mask_runs(mask[:, a : a + MASK_MARKER_BATCH]) for a in range(0, mask.shape[1], MASK_MARKER_BATCH)]
+    if not parts:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty, empty
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
+def _mask_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n_frames, n_markers = mask.shape
     cols = mask.T.astype(np.int8)
     change = np.zeros((n_markers, n_frames + 1), dtype=bool)
     change[:, 1:-1] = cols[:, 1:] != cols[:, :-1]
@@ -304,20 +320,22 @@ def _shape_payload(coded: Coded) -> bytes:
 
 def gain_table(coded: Coded) -> int:
     """The table that codes every segment's gains (stored in MODL)."""
+    if coded.gain_table_index is not None:
+        return coded.gain_table_index
     return best_table(np.concatenate([s.gains for s in coded.segments]))
 
 
-def _coef_payload(coded: Coded, first: int, stop: int) -> bytes:
-    t_gain = gain_table(coded)
+def coef_payload(tables: TableModel, t_gain: int, first: int, segments: list[Segment]) -> bytes:
+    """A COEF chunk holding ``segments``, the first being segment number ``first``."""
     w = ByteWriter()
     w.varint(first)
-    w.varint(stop - first)
-    for seg in coded.segments[first:stop]:
+    w.varint(len(segments))
+    for seg in segments:
         kt = seg.q.shape[0]
         sym = SymbolWriter()
         sym.add([kt], FIXED_TABLE)
         sym.add(seg.gains, t_gain)
-        sym.add(seg.q, coef_tables(coded.tables, seg.gains, kt, seg.length))
+        sym.add(seg.q, coef_tables(tables, seg.gains, kt, seg.length))
         block = sym.getvalue()
         w.varint(len(block))
         w.raw(block)
@@ -346,6 +364,7 @@ class ParsedFile:
     chunks: list[container.Chunk]
     unknown: list[str]
     segments: range
+    t_gain: int = FIXED_TABLE
 
 
 #: Critical chunk types handled by other modules: C3D parameters, analogs, point meta data.
@@ -378,8 +397,9 @@ def read(data: bytes, *, frames: slice | None = None) -> ParsedFile:
     for required in (container.HEAD, LABELS, MODEL, MASK, SHAPE):
         if required not in by_type:
             raise FormatError(f"missing {required} chunk")
-        if len(by_type[required]) > 1:
-            raise FormatError(f"more than one {required} chunk", offset=by_type[required][1].offset - 8)
+    for single in (container.HEAD, LABELS, MODEL, MASK, SHAPE, *sorted(EXTRA_CHUNK_TYPES)):
+        if len(by_type.get(single, [])) > 1:
+            raise FormatError(f"more than one {single} chunk", offset=by_type[single][1].offset - 8, chunk=single)
     header = _read_head(by_type[container.HEAD][0])
     _check_expansion(header, len(data))
     labels = _read_labels(by_type[LABELS][0], header.n_markers)
@@ -410,7 +430,23 @@ def read(data: bytes, *, frames: slice | None = None) -> ParsedFile:
         stats=stats,
     )
     unknown = [c.type for c in chunks if c.type not in known]
-    return ParsedFile(coded, chunks, unknown, wanted)
+    return ParsedFile(coded, chunks, unknown, wanted, mdl["t_gain"])
+
+
+def decode_segments(parsed: ParsedFile, wanted: range) -> None:
+    """Decode the coefficients of the segments ``wanted`` of an already parsed file (in place)."""
+    coded = parsed.coded
+    mdl = {"lengths": coded.segment_lengths, "tables": coded.tables, "ks": coded.ks, "t_gain": parsed.t_gain}
+    fresh: list[Segment | None] = [None] * len(coded.segments)
+    for chunk in parsed.chunks:
+        if chunk.type == COEFFICIENTS:
+            _read_coef(chunk, mdl, fresh, wanted)
+    for i in wanted:
+        coded.segments[i] = fresh[i]
+    for i in range(len(coded.segments)):
+        if i not in wanted:
+            coded.segments[i] = Segment(coded.segments[i].length, None, None)
+    parsed.segments = wanted
 
 
 def _reader(chunk: container.Chunk) -> ByteReader:
@@ -591,11 +627,12 @@ def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range)
             raise r.error(f"segment {s} appears twice")
         size = r.varint("segment size", r.remaining())
         block = ByteReader(r.take(size, "segment"), r.offset - size, chunk.type)
-        segments[s] = _read_segment(block, mdl, int(lengths[s]), s in wanted)
+        length = int(lengths[s])
+        segments[s] = _read_segment(block, mdl, length) if s in wanted else Segment(length, None, None)
     r.expect_end("COEF chunk")
 
 
-def _read_segment(r: ByteReader, mdl: dict, length: int, decode: bool) -> Segment:
+def _read_segment(r: ByteReader, mdl: dict, length: int) -> Segment:
     tables: TableModel = mdl["tables"]
     ks = mdl["ks"]
     s = SymbolReader(r)
@@ -605,8 +642,6 @@ def _read_segment(r: ByteReader, mdl: dict, length: int, decode: bool) -> Segmen
     gains = s.read(tables.n_g, mdl["t_gain"], "segment gains")
     if np.abs(gains).max(initial=0) > 4 * N_TABLES:
         raise r.error("segment gain out of range")
-    if not decode:
-        return Segment(length, gains, None)
     q = s.read(kt * ks, coef_tables(tables, gains, kt, length).ravel(), "coefficients").reshape(kt, ks)
     s.finish("segment symbols")
     r.expect_end("segment")

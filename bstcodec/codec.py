@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container, exact, extras, model
+from . import bitstream, container, exact, extras, model, stream
 from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .errors import BudgetError, FormatError, InputError, UsageError
+from .model import analyse
 from .motion import Motion, max_error_3d, rmse_3d, valid_mask
 from .threads import one_blas_thread
 from .units import mm_per_unit, parse_length, parse_size
@@ -61,10 +62,13 @@ def check_motion(motion: Motion) -> None:
         raise InputError(f"the recording has {motion.n_frames} frames; at most {bitstream.MAX_FRAMES} are supported")
     if motion.n_markers > bitstream.MAX_MARKERS:
         raise InputError(f"the recording has {motion.n_markers} markers; at most {bitstream.MAX_MARKERS} are supported")
-    inf = np.isinf(pts)
-    if inf.any():
-        f, p, _ = np.argwhere(inf)[0]
-        raise InputError(f"infinite coordinate at frame {f}, marker {p} ({motion.labels[p]!r}); use NaN for missing")
+    for a, b in stream.block_bounds(motion.n_frames):
+        inf = np.isinf(pts[a:b])
+        if inf.any():
+            f, p, _ = np.argwhere(inf)[0]
+            raise InputError(
+                f"infinite coordinate at frame {a + f}, marker {p} ({motion.labels[p]!r}); use NaN for missing"
+            )
     for label in motion.labels:
         if len(label.encode("utf-8")) > bitstream.MAX_LABEL_BYTES:
             raise InputError(f"label longer than {bitstream.MAX_LABEL_BYTES} bytes: {label[:40]!r}...")
@@ -134,7 +138,6 @@ def encode(
     if target_rmse is None and target_bytes is None and bound is None and not lossless:
         target_rmse = DEFAULT_RMSE_MM
 
-    analysis = model_analysis(motion)
     header = Header(
         n_frames=motion.n_frames,
         n_markers=motion.n_markers,
@@ -144,22 +147,34 @@ def encode(
         mm_per_unit=mm_per_unit(motion.units),
     )
     extra = extra_chunks(motion, analogs, analog_error)
-    solver = Solver(analysis, header, motion.labels, choice)
     stats = _stats(choice, target_rmse, target_bytes, source_bytes)
-    valid = valid_mask(motion.points)
-    if lossless or bound is not None:
-        coded, extra = _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound)
-    elif target_bytes is not None:
-        reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
-        reserve += sum(len(container.frame(t, p)) for t, p in extra)
-        coded = solver.solve_bytes(target_bytes, overhead=reserve).coded
+    long = motion.n_frames > stream.STREAM_FRAMES
+    if long:  # block by block, in bounded memory
+        if lossless or bound is not None or target_bytes is not None:
+            raise UsageError(f"above {stream.STREAM_FRAMES} frames only --rmse budgets are available")
+        coded = stream.encode_blocks(motion, target_rmse, header, choice)
+        valid = None
     else:
-        coded = solver.solve_rmse(target_rmse).coded
+        solver = Solver(analyse(motion.points), header, motion.labels, choice)
+        valid = valid_mask(motion.points)
+        if lossless or bound is not None:
+            coded, extra = _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound)
+        elif target_bytes is not None:
+            reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
+            reserve += sum(len(container.frame(t, p)) for t, p in extra)
+            coded = solver.solve_bytes(target_bytes, overhead=reserve).coded
+        else:
+            coded = solver.solve_rmse(target_rmse).coded
     data = bitstream.write(coded, extra)
-    decoded = decode(data)
-    achieved = rmse_3d(motion.points, decoded.points, valid)
-    worst = max_error_3d(motion.points, decoded.points, valid)
-    _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless)
+    if long:
+        achieved, worst = stream.measure(motion.points, data)
+        if achieved > target_rmse:
+            raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
+    else:
+        decoded = decode(data)
+        achieved = rmse_3d(motion.points, decoded.points, valid)
+        worst = max_error_3d(motion.points, decoded.points, valid)
+        _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless)
     stats.rmse_mm, stats.max_error_mm = achieved, worst
     coded.stats = stats
     out = bitstream.write(coded, extra)
@@ -257,10 +272,6 @@ def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> li
     if ex.residuals is not None or ex.camera_masks is not None:
         chunks.append((extras.POINT_META, extras.point_meta_payload(ex)))
     return chunks
-
-
-def model_analysis(motion: Motion) -> model.Analysis:
-    return model.analyse(motion.points)
 
 
 def _stats(choice: ModelChoice, rmse: float | None, size: int | None, source_bytes: int | None) -> bitstream.Stats:

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import model, tablemodel
 from .bitstream import FLAG_PAPER, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
+from .motion import XYZ
 from .quantisation import basis_exponents, quantise, quantise_basis, representable_step
 
 #: Rate–distortion slope used to drop PCA components that do not pay for their
@@ -58,6 +59,9 @@ class Plan:
     ks, kt
         Fixed rectangular model size (the paper's model); ``None`` lets the
         quantiser and the rate–distortion pruning decide.
+    components
+        Number of PCA components, fixed beforehand (block-wise encoding);
+        ``None`` lets the rate–distortion pruning decide.
     """
 
     segment: int
@@ -69,6 +73,7 @@ class Plan:
     n_g: int = 8
     ks: int | None = None
     kt: int | None = None
+    components: int | None = None
 
     @property
     def paper(self) -> bool:
@@ -102,6 +107,7 @@ def prepare(
     reference_step: float,
     target_all: float,
     full: np.ndarray | None = None,
+    mean_step: float | None = None,
 ) -> Stage:
     """Quantise the mean and the shape basis for coefficient steps near ``reference_step``.
 
@@ -113,9 +119,10 @@ def prepare(
     """
     f, d = analysis.n_frames, analysis.dim
     lengths = model.segment_lengths(f, plan.segment)
-    cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
-    mean_step = min(plan.mean_factor * reference_step / math.sqrt(f), cap)
-    mean_step = representable_step(analysis.mean, mean_step if mean_step > 0 else 1.0)
+    if mean_step is None:
+        cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
+        mean_step = min(plan.mean_factor * reference_step / math.sqrt(f), cap)
+        mean_step = representable_step(analysis.mean, mean_step if mean_step > 0 else 1.0)
     mean_q = quantise(analysis.mean, mean_step)
     xc = analysis.x - mean_q * mean_step
     if plan.shape == SHAPE_IDENTITY:
@@ -124,8 +131,8 @@ def prepare(
         w = xc
     else:
         energy, vectors = analysis.pca
-        if plan.paper:
-            ks = min(plan.ks, d)
+        if plan.paper or plan.components is not None:
+            ks = min(plan.ks if plan.paper else plan.components, d)
         else:
             if full is None:
                 full = model.transform(xc @ vectors, lengths)
@@ -139,7 +146,22 @@ def prepare(
         keep = np.concatenate([np.arange(n) < plan.kt for n in lengths])
         coefs[~keep] = 0.0
     outside = float(np.einsum("ij,ij->", xc, xc) - np.einsum("ij,ij->", coefs, coefs))
+    if plan.shape == SHAPE_IDENTITY:
+        drop_unseen(coefs, analysis.valid, lengths)
     return Stage(analysis, plan, lengths, shape, ks, reference_step, coefs, max(outside, 0.0))
+
+
+def drop_unseen(coefs: np.ndarray, valid: np.ndarray, lengths: np.ndarray) -> None:
+    """Zero, in place, the coefficients of markers missing for a whole segment (identity basis).
+
+    Their decoded values are never used (they come back missing), so coding them
+    would spend bits on the gap fill alone.
+    """
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    seen = np.logical_or.reduceat(valid, starts, axis=0)  # (segments, markers)
+    unseen = np.repeat(~seen, XYZ, axis=1)
+    rows = np.repeat(np.arange(len(lengths)), lengths)
+    coefs[unseen[rows]] = 0.0
 
 
 def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: Plan) -> int:
@@ -171,13 +193,21 @@ def coef_error(stage: Stage, step: float) -> float:
     return stage.outside + float(np.einsum("ij,ij->", err, err))
 
 
-def finish(stage: Stage, step: float, header: Header, labels: list[str]) -> Coded:
-    """Quantise the coefficients with ``step`` and choose their tables."""
+def finish(
+    stage: Stage, step: float, header: Header, labels: list[str], tables: tablemodel.TableModel | None = None
+) -> Coded:
+    """Quantise the coefficients with ``step`` and choose their tables.
+
+    With ``tables`` (a block of a longer recording) only the segment gains are fitted.
+    """
     plan = stage.plan
     q_all = quantise(stage.coefs, step, plan.rounding)
     split = model.split_segments(q_all, stage.lengths)
     blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [_truncate_rows(q) for q in split]
-    tables, gains = tablemodel.fit(blocks, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+    if tables is None:
+        tables, gains = tablemodel.fit(blocks, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+    else:
+        gains = tablemodel.fit_gains(blocks, stage.lengths, tables)
     return Coded(
         header=header,
         labels=labels,

@@ -179,15 +179,42 @@ def best_table(values: np.ndarray) -> int:
     return int(best_tables(values, np.zeros(len(values), dtype=np.int64), 1)[0][0])
 
 
+#: Fields are packed and read this many at a time (bounds the temporary arrays).
+_FIELD_BATCH = 1 << 16
+#: A field of up to 29 bits starting anywhere in a byte spans at most 5 bytes.
+_FIELD_BYTES = 5
+
+
 def _pack_bits(values: np.ndarray, widths: np.ndarray) -> bytes:
+    """MSB-first concatenation of ``values[i]`` on ``widths[i]`` bits, zero-padded to a byte."""
+    nz = widths > 0
+    values, widths = values[nz], widths[nz]
     total = int(widths.sum())
     if total == 0:
         return b""
-    field = np.repeat(np.arange(len(widths)), widths)
-    starts = np.cumsum(widths) - widths
-    shift = widths[field] - 1 - (np.arange(total) - starts[field])
-    bits = ((values[field] >> shift) & 1).astype(np.uint8)
+    bits = np.empty(total, dtype=np.uint8)
+    pos = 0
+    for a in range(0, len(widths), _FIELD_BATCH):
+        v, w = values[a : a + _FIELD_BATCH], widths[a : a + _FIELD_BATCH]
+        n = int(w.sum())
+        field = np.repeat(np.arange(len(w)), w)
+        within = np.arange(n) - (np.cumsum(w) - w)[field]
+        bits[pos : pos + n] = (v[field] >> (w[field] - 1 - within)) & 1
+        pos += n
     return np.packbits(bits).tobytes()
+
+
+def _unpack_fields(raw: np.ndarray, offsets: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Fields of ``widths`` bits at bit ``offsets`` of ``raw`` (padded with _FIELD_BYTES zero bytes)."""
+    out = np.empty(len(widths), dtype=np.int64)
+    for a in range(0, len(widths), _FIELD_BATCH):
+        o, w = offsets[a : a + _FIELD_BATCH], widths[a : a + _FIELD_BATCH]
+        window = raw[(o >> 3)[:, None] + np.arange(_FIELD_BYTES)].astype(np.int64)
+        word = np.zeros(len(o), dtype=np.int64)
+        for j in range(_FIELD_BYTES):
+            word = (word << 8) | window[:, j]
+        out[a : a + _FIELD_BATCH] = (word >> (8 * _FIELD_BYTES - (o & 7) - w)) & ((1 << w) - 1)
+    return out
 
 
 class SymbolWriter:
@@ -256,7 +283,9 @@ class SymbolReader:
         self._words_offset = start
         self._coder = constriction.stream.stack.AnsCoder(words.astype(np.uint32))
         n_raw = reader.varint("extra-bit byte count", reader.remaining())
-        self._bits = np.unpackbits(np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8))
+        raw = np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8)
+        self._raw = np.concatenate([raw, np.zeros(_FIELD_BYTES, dtype=np.uint8)])
+        self._n_bits = n_raw * _BITS_PER_BYTE
         self._bitpos = 0
 
     def read(self, count: int, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
@@ -281,17 +310,14 @@ class SymbolReader:
 
     def _read_bits(self, widths: np.ndarray, what: str) -> np.ndarray:
         total = int(widths.sum())
-        if total > len(self._bits) - self._bitpos:
+        if total > self._n_bits - self._bitpos:
             raise self._reader.error(f"{what}: extra bits run past the end of the block")
         out = np.zeros(len(widths), dtype=np.int64)
         if total:
             nz = np.flatnonzero(widths)
             w = widths[nz]
-            bits = self._bits[self._bitpos : self._bitpos + total].astype(np.int64)
-            field = np.repeat(np.arange(len(w)), w)
-            starts = np.cumsum(w) - w
-            shift = w[field] - 1 - (np.arange(total) - starts[field])
-            out[nz] = np.add.reduceat(bits << shift, starts)
+            offsets = self._bitpos + np.cumsum(w) - w
+            out[nz] = _unpack_fields(self._raw, offsets, w)
         self._bitpos += total
         return out
 
@@ -300,5 +326,7 @@ class SymbolReader:
         if not self._coder.is_empty():
             raise self._reader.error(f"{what}: rANS stream not exhausted (corrupt data)")
         used_bytes = -(-self._bitpos // _BITS_PER_BYTE)
-        if used_bytes * _BITS_PER_BYTE != len(self._bits) or self._bits[self._bitpos :].any():
+        partial = self._bitpos % _BITS_PER_BYTE
+        padding = int(self._raw[used_bytes - 1]) & ((1 << (_BITS_PER_BYTE - partial)) - 1) if partial else 0
+        if used_bytes * _BITS_PER_BYTE != self._n_bits or padding:
             raise self._reader.error(f"{what}: extra-bit stream has unused or non-zero padding bits")

@@ -62,6 +62,13 @@ class Analysis:
         """(energy, basis) of the centred data, see :func:`bases.pca`."""
         return bases.pca(self.x - self.mean)
 
+    def with_model(self, mean: np.ndarray, pca: tuple[np.ndarray, np.ndarray]) -> Analysis:
+        """This block of a longer recording, with the recording's mean and PCA."""
+        block = Analysis(self.x, self.valid, self.modelled)
+        block.__dict__["mean"] = mean
+        block.__dict__["pca"] = pca
+        return block
+
     def refilled(self, reconstruction: np.ndarray) -> Analysis:
         """Return a copy whose missing samples are replaced by ``reconstruction`` (F, 3Pm)."""
         x = np.where(self.valid_coords, self.x, reconstruction)
@@ -73,19 +80,25 @@ class Analysis:
         return float(np.einsum("ij,ij->", diff, diff))
 
 
-def analyse(points: np.ndarray) -> Analysis:
+def analyse(points: np.ndarray, modelled: np.ndarray | None = None, fallback: np.ndarray | None = None) -> Analysis:
     """Select the modelled markers and fill their gaps by linear interpolation in time.
 
     Before the first and after the last valid sample a marker holds its nearest
     valid position. The bilinear fit later refines the fill (fit, fill, refit).
+    A block-wise encoder passes the recording's ``modelled`` markers and, for
+    those with no valid sample in the block, ``fallback`` positions (P x 3).
     """
     valid = valid_mask(points)
-    modelled = np.flatnonzero(valid.any(axis=0))
+    if modelled is None:
+        modelled = np.flatnonzero(valid.any(axis=0))
     valid = valid[:, modelled]
     x = np.array(points[:, modelled, :], dtype=np.float64)
     frames = np.arange(points.shape[0])
     for j in np.flatnonzero(~valid.all(axis=0)):
         ok = valid[:, j]
+        if not ok.any():
+            x[:, j] = fallback[modelled[j]] if fallback is not None else 0.0
+            continue
         for c in range(XYZ):
             x[~ok, j, c] = np.interp(frames[~ok], frames[ok], x[ok, j, c])
     return Analysis(x.reshape(points.shape[0], -1), valid, modelled)

@@ -98,6 +98,21 @@ def fit(coefs: list[np.ndarray], lengths: np.ndarray, ks: int, n_p: int, n_g: in
     return TableModel(n_p, n_g, p, bb), g_flat.reshape(n_seg, n_g)
 
 
+def fit_gains(coefs: list[np.ndarray], lengths: np.ndarray, model: TableModel) -> np.ndarray:
+    """The segment gains G (n_segments x NG) for fixed P and B (a block of a longer recording)."""
+    n_seg, ks = len(coefs), model.p.shape[0]
+    gains = np.zeros(n_seg * model.n_g, dtype=np.int64)
+    pairs = _cell_tokens(coefs, lengths, ks)
+    if pairs is None or ks == 0:
+        return gains.reshape(n_seg, model.n_g)
+    tok, k, b, s, count = pairs
+    base = model.p[k, group(b, model.n_p)] + model.b[b]
+    key = s * model.n_g + group(b, model.n_g)
+    gains = _best_offsets(cost_table(), tok, count, base, key, n_seg * model.n_g, GAIN_OFFSETS, gains)
+    gains = np.where(np.bincount(key, minlength=n_seg * model.n_g) > 0, gains, 0)
+    return gains.reshape(n_seg, model.n_g)
+
+
 def _cell_tokens(coefs, lengths, ks):
     """Distinct (token, component, band, segment) of the coefficients, with their counts."""
     codes = []

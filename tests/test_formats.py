@@ -471,6 +471,8 @@ def test_unknown_extension_is_a_usage_error(tmp_path, name):
 
 
 def round_trip_every_format(motion: Motion, folder: Path) -> None:
+    """Write and read back ``motion`` in every format (its C3D extras, which none holds, aside)."""
+    motion = dataclasses.replace(motion, extras=None)
     trc_labels, trc_changes = trc.trc_labels(motion.labels)
     for spec in FORMATS:
         path = folder / f"rec{spec.suffix}"
@@ -486,6 +488,15 @@ def round_trip_every_format(motion: Motion, folder: Path) -> None:
 
 def test_bundled_sample_in_every_format(tmp_path):
     round_trip_every_format(bstcodec.read(SMALL_SAMPLE), tmp_path)
+
+
+@pytest.mark.parametrize("suffix", [".trc", ".csv", ".npy", ".npz", ".h5"])
+def test_c3d_extras_are_reported_lost(tmp_path, suffix):
+    """A C3D's parameters (and analogs) cannot go into the other formats: said, not silent."""
+    motion = bstcodec.read(SMALL_SAMPLE)
+    assert motion.extras is not None
+    with pytest.warns(bstcodec.DataLossWarning, match="C3D parameters"):
+        write(motion, tmp_path / f"rec{suffix}")
 
 
 def test_shared_recording_with_gaps_in_every_format(tmp_path, shared_mocap):
