@@ -301,6 +301,12 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
     if dataset is None:
         fileio.check_output(output, force)
     data = fileio.read_input_bytes(source)
+    if frames is None and output != "-" and Path(output).suffix.lower() == ".npy" and _is_long(data):
+        from .stream import decode_to_npy
+
+        with fileio.atomic_output(output, force, suffix=".npy") as tmp:
+            decode_to_npy(data, tmp)  # block by block: bounded memory for long recordings
+        return data
     motion = decode(data, frames=frames)
     if dataset is not None:  # a dataset inside an HDF5 file: written in place, staged by the writer
         if not file.parent.is_dir():
@@ -311,6 +317,17 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
     with fileio.atomic_output(output, force, suffix=suffix) as tmp:
         write(motion, tmp)
     return data
+
+
+def _is_long(data: bytes) -> bool:
+    """Whether a .bst holds more frames than the in-memory decoder is meant for."""
+    from .bitstream import read
+    from .stream import STREAM_FRAMES
+
+    try:
+        return read(data, frames=slice(0, 1)).coded.header.n_frames > STREAM_FRAMES
+    except BstError:
+        return False  # the regular decode reports the problem
 
 
 def cmd_decode(args) -> int:
