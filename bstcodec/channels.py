@@ -1,7 +1,7 @@
 """Lossless (or bounded-error) coding of sampled channels: analogs, point residuals, camera masks.
 
 Each channel's float64 samples v are mapped to integers that reproduce them bit
-for bit (``spec/bst-format.md`` §14):
+for bit (``spec/bst-format.md`` §12):
 
 - mode 0, integer lattice: ``v = ((r - offset) * scale) * gen`` (C3D integer
   storage, or lossy quantisation with a step of twice the error bound);

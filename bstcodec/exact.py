@@ -1,6 +1,6 @@
 """Exactness on top of the lossy model: lossless points, and a bound on every sample's error.
 
-``EXAC`` (``spec/bst-format.md`` §16) holds integer residuals of the valid
+``EXAC`` (``spec/bst-format.md`` §14) holds integer residuals of the valid
 samples against the decoded bilinear model, in the source's own units:
 
 - kind 0, lossless lattice: the source stored integers r times a quantum q

@@ -1,7 +1,7 @@
 """What a C3D holds besides marker positions, and its chunks in ``.bst``.
 
 - ``PARM``: every parameter group and parameter (name, type, dimensions, value,
-  description, lock), serialised field by field (``spec/bst-format.md`` §15);
+  description, lock), serialised field by field (``spec/bst-format.md`` §13);
 - ``ANLG``: the analog channels (a channel block, :mod:`bstcodec.channels`);
 - ``PMET``: point residuals and camera masks, one channel per marker each.
 """
