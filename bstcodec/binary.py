@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import struct
 
+import zstandard
+
 from .errors import FormatError
 
 #: A varint (unsigned LEB128) has at most this many bytes (values < 2**63).
@@ -164,3 +166,16 @@ class ByteReader:
     def expect_end(self, what: str = "payload") -> None:
         if self.remaining():
             raise self.error(f"{self.remaining()} unexpected bytes at the end of the {what}")
+
+
+def decompress_exact(
+    blob: bytes, size: int, what: str, *, offset: int | None = None, chunk: str | None = None
+) -> bytes:
+    """Decompress one zstd frame that must yield exactly ``size`` bytes, with nothing after it."""
+    try:
+        out = zstandard.ZstdDecompressor().decompress(blob, max_output_size=size, allow_extra_data=False)
+    except zstandard.ZstdError as exc:
+        raise FormatError(f"{what} cannot be decompressed: {exc}", offset=offset, chunk=chunk) from exc
+    if len(out) != size:
+        raise FormatError(f"{what}: {len(out)} bytes, expected {size}", offset=offset, chunk=chunk)
+    return out

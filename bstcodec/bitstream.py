@@ -15,7 +15,7 @@ import zstandard
 
 from . import container
 from .bases import householder_basis
-from .binary import ByteReader, ByteWriter
+from .binary import ByteReader, ByteWriter, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table
 from .errors import FormatError, UsageError
 from .motion import XYZ
@@ -484,12 +484,7 @@ def _check_expansion(header: Header, file_size: int) -> None:
 def _read_labels(chunk: container.Chunk, n_markers: int) -> list[str]:
     r = _reader(chunk)
     size = r.varint("labels size", n_markers * (MAX_LABEL_BYTES + 2))
-    try:
-        blob = zstandard.ZstdDecompressor().decompress(bytes(r.rest()), max_output_size=size)
-    except zstandard.ZstdError as exc:
-        raise FormatError(f"labels cannot be decompressed: {exc}", offset=chunk.offset, chunk=chunk.type) from exc
-    if len(blob) != size:
-        raise FormatError("labels size does not match", offset=chunk.offset, chunk=chunk.type)
+    blob = decompress_exact(bytes(r.rest()), size, "labels", offset=chunk.offset, chunk=chunk.type)
     lr = ByteReader(blob, chunk.offset, chunk.type)
     labels = [lr.text("label", MAX_LABEL_BYTES) for _ in range(n_markers)]
     lr.expect_end("labels")

@@ -1,4 +1,4 @@
-"""C3D in and out through ezc3d, with the format's quirks handled in one place."""
+"""C3D in (through ezc3d) and out (through :mod:`bstcodec.c3dwriter`), the format's quirks in one place."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import c3dwriter
 from .errors import DataLossWarning, InputError, UnsupportedError
-from .extras import CAMERA_BITS, METADATA, Extras
+from .extras import METADATA, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, Extras
 from .motion import XYZ, Motion
 from .units import mm_per_unit
 
@@ -18,10 +19,8 @@ from .units import mm_per_unit
 LABEL_PARAMETERS = ("LABELS",) + tuple(f"LABELS{i}" for i in range(2, 100))
 #: Residual written for a missing sample (C3D convention: negative = invalid).
 MISSING_RESIDUAL = -1.0
-#: Rows of ezc3d's points array: x, y, z, 1.
-HOMOGENEOUS = 4
-#: Parameters that describe the storage layout; ezc3d rewrites them.
-LAYOUT_PARAMETERS = {("POINT", "DATA_START"), ("POINT", "FRAMES"), ("POINT", "USED"), ("ANALOG", "USED")}
+#: Parameters that describe the storage layout; the writer computes them.
+LAYOUT_PARAMETERS = c3dwriter.LAYOUT_PARAMETERS
 
 
 def _open(path: str | os.PathLike):
@@ -64,11 +63,6 @@ def _pack_cameras(masks: np.ndarray) -> np.ndarray:
     """(7, P, F) booleans to (F, P) bytes, bit i for camera i."""
     weights = (1 << np.arange(masks.shape[0], dtype=np.uint16))[:, None, None]
     return np.transpose((masks * weights).sum(axis=0), (1, 0)).astype(np.uint8)
-
-
-def _unpack_cameras(packed: np.ndarray) -> np.ndarray:
-    bits = (packed.T[None, :, :] >> np.arange(CAMERA_BITS)[:, None, None]) & 1
-    return bits.astype(bool)
 
 
 def read_c3d(path: str | os.PathLike) -> Motion:
@@ -122,70 +116,148 @@ def _cameras_or_none(masks) -> np.ndarray | None:
 
 
 def write_c3d(motion: Motion, path: str | os.PathLike) -> None:
-    """Write ``motion`` as a float C3D in its original units, with every stored extra.
+    """Write ``motion`` as a C3D file in its original units, with every stored extra.
 
-    Missing samples get residual -1. Parameters, analog channels, residuals and
-    camera masks come from ``motion.extras`` when present.
+    Parameters, analog channels, residuals and camera masks come from
+    ``motion.extras`` when present (see :mod:`bstcodec.c3dwriter`: the
+    parameters are written verbatim except the layout ones, the integer format
+    is kept when every value fits it); otherwise the file is a float C3D with
+    the POINT, ANALOG and FORCE_PLATFORM groups ezc3d creates. Missing samples
+    (NaN, or a negative stored residual) get a negative residual.
     """
-    import ezc3d
-
     extras = motion.extras if isinstance(motion.extras, Extras) else None
-    c = ezc3d.c3d()
-    factor = mm_per_unit(motion.units)
-    f, p = motion.n_frames, motion.n_markers
-    if extras is not None:
-        _set_parameters(c, extras.parameters, p)
-    data = np.ones((HOMOGENEOUS, p, f))
-    data[:XYZ] = np.transpose(motion.points, (2, 1, 0)) / factor
-    missing = ~np.isfinite(motion.points).all(axis=2).T
-    data[:XYZ, missing] = np.nan
-    if extras is not None and extras.residuals is not None:
-        residuals = extras.residuals.T[None].copy()
-        residuals[0, missing] = np.minimum(residuals[0, missing], MISSING_RESIDUAL)
-    else:
-        residuals = np.where(missing, MISSING_RESIDUAL, 0.0)[None]
-    cameras = np.zeros((CAMERA_BITS, p, f), dtype=bool)
-    if extras is not None and extras.camera_masks is not None:
-        cameras = _unpack_cameras(extras.camera_masks)
-    c["parameters"]["POINT"]["RATE"]["value"] = np.array([motion.rate])
-    c["parameters"]["POINT"]["LABELS"]["value"] = list(motion.labels) if p else []
-    for name in LABEL_PARAMETERS[1:]:
-        if name in c["parameters"]["POINT"]:
-            c["parameters"]["POINT"][name]["value"] = []
-    c["parameters"]["POINT"]["UNITS"]["value"] = [motion.units]
-    c["data"]["points"] = data
-    c["data"]["meta_points"] = {"residuals": residuals, "camera_masks": cameras}
-    if extras is not None and extras.analogs is not None and extras.analogs.size:
-        c["data"]["analogs"] = extras.analogs[None]
-        _fit_analog_labels(c, extras.analogs.shape[0])
-    c["header"]["points"]["first_frame"] = motion.first_frame
-    c.write(str(path))
+    parameters = _set_parameters(extras.parameters if extras is not None else {}, motion)
+    residuals, cameras, analogs = _fitting_extras(extras, motion)
+    points = _file_units(motion.points, mm_per_unit(motion.units), _point_scale(parameters))
+    c3dwriter.write(
+        path,
+        parameters=parameters,
+        points=points,
+        residuals=residuals,
+        camera_masks=cameras,
+        analogs=analogs,
+        first_frame=motion.first_frame,
+        rate=motion.rate,
+    )
 
 
-def _set_parameters(c, parameters: dict, n_points: int) -> None:
-    """Copy stored groups into a fresh ezc3d object, reporting what ezc3d cannot write."""
-    lost = []
-    for group, content in parameters.items():
-        target = copy.deepcopy(content)
-        target.setdefault(METADATA, {"DESCRIPTION": "", "IS_LOCKED": False})
-        for name in [n for n in target if (group, n) in LAYOUT_PARAMETERS]:
-            del target[name]
-        c["parameters"][group] = target
-    labels = parameters.get("POINT", {}).get("LABELS", {}).get("value", [])
-    if len(labels) > n_points:
-        lost.append(f"POINT:LABELS beyond the {n_points} points ({len(labels) - n_points} unused labels)")
-    if lost:
+def _set_parameters(parameters: dict, motion: Motion) -> dict:
+    """The parameters to write: a copy of ``parameters`` (or ezc3d's defaults) agreeing with ``motion``.
+
+    Labels, units and rate are kept as stored when they describe ``motion``
+    (POINT:LABELS may hold more labels than points), and replaced otherwise.
+    """
+    params = copy.deepcopy(parameters) if parameters else _default_parameters(motion.units)
+    point = params.setdefault("POINT", {METADATA: {"DESCRIPTION": "", "IS_LOCKED": False}})
+    if read_labels(params, motion.n_markers) != motion.labels:
+        _set_labels(point, motion.labels)
+    units = point.get("UNITS", {}).get("value", [])
+    if ((str(units[0]).strip() if len(units) else "") or "mm") != motion.units:
+        point.setdefault("UNITS", _parameter(TYPE_CHAR, []))["value"] = [motion.units]
+    rate = np.asarray(point.get("RATE", {}).get("value", []), dtype=np.float64).ravel()
+    if not rate.size or np.float32(rate[0]) != np.float32(motion.rate):
+        point.setdefault("RATE", _parameter(TYPE_FLOAT, None, locked=True))["value"] = np.array([motion.rate])
+    return params
+
+
+def _set_labels(point: dict, labels: list[str]) -> None:
+    """POINT:LABELS, LABELS2, ... holding ``labels`` (255 each); unneeded continuations are emptied."""
+    chunks = [labels[i : i + c3dwriter.PER_PARAMETER] for i in range(0, len(labels), c3dwriter.PER_PARAMETER)]
+    for i, name in enumerate(LABEL_PARAMETERS):
+        if i >= max(len(chunks), 1) and name not in point:
+            break
+        point.setdefault(name, _parameter(TYPE_CHAR, []))["value"] = list(chunks[i]) if i < len(chunks) else []
+
+
+def _parameter(kind: int, value, locked: bool = False) -> dict:
+    return {"type": kind, "description": "", "is_locked": locked, "value": value}
+
+
+def _default_parameters(units: str) -> dict:
+    """The groups ezc3d creates for a new file, in ``units`` (layout values are filled in by the writer)."""
+    empty_float, empty_int = np.zeros(0), np.zeros(0, dtype=np.int64)
+
+    def group(**members) -> dict:
+        return {METADATA: {"DESCRIPTION": "", "IS_LOCKED": False}, **members}
+
+    return {
+        "POINT": group(
+            USED=_parameter(TYPE_INT, np.array([0]), locked=True),
+            LABELS=_parameter(TYPE_CHAR, []),
+            DESCRIPTIONS=_parameter(TYPE_CHAR, []),
+            SCALE=_parameter(TYPE_FLOAT, np.array([c3dwriter.FLOAT_SCALE]), locked=True),
+            UNITS=_parameter(TYPE_CHAR, [units]),
+            RATE=_parameter(TYPE_FLOAT, np.array([0.0]), locked=True),
+            DATA_START=_parameter(TYPE_INT, np.array([0]), locked=True),
+            FRAMES=_parameter(TYPE_INT, np.array([0]), locked=True),
+        ),
+        "ANALOG": group(
+            USED=_parameter(TYPE_INT, np.array([0]), locked=True),
+            LABELS=_parameter(TYPE_CHAR, []),
+            DESCRIPTIONS=_parameter(TYPE_CHAR, []),
+            GEN_SCALE=_parameter(TYPE_FLOAT, np.array([1.0])),
+            SCALE=_parameter(TYPE_FLOAT, empty_float),
+            OFFSET=_parameter(TYPE_INT, empty_int),
+            UNITS=_parameter(TYPE_CHAR, []),
+            RATE=_parameter(TYPE_FLOAT, np.array([0.0]), locked=True),
+            FORMAT=_parameter(TYPE_CHAR, []),
+            BITS=_parameter(TYPE_INT, empty_int),
+        ),
+        "FORCE_PLATFORM": group(
+            USED=_parameter(TYPE_INT, np.array([0])),
+            TYPE=_parameter(TYPE_INT, empty_int),
+            ZERO=_parameter(TYPE_INT, np.array([1, 0])),
+            CORNERS=_parameter(TYPE_FLOAT, empty_float),
+            ORIGIN=_parameter(TYPE_FLOAT, empty_float),
+            CHANNEL=_parameter(TYPE_INT, empty_int),
+            CAL_MATRIX=_parameter(TYPE_FLOAT, empty_float),
+        ),
+    }
+
+
+def _fitting_extras(extras: Extras | None, motion: Motion) -> tuple:
+    """Residuals, camera masks and analogs of ``extras`` that fit ``motion`` (the others are reported)."""
+    if extras is None:
+        return None, None, None
+    shape = (motion.n_frames, motion.n_markers)
+    analogs = extras.analogs
+    fits = {
+        "residuals": extras.residuals is None or np.shape(extras.residuals) == shape,
+        "camera masks": extras.camera_masks is None or np.shape(extras.camera_masks) == shape,
+        "analog channels": analogs is None or not np.size(analogs) or np.shape(analogs)[1] % motion.n_frames == 0,
+    }
+    dropped = [name for name, ok in fits.items() if not ok]
+    if dropped:
         warnings.warn(
-            "ezc3d cannot write " + "; ".join(lost) + " (they stay in the .bst file)", DataLossWarning, stacklevel=3
+            f"C3D output: the stored {', '.join(dropped)} do not match the {shape[0]} frames x {shape[1]} markers "
+            "and are not written",
+            DataLossWarning,
+            stacklevel=3,
         )
+    values = (extras.residuals, extras.camera_masks, analogs)
+    return tuple(value if ok else None for value, ok in zip(values, fits.values(), strict=True))
 
 
-def _fit_analog_labels(c, n_channels: int) -> None:
-    labels = list(c["parameters"]["ANALOG"].get("LABELS", {}).get("value", []))
-    i = 2
-    while f"LABELS{i}" in c["parameters"]["ANALOG"]:
-        labels += list(c["parameters"]["ANALOG"][f"LABELS{i}"]["value"])
-        c["parameters"]["ANALOG"][f"LABELS{i}"]["value"] = []
-        i += 1
-    labels = (labels + [f"A{k + 1}" for k in range(len(labels), n_channels)])[:n_channels]
-    c["parameters"]["ANALOG"]["LABELS"]["value"] = labels
+def _point_scale(parameters: dict) -> float:
+    """POINT:SCALE as the file stores it (float32), or -1."""
+    value = np.asarray(parameters.get("POINT", {}).get("SCALE", {}).get("value", []), dtype=np.float64).ravel()
+    return float(np.float32(value[0])) if value.size else c3dwriter.FLOAT_SCALE
+
+
+def _file_units(points_mm: np.ndarray, factor: float, scale: float) -> np.ndarray:
+    """Millimetres back to the file's unit, undoing :func:`read_c3d`'s ``* factor`` exactly where possible.
+
+    Where the quotient is not itself what the file held, the lattice value
+    ``r * scale`` (integer files) or the float32 value that ``* factor`` maps
+    to the same millimetres is used instead.
+    """
+    points = points_mm / factor
+    if factor == 1.0:
+        return points
+    with np.errstate(invalid="ignore", over="ignore"):
+        candidates = [points.astype(np.float32).astype(np.float64)]
+        if scale > 0:
+            candidates.insert(0, np.rint(points / scale) * scale)
+        for candidate in reversed(candidates):  # the first candidate wins where several match
+            points = np.where(candidate * factor == points_mm, candidate, points)
+    return points

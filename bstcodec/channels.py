@@ -23,9 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import zstandard
 
-from .binary import ByteReader, ByteWriter
+from .binary import ByteReader, ByteWriter, decompress_exact
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, cost_bits
-from .errors import FormatError
 
 MODE_LATTICE = 0
 MODE_FLOAT32 = 1
@@ -44,9 +43,13 @@ _HALF = 1 << 31
 LATTICE_LIMIT = 1 << 29
 _F32_SIGN = 0x80000000
 _F32_MAGNITUDE = 0x7FFFFFFF
+#: Lossy channels: steps shrink by BOUND_SHRINK (at most BOUND_RETRIES times) until
+#: float rounding keeps every sample within the bound.
+BOUND_SHRINK = 1e-9
+BOUND_RETRIES = 8
 #: Largest channel count and samples per channel a block may declare.
 MAX_CHANNELS = 1 << 16
-MAX_SAMPLES = 1 << 31
+MAX_SAMPLES = (1 << 31) - 1
 _ZSTD_LEVEL = 19
 _I32 = np.dtype("<i4")
 _F64 = np.dtype("<f8")
@@ -86,6 +89,13 @@ def values(ch: Channel) -> np.ndarray:
     return (ordered_to_float32(ordered).astype(np.float64) * ch.scale) * ch.gen
 
 
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bit-for-bit equality of float64 arrays (tells -0.0 from 0.0)."""
+    return a.shape == b.shape and bool(
+        np.array_equal(np.asarray(a, np.float64).view(np.uint64), np.asarray(b, np.float64).view(np.uint64))
+    )
+
+
 def fit_channel(v: np.ndarray, candidates: list[tuple[float, float, int]]) -> Channel:
     """The first exact representation of ``v`` among lattice and float32 candidates, else raw.
 
@@ -109,14 +119,14 @@ def _lattice(v: np.ndarray, scale: float, gen: float, offset: int) -> Channel | 
     if not np.isfinite(r).all() or np.abs(r - offset).max(initial=0) >= LATTICE_LIMIT:
         return None
     ch = Channel(MODE_LATTICE, scale, gen, offset, r.astype(np.int64))
-    return ch if np.array_equal(values(ch), v) else None
+    return ch if same_bits(values(ch), v) else None
 
 
 def _float32(v: np.ndarray, scale: float, gen: float) -> Channel | None:
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         f = ((v / gen) / scale).astype(np.float32)
     ch = Channel(MODE_FLOAT32, scale, gen, 0, float32_to_ordered(f))
-    if not np.array_equal(values(ch), v):
+    if not same_bits(values(ch), v):
         return None
     unique, index = np.unique(ch.ints, return_inverse=True)
     if len(unique) <= DICTIONARY_SHARE * len(v):
@@ -127,12 +137,20 @@ def _float32(v: np.ndarray, scale: float, gen: float) -> Channel | None:
 
 
 def quantised_channel(v: np.ndarray, bound: float) -> Channel:
-    """Lossy channel: every sample within ``bound`` (a lattice of step 2 * bound)."""
+    """Lossy channel: every sample within ``bound`` (a lattice of step just under 2 * bound)."""
+    v = np.asarray(v, dtype=np.float64)
+    if not np.isfinite(v).all():
+        return Channel(MODE_RAW, raw=v.copy())  # non-finite samples are kept as they are
     step = 2.0 * bound
-    r = np.round(np.asarray(v, dtype=np.float64) / step)
-    if not np.isfinite(r).all() or np.abs(r).max(initial=0) >= LATTICE_LIMIT:
-        raise ValueError("the analog error bound is too small for the channel's range")
-    return Channel(MODE_LATTICE, step, 1.0, 0, r.astype(np.int64))
+    for _ in range(BOUND_RETRIES):
+        r = np.round(v / step)
+        if np.abs(r).max(initial=0) >= LATTICE_LIMIT:
+            raise ValueError("the analog error bound is too small for the channel's range")
+        ch = Channel(MODE_LATTICE, step, 1.0, 0, r.astype(np.int64))
+        if np.abs(values(ch) - v).max(initial=0) <= bound:
+            return ch
+        step *= 1 - BOUND_SHRINK  # float rounding put a sample a few ulps over the bound
+    raise ValueError("the analog error bound cannot be met in floating point")
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
@@ -291,11 +309,8 @@ def read_block(
 
 def _read_zstd(r: ByteReader, dtype: np.dtype, n: int) -> np.ndarray:
     size = r.varint("compressed channel size", r.remaining())
-    want = n * dtype.itemsize
-    try:
-        blob = zstandard.ZstdDecompressor().decompress(bytes(r.take(size, "channel data")), max_output_size=want)
-    except zstandard.ZstdError as exc:
-        raise FormatError(f"channel data cannot be decompressed: {exc}", offset=r.offset, chunk=r.chunk) from exc
-    if len(blob) != want:
-        raise r.error("channel data has the wrong size")
+    offset = r.offset
+    blob = decompress_exact(
+        bytes(r.take(size, "channel data")), n * dtype.itemsize, "channel data", offset=offset, chunk=r.chunk
+    )
     return _unshuffle(blob, dtype, n)

@@ -7,6 +7,7 @@ import numpy as np
 from . import bitstream, container, exact, extras, model, stream
 from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
+from .channels import same_bits
 from .errors import BudgetError, FormatError, InputError, UsageError
 from .model import analyse
 from .motion import Motion, max_error_3d, rmse_3d, valid_mask
@@ -239,7 +240,7 @@ def _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless
         raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
     if bound is not None and worst > bound:
         raise BudgetError(f"internal check failed: max error {worst:.6g} mm exceeds {bound:g} mm")
-    if lossless and not np.array_equal(decoded.points[valid], motion.points[valid]):
+    if lossless and not same_bits(decoded.points[valid], motion.points[valid]):
         raise BudgetError("internal check failed: the lossless reconstruction is not exact")
 
 
@@ -252,14 +253,18 @@ def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> li
         raise UsageError(f"analogs must be one of {', '.join(ANALOG_OPTIONS)}, got {analogs!r}")
     if (analogs == "lossy") != (analog_error is not None):
         raise UsageError("--analogs lossy needs --analog-error (and --analog-error needs --analogs lossy)")
+    if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
+        raise UsageError(f"the analog error bound must be positive and finite, got {analog_error}")
     ex = motion.extras
     if not isinstance(ex, extras.Extras):
         return []
-    if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
-        raise UsageError(f"the analog error bound must be positive, got {analog_error}")
+    extras.check(ex, motion.n_frames, motion.n_markers)
     chunks = []
     if ex.parameters:
-        chunks.append((extras.PARAMETERS, extras.parameters_payload(ex.parameters)))
+        try:
+            chunks.append((extras.PARAMETERS, extras.parameters_payload(ex.parameters)))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise InputError(f"malformed C3D parameters in the recording's extras: {exc!r}") from exc
     if ex.analogs is not None and ex.analogs.size and analogs != "drop":
         if ex.analogs.shape[1] % motion.n_frames:
             raise InputError(f"{ex.analogs.shape[1]} analog samples are not a whole number per frame")

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from .binary import ByteReader, ByteWriter
-from .channels import float32_to_ordered, ordered_to_float32
+from .channels import float32_to_ordered, ordered_to_float32, same_bits
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables
 from .errors import InputError
 from .motion import XYZ
@@ -39,8 +39,9 @@ TIE_EPS = 1e-3
 #: Correction steps are this much finer than 2 * bound / sqrt(3), so that float
 #: rounding in decoders cannot push a corrected sample over the bound.
 BOUND_MARGIN = 1e-6
-#: Lattice integers must fit in this magnitude.
+#: Lattice integers must fit in this magnitude, and decoded predictions (x / q) in this one.
 LATTICE_LIMIT = 1 << 30
+PREDICTION_LIMIT = 2.0**52
 
 
 def _valid_coords(points: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -60,12 +61,13 @@ def source_storage(points_mm: np.ndarray, valid: np.ndarray, mm_per_unit: float,
     units = _valid_coords(points_mm, valid) / mm_per_unit
     if scale is not None and scale > 0:
         r = np.round(units / scale)
-        if np.abs(r).max(initial=0) < LATTICE_LIMIT and np.array_equal(
+        r = np.where(np.abs(r) < LATTICE_LIMIT, r, 0).astype(np.int64).astype(np.float64)  # as decoded: no -0
+        if np.abs(r).max(initial=0) < LATTICE_LIMIT and same_bits(
             r * scale * mm_per_unit, _valid_coords(points_mm, valid)
         ):
             return KIND_LATTICE, float(scale)
     f32 = units.astype(np.float32)
-    if np.array_equal(f32.astype(np.float64) * mm_per_unit, _valid_coords(points_mm, valid)):
+    if same_bits(f32.astype(np.float64) * mm_per_unit, _valid_coords(points_mm, valid)):
         return KIND_FLOAT32, 0.0
     raise InputError(
         "--lossless needs points stored as integers times POINT:SCALE or as float32 values "
@@ -186,7 +188,10 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
     limit = n_valid if kind == KIND_MAX_ERROR else XYZ * n_valid
     if not 0 <= count <= limit or not (0 <= t_gaps < N_TABLES and 0 <= t_tables < N_TABLES):
         raise r.error("exactness header out of range")
-    positions = np.cumsum(s.read(count, t_gaps, "exactness positions") + 1) - 1
+    gaps = s.read(count, t_gaps, "exactness positions")
+    if (gaps < 0).any():
+        raise r.error("exactness positions must increase")
+    positions = np.cumsum(gaps + 1) - 1
     if count and (positions.min() < 0 or positions[-1] >= limit):
         raise r.error("exactness position out of range")
     n_groups = XYZ * valid.shape[1]
@@ -204,9 +209,14 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
         groups = np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers))
         e = s.read(n_valid * XYZ, tables[groups], "lossless residuals")
         x = coords.ravel() / mm_per_unit
+        if kind == KIND_LATTICE and not np.all(np.abs(x / q) < PREDICTION_LIMIT):
+            raise r.error("lossless predictions out of range (corrupt quantum)")
         tie = np.zeros(len(x), dtype=bool)
         tie[positions] = True
-        coords = (_values(kind, _predict(kind, x, q, tie) + e, q) * mm_per_unit).reshape(-1, XYZ)
+        total = _predict(kind, x, q, tie) + e
+        if kind == KIND_FLOAT32 and total.size and (total.min() < -(2**31) or total.max() >= 2**31):
+            raise r.error("lossless float32 values out of range")
+        coords = (_values(kind, total, q) * mm_per_unit).reshape(-1, XYZ)
     s.finish("EXAC symbols")
     r.expect_end("EXAC chunk")
     out[valid] = coords

@@ -15,8 +15,7 @@ import numpy as np
 import zstandard
 
 from . import channels
-from .binary import ByteReader, ByteWriter
-from .errors import FormatError
+from .binary import ByteReader, ByteWriter, decompress_exact
 
 PARAMETERS = "PARM"
 ANALOGS = "ANLG"
@@ -74,13 +73,46 @@ class Extras:
             return default
 
     def analog_candidates(self) -> list[list[tuple[float, float, int]]]:
-        """(scale, gen, offset) triples worth trying per analog channel (C3D parameters, then 1)."""
+        """(scale, gen, offset) triples worth trying per analog channel (C3D parameters, then 1).
+
+        As a C3D reader applies them: SCALE, SCALE2, ... and |OFFSET|, |OFFSET2|, ...
+        concatenated per channel; empty ones (a SHADOW-group file) mean 1 and 0.
+        """
         n = 0 if self.analogs is None else self.analogs.shape[0]
-        scale = np.resize(np.asarray(self.parameter("ANALOG", "SCALE", [1.0]), dtype=np.float64), n)
-        offset = np.resize(np.asarray(self.parameter("ANALOG", "OFFSET", [0]), dtype=np.int64), n)
+        scale = _concatenated(self.parameters.get("ANALOG", {}), "SCALE", n, 1.0)
+        offset = np.abs(_concatenated(self.parameters.get("ANALOG", {}), "OFFSET", n, 0.0)).astype(np.int64)
         gen = np.asarray(self.parameter("ANALOG", "GEN_SCALE", [1.0]), dtype=np.float64)
         g = float(gen[0]) if gen.size else 1.0
         return [[(float(scale[i]), g, int(offset[i])), (1.0, 1.0, 0)] for i in range(n)]
+
+
+def _concatenated(group: dict, name: str, n: int, default: float) -> np.ndarray:
+    """NAME, NAME2, NAME3, ... of a parameter group, joined and cut or padded to n values."""
+    parts = []
+    for key in [name] + [f"{name}{i}" for i in range(2, 100)]:
+        if key not in group:
+            break
+        parts.append(np.asarray(group[key]["value"], dtype=np.float64).ravel())
+    values = np.concatenate(parts) if parts else np.zeros(0)
+    return np.concatenate([values, np.full(max(n - len(values), 0), default)])[:n]
+
+
+def check(extras: Extras, n_frames: int, n_markers: int) -> None:
+    """Refuse extras whose shapes or values the format cannot carry, with a clear message."""
+    from .errors import InputError
+
+    if extras.analogs is not None:
+        a = np.asarray(extras.analogs)
+        if a.ndim != 2:
+            raise InputError(f"analogs must be a (channels, samples) array, got shape {a.shape}")
+        if a.shape[1] % max(n_frames, 1):
+            raise InputError(f"{a.shape[1]} analog samples are not a whole number per frame ({n_frames} frames)")
+    for name, value in (("residuals", extras.residuals), ("camera masks", extras.camera_masks)):
+        if value is not None and np.asarray(value).shape != (n_frames, n_markers):
+            raise InputError(f"{name} must be ({n_frames}, {n_markers}), got {np.asarray(value).shape}")
+    cams = extras.camera_masks
+    if cams is not None and cams.size and (np.asarray(cams).min() < 0 or np.asarray(cams).max() >= 1 << CAMERA_BITS):
+        raise InputError("camera masks must be integers 0..127")
 
 
 # --------------------------------------------------------------------------- parameters
@@ -147,16 +179,13 @@ def parameters_payload(parameters: dict) -> bytes:
 def read_parameters(payload: bytes, offset: int) -> dict:
     r = ByteReader(payload, offset, PARAMETERS)
     size = r.varint("parameter blob size", MAX_PARAMETER_BYTES)
-    try:
-        blob = zstandard.ZstdDecompressor().decompress(bytes(r.rest()), max_output_size=size)
-    except zstandard.ZstdError as exc:
-        raise FormatError(f"parameters cannot be decompressed: {exc}", offset=offset, chunk=PARAMETERS) from exc
-    if len(blob) != size:
-        raise FormatError("parameter blob size does not match", offset=offset, chunk=PARAMETERS)
+    blob = decompress_exact(bytes(r.rest()), size, "parameters", offset=offset, chunk=PARAMETERS)
     b = ByteReader(blob, offset, PARAMETERS)
     groups: dict = {}
     for _ in range(b.varint("group count", len(blob))):
         name = b.text("group name", MAX_NAME_BYTES)
+        if name in groups:
+            raise b.error(f"parameter group {name!r} appears twice")
         groups[name] = {
             METADATA: {
                 "DESCRIPTION": b.text("group description", MAX_PARAMETER_BYTES),
@@ -165,6 +194,8 @@ def read_parameters(payload: bytes, offset: int) -> dict:
         }
         for _ in range(b.varint("parameter count", len(blob))):
             pname = b.text("parameter name", MAX_NAME_BYTES)
+            if pname in groups[name]:
+                raise b.error(f"parameter {name}:{pname} appears twice (or is named {METADATA})")
             kind = int(np.array(b.u8("parameter type"), dtype=np.uint8).view(np.int8))
             if kind not in PARAMETER_TYPES:
                 raise b.error(f"unknown parameter type {kind}")
@@ -231,8 +262,9 @@ def read_point_meta(payload: bytes, offset: int, n_frames: int, n_markers: int) 
         residuals = _read_columns(r, n_frames, n_markers)
     if flags & 2:
         cameras = _read_columns(r, n_frames, n_markers)
-        if cameras.size and (cameras.min() < 0 or cameras.max() >= 1 << CAMERA_BITS):
-            raise r.error("camera mask out of range")
+        ok = np.isfinite(cameras) & (cameras == np.round(cameras)) & (cameras >= 0) & (cameras < 1 << CAMERA_BITS)
+        if not ok.all():
+            raise r.error("camera masks must be integers 0..127")
         cameras = cameras.astype(np.uint8)
     r.expect_end("PMET chunk")
     return residuals, cameras

@@ -3,12 +3,22 @@
 It imports nothing from ``bstcodec``: it exists to show that the specification
 is complete. It is slow (pure-Python rANS) and meant for the small files of
 ``spec/vectors``. ``decode(data) -> dict`` returns points (F, P, 3) in mm with
-NaN for missing samples, labels, rate, first frame and units; it raises
+NaN for missing samples, labels, rate, first frame and units, and, when the
+file holds them, ``parameters`` (§13, see :func:`read_parameters`),
+``analogs`` (channels x samples float64), ``residuals`` (F x P float64) and
+``camera_masks`` (F x P uint8); ``EXAC`` (§14) is applied to the points.
+``layout`` tells how the file was coded (for the coverage checks of the
+tests): (mode, coding, order) per channel of ``analogs``, ``residuals`` and
+``camera_masks``, and ``exact`` = (kind, positions listed). It raises
 ``ValueError`` for anything the spec says a decoder must refuse.
+
+Where the spec text is ambiguous or disagrees with the library, the choice made
+here is marked ``SPEC:`` in a comment.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 from pathlib import Path
@@ -19,8 +29,37 @@ import zstandard
 SPEC = Path(__file__).resolve().parents[1] / "spec"
 SIGNATURE = b"\x89BST\r\n\x1a\n"
 FIXED = 48
+N_TABLES = 96
 N_BANDS = 29
 LEVEL_LIMIT = 384
+#: Chunks that appear exactly once, and chunks that appear at most once (§2).
+ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
+AT_MOST_ONCE = ("PARM", "ANLG", "PMET", "EXAC")
+CRITICAL = {*ONCE, *AT_MOST_ONCE, "COEF", "BEND"}
+
+# §12 channel blocks.
+MAX_CHANNELS = 65536
+MAX_CHANNEL_SAMPLES = 2**31
+MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY = 0, 1, 2, 3
+CODING_TOKENS, CODING_ZSTD = 0, 1
+MAX_ORDER = 2
+WORD = 2**32
+HALF_WORD = 2**31
+SIGN_BIT = 0x80000000
+MAGNITUDE_BITS = 0x7FFFFFFF
+
+# §13.
+MAX_PARAMETER_BYTES = 2**28
+MAX_DIMENSIONS = 7
+PARAMETER_TYPES = {0xFF: -1, 1: 1, 2: 2, 4: 4}  # u8 read as a signed byte
+TYPE_CHAR = -1
+TYPE_FLOAT = 4
+PMET_RESIDUALS, PMET_CAMERAS = 1, 2
+MAX_CAMERA_MASK = 127
+
+# §14.
+KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR = 0, 1, 2
+MAX_EXACT_INTEGER = 2**53
 
 
 class Reader:
@@ -34,8 +73,18 @@ class Reader:
         self.pos += n
         return out
 
+    def remaining(self) -> int:
+        return len(self.data) - self.pos
+
     def unpack(self, fmt: str):
         return struct.unpack("<" + fmt, self.take(struct.calcsize("<" + fmt)))[0]
+
+    def finite(self) -> float:
+        """An f64 that MUST be finite."""
+        value = self.unpack("d")
+        if not math.isfinite(value):
+            raise ValueError("non-finite f64")
+        return value
 
     def varint(self) -> int:
         value = 0
@@ -70,6 +119,18 @@ def tables() -> list[tuple[list[int], list[int]]]:
 
 
 TABLES = tables()
+
+
+def table_indices(values: list[int]) -> list[int]:
+    """Declared table indices, each in 0..95 whether or not a read uses it.
+
+    SPEC: §6 says so for MODL ("all table indices in 0..95"); §7, §8, §12 and §14
+    do not, for the indices a read may leave unused (t_marker when Pm = 0, an EXAC
+    t_positions when n = 0, ...). The library refuses them everywhere; so does this.
+    """
+    if any(not 0 <= v < N_TABLES for v in values):
+        raise ValueError("table index out of range")
+    return values
 
 
 def class_of(m: int) -> int:
@@ -122,7 +183,7 @@ class SymbolBlock:
 
     def read(self, n: int, t) -> list[int]:
         ts = [t] * n if isinstance(t, int) else list(t)
-        if any(not 0 <= x < 96 for x in ts):
+        if any(not 0 <= x < N_TABLES for x in ts):
             raise ValueError("table index out of range")
         order = sorted(range(n), key=lambda i: ts[i])
         toks = {i: self.token(ts[i]) for i in order}
@@ -196,19 +257,321 @@ def dct_basis(length: int, kt: int) -> np.ndarray:
     return theta
 
 
+# --- §12 channel blocks ---------------------------------------------------------------------------
+
+
+def zstd_exact(blob: bytes, size: int) -> bytes:
+    """One zstd frame that decompresses to exactly ``size`` bytes, nothing after it.
+
+    SPEC: §12/§13 say "a zstd frame" of ``size`` bytes without saying that nothing
+    may follow it inside the declared size (the library accepts trailing bytes).
+    """
+    try:
+        out = zstandard.ZstdDecompressor().decompress(blob, max_output_size=max(size, 1), allow_extra_data=False)
+    except zstandard.ZstdError as exc:
+        raise ValueError(f"bad zstd frame: {exc}") from exc
+    if len(out) != size:
+        raise ValueError("zstd frame of the wrong size")
+    return out
+
+
+def unshuffle(blob: bytes, n: int, dtype: str) -> np.ndarray:
+    """Undo the byte-plane shuffle of §12: byte 0 of every value, then byte 1, ..."""
+    width = np.dtype(dtype).itemsize
+    planes = np.frombuffer(blob, dtype=np.uint8).reshape(width, n)
+    return np.ascontiguousarray(planes.T).view(dtype).reshape(n)
+
+
+def wrap(x: np.ndarray) -> np.ndarray:
+    """§12: ``((x + 2^31) mod 2^32) - 2^31`` on int64 (exact modulo 2^32 even after int64 wrap-around)."""
+    return ((x + HALF_WORD) % WORD) - HALF_WORD
+
+
+def integrate(e: np.ndarray, k: int) -> np.ndarray:
+    """§12: ``k`` times replace the sequence by ``wrap`` of its running sum."""
+    out = np.asarray(e, dtype=np.int64)
+    for _ in range(k):
+        out = wrap(np.cumsum(out, dtype=np.int64))
+    return out
+
+
+def ordered_to_float32(o: np.ndarray) -> np.ndarray:
+    """§12 ``float32(o)``: the float32 whose bit pattern is the order-preserving integer ``o`` (int32 range)."""
+    o = np.asarray(o, dtype=np.int64)
+    if ((o < -HALF_WORD) | (o >= HALF_WORD)).any():
+        raise ValueError("order-preserving integer outside int32")
+    bits = np.where(o >= 0, o, (-o - 1) | SIGN_BIT).astype(np.uint32)
+    return bits.view(np.float32)
+
+
+def float32_to_ordered(f: np.ndarray) -> np.ndarray:
+    """The order-preserving integer of float32 values (inverse of :func:`ordered_to_float32`)."""
+    bits = np.asarray(f, dtype=np.float32).view(np.uint32).astype(np.int64)
+    return np.where(bits & SIGN_BIT, -(bits & MAGNITUDE_BITS) - 1, bits)
+
+
+class ChannelHeader:
+    """The per-channel fields of a channel block."""
+
+    def __init__(self, r: Reader):
+        self.mode = r.unpack("B")
+        if self.mode not in (MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY):
+            raise ValueError("bad channel mode")
+        self.scale, self.gen = r.finite(), r.finite()
+        self.offset = r.unpack("q")
+
+
+class ChannelBlock:
+    """A decoded channel block: ``values`` (C, N) float64 and how each channel was coded."""
+
+    def __init__(self, values: np.ndarray, layout: list[tuple[int, int, int]]):
+        self.values = values
+        #: (mode, coding, prediction order) per channel.
+        self.layout = layout
+
+
+def read_channel_block(r: Reader) -> ChannelBlock:
+    """§12: a channel block from ``r`` (which goes on after it)."""
+    n_channels, n_samples = r.varint(), r.varint()
+    # SPEC: no bound ties C x N to the file size (§15): a few kB of rANS zeros can declare
+    # 2^31 samples. This decoder only checks the limits the spec states.
+    if n_channels > MAX_CHANNELS or n_samples >= MAX_CHANNEL_SAMPLES:
+        raise ValueError("channel block too large")
+    if n_channels * 17 > r.remaining():
+        raise ValueError("channel headers past the end")
+    heads = [ChannelHeader(r) for _ in range(n_channels)]
+    sb = SymbolBlock(r)
+    orders = sb.read(n_channels, FIXED)
+    codings = sb.read(n_channels, FIXED)
+    tabs = sb.read(n_channels, FIXED)
+    dsizes = sb.read(n_channels, FIXED)
+    _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples)
+    dict_channels = [c for c, h in enumerate(heads) if h.mode == MODE_DICTIONARY]
+    dtables = table_indices(sb.read(len(dict_channels), FIXED))
+    dictionaries = {c: integrate(sb.read(dsizes[c], t), 1) for c, t in zip(dict_channels, dtables, strict=True)}
+    ints: dict[int, np.ndarray] = {}
+    for c, h in enumerate(heads):
+        if h.mode != MODE_RAW and codings[c] == CODING_TOKENS:
+            ints[c] = integrate(sb.read(n_samples, tabs[c]), orders[c])
+    sb.finish()
+    out = np.empty((n_channels, n_samples), dtype=np.float64)
+    for c, h in enumerate(heads):
+        if h.mode == MODE_RAW:  # SPEC: order, coding and table of a raw channel are not used
+            out[c] = _zstd_values(r, n_samples, "<f8")
+            continue
+        if codings[c] == CODING_ZSTD:
+            ints[c] = integrate(_zstd_values(r, n_samples, "<i4"), orders[c])
+        out[c] = _samples(h, ints[c], dictionaries.get(c))
+    return ChannelBlock(out, [(h.mode, codings[c], orders[c]) for c, h in enumerate(heads)])
+
+
+def _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples: int) -> None:
+    for h, order, coding, table, dsize in zip(heads, orders, codings, tabs, dsizes, strict=True):
+        if not 0 <= order <= MAX_ORDER or coding not in (CODING_TOKENS, CODING_ZSTD):
+            raise ValueError("bad channel order or coding")
+        if not 0 <= table < N_TABLES or not 0 <= dsize <= n_samples:
+            raise ValueError("bad channel table or dictionary size")
+        if (dsize > 0) != (h.mode == MODE_DICTIONARY):
+            raise ValueError("dictionary size > 0 exactly for mode 3")
+
+
+def _zstd_values(r: Reader, n: int, dtype: str) -> np.ndarray:
+    size = r.varint()
+    blob = zstd_exact(r.take(size), n * np.dtype(dtype).itemsize)
+    return unshuffle(blob, n, dtype)
+
+
+def _samples(h: ChannelHeader, ints: np.ndarray, dictionary: np.ndarray | None) -> np.ndarray:
+    """The sample formulas of §12, each step in binary64."""
+    if h.mode == MODE_LATTICE:
+        # SPEC: "each step in binary64" read literally: f64(r) - f64(offset). The library
+        # subtracts in int64 first; they differ only when |offset| > 2^53.
+        return ((ints.astype(np.float64) - np.float64(h.offset)) * h.scale) * h.gen
+    if h.mode == MODE_DICTIONARY:
+        if ((ints < 0) | (ints >= len(dictionary))).any():
+            raise ValueError("dictionary index out of range")
+        ints = dictionary[ints]
+    return (ordered_to_float32(ints).astype(np.float64) * h.scale) * h.gen
+
+
+# --- §13 PARM, ANLG, PMET ------------------------------------------------------------------------
+
+
+def read_parameters(payload: bytes) -> list[dict]:
+    """§13 ``PARM`` as JSON-friendly groups, in file order.
+
+    Each group is ``{"name", "description", "locked", "parameters"}`` and each
+    parameter ``{"name", "type", "description", "locked", "value"}`` plus, for
+    non-char types, ``"dimensions"``. ``value`` is the list of strings (char)
+    or the flat list of numbers in stored order (first dimension fastest).
+    """
+    r = Reader(payload)
+    size = r.varint()
+    if size > MAX_PARAMETER_BYTES:
+        raise ValueError("parameter blob too large")
+    blob = Reader(zstd_exact(r.take(r.remaining()), size))
+    groups = []
+    for _ in range(blob.varint()):
+        name, description, locked = blob.text(), blob.text(), _flag(blob)
+        params = [_read_parameter(blob) for _ in range(blob.varint())]
+        groups.append({"name": name, "description": description, "locked": locked, "parameters": params})
+    blob.done()
+    return groups
+
+
+def _flag(r: Reader) -> bool:
+    """A ``locked`` byte. SPEC: values other than 0 and 1 are not forbidden; read as true."""
+    return r.unpack("B") != 0
+
+
+def _read_parameter(r: Reader) -> dict:
+    name = r.text()
+    code = r.unpack("B")
+    if code not in PARAMETER_TYPES:
+        raise ValueError("bad parameter type")
+    kind = PARAMETER_TYPES[code]
+    out = {"name": name, "type": kind, "description": r.text(), "locked": _flag(r)}
+    if kind == TYPE_CHAR:
+        n = r.varint()
+        if n > r.remaining():
+            raise ValueError("strings past the end")
+        out["value"] = [r.text() for _ in range(n)]
+        return out
+    ndim = r.varint()
+    if ndim > MAX_DIMENSIONS:
+        raise ValueError("too many dimensions")
+    dims = [r.varint() for _ in range(ndim)]
+    count = math.prod(dims)
+    if 8 * count > r.remaining():
+        raise ValueError("parameter values past the end")
+    fmt = "d" if kind == TYPE_FLOAT else "q"
+    out["dimensions"] = dims
+    out["value"] = [r.unpack(fmt) for _ in range(count)]
+    return out
+
+
+def read_analogs(payload: bytes, n_frames: int) -> ChannelBlock:
+    """§13 ``ANLG``: (channels, samples), samples a multiple of F."""
+    r = Reader(payload)
+    out = read_channel_block(r)
+    r.done()
+    if out.values.shape[1] % n_frames:
+        raise ValueError("analog samples are not a multiple of F")
+    return out
+
+
+def read_point_meta(payload: bytes, n_frames: int, n_markers: int) -> tuple[dict, dict]:
+    """§13 ``PMET``: ``residuals`` (F, P) float64 and/or ``camera_masks`` (F, P) uint8, when present.
+
+    Also returns the layout (§12) of each part's channel block.
+    """
+    r = Reader(payload)
+    contents = r.unpack("B")
+    if contents & ~(PMET_RESIDUALS | PMET_CAMERAS):
+        raise ValueError("bad PMET contents")
+    # SPEC: "absent residuals are -1 for missing samples and 0 otherwise" is read as what a
+    # C3D writer puts in place of an absent part; only the parts present are returned.
+    out, layout = {}, {}
+    for bit, key in ((PMET_RESIDUALS, "residuals"), (PMET_CAMERAS, "camera_masks")):
+        if contents & bit:
+            br = Reader(r.take(r.varint()))
+            block = read_channel_block(br)
+            br.done()
+            if block.values.shape != (n_markers, n_frames):
+                raise ValueError("PMET block is not P channels of F samples")
+            out[key] = block.values.T.copy()
+            layout[key] = block.layout
+    r.done()
+    if "camera_masks" in out:  # SPEC: "integers 0..127" taken as a MUST
+        masks = out["camera_masks"]
+        if not ((masks >= 0) & (masks <= MAX_CAMERA_MASK) & (masks == np.floor(masks))).all():
+            raise ValueError("camera masks are not integers 0..127")
+        out["camera_masks"] = masks.astype(np.uint8)
+    return out, layout
+
+
+# --- §14 EXAC --------------------------------------------------------------------------------------
+
+
+def apply_exact(
+    payload: bytes, points: np.ndarray, valid: np.ndarray, mm_per_unit: float
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """§14: the points (F, P, 3 mm) with ``EXAC`` applied, and (kind, n positions listed).
+
+    ``valid`` is the (F, P) mask of §7.
+    """
+    r = Reader(payload)
+    kind = r.unpack("B")
+    if kind not in (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR):
+        raise ValueError("bad EXAC kind")
+    q = r.finite()
+    if kind != KIND_FLOAT32 and not q > 0:
+        raise ValueError("EXAC step must be > 0")
+    # SPEC: "in frame order, then marker order" read as frame-major (all markers of frame 0 first).
+    frames, markers = np.nonzero(valid)
+    n_valid = len(frames)
+    sb = SymbolBlock(r)
+    n, t_positions, t_tables = sb.read(3, FIXED)
+    table_indices([t_positions, t_tables])
+    limit = n_valid if kind == KIND_MAX_ERROR else 3 * n_valid
+    if not 0 <= n <= limit:
+        raise ValueError("too many EXAC positions")
+    positions = _positions(sb.read(n, t_positions), limit)
+    tabs = np.array(table_indices(sb.read(3 * points.shape[1], t_tables)), dtype=np.int64).reshape(-1, 3)
+    decoded = points[frames, markers]  # (V, 3) mm
+    if kind == KIND_MAX_ERROR:
+        # SPEC: §14 says "x + c q (times mm_per_unit)" with x in the source's units; the
+        # library (and its encoder, whose q = 2 bound / sqrt(3) is in mm) corrects in mm. The
+        # vector max-error-metres tells them apart; this follows the library.
+        corr = np.array(sb.read(3 * n, tabs[markers[positions]].reshape(-1).tolist()), dtype=np.float64)
+        decoded[positions] = decoded[positions] + corr.reshape(n, 3) * q
+    else:
+        e = np.array(sb.read(3 * n_valid, tabs[markers].reshape(-1).tolist()), dtype=np.int64).reshape(n_valid, 3)
+        ties = np.zeros(3 * n_valid, dtype=bool)
+        ties[positions] = True
+        decoded = _lossless(kind, decoded / mm_per_unit, q, ties.reshape(n_valid, 3), e) * mm_per_unit
+    sb.finish()
+    r.done()
+    out = points.copy()
+    out[frames, markers] = decoded
+    return out, (kind, n)
+
+
+def _positions(gaps: list[int], limit: int) -> np.ndarray:
+    """Positions ``p[j] = p[j-1] + 1 + g[j]`` (``p[-1] = -1``), each below ``limit``."""
+    # SPEC: §14 does not say g >= 0 (§6 does for marker gaps); negative gaps would list a
+    # sample twice or out of order, so they are refused.
+    if any(g < 0 for g in gaps):
+        raise ValueError("negative position gap")
+    positions = np.cumsum(np.array(gaps, dtype=np.int64) + 1) - 1
+    if len(positions) and positions[-1] >= limit:
+        raise ValueError("EXAC position out of range")
+    return positions
+
+
+def _lossless(kind: int, x: np.ndarray, q: float, ties: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Kinds 0 and 1: prediction (rounded down at ties) plus the integer residuals."""
+    if kind == KIND_LATTICE:
+        nearest = np.floor(x / q + 0.5)
+        down = np.floor(x / q)
+        prediction = np.where(ties, down, nearest)
+        # SPEC: §14 sets no range for the lattice integers; beyond 2^53 they are not exact
+        # (and a tiny q overflows int64): refused here.
+        if not (np.abs(prediction) < MAX_EXACT_INTEGER).all():
+            raise ValueError("lattice prediction out of range")
+        return (prediction.astype(np.int64) + e).astype(np.float64) * q
+    with np.errstate(over="ignore"):  # SPEC: x beyond the float32 range is not covered
+        nearest = x.astype(np.float32)  # IEEE round-half-even
+    down = np.where(nearest.astype(np.float64) > x, np.nextafter(nearest, np.float32(-np.inf)), nearest)
+    prediction = float32_to_ordered(np.where(ties, down, nearest))
+    return ordered_to_float32(prediction + e).astype(np.float64)
+
+
+# --- §4-§10 and the whole file --------------------------------------------------------------------
+
+
 def decode(data: bytes) -> dict:
-    parts: dict[str, list[bytes]] = {}
-    first = None
-    for ctype, payload in chunks(data):
-        first = first or ctype
-        if ctype[0].isupper() and ctype not in {"HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "BEND"}:
-            raise ValueError(f"unknown critical chunk {ctype}")
-        parts.setdefault(ctype, []).append(payload)
-    if first != "HEAD":
-        raise ValueError("HEAD is not first")
-    for name in ("HEAD", "LABL", "MODL", "MASK", "SHAP"):
-        if len(parts.get(name, [])) != 1:
-            raise ValueError(f"{name} must appear once")
+    parts = _chunk_parts(data)
 
     r = Reader(parts["HEAD"][0])  # §4
     major, _minor = r.unpack("H"), r.unpack("H")
@@ -236,6 +599,7 @@ def decode(data: bytes) -> dict:
     step = r.unpack("d")
     sb = SymbolBlock(r)
     pm, ks, ns, n_p, n_g, t_marker, t_length, t_p, t_b, t_gain = sb.read(10, FIXED)
+    table_indices([t_marker, t_length, t_p, t_b, t_gain])
     d = 3 * pm
     if not (0 <= pm <= n_markers and 0 <= ks <= d and 1 <= ns <= n_frames and 1 <= n_p <= 29 and 1 <= n_g <= 29):
         raise ValueError("bad model header")
@@ -261,7 +625,7 @@ def decode(data: bytes) -> dict:
 
     r = Reader(parts["MASK"][0])  # §7
     sb = SymbolBlock(r)
-    t_count, t_valid, t_gap = sb.read(3, FIXED)
+    t_count, t_valid, t_gap = table_indices(sb.read(3, FIXED))
     counts = [c + 1 for c in sb.read(pm, t_count)]
     if any(c > n_frames + 1 for c in counts):
         raise ValueError("run count")
@@ -289,7 +653,7 @@ def decode(data: bytes) -> dict:
     kind = r.unpack("B")
     mean_step, basis_step = r.unpack("d"), r.unpack("d")
     sb = SymbolBlock(r)
-    (t_mean,) = sb.read(1, FIXED)
+    (t_mean,) = table_indices(sb.read(1, FIXED))
     mean = np.array(sb.read(d, t_mean), dtype=np.float64) * mean_step
     if kind == 0:
         if ks != d:
@@ -299,7 +663,7 @@ def decode(data: bytes) -> dict:
         exps = sb.read(ks, FIXED)
         if any(abs(e) > 60 for e in exps):
             raise ValueError("exponent")
-        tabs = sb.read(ks, FIXED)
+        tabs = table_indices(sb.read(ks, FIXED))
         sizes = [d - k for k in range(ks)]
         values = sb.read(sum(sizes), [t for t, n in zip(tabs, sizes, strict=True) for _ in range(n)])
         coords, pos = [], 0
@@ -352,9 +716,14 @@ def decode(data: bytes) -> dict:
             ok = mask[start : start + length, i]
             points[start : start + length, m][ok] = x[:, 3 * i : 3 * i + 3][ok]
         start += length
-    if not np.isfinite(points[~np.isnan(points)]).all():
+    valid = np.zeros((n_frames, n_markers), dtype=bool)
+    valid[:, modelled] = mask
+    exact = None
+    if "EXAC" in parts:  # §14
+        points, exact = apply_exact(parts["EXAC"][0], points, valid, mm_per_unit)
+    if not np.isfinite(points[valid]).all():
         raise ValueError("not finite")
-    return {
+    out = {
         "points": points,
         "labels": labels,
         "rate": rate,
@@ -362,3 +731,43 @@ def decode(data: bytes) -> dict:
         "units": units,
         "mm_per_unit": mm_per_unit,
     }
+    out.update(_extras(parts, n_frames, n_markers))
+    if exact is not None:
+        out["layout"]["exact"] = exact
+    return out
+
+
+def _chunk_parts(data: bytes) -> dict[str, list[bytes]]:
+    """Chunk payloads by type, with the chunk-level rules of §2 checked."""
+    parts: dict[str, list[bytes]] = {}
+    first = None
+    for ctype, payload in chunks(data):
+        first = first or ctype
+        if ctype[0].isupper() and ctype not in CRITICAL:
+            raise ValueError(f"unknown critical chunk {ctype}")
+        parts.setdefault(ctype, []).append(payload)
+    if first != "HEAD":
+        raise ValueError("HEAD is not first")
+    for name in ONCE:
+        if len(parts.get(name, [])) != 1:
+            raise ValueError(f"{name} must appear once")
+    for name in AT_MOST_ONCE:
+        if len(parts.get(name, [])) > 1:
+            raise ValueError(f"{name} must appear at most once")
+    return parts
+
+
+def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int) -> dict:
+    """The §13 chunks present in the file, and the layout of their channel blocks."""
+    out: dict = {"layout": {}}
+    if "PARM" in parts:
+        out["parameters"] = read_parameters(parts["PARM"][0])
+    if "ANLG" in parts:
+        block = read_analogs(parts["ANLG"][0], n_frames)
+        out["analogs"] = block.values
+        out["layout"]["analogs"] = block.layout
+    if "PMET" in parts:
+        meta, layout = read_point_meta(parts["PMET"][0], n_frames, n_markers)
+        out.update(meta)
+        out["layout"].update(layout)
+    return out

@@ -1,5 +1,8 @@
 """The committed vectors of spec/vectors decode as their manifest says, by the
-library and by the independent reference decoder written from the spec."""
+library and by the independent reference decoder written from the spec.
+
+Points match to 1e-9 mm (bit for bit for the lossless vectors); analogs,
+residuals and camera masks bit for bit; parameters exactly."""
 
 from __future__ import annotations
 
@@ -19,6 +22,13 @@ VECTORS = Path(__file__).resolve().parents[1] / "spec" / "vectors"
 MANIFEST = json.loads((VECTORS / "manifest.json").read_text())
 TOLERANCE_MM = 1e-9
 SPEC_TABLE_SHA256 = "69901843149aab7041ff0f8b596651a7cff69ac04e3032815e54dc2e044ff0bf"
+#: The extra data a vector's JSON may hold, as (JSON key, Extras attribute).
+EXTRA_KEYS = ("analogs", "residuals", "camera_masks")
+#: Channel modes (§12) and EXAC kinds (§14) the vectors must exercise.
+ALL_MODES = {0, 1, 2, 3}
+ALL_CODINGS = {0, 1}
+ALL_ORDERS = {0, 1, 2}
+ALL_EXACT_KINDS = {0, 1, 2}
 
 
 def _expected(name: str) -> dict:
@@ -37,6 +47,48 @@ def _close(decoded: np.ndarray, expected: np.ndarray) -> None:
     np.testing.assert_allclose(decoded[ok], expected[ok], rtol=0, atol=TOLERANCE_MM)
 
 
+def _points(decoded: np.ndarray, exp: dict) -> None:
+    """1e-9 mm, or float64 equality for the lossless vectors."""
+    if exp.get("points_exact"):
+        assert np.array_equal(decoded, exp["points"], equal_nan=True)
+    else:
+        _close(decoded, exp["points"])
+
+
+def _bit_exact(decoded, expected: list, dtype) -> None:
+    wanted = np.array(expected, dtype=dtype)
+    assert decoded is not None
+    assert decoded.dtype == wanted.dtype
+    assert decoded.shape == wanted.shape
+    assert decoded.tobytes() == wanted.tobytes()
+
+
+def _dtype(key: str):
+    return np.uint8 if key == "camera_masks" else np.float64
+
+
+def _library_extras(motion: bstcodec.Motion) -> dict:
+    """The extras of a decoded Motion, in the JSON's terms."""
+    from tools.make_vectors import parameters_json
+
+    ex = motion.extras
+    if ex is None:
+        return {}
+    out = {key: getattr(ex, key) for key in EXTRA_KEYS if getattr(ex, key) is not None}
+    if ex.parameters:
+        out["parameters"] = parameters_json(ex.parameters)
+    return out
+
+
+def _check_extras(found: dict, exp: dict) -> None:
+    """Present exactly when expected; bit-exact arrays, equal parameters."""
+    for key in EXTRA_KEYS:
+        assert (key in found) == (key in exp), key
+        if key in exp:
+            _bit_exact(np.asarray(found[key]), exp[key], _dtype(key))
+    assert found.get("parameters") == exp.get("parameters")
+
+
 VALID = [e for e in MANIFEST if e["valid"]]
 INVALID = [e for e in MANIFEST if not e["valid"]]
 
@@ -45,29 +97,49 @@ INVALID = [e for e in MANIFEST if not e["valid"]]
 def test_library_decodes_vector(entry):
     exp = _expected(entry["expected"])
     motion = bstcodec.decode((VECTORS / entry["file"]).read_bytes())
-    _close(motion.points, exp["points"])
+    _points(motion.points, exp)
     assert motion.labels == exp["labels"]
     assert motion.rate == exp["rate"]
     assert motion.first_frame == exp["first_frame"]
     assert motion.units == exp["units"]
+    _check_extras(_library_extras(motion), exp)
 
 
 @pytest.mark.parametrize("entry", VALID, ids=[e["file"] for e in VALID])
 def test_reference_decoder_decodes_vector(entry):
     exp = _expected(entry["expected"])
     out = reference_decoder.decode((VECTORS / entry["file"]).read_bytes())
-    _close(out["points"], exp["points"])
+    _points(out["points"], exp)
     assert out["labels"] == exp["labels"]
     assert out["first_frame"] == exp["first_frame"]
+    assert out["rate"] == exp["rate"]
+    assert out["units"] == exp["units"]
+    _check_extras(out, exp)
 
 
 @pytest.mark.parametrize("entry", INVALID, ids=[e["file"] for e in INVALID])
-def test_invalid_vector_is_refused(entry):
-    data = (VECTORS / entry["file"]).read_bytes()
+def test_library_refuses_invalid_vector(entry):
     with pytest.raises(bstcodec.FormatError):
-        bstcodec.decode(data)
+        bstcodec.decode((VECTORS / entry["file"]).read_bytes())
+
+
+@pytest.mark.parametrize("entry", INVALID, ids=[e["file"] for e in INVALID])
+def test_reference_decoder_refuses_invalid_vector(entry):
     with pytest.raises(ValueError):
-        reference_decoder.decode(data)
+        reference_decoder.decode((VECTORS / entry["file"]).read_bytes())
+
+
+def test_vectors_cover_every_channel_mode_and_exact_kind():
+    """Every channel mode, coding and prediction order, and every EXAC kind with positions listed."""
+    channels, exact = [], []
+    for entry in VALID:
+        layout = reference_decoder.decode((VECTORS / entry["file"]).read_bytes())["layout"]
+        channels += [c for key in EXTRA_KEYS for c in layout.get(key, [])]
+        exact += [layout["exact"]] if "exact" in layout else []
+    assert {mode for mode, _, _ in channels} == ALL_MODES
+    assert {coding for mode, coding, _ in channels if mode != 2} == ALL_CODINGS
+    assert {order for mode, _, order in channels if mode != 2} == ALL_ORDERS
+    assert {kind for kind, n in exact if n > 0} == ALL_EXACT_KINDS
 
 
 def test_token_tables_are_the_spec_tables():

@@ -4,9 +4,13 @@
     python tools/make_vectors.py --check  # exit 1 if the encoder no longer reproduces them
 
 Each valid vector ``name.bst`` has ``name.json`` with what a decoder must
-produce (points in mm, ``null`` for missing samples). ``manifest.json`` lists
-every vector, what it exercises, and for the invalid ones the refusal expected.
-The recordings are synthetic and seeded, so the files are reproducible.
+produce (points in mm, ``null`` for missing samples; when the file holds them,
+``parameters`` (:func:`parameters_json`), ``analogs`` (channels x samples),
+``residuals`` and ``camera_masks`` (frames x markers); ``points_exact`` when the
+points are the lossless reconstruction and must match bit for bit).
+``manifest.json`` lists every vector, what it exercises, and for the invalid
+ones the refusal expected. The recordings are synthetic and seeded, so the
+files are reproducible.
 """
 
 from __future__ import annotations
@@ -24,10 +28,24 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import container  # noqa: E402
+from bstcodec import channels, container, entropy, exact  # noqa: E402
+from bstcodec.binary import ByteReader, ByteWriter  # noqa: E402
+from bstcodec.extras import METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, Extras  # noqa: E402
 
 OUT = ROOT / "spec" / "vectors"
 SEED = 20261213
+#: Generator cases of the lossless vectors, chosen so that their EXAC lists ties
+#: (``_check_case`` refuses to write them otherwise).
+LATTICE_TIE_CASE = 101
+FLOAT32_TIE_CASE = 200
+#: Invalid vectors of the first release (their manifest entries come first).
+FIRST_INVALID = 6
+#: Analog samples per frame of the analog vectors.
+ANALOG_PER_FRAME = 3
+#: POINT:SCALE of the lossless lattice vector: a float32, as a C3D stores it.
+LATTICE_SCALE = float(np.float32(1 / 12))
+#: Error bound (in the channel's units) of the lossy analog vector.
+ANALOG_ERROR = 0.01
 
 
 def _walk(frames: int, markers: int, rng: np.random.Generator) -> np.ndarray:
@@ -42,6 +60,12 @@ def _walk(frames: int, markers: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def cases() -> list[dict]:
+    """Every valid vector: name, about, motion, encoder options (and ``exact`` for lossless ones)."""
+    return _point_cases() + _extras_cases() + _exact_cases()
+
+
+def _point_cases() -> list[dict]:
+    """The recordings of the first vectors: points only (their bytes must not change)."""
     rng = np.random.default_rng(SEED)
     out = []
 
@@ -111,6 +135,250 @@ def cases() -> list[dict]:
     return out
 
 
+# --------------------------------------------------------------------------- C3D-like extras
+
+
+def _param(kind: int, value, description: str = "", locked: bool = False) -> dict:
+    """One ezc3d-style parameter."""
+    return {"type": kind, "description": description, "is_locked": locked, "value": value}
+
+
+def _group(description: str = "", locked: bool = False, **params: dict) -> dict:
+    """One ezc3d-style group: its metadata, then its parameters in order."""
+    return {METADATA: {"DESCRIPTION": description, "IS_LOCKED": locked}, **params}
+
+
+def _rng(case: int) -> np.random.Generator:
+    """An independent generator per vector, so vectors can be added without changing the others."""
+    return np.random.default_rng([SEED, case])
+
+
+def _all_parameter_types(labels: list[str]) -> dict:
+    """Parameters of the four C3D types, 0- to 3-dimensional, empty ones, locked and not, described."""
+    f32 = np.float32
+    return {
+        "POINT": _group(
+            "3-D point parameters",
+            USED=_param(TYPE_INT, np.array([len(labels)]), "number of markers", locked=True),
+            SCALE=_param(TYPE_FLOAT, np.array([float(f32(-0.1))])),
+            RATE=_param(TYPE_FLOAT, np.array([100.0]), "frames per second"),
+            LABELS=_param(TYPE_CHAR, labels, "marker labels"),
+            DESCRIPTIONS=_param(TYPE_CHAR, ["", "épaule gauche — 左肩"]),
+            UNITS=_param(TYPE_CHAR, ["mm"]),
+        ),
+        "CUSTOM": _group(
+            "every kind of value (ñ, ü, ☃)",
+            True,
+            FLAGS=_param(TYPE_BYTE, np.array([0, 1, 127, 200]), "bytes"),
+            COUNTS=_param(TYPE_INT, np.array([-32768, 0, 7, 32767]), locked=True),
+            GRID=_param(TYPE_INT, np.arange(6).reshape(2, 3) - 2, "2-D, first dimension fastest"),
+            CUBE=_param(TYPE_INT, np.arange(8).reshape(2, 2, 2) * 11 - 40, "3-D"),
+            CAL=_param(TYPE_FLOAT, np.array([[1.5, -0.25], [float(f32(0.1)), 1e-7], [3e8, -0.0]]), "3 x 2"),
+            ZERO_DIM=_param(TYPE_INT, np.array(5), "no dimension: one value"),
+            EMPTY=_param(TYPE_FLOAT, np.zeros(0), "an empty array"),
+            EMPTY_2D=_param(TYPE_INT, np.zeros((2, 0), dtype=np.int64)),
+            WORDS=_param(TYPE_CHAR, ["", "ascii", "ñandú", "  padded  ", "日本語"], "strings, one empty"),
+            NO_WORDS=_param(TYPE_CHAR, [], "no string at all", locked=True),
+        ),
+        "EMPTY_GROUP": _group(),
+    }
+
+
+def _analog_parameters(n_channels: int, scales: list[float], offsets: list[int], gen: float) -> dict:
+    """The ANALOG group a C3D reader applies (``(raw - OFFSET) * SCALE * GEN_SCALE``)."""
+    return {
+        "ANALOG": _group(
+            "analog channels",
+            USED=_param(TYPE_INT, np.array([n_channels])),
+            LABELS=_param(TYPE_CHAR, [f"CH{i + 1}" for i in range(n_channels)]),
+            SCALE=_param(TYPE_FLOAT, np.array(scales)),
+            OFFSET=_param(TYPE_INT, np.array(offsets)),
+            GEN_SCALE=_param(TYPE_FLOAT, np.array([gen])),
+            UNITS=_param(TYPE_CHAR, ["V"] * n_channels),
+        )
+    }
+
+
+def _analog_channels(n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    """Channels for every mode and coding: (channels x n values, ANALOG parameters).
+
+    0, 1: lattice (C3D integers times SCALE with an OFFSET and GEN_SCALE), smooth
+    and stepped; 2: float32, smooth; 3: float32 noise of large magnitude (zstd
+    beats the tokens); 4: float64 that is neither (raw); 5: float32 with four
+    distinct values (dictionary).
+    """
+    scales, offsets, gen = [0.003, 0.5, 1.0, 1.0, 1.0, 1.0], [2048, 0, 0, 0, 0, 0], 0.7
+    t = np.arange(n)
+    smooth_ints = 2048 + np.round(900 * np.sin(t / 5.0)).astype(np.int64)
+    step_ints = np.repeat(rng.integers(-50, 50, size=n // 6 + 1), 6)[:n]
+    rows = [
+        ((smooth_ints - offsets[0]) * scales[0]) * gen,
+        ((step_ints - offsets[1]) * scales[1]) * gen,
+        np.float32(2.5 * np.cos(t / 7.0)).astype(np.float64),
+        np.float32(rng.normal(0, 1000, n)).astype(np.float64),
+        rng.normal(0, 1, n),
+        np.float32(rng.choice([0.0, 2.5, -1.25, 7.75], n)).astype(np.float64),
+    ]
+    return np.vstack(rows), _analog_parameters(len(rows), scales, offsets, gen)
+
+
+def _point_meta(pts: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """float32 residuals (-1 where missing) and 7-camera masks (0 where missing)."""
+    missing = np.isnan(pts).any(axis=2)
+    residuals = np.float32(rng.uniform(0.1, 3.0, missing.shape)).astype(np.float64)
+    residuals[missing] = -1.0
+    masks = rng.integers(1, 128, missing.shape).astype(np.uint8)
+    masks[missing] = 0
+    return residuals, masks
+
+
+def _extras_cases() -> list[dict]:
+    """PARM, ANLG (every channel mode and coding, lossless and lossy) and PMET."""
+    out = []
+    rng = _rng(1)
+    pts = _walk(4, 2, rng)
+    labels = ["LASI", "é-marker"]
+    ex = Extras(parameters=_all_parameter_types(labels))
+    out.append(
+        dict(
+            name="c3d-parameters",
+            about="PARM: char (empty, non-ASCII, none), byte, int 0-3-D, float, empty arrays, locks, descriptions",
+            motion=bstcodec.Motion(pts, labels, 100.0, extras=ex),
+            options=dict(rmse=1.0),
+        )
+    )
+
+    rng = _rng(2)
+    frames = 8
+    pts = _walk(frames, 2, rng)
+    analogs, params = _analog_channels(frames * ANALOG_PER_FRAME, rng)
+    out.append(
+        dict(
+            name="analog-channels",
+            about="ANLG: lattice (offset, gen scale), float32, raw float64, float32 dictionary; tokens and zstd",
+            motion=bstcodec.Motion(pts, ["m1", "m2"], 100.0, extras=Extras(parameters=params, analogs=analogs)),
+            options=dict(rmse=1.0),
+        )
+    )
+
+    rng = _rng(3)
+    pts = _walk(frames, 2, rng)
+    t = np.arange(frames * ANALOG_PER_FRAME)
+    analogs = np.vstack([10 * np.sin(t / 4.0) + rng.normal(0, 0.2, t.size), rng.normal(3, 1, t.size)])
+    out.append(
+        dict(
+            name="analogs-lossy",
+            about="ANLG coded lossy: every sample within 0.01 of the source (a lattice of step 0.02)",
+            motion=bstcodec.Motion(pts, ["m1", "m2"], 100.0, extras=Extras(analogs=analogs)),
+            options=dict(rmse=1.0, analogs="lossy", analog_error=ANALOG_ERROR),
+            source_analogs=analogs,
+        )
+    )
+
+    rng = _rng(4)
+    pts = _walk(6, 3, rng)
+    pts[2:4, 1] = np.nan
+    pts[5, 2] = np.nan
+    residuals, masks = _point_meta(pts, rng)
+    out.append(
+        dict(
+            name="point-meta",
+            about="PMET: float32 point residuals (-1 for missing samples) and camera masks",
+            motion=bstcodec.Motion(pts, ["a", "b", "c"], 100.0, extras=Extras(residuals=residuals, camera_masks=masks)),
+            options=dict(rmse=1.0),
+        )
+    )
+
+    rng = _rng(5)
+    pts = _walk(5, 2, rng)
+    pts[1, 0] = np.nan
+    _, masks = _point_meta(pts, rng)
+    out.append(
+        dict(
+            name="camera-masks-only",
+            about="PMET with camera masks and no residuals (contents = 2)",
+            motion=bstcodec.Motion(pts, ["a", "b"], 100.0, extras=Extras(camera_masks=masks)),
+            options=dict(rmse=1.0),
+        )
+    )
+    return out
+
+
+# --------------------------------------------------------------------------- EXAC
+
+
+def _exact_ties(data: bytes) -> int:
+    """Number of positions the EXAC chunk of ``data`` lists (ties, or corrected samples)."""
+    payload = next(c.payload for c in container.iter_chunks(data) if c.type == exact.EXACT)
+    header = entropy.SymbolReader(ByteReader(payload[9:], 9, exact.EXACT)).read(3, entropy.FIXED_TABLE)
+    return int(header[0])
+
+
+def _lattice_motion(rng: np.random.Generator) -> bstcodec.Motion:
+    """Integers times POINT:SCALE (mm), with gaps: an integer C3D."""
+    pts = np.round(_walk(10, 3, rng) / LATTICE_SCALE) * LATTICE_SCALE
+    pts[4:6, 0] = np.nan
+    params = {"POINT": _group(SCALE=_param(TYPE_FLOAT, np.array([LATTICE_SCALE]), "the lattice quantum"))}
+    return bstcodec.Motion(pts, ["p", "q", "r"], 100.0, extras=Extras(parameters=params))
+
+
+def _float32_motion(rng: np.random.Generator) -> bstcodec.Motion:
+    """float32 values in metres (a float C3D in m), with a gap."""
+    metres = np.float32(_walk(10, 3, rng) / 1000.0)
+    pts = metres.astype(np.float64) * 1000.0
+    pts[7, 2] = np.nan
+    return bstcodec.Motion(pts, ["p", "q", "r"], 100.0, units="m")
+
+
+def _outliers(units: str, rng: np.random.Generator) -> bstcodec.Motion:
+    """Smooth trajectories with three jumps the lossy layer cannot follow."""
+    pts = _walk(16, 3, rng)
+    pts[5, 1] += (30.0, -12.0, 4.0)
+    pts[11, 2] += (-25.0, 8.0, 19.0)
+    pts[12, 0] += (0.0, 0.0, 15.0)
+    pts[8, 0] = np.nan
+    return bstcodec.Motion(pts, ["a", "b", "c"], 100.0, units=units)
+
+
+def _exact_cases() -> list[dict]:
+    """Lossless lattice and float32 (each with a listed tie), and maximum-error corrections."""
+    return [
+        dict(
+            name="lossless-lattice",
+            about="EXAC kind 0: integers times POINT:SCALE = float32(1/12) in mm, exact, ties listed",
+            motion=_lattice_motion(_rng(LATTICE_TIE_CASE)),
+            options=dict(lossless=True),
+            exact=True,
+            ties=True,
+        ),
+        dict(
+            name="lossless-float32",
+            about="EXAC kind 1: float32 values in metres, exact, ties listed",
+            motion=_float32_motion(_rng(FLOAT32_TIE_CASE)),
+            options=dict(lossless=True),
+            exact=True,
+            ties=True,
+        ),
+        dict(
+            name="max-error",
+            about="EXAC kind 2: --max-error 0.5mm alone, outlier samples corrected",
+            motion=_outliers("mm", _rng(6)),
+            options=dict(max_error=0.5),
+            ties=True,
+        ),
+        dict(
+            name="max-error-metres",
+            about="EXAC kind 2 in a file in metres: --max-error 0.5mm with --rmse 0.3mm (corrections in mm)",
+            motion=_outliers("m", _rng(7)),
+            options=dict(max_error=0.5, rmse=0.3),
+            ties=True,
+        ),
+    ]
+
+
+# --------------------------------------------------------------------------- invalid files
+
+
 def _chunk_list(data: bytes) -> list[tuple[str, bytes]]:
     return [(c.type, c.payload) for c in container.iter_chunks(data)][:-1]
 
@@ -137,9 +405,126 @@ def _bad_crc(data: bytes) -> bytes:
     return bytes(broken)
 
 
-def _expected(motion: bstcodec.Motion) -> dict:
+def _replace(data: bytes, chunk_type: str, payload: bytes) -> bytes:
+    """``data`` with the payload of its chunk ``chunk_type`` replaced (added before BEND if absent)."""
+    chunks = _chunk_list(data)
+    if chunk_type not in [t for t, _ in chunks]:
+        return container.assemble(chunks + [(chunk_type, payload)])
+    return container.assemble([(t, payload if t == chunk_type else p) for t, p in chunks])
+
+
+def _twice(data: bytes, chunk_type: str) -> bytes:
+    """``data`` with its chunk ``chunk_type`` repeated."""
+    chunks = _chunk_list(data)
+    return container.assemble(chunks + [c for c in chunks if c[0] == chunk_type])
+
+
+def _block(chans: list[channels.Channel], n_samples: int) -> bytes:
+    return channels.write_block(chans, n_samples)
+
+
+def _lattice_channel(ints) -> channels.Channel:
+    return channels.Channel(channels.MODE_LATTICE, ints=np.asarray(ints, dtype=np.int64))
+
+
+def _n_frames(data: bytes) -> int:
+    return struct.unpack_from("<I", _chunk_list(data)[0][1], 4)[0]
+
+
+def _analogs_not_per_frame(data: bytes) -> bytes:
+    n = _n_frames(data) * ANALOG_PER_FRAME + 1
+    return _replace(data, "ANLG", _block([_lattice_channel(np.arange(n))], n))
+
+
+def _dictionary_index(data: bytes) -> bytes:
+    n = _n_frames(data) * ANALOG_PER_FRAME
+    ch = channels.Channel(channels.MODE_DICTIONARY, ints=np.arange(n) % 3, dictionary=np.array([5, 9]))
+    return _replace(data, "ANLG", _block([ch], n))
+
+
+def _camera_mask_range(data: bytes) -> bytes:
+    frames = _n_frames(data)
+    block = _block([_lattice_channel(np.full(frames, 128))] * 2, frames)
+    w = ByteWriter()
+    w.u8(2)
+    w.varint(len(block))
+    w.raw(block)
+    return _replace(data, "PMET", w.getvalue())
+
+
+def _pmet_wrong_shape(data: bytes) -> bytes:
+    frames = _n_frames(data)
+    block = _block([_lattice_channel(np.zeros(frames))], frames)  # one channel for two markers
+    w = ByteWriter()
+    w.u8(2)
+    w.varint(len(block))
+    w.raw(block)
+    return _replace(data, "PMET", w.getvalue())
+
+
+def _exact_position_past_end(data: bytes) -> bytes:
+    """An EXAC kind 2 correcting sample V (there are V valid samples, 0..V-1)."""
+    valid = int(bstcodec.decode(data).valid().sum())
+    markers = 2
+    payload = exact._write(  # a deliberately broken chunk
+        exact.KIND_MAX_ERROR, 0.5, np.array([valid]), np.zeros(3, dtype=np.int64), np.arange(3), 3 * markers
+    )
+    return _replace(data, exact.EXACT, payload)
+
+
+#: Invalid vectors built from a valid one: (name, base vector, make, why).
+INVALID = (
+    ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
+    ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
+    ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 2"),
+    ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
+    ("empty", "pca-segments", lambda d: b"", "an empty file"),
+    ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),
+    ("analogs-not-per-frame", "analog-channels", _analogs_not_per_frame, "ANLG with N = 3 F + 1 samples (§13)"),
+    ("dictionary-index", "analog-channels", _dictionary_index, "ANLG mode-3 index 2 >= dictionary size 2 (§12)"),
+    ("camera-mask-range", "camera-masks-only", _camera_mask_range, "PMET camera mask 128 (> 127, §13)"),
+    ("pmet-shape", "camera-masks-only", _pmet_wrong_shape, "PMET block of 1 channel for P = 2 markers (§13)"),
+    ("exac-position", "camera-masks-only", _exact_position_past_end, "EXAC kind 2 position p = V (§14)"),
+)
+
+
+# --------------------------------------------------------------------------- expected values
+
+
+def parameters_json(parameters: dict) -> list[dict]:
+    """ezc3d-style parameters as the JSON-friendly groups of ``tests/reference_decoder.read_parameters``."""
+    groups = []
+    for name, content in parameters.items():
+        meta = content.get(METADATA, {})
+        params = [_parameter_json(p, content[p]) for p in content if p != METADATA]
+        groups.append(
+            {
+                "name": name,
+                "description": str(meta.get("DESCRIPTION", "")),
+                "locked": bool(meta.get("IS_LOCKED", False)),
+                "parameters": params,
+            }
+        )
+    return groups
+
+
+def _parameter_json(name: str, p: dict) -> dict:
+    kind = int(p["type"])
+    out = {"name": name, "type": kind, "description": str(p.get("description", "")), "locked": bool(p["is_locked"])}
+    if kind == TYPE_CHAR:
+        out["value"] = [str(v) for v in p["value"]]
+        return out
+    value = np.asarray(p["value"])
+    out["dimensions"] = list(value.shape)
+    flat = value.ravel(order="F")
+    out["value"] = [float(v) for v in flat] if kind == TYPE_FLOAT else [int(v) for v in flat]
+    return out
+
+
+def _expected(motion: bstcodec.Motion, points_exact: bool = False) -> dict:
     pts = motion.points
-    return {
+    out = {
         "frames": motion.n_frames,
         "markers": motion.n_markers,
         "rate": motion.rate,
@@ -148,39 +533,61 @@ def _expected(motion: bstcodec.Motion) -> dict:
         "labels": motion.labels,
         "points_mm": [[[None if np.isnan(v) else float(v) for v in p] for p in f] for f in pts],
     }
+    if points_exact:
+        out["points_exact"] = True
+    ex = motion.extras
+    if isinstance(ex, Extras):
+        if ex.parameters:
+            out["parameters"] = parameters_json(ex.parameters)
+        if ex.analogs is not None:
+            out["analogs"] = ex.analogs.tolist()
+        if ex.residuals is not None:
+            out["residuals"] = ex.residuals.tolist()
+        if ex.camera_masks is not None:
+            out["camera_masks"] = ex.camera_masks.astype(int).tolist()
+    return out
+
+
+def _check_case(case: dict, data: bytes, decoded: bstcodec.Motion) -> None:
+    """What each vector claims: lossless ones exact with a tie listed, lossy analogs within their bound."""
+    if case.get("ties") and not _exact_ties(data):
+        raise RuntimeError(f"{case['name']}: EXAC lists no tie any more: choose another seed")
+    if case.get("exact") and not np.array_equal(decoded.points, case["motion"].points, equal_nan=True):
+        raise RuntimeError(f"{case['name']}: the lossless vector is not exact")
+    if "source_analogs" in case:
+        worst = np.abs(decoded.extras.analogs - case["source_analogs"]).max()
+        if worst > case["options"]["analog_error"]:
+            raise RuntimeError(f"{case['name']}: analog error {worst} above the bound")
 
 
 def build() -> dict[str, bytes | str]:
     files: dict[str, bytes | str] = {}
-    manifest = []
+    entries = []
+    valid = {}
     for case in cases():
         data = bstcodec.encode(case["motion"], **case["options"])
         decoded = bstcodec.decode(data)
+        _check_case(case, data, decoded)
+        valid[case["name"]] = data
         files[f"{case['name']}.bst"] = data
-        files[f"{case['name']}.json"] = json.dumps(_expected(decoded), indent=1) + "\n"
-        manifest.append(
+        files[f"{case['name']}.json"] = json.dumps(_expected(decoded, case.get("exact", False)), indent=1) + "\n"
+        entries.append(
             {"file": f"{case['name']}.bst", "valid": True, "about": case["about"], "expected": f"{case['name']}.json"}
         )
-    base = files["pca-segments.bst"]
-    files["ancillary-skip.bst"] = _ancillary(base)
-    manifest.append(
-        {
-            "file": "ancillary-skip.bst",
-            "valid": True,
-            "expected": "pca-segments.json",
-            "about": "pca-segments with an unknown ancillary chunk 'zzzz', which must be skipped",
-        }
-    )
-    for name, make, why in (
-        ("bad-crc", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
-        ("truncated", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
-        ("unknown-critical", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-        ("bad-version", _bad_version, "format major version 2"),
-        ("not-bst", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
-        ("empty", lambda d: b"", "an empty file"),
-    ):
-        files[f"{name}.bst"] = make(base)
-        manifest.append({"file": f"{name}.bst", "valid": False, "about": why})
+    files["ancillary-skip.bst"] = _ancillary(valid["pca-segments"])
+    ancillary = {
+        "file": "ancillary-skip.bst",
+        "valid": True,
+        "expected": "pca-segments.json",
+        "about": "pca-segments with an unknown ancillary chunk 'zzzz', which must be skipped",
+    }
+    refused = []
+    for name, base, make, why in INVALID:
+        files[f"{name}.bst"] = make(valid[base])
+        refused.append({"file": f"{name}.bst", "valid": False, "about": why})
+    # The first vectors' entries keep their order; the later ones follow.
+    first = len(_point_cases())
+    manifest = entries[:first] + [ancillary] + refused[:FIRST_INVALID] + entries[first:] + refused[FIRST_INVALID:]
     files["manifest.json"] = json.dumps(manifest, indent=1) + "\n"
     return files
 

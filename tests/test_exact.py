@@ -1,0 +1,190 @@
+"""``--lossless`` and ``--max-error`` through the API (``bstcodec.encode`` / ``decode``).
+
+Lossless must give back the source's values bit for bit (float64 equality of
+every valid coordinate) on the bundled samples, every shared recording and
+generated float32 or lattice motions; a maximum error must hold on every
+valid sample, alone or with an RMSE budget.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import bstcodec
+from bstcodec import container
+from bstcodec.extras import Extras
+from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
+
+from .conftest import shared_recordings
+from .strategies import motions
+
+#: EXAC kinds (spec §14): what a lossless file of each bundled sample must use.
+KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR = 0, 1, 2
+SAMPLE_KINDS = [(DEMO_SAMPLE, KIND_LATTICE), (SMALL_SAMPLE, KIND_FLOAT32)]
+#: Small generated motions (the encoder tries several layers per lossless or max-error
+#: file); the number of examples is the hypothesis profile's (tests/conftest.py).
+MAX_FRAMES, MAX_MARKERS = 150, 8
+#: C3D-like point scales (mm per integer step); float32 values as a C3D stores them.
+POINT_SCALES = [0.1, float(np.float32(1 / 12)), 0.5, float(np.float32(0.14490029))]
+BOUNDS_MM = [0.05, 0.3, 1.0, 5.0]
+#: Slack for comparing our own distance computation with the encoder's (last-bit rounding).
+DISTANCE_SLACK = 1 + 1e-12
+
+
+def _exact_kind(data: bytes) -> int | None:
+    """The kind byte of the file's EXAC chunk, None without one."""
+    for chunk in container.iter_chunks(data):
+        if chunk.type == "EXAC":
+            return chunk.payload[0]
+    return None
+
+
+def _assert_lossless(source: bstcodec.Motion, decoded: bstcodec.Motion) -> None:
+    """Same valid samples, every valid coordinate equal as a float64, missing ones NaN."""
+    valid = source.valid()
+    assert np.array_equal(decoded.valid(), valid)
+    assert np.array_equal(decoded.points[valid], source.points[valid])
+    assert np.isnan(decoded.points[~valid]).all()
+
+
+def _worst_distance(source: bstcodec.Motion, decoded: bstcodec.Motion) -> float:
+    valid = source.valid()
+    if not valid.any():
+        return 0.0
+    return float(np.linalg.norm(decoded.points[valid] - source.points[valid], axis=1).max())
+
+
+# --------------------------------------------------------------------------- lossless
+
+
+@pytest.mark.parametrize(("path", "kind"), SAMPLE_KINDS, ids=[p.name for p, _ in SAMPLE_KINDS])
+def test_lossless_is_exact_on_bundled_samples(path, kind):
+    source = bstcodec.read(path)
+    data = bstcodec.encode(source, lossless=True)
+    decoded = bstcodec.decode(data)
+    _assert_lossless(source, decoded)
+    assert _exact_kind(data) == kind
+    for name in ("residuals", "camera_masks"):
+        original = getattr(source.extras, name)
+        if original is not None:
+            assert getattr(decoded.extras, name).tobytes() == original.tobytes()
+
+
+@pytest.mark.filterwarnings("ignore::bstcodec.DataLossWarning")
+def test_lossless_is_exact_on_every_shared_recording(shared_mocap):
+    paths = shared_recordings()
+    assert paths, f"no C3D file in {shared_mocap}"
+    failures = []
+    for path in paths:
+        source = bstcodec.read(path)
+        decoded = bstcodec.decode(bstcodec.encode(source, lossless=True, analogs="drop"))
+        try:
+            _assert_lossless(source, decoded)
+        except AssertionError:
+            failures.append(path.name)
+    assert not failures, f"not exact: {failures}"
+
+
+def _float32_copy(motion: bstcodec.Motion) -> bstcodec.Motion:
+    """The motion as a float C3D would hold it: float32 values in its own units."""
+    factor = 1000.0 if motion.units == "m" else 1.0
+    pts = (motion.points / factor).astype(np.float32).astype(np.float64) * factor
+    return bstcodec.Motion(pts, motion.labels, motion.rate, motion.first_frame, motion.units)
+
+
+@given(motion=motions(max_frames=MAX_FRAMES, max_markers=MAX_MARKERS))
+def test_lossless_float32_motion_is_exact(motion):
+    source = _float32_copy(motion)
+    data = bstcodec.encode(source, lossless=True)
+    _assert_lossless(source, bstcodec.decode(data))
+    if source.valid().any():
+        assert _exact_kind(data) == KIND_FLOAT32
+
+
+@given(motion=motions(max_frames=MAX_FRAMES, max_markers=MAX_MARKERS), scale=st.sampled_from(POINT_SCALES))
+def test_lossless_lattice_motion_is_exact(motion, scale):
+    """Integers times POINT:SCALE (in the motion's units), as an integer C3D stores them."""
+    factor = 1000.0 if motion.units == "m" else 1.0
+    # + 0.0 turns -0.0 into 0.0: an integer C3D stores int16 0, which reads as +0.0
+    pts = (np.round(motion.points / factor / scale) + 0.0) * scale * factor
+    params = {"POINT": {"SCALE": {"type": 4, "description": "", "is_locked": False, "value": np.array([scale])}}}
+    source = bstcodec.Motion(pts, motion.labels, motion.rate, motion.first_frame, motion.units, Extras(params))
+    decoded = bstcodec.decode(bstcodec.encode(source, lossless=True))
+    _assert_lossless(source, decoded)
+
+
+def test_lossless_refuses_a_negative_zero_it_cannot_store():
+    """-0.0 on an integer lattice is no integer C3D's value: refused, not silently made +0.0."""
+    pts = np.array([[[100.0, -0.0, 300.0], [300.0, -400.0, 200.0]]])
+    params = {"POINT": {"SCALE": {"type": 4, "description": "", "is_locked": False, "value": np.array([0.1])}}}
+    with pytest.raises(bstcodec.InputError):
+        bstcodec.encode(bstcodec.Motion(pts, ["a", "b"], 30.0, units="m", extras=Extras(params)), lossless=True)
+
+
+def test_lossless_refuses_other_float64_values():
+    """Neither float32 nor integers times POINT:SCALE: nothing exact to reproduce."""
+    rng = np.random.default_rng(7)
+    source = bstcodec.Motion(rng.normal(0, 300, (20, 3, 3)), ["a", "b", "c"], 100.0)
+    with pytest.raises(bstcodec.InputError):
+        bstcodec.encode(source, lossless=True)
+
+
+def test_lossless_frame_range_is_exact():
+    source = bstcodec.read(DEMO_SAMPLE)
+    data = bstcodec.encode(source, lossless=True, segment=64)
+    part = bstcodec.decode(data, frames=slice(100, 300))
+    cut = bstcodec.Motion(source.points[100:300], source.labels, source.rate)
+    _assert_lossless(cut, part)
+    assert part.first_frame == source.first_frame + 100
+
+
+# --------------------------------------------------------------------------- maximum error
+
+
+@given(
+    motion=motions(max_frames=MAX_FRAMES, max_markers=MAX_MARKERS),
+    bound=st.sampled_from(BOUNDS_MM),
+    rmse_share=st.sampled_from([None, 0.3, 0.8, 3.0]),
+)
+def test_max_error_holds_on_every_valid_sample(motion, bound, rmse_share):
+    """Alone, or with an RMSE budget below or above the bound."""
+    options = {} if rmse_share is None else {"rmse": bound * rmse_share}
+    decoded = bstcodec.decode(bstcodec.encode(motion, max_error=bound, **options))
+    assert _worst_distance(motion, decoded) <= bound * DISTANCE_SLACK
+    if rmse_share is not None:
+        rmse, _ = bstcodec.error_of(motion, decoded)
+        assert rmse <= bound * rmse_share * DISTANCE_SLACK
+    assert np.array_equal(decoded.valid(), motion.valid())
+
+
+def test_max_error_on_bundled_sample_with_units():
+    """A string bound with a unit, on a real recording."""
+    source = bstcodec.read(SMALL_SAMPLE)
+    decoded = bstcodec.decode(bstcodec.encode(source, max_error="0.05cm"))
+    assert _worst_distance(source, decoded) <= 0.5 * DISTANCE_SLACK
+
+
+# --------------------------------------------------------------------------- options
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        dict(lossless=True, rmse=1.0),
+        dict(lossless=True, bytes=10_000),
+        dict(lossless=True, max_error=1.0),
+        dict(max_error=1.0, bytes=10_000),
+        dict(max_error=0),
+        dict(max_error="-2mm"),
+        dict(max_error=float("nan")),
+        dict(max_error="3 furlongs"),
+    ],
+    ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()),
+)
+def test_bad_exactness_options_are_usage_errors(options):
+    motion = bstcodec.Motion(np.ones((4, 1, 3)), ["a"], 100.0)
+    with pytest.raises(bstcodec.UsageError):
+        bstcodec.encode(motion, **options)

@@ -1,0 +1,113 @@
+"""Inputs found by the fuzz harness (``tools/fuzz/``) and by review: each must be refused cleanly.
+
+Every file of ``tests/fuzz_regressions/`` is decoded with warnings turned into
+errors; the decode must raise a :class:`bstcodec.BstError` or return a
+well-formed Motion (some hostile files are valid: once fixed, a 65535-marker
+identity-basis file simply decodes) within ``oracle.TIME_LIMIT_S``, and its
+traced memory peak must stay within ``oracle.memory_bound`` (64 x input size +
+64 MiB).
+
+The files marked ``xfail(strict=True)`` still break the decoder; the reason
+names the fix (see ``tests/fuzz_regressions/README.md``). Remove the mark when
+the fix lands: a strict xfail that starts passing fails the suite.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bstcodec
+from tools.fuzz import oracle
+
+HERE = Path(__file__).resolve().parent / "fuzz_regressions"
+
+#: File -> why it currently fails (None: it passes today).
+XFAIL: dict[str, str] = {
+    "labl-zstd-content-size.bst": (
+        "MemoryError: bitstream._read_labels lets zstd allocate the frame's declared content size (1 TiB); "
+        "check zstandard.frame_content_size(frame) == size before decompressing"
+    ),
+    "labl-zstd-content-size-fuzzed.bst": "MemoryError: the same LABL zstd header problem, as the chunk fuzzer found it",
+    "shap-identity-eye.bst": (
+        "MemoryError: model.synthesize_modelled builds np.eye(D) (D = 196605) for the identity basis; "
+        "skip the product for SHAPE_IDENTITY"
+    ),
+    "shap-householder-slow.bst": (
+        "slow: Householder basis costs O(D^2 Ks) for a 217-byte file; bound D * Ks^2 by the file size in _read_shape"
+    ),
+    "modl-component-levels.bst": (
+        "slow + memory: MODL reads Ks * NP = 5.7 million symbols from a few bytes; bound the counts of a symbol "
+        "block by its size (and np.eye(D) as for shap-identity-eye)"
+    ),
+    "shap-mean-step-overflow.bst": (
+        "RuntimeWarning 'overflow encountered in multiply' escapes decode (an exception under -W error, an extra "
+        "CLI line); wrap the synthesis in np.errstate(over='ignore', invalid='ignore')"
+    ),
+    "shap-basis-norm-overflow.bst": (
+        "RuntimeWarning 'overflow encountered in matmul' from bases.householder_basis escapes decode; same fix"
+    ),
+    "exac-float32-nonfinite.bst": (
+        "malformed Motion: exact.apply (float32 kind) writes NaN/inf into valid samples after the finiteness check "
+        "of model.synthesize; refuse a non-finite exact reconstruction in exact.apply"
+    ),
+    "exac-step-overflow.bst": "RuntimeWarning 'overflow encountered in divide' from exact.apply escapes; same fix",
+    "anlg-unbounded-samples.bst": (
+        "memory: channels.read_block decodes 4 million ANLG samples (sample count bounded by 2^31, not by the file "
+        "size) from 32 bytes of rANS; charge the symbols against a per-file budget"
+    ),
+    "parm-dimensions-overflow.bst": (
+        "ValueError from numpy reshape: extras._read_value multiplies the dimensions with np.prod (int64 wraps to 0); "
+        "use math.prod"
+    ),
+}
+#: Files that decode (legitimately) to a Motion, and their (F, P).
+DECODES: dict[str, tuple[int, int]] = {"expansion-all-missing.bst": (20, 65535)}
+#: Float64 arrays of the decoded size a decode may hold at once (output, mask, temporaries).
+DECODED_COPIES = 4
+
+
+def _files() -> list:
+    params = []
+    for path in sorted(HERE.glob("*.bst")):
+        if path.name in DECODES:
+            continue
+        marks = [pytest.mark.xfail(strict=True, reason=XFAIL[path.name])] if path.name in XFAIL else []
+        params.append(pytest.param(path, id=path.stem, marks=marks))
+    return params
+
+
+def test_every_regression_file_is_listed():
+    """A new file needs a decision: expected to pass, to decode, or xfail with a reason."""
+    names = {p.name for p in HERE.glob("*.bst")}
+    assert names, "no regression files"
+    assert set(XFAIL) <= names and set(DECODES) <= names
+
+
+@pytest.mark.parametrize("path", _files())
+def test_regression_file_is_handled_cleanly(path: Path):
+    data = path.read_bytes()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        outcome, peak = oracle.run_decode_traced(data)
+    assert not outcome.is_finding, f"{outcome.signature}: {outcome.detail}"
+    if outcome.kind == "refused":
+        assert isinstance(outcome.error, bstcodec.BstError)
+    else:  # hostile but valid: the Motion was checked well-formed (finite valid samples, shapes)
+        assert outcome.kind == "decoded"
+    assert peak <= oracle.memory_bound(len(data))
+
+
+def test_all_missing_expansion_stays_within_the_design_bound():
+    """Spec §4 lets 216 bytes declare 3.9 million NaN coordinates; memory is bounded by that output size."""
+    data = (HERE / "expansion-all-missing.bst").read_bytes()
+    frames, markers = DECODES["expansion-all-missing.bst"]
+    motion = bstcodec.decode(data)
+    assert motion.points.shape == (frames, markers, 3)
+    assert np.isnan(motion.points).all()
+    outcome, peak = oracle.run_decode_traced(data)
+    assert outcome.kind in ("decoded", "finding")  # "finding" here means only: above 64 x size + 64 MiB
+    assert peak <= oracle.MEMORY_BASE_BYTES + DECODED_COPIES * 8 * motion.points.size
