@@ -331,11 +331,11 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
         rate=coded.header.rate,
         first_frame=coded.header.first_frame + start,
         units=coded.header.units,
-        extras=_read_extras(parsed, start, stop),
+        extras=_read_extras(parsed, start, stop, len(data)),
     )
 
 
-def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int) -> extras.Extras | None:
+def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size: int) -> extras.Extras | None:
     """The PARM/ANLG/PMET chunks of a file, cut to frames [start, stop)."""
     h = parsed.coded.header
     found = {c.type: c for c in parsed.chunks if c.type in extras.CHUNK_TYPES}
@@ -347,14 +347,14 @@ def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int) -> extras.
         ex.parameters = extras.read_parameters(c.payload, c.offset)
     if extras.ANALOGS in found:
         c = found[extras.ANALOGS]
-        data = extras.read_analogs(c.payload, c.offset)
+        data = extras.read_analogs(c.payload, c.offset, file_size)
         if data.shape[1] % h.n_frames:
             raise FormatError("analog samples are not a whole number per frame", offset=c.offset, chunk=c.type)
         per_frame = data.shape[1] // h.n_frames
         ex.analogs = data[:, start * per_frame : stop * per_frame]
     if extras.POINT_META in found:
         c = found[extras.POINT_META]
-        residuals, cameras = extras.read_point_meta(c.payload, c.offset, h.n_frames, h.n_markers)
+        residuals, cameras = extras.read_point_meta(c.payload, c.offset, h.n_frames, h.n_markers, file_size)
         ex.residuals = None if residuals is None else residuals[start:stop]
         ex.camera_masks = None if cameras is None else cameras[start:stop]
     return ex

@@ -226,8 +226,8 @@ def analogs_payload(extras: Extras) -> bytes:
     return channels.write_block(analog_channels(extras), extras.analogs.shape[1])
 
 
-def read_analogs(payload: bytes, offset: int) -> np.ndarray:
-    chans = channels.read_block(ByteReader(payload, offset, ANALOGS))
+def read_analogs(payload: bytes, offset: int, file_size: int) -> np.ndarray:
+    chans = channels.read_block(ByteReader(payload, offset, ANALOGS), file_size=file_size)
     if not chans:
         return np.zeros((0, 0))
     return np.vstack([channels.values(ch) for ch in chans])
@@ -252,16 +252,16 @@ def point_meta_payload(extras: Extras) -> bytes:
     return w.getvalue()
 
 
-def read_point_meta(payload: bytes, offset: int, n_frames: int, n_markers: int) -> tuple:
+def read_point_meta(payload: bytes, offset: int, n_frames: int, n_markers: int, file_size: int) -> tuple:
     r = ByteReader(payload, offset, POINT_META)
     flags = r.u8("point meta contents")
     if flags & ~3:
         raise r.error(f"unknown point meta contents {flags:#x}")
     residuals = cameras = None
     if flags & 1:
-        residuals = _read_columns(r, n_frames, n_markers)
+        residuals = _read_columns(r, n_frames, n_markers, file_size)
     if flags & 2:
-        cameras = _read_columns(r, n_frames, n_markers)
+        cameras = _read_columns(r, n_frames, n_markers, file_size)
         ok = np.isfinite(cameras) & (cameras == np.round(cameras)) & (cameras >= 0) & (cameras < 1 << CAMERA_BITS)
         if not ok.all():
             raise r.error("camera masks must be integers 0..127")
@@ -270,11 +270,11 @@ def read_point_meta(payload: bytes, offset: int, n_frames: int, n_markers: int) 
     return residuals, cameras
 
 
-def _read_columns(r: ByteReader, n_frames: int, n_markers: int) -> np.ndarray:
+def _read_columns(r: ByteReader, n_frames: int, n_markers: int, file_size: int) -> np.ndarray:
     """Read one channel block (stored as its own length-delimited part) of n_markers columns."""
     size = r.varint("channel block size", r.remaining())
     block = ByteReader(r.take(size, "channel block"), r.offset - size, r.chunk)
-    chans = channels.read_block(block, n_markers, n_frames)
+    chans = channels.read_block(block, n_markers, n_frames, file_size)
     if not chans:
         return np.zeros((n_frames, 0))
     return np.column_stack([channels.values(ch) for ch in chans])
