@@ -185,10 +185,16 @@ def extras_sizes(path: Path) -> dict | None:
     }
 
 
-def lossless_bst(motion: bstcodec.Motion) -> int | None:
-    """Bytes of ``bstcodec.encode(motion, lossless=True)`` (None if the points are not int/float32)."""
+def lossless_bst(path: Path) -> int | None:
+    """Bytes of ``bstcodec.encode(..., lossless=True, analogs="drop")`` of a file (None if not int/float32).
+
+    The C3D parameters stay in: they say how the points were stored (POINT:SCALE).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bstcodec.DataLossWarning)
+        motion = bstcodec.read(path)
     try:
-        data = bstcodec.encode(motion, lossless=True)
+        data = bstcodec.encode(motion, lossless=True, analogs="drop")
     except bstcodec.InputError:
         return None
     decoded = bstcodec.decode(data)
@@ -805,7 +811,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rec = load(path)
         sizes = peers.lossless_sizes(rec.motion.points.astype(np.float32))
         if not quick_lossless:
-            sizes["bstcodec --lossless"] = lossless_bst(rec.motion)
+            sizes["bstcodec --lossless"] = lossless_bst(Path(rec.path)) if rec.path else None
         lossless.append(sizes)
         analogs.append(extras_sizes(Path(rec.path)) if rec.path and not quick_lossless else None)
         bench.append((rec, bench_recording(rec, swept)))
