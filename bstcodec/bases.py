@@ -79,10 +79,29 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     Column j is ``Q_j[:, j:] @ (x_j / |x_j|)`` where ``x_j`` has D - j entries and
     Q_j is the product of the reflections of the previous columns (Q_0 = I). The
     result is orthonormal by construction, whatever the (quantised) x_j.
+
+    The D x D product is never formed: with R_j the reflection (acting on rows
+    j..D-1) that maps e_j to the unit x_j, the basis is R_0 R_1 ... R_{Ks-1}
+    applied to the first Ks columns of the identity, evaluated right to left in
+    O(D Ks) memory and O(D Ks^2) time.
     """
-    q = np.eye(dim)
-    for j, x in enumerate(coords):
-        norm = float(np.sqrt(x @ x))
-        u = x / norm if norm > 0 else np.eye(len(x))[0]
-        q[:, j:] = reflect(q[:, j:], u)
-    return q[:, : len(coords)]
+    ks = len(coords)
+    out = np.eye(dim, ks)
+    for j in range(ks - 1, -1, -1):
+        w = _unit(coords[j])
+        w[0] -= 1.0
+        norm = float(w @ w)
+        if norm > 0.0:
+            tail = out[j:]
+            tail -= (2.0 / norm) * np.outer(w, w @ tail)
+    return out
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    """x / |x| without overflow (e_1 for a zero or non-finite vector)."""
+    x = np.asarray(x, dtype=np.float64)
+    peak = float(np.abs(x).max(initial=0.0))
+    if not np.isfinite(peak) or peak == 0.0:
+        return np.eye(len(x))[0]
+    y = x / peak
+    return y / np.sqrt(y @ y)

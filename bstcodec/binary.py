@@ -173,6 +173,14 @@ def decompress_exact(
 ) -> bytes:
     """Decompress one zstd frame that must yield exactly ``size`` bytes, with nothing after it."""
     try:
+        declared = zstandard.frame_content_size(blob)
+    except zstandard.ZstdError as exc:
+        raise FormatError(f"{what} is not a zstd frame: {exc}", offset=offset, chunk=chunk) from exc
+    if declared not in (size, zstandard.CONTENTSIZE_UNKNOWN):
+        raise FormatError(
+            f"{what}: the zstd frame declares {declared} bytes, expected {size}", offset=offset, chunk=chunk
+        )
+    try:
         out = zstandard.ZstdDecompressor().decompress(blob, max_output_size=size, allow_extra_data=False)
     except zstandard.ZstdError as exc:
         raise FormatError(f"{what} cannot be decompressed: {exc}", offset=offset, chunk=chunk) from exc

@@ -52,6 +52,9 @@ MAX_STEP_EXPONENT = 60
 MAX_LABEL_BYTES = 1 << 12
 #: Longest unit name.
 MAX_UNITS_BYTES = 64
+#: Rebuilding a D x Ks basis costs D Ks^2 operations: at most this much per byte of the file, plus the allowance.
+BASIS_WORK_PER_BYTE = 1 << 12
+BASIS_WORK_ALLOWANCE = 1 << 28
 #: Segments per COEF chunk written by this encoder (readers accept any split).
 SEGMENTS_PER_CHUNK = 4096
 
@@ -406,7 +409,7 @@ def read(data: bytes, *, frames: slice | None = None) -> ParsedFile:
     mdl = _read_model(by_type[MODEL][0], header)
     n_modelled = len(mdl["modelled"])
     mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
-    shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled)
+    shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
     lengths = mdl["lengths"]
     wanted = range(len(lengths)) if frames is None else segment_range(lengths, frames)[0]
     segments: list[Segment | None] = [None] * len(lengths)
@@ -584,7 +587,7 @@ def expand_runs(
     return np.repeat(is_valid, runs).reshape(n_markers, n_frames).T.copy()
 
 
-def _read_shape(chunk: container.Chunk, ks: int, dim: int) -> Shape:
+def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Shape:
     r = _reader(chunk)
     kind = r.u8("shape basis kind")
     if kind not in (SHAPE_IDENTITY, SHAPE_STORED):
@@ -604,6 +607,8 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int) -> Shape:
             raise r.error("basis step exponent out of range")
         tables = s.read(ks, FIXED_TABLE, "basis tables")
         _check_tables(r, tables, "basis tables")
+        if dim * ks * ks > BASIS_WORK_PER_BYTE * file_size + BASIS_WORK_ALLOWANCE:
+            raise r.error(f"a {dim} x {ks} basis is implausible for a {file_size}-byte file")
         sizes = dim - np.arange(ks)
         values = s.read(int(sizes.sum()), np.repeat(tables, sizes), "basis")
         shape.basis_q = np.split(values, np.cumsum(sizes)[:-1]) if ks else []

@@ -24,7 +24,7 @@ import numpy as np
 import zstandard
 
 from .binary import ByteReader, ByteWriter, decompress_exact
-from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, cost_bits
+from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, charge, cost_bits
 
 MODE_LATTICE = 0
 MODE_FLOAT32 = 1
@@ -47,9 +47,6 @@ _F32_MAGNITUDE = 0x7FFFFFFF
 #: float rounding keeps every sample within the bound.
 BOUND_SHRINK = 1e-9
 BOUND_RETRIES = 8
-#: A channel block may declare at most this many values per byte of the file, plus the allowance.
-VALUES_PER_FILE_BYTE = 1 << 20
-VALUES_ALLOWANCE = 1 << 24
 #: Largest channel count and samples per channel a block may declare.
 MAX_CHANNELS = 1 << 16
 MAX_SAMPLES = (1 << 31) - 1
@@ -258,12 +255,11 @@ def read_block(
 ) -> list[Channel]:
     """Parse a channel block written by :func:`write_block`.
 
-    ``file_size`` bounds the values a block may declare (spec §12).
+    Its samples are charged to the decode's symbol budget (:func:`entropy.symbol_budget`).
     """
     n_ch = r.varint("channel count", MAX_CHANNELS)
     n_samples = r.varint("samples per channel", MAX_SAMPLES)
-    if n_ch * n_samples > VALUES_PER_FILE_BYTE * file_size + VALUES_ALLOWANCE:
-        raise r.error(f"{n_ch} channels x {n_samples} samples is implausible for a {file_size}-byte file")
+    charge(n_ch * n_samples, r, "channel samples")
     if expected_channels is not None and n_ch != expected_channels:
         raise r.error(f"{n_ch} channels, expected {expected_channels}")
     if expected_samples is not None and n_samples != expected_samples:

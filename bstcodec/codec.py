@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container, exact, extras, model, stream
+from . import bitstream, container, entropy, exact, extras, model, stream
 from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .channels import same_bits
@@ -309,6 +309,12 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
     """
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise UsageError("decode expects bytes")
+    # Hostile steps overflow to inf/NaN, which the finiteness checks refuse: no warnings on the way.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"), entropy.symbol_budget(len(data)):
+        return _decode(bytes(data), frames)
+
+
+def _decode(data: bytes, frames: slice | None) -> Motion:
     parsed = bitstream.read(bytes(data), frames=frames)
     coded = parsed.coded
     exactness = [c for c in parsed.chunks if c.type == exact.EXACT]

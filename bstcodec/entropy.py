@@ -15,6 +15,8 @@ section "Symbol blocks"):
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 from pathlib import Path
 
@@ -264,6 +266,36 @@ class SymbolWriter:
         return out.getvalue()
 
 
+#: The symbols (and channel samples) a decode may read: per byte of the file, plus an allowance.
+SYMBOLS_PER_FILE_BYTE = 1 << 10
+SYMBOLS_ALLOWANCE = 1 << 20
+_budget: contextvars.ContextVar[list[int] | None] = contextvars.ContextVar("symbol_budget", default=None)
+
+
+@contextlib.contextmanager
+def symbol_budget(file_size: int):
+    """Inside the block, reads may decode at most SYMBOLS_PER_FILE_BYTE x file_size + SYMBOLS_ALLOWANCE values.
+
+    A rANS stream can code millions of near-certain symbols in a few bytes, so
+    declared counts alone do not bound the work a hostile file asks for.
+    """
+    token = _budget.set([SYMBOLS_PER_FILE_BYTE * file_size + SYMBOLS_ALLOWANCE])
+    try:
+        yield
+    finally:
+        _budget.reset(token)
+
+
+def charge(count: int, reader: ByteReader, what: str) -> None:
+    """Spend ``count`` values of the current budget, or refuse the file."""
+    left = _budget.get()
+    if left is None:
+        return
+    if count > left[0]:
+        raise reader.error(f"{what}: {count} values exceed what a file of this size can hold")
+    left[0] -= count
+
+
 class SymbolReader:
     """Reads a symbol block written by :class:`SymbolWriter`.
 
@@ -293,6 +325,7 @@ class SymbolReader:
         tables = np.broadcast_to(np.asarray(tables, dtype=np.int64), (count,))
         if count == 0:
             return np.zeros(0, dtype=np.int64)
+        charge(count, self._reader, what)
         if tables.min() < 0 or tables.max() >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
         order = np.argsort(tables.astype(np.uint8), kind="stable")  # radix sort: tables < 256

@@ -219,5 +219,7 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
         coords = (_values(kind, total, q) * mm_per_unit).reshape(-1, XYZ)
     s.finish("EXAC symbols")
     r.expect_end("EXAC chunk")
+    if not np.isfinite(coords).all():
+        raise r.error("the exact reconstruction is not finite")
     out[valid] = coords
     return out

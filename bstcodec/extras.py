@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -141,7 +142,7 @@ def _read_value(r: ByteReader, kind: int):
         return [r.text("parameter string", MAX_PARAMETER_BYTES) for _ in range(r.varint("string count", r.remaining()))]
     ndim = r.varint("parameter dimensions", MAX_DIMENSIONS)
     shape = tuple(r.varint("parameter dimension", r.remaining()) for _ in range(ndim))
-    count = int(np.prod(shape)) if shape else 1
+    count = math.prod(shape)
     if count * 8 > r.remaining():
         raise r.error("parameter value runs past the end of the chunk")
     raw = bytes(r.take(count * 8, "parameter value"))

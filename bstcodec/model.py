@@ -13,7 +13,7 @@ from functools import cached_property
 import numpy as np
 
 from . import bases
-from .bitstream import Coded
+from .bitstream import SHAPE_IDENTITY, Coded
 from .errors import FormatError
 from .motion import XYZ, valid_mask
 
@@ -153,7 +153,8 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     """Reconstruct the modelled coordinates (frames of ``segments`` x 3Pm)."""
     segments = range(len(coded.segments)) if segments is None else segments
     chosen = coded.segments[segments.start : segments.stop]
-    basis = coded.shape.basis(coded.dim)[:, : coded.ks]
+    identity = coded.shape.kind == SHAPE_IDENTITY
+    basis = None if identity else coded.shape.basis(coded.dim)[:, : coded.ks]
     mean = coded.shape.mean()
     parts = []
     for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
@@ -163,7 +164,7 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
         for i, b in enumerate(blocks):
             stack[i, : b.shape[0]] = b
         w = bases.idct(stack * coded.coef_step, length, axis=1).reshape(n * length, coded.ks)
-        parts.append(w @ basis.T + mean)
+        parts.append((w if identity else w @ basis.T) + mean)
     if not parts:
         return np.zeros((0, coded.dim))
     return np.concatenate(parts, axis=0)
