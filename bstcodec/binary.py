@@ -13,6 +13,8 @@ import zstandard
 
 from .errors import FormatError
 
+#: No zstd frame this format writes expands more than this (zero runs reach about 2**15).
+ZSTD_MAX_RATIO = 1 << 16
 #: A varint (unsigned LEB128) has at most this many bytes (values < 2**63).
 VARINT_MAX_BYTES = 9
 _VARINT_PAYLOAD_BITS = 7
@@ -172,6 +174,10 @@ def decompress_exact(
     blob: bytes, size: int, what: str, *, offset: int | None = None, chunk: str | None = None
 ) -> bytes:
     """Decompress one zstd frame that must yield exactly ``size`` bytes, with nothing after it."""
+    if size > ZSTD_MAX_RATIO * len(blob):
+        raise FormatError(
+            f"{what}: {size} bytes cannot come from {len(blob)} compressed bytes", offset=offset, chunk=chunk
+        )
     try:
         declared = zstandard.frame_content_size(blob)
     except zstandard.ZstdError as exc:

@@ -16,7 +16,7 @@ import zstandard
 from . import container
 from .bases import householder_basis
 from .binary import ByteReader, ByteWriter, decompress_exact
-from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table
+from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, symbol_budget
 from .errors import FormatError, UsageError
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables
@@ -388,6 +388,11 @@ def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:
 
 def read(data: bytes, *, frames: slice | None = None) -> ParsedFile:
     """Parse and check a whole file; decode the coefficients of the segments ``frames`` needs."""
+    with symbol_budget(len(data)):
+        return _read(data, frames)
+
+
+def _read(data: bytes, frames: slice | None) -> ParsedFile:
     chunks = list(container.iter_chunks(data))
     if chunks[0].type != container.HEAD:
         raise FormatError(f"first chunk is {chunks[0].type}, expected HEAD", offset=chunks[0].offset - 8)

@@ -259,6 +259,8 @@ def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> li
     if not isinstance(ex, extras.Extras):
         return []
     extras.check(ex, motion.n_frames, motion.n_markers)
+    if ex.residuals is not None and (np.asarray(ex.residuals)[valid_mask(motion.points)] < 0).any():
+        raise InputError("point residuals are negative (missing) for samples whose coordinates are valid")
     chunks = []
     if ex.parameters:
         try:
@@ -361,6 +363,11 @@ def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size:
     if extras.POINT_META in found:
         c = found[extras.POINT_META]
         residuals, cameras = extras.read_point_meta(c.payload, c.offset, h.n_frames, h.n_markers, file_size)
+        if residuals is not None:
+            valid = np.zeros((h.n_frames, h.n_markers), dtype=bool)
+            valid[:, parsed.coded.modelled] = parsed.coded.mask
+            if (residuals[valid] < 0).any():
+                raise FormatError("PMET residuals mark valid samples missing", offset=c.offset, chunk=c.type)
         ex.residuals = None if residuals is None else residuals[start:stop]
         ex.camera_masks = None if cameras is None else cameras[start:stop]
     return ex

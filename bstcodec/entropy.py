@@ -279,6 +279,9 @@ def symbol_budget(file_size: int):
     A rANS stream can code millions of near-certain symbols in a few bytes, so
     declared counts alone do not bound the work a hostile file asks for.
     """
+    if _budget.get() is not None:  # an outer decode already holds the budget
+        yield
+        return
     token = _budget.set([SYMBOLS_PER_FILE_BYTE * file_size + SYMBOLS_ALLOWANCE])
     try:
         yield

@@ -26,44 +26,7 @@ from tools.fuzz import oracle
 HERE = Path(__file__).resolve().parent / "fuzz_regressions"
 
 #: File -> why it currently fails (None: it passes today).
-XFAIL: dict[str, str] = {
-    "labl-zstd-content-size.bst": (
-        "MemoryError: bitstream._read_labels lets zstd allocate the frame's declared content size (1 TiB); "
-        "check zstandard.frame_content_size(frame) == size before decompressing"
-    ),
-    "labl-zstd-content-size-fuzzed.bst": "MemoryError: the same LABL zstd header problem, as the chunk fuzzer found it",
-    "shap-identity-eye.bst": (
-        "MemoryError: model.synthesize_modelled builds np.eye(D) (D = 196605) for the identity basis; "
-        "skip the product for SHAPE_IDENTITY"
-    ),
-    "shap-householder-slow.bst": (
-        "slow: Householder basis costs O(D^2 Ks) for a 217-byte file; bound D * Ks^2 by the file size in _read_shape"
-    ),
-    "modl-component-levels.bst": (
-        "slow + memory: MODL reads Ks * NP = 5.7 million symbols from a few bytes; bound the counts of a symbol "
-        "block by its size (and np.eye(D) as for shap-identity-eye)"
-    ),
-    "shap-mean-step-overflow.bst": (
-        "RuntimeWarning 'overflow encountered in multiply' escapes decode (an exception under -W error, an extra "
-        "CLI line); wrap the synthesis in np.errstate(over='ignore', invalid='ignore')"
-    ),
-    "shap-basis-norm-overflow.bst": (
-        "RuntimeWarning 'overflow encountered in matmul' from bases.householder_basis escapes decode; same fix"
-    ),
-    "exac-float32-nonfinite.bst": (
-        "malformed Motion: exact.apply (float32 kind) writes NaN/inf into valid samples after the finiteness check "
-        "of model.synthesize; refuse a non-finite exact reconstruction in exact.apply"
-    ),
-    "exac-step-overflow.bst": "RuntimeWarning 'overflow encountered in divide' from exact.apply escapes; same fix",
-    "anlg-unbounded-samples.bst": (
-        "memory: channels.read_block decodes 4 million ANLG samples (sample count bounded by 2^31, not by the file "
-        "size) from 32 bytes of rANS; charge the symbols against a per-file budget"
-    ),
-    "parm-dimensions-overflow.bst": (
-        "ValueError from numpy reshape: extras._read_value multiplies the dimensions with np.prod (int64 wraps to 0); "
-        "use math.prod"
-    ),
-}
+XFAIL: dict[str, str] = {}
 #: Files that decode (legitimately) to a Motion, and their (F, P).
 DECODES: dict[str, tuple[int, int]] = {"expansion-all-missing.bst": (20, 65535)}
 #: Float64 arrays of the decoded size a decode may hold at once (output, mask, temporaries).
