@@ -116,3 +116,23 @@ def test_format_variants_hold_the_same_points(shared_mocap, reference, variants)
         assert np.array_equal(np.isnan(pts).any(axis=2), np.isnan(ref).any(axis=2))
         ok = np.isfinite(ref).all(axis=2)
         assert np.abs(pts[ok] - ref[ok]).max() <= step * 1.001
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in TOP + FORMATS if p.name not in UNREADABLE] or [pytest.param(None, marks=pytest.mark.skip("no shared"))],
+    ids=lambda p: p.name if p else "none",
+)
+def test_nothing_lost_through_bst_and_back_to_c3d(path, tmp_path):
+    """Analogs bit for bit, every non-layout parameter, frames and missing samples survive encode + decode."""
+    from tools.check_nothing_lost import check
+
+    assert check(path, tmp_path / "out.c3d") == []
+
+
+@pytest.mark.parametrize("name", ["DEMO_SAMPLE", "SMALL_SAMPLE"])
+def test_nothing_lost_on_bundled_samples(name, tmp_path):
+    from bstcodec import samples
+    from tools.check_nothing_lost import check
+
+    assert check(getattr(samples, name), tmp_path / "out.c3d") == []
