@@ -19,8 +19,6 @@ BSTC = [sys.executable, "-m", "bstcodec"]
 TOP = shared_recordings()
 FORMATS = shared_recordings("formats")
 UNREADABLE = {"sgi_int.c3d", "sgi_real.c3d", "no_points_rotation.c3d"}
-# Until analog channels and C3D parameters are stored, reading such files warns (checked in test_c3d).
-pytestmark = pytest.mark.filterwarnings("ignore::bstcodec.DataLossWarning")
 
 
 def independent_points(path) -> tuple[np.ndarray, dict]:
