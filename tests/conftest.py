@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -43,3 +45,18 @@ def small_sample() -> Path:
 def demo_sample() -> Path:
     """The bundled 3361-frame x 12-marker OptiTrack walking recording."""
     return DEMO_SAMPLE
+
+
+#: Size of the random-bytes file that stands for a damaged recording in batch folders.
+BAD_FILE_BYTES = 4096
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory) -> Path:
+    """A batch folder: the two bundled samples, random bytes named bad.c3d, and a notes.txt to ignore."""
+    folder = tmp_path_factory.mktemp("recordings")
+    for sample in (SMALL_SAMPLE, DEMO_SAMPLE):
+        shutil.copy(sample, folder / sample.name)
+    (folder / "bad.c3d").write_bytes(np.random.default_rng(0).bytes(BAD_FILE_BYTES))
+    (folder / "notes.txt").write_text("not a recording: ignored in a directory\n")
+    return folder

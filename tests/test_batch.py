@@ -15,7 +15,6 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import bstcodec
@@ -52,17 +51,6 @@ def summary_row(stdout: str, name: str) -> list[str]:
     rows = [line.split() for line in stdout.splitlines() if line.split()[:1] == [name]]
     assert len(rows) == 1, stdout
     return rows[0]
-
-
-@pytest.fixture(scope="module")
-def recordings(tmp_path_factory) -> Path:
-    """The two bundled samples and a file of random bytes named bad.c3d."""
-    folder = tmp_path_factory.mktemp("recordings")
-    for sample in (SMALL_SAMPLE, DEMO_SAMPLE):
-        shutil.copy(sample, folder / sample.name)
-    (folder / "bad.c3d").write_bytes(np.random.default_rng(0).bytes(4096))
-    (folder / "notes.txt").write_text("not a recording: ignored in a directory\n")
-    return folder
 
 
 @pytest.fixture(scope="module")

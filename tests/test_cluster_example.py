@@ -7,17 +7,14 @@ The Dask run is skipped where dask is not installed (it is in the ``cluster`` ex
 from __future__ import annotations
 
 import importlib.util
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from bstcodec import batch
 from bstcodec.errors import EXIT_BAD_INPUT
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "tools" / "cluster_example.py"
 WORKERS = "2"
@@ -33,15 +30,6 @@ def load_example():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
-
-
-@pytest.fixture(scope="module")
-def recordings(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("recordings")
-    for sample in (SMALL_SAMPLE, DEMO_SAMPLE):
-        shutil.copy(sample, folder / sample.name)
-    (folder / "bad.c3d").write_bytes(np.random.default_rng(1).bytes(2048))
-    return folder
 
 
 @pytest.fixture(scope="module")

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 import bstcodec
 from bstcodec.extras import METADATA, Extras
+from tools.make_vectors import point_meta
 
 from . import reference_decoder
 from .conftest import shared_recordings
@@ -87,16 +88,6 @@ def _analogs(n: int, rng: np.random.Generator) -> np.ndarray:
     )
 
 
-def _point_meta(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """float32 residuals (-1 for missing samples) and 7-camera masks (0 for missing samples)."""
-    missing = np.isnan(points).any(axis=2)
-    residuals = np.float32(rng.uniform(0, 4, missing.shape)).astype(np.float64)
-    residuals[missing] = -1.0
-    masks = rng.integers(1, 128, missing.shape).astype(np.uint8)
-    masks[missing] = 0
-    return residuals, masks
-
-
 def _recording(seed: int = 0, frames: int = FRAMES) -> bstcodec.Motion:
     """A C3D-like recording: points with gaps, parameters, analogs of every mode, residuals, camera masks."""
     rng = np.random.default_rng(seed)
@@ -104,7 +95,7 @@ def _recording(seed: int = 0, frames: int = FRAMES) -> bstcodec.Motion:
     points = rng.normal(0, 300, (1, MARKERS, 3)) + 40 * np.sin(2 * np.pi * t + rng.uniform(0, 6, (1, MARKERS, 3)))
     points[3:5, 1] = np.nan
     analogs = _analogs(frames * PER_FRAME, rng)
-    residuals, masks = _point_meta(points, rng)
+    residuals, masks = point_meta(points, rng)
     extras = Extras(_parameters(len(analogs)), analogs, residuals, masks)
     return bstcodec.Motion(points, ["RASI", "", "épaule"], 100.0, first_frame=3, extras=extras)
 

@@ -222,7 +222,7 @@ def _analog_channels(n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict
     return np.vstack(rows), _analog_parameters(len(rows), scales, offsets, gen)
 
 
-def _point_meta(pts: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def point_meta(pts: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """float32 residuals (-1 where missing) and 7-camera masks (0 where missing)."""
     missing = np.isnan(pts).any(axis=2)
     residuals = np.float32(rng.uniform(0.1, 3.0, missing.shape)).astype(np.float64)
@@ -279,7 +279,7 @@ def _extras_cases() -> list[dict]:
     pts = _walk(6, 3, rng)
     pts[2:4, 1] = np.nan
     pts[5, 2] = np.nan
-    residuals, masks = _point_meta(pts, rng)
+    residuals, masks = point_meta(pts, rng)
     out.append(
         dict(
             name="point-meta",
@@ -292,7 +292,7 @@ def _extras_cases() -> list[dict]:
     rng = _rng(5)
     pts = _walk(5, 2, rng)
     pts[1, 0] = np.nan
-    _, masks = _point_meta(pts, rng)
+    _, masks = point_meta(pts, rng)
     out.append(
         dict(
             name="camera-masks-only",
