@@ -147,6 +147,8 @@ class Coded:
     #: Set by a block-wise encoder: the gains table and the already-built COEF payloads.
     gain_table_index: int | None = None
     coef_payloads: list[bytes] | None = None
+    #: Set by :func:`write`: the serialised points chunks (``coded`` is not changed after writing).
+    chunk_cache: list[tuple[str, bytes]] | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_modelled(self) -> int:
@@ -170,6 +172,21 @@ class Coded:
 
 def write(coded: Coded, extra_chunks: list[tuple[str, bytes]] | None = None) -> bytes:
     """Serialise ``coded`` (plus already-built chunks) into a complete file."""
+    chunks = list(core_chunks(coded))
+    chunks.extend(extra_chunks or [])
+    if coded.stats is not None:
+        chunks.append((STATS, stats_payload(coded.stats)))
+    return container.assemble(chunks)
+
+
+def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
+    """The (type, payload) of HEAD, LABL, MODL, MASK, SHAP and COEF, built once per ``coded``.
+
+    An encoder measures a candidate's size and writes the winner several times
+    (with and without ``stat``); the points' chunks do not change in between.
+    """
+    if coded.chunk_cache is not None:
+        return coded.chunk_cache
     chunks = [
         (container.HEAD, _head_payload(coded.header)),
         (LABELS, _labels_payload(coded.labels)),
@@ -184,10 +201,8 @@ def write(coded: Coded, extra_chunks: list[tuple[str, bytes]] | None = None) -> 
         for first in range(0, len(coded.segments), SEGMENTS_PER_CHUNK):
             stop = min(first + SEGMENTS_PER_CHUNK, len(coded.segments))
             chunks.append((COEFFICIENTS, coef_payload(coded.tables, t_gain, first, coded.segments[first:stop])))
-    chunks.extend(extra_chunks or [])
-    if coded.stats is not None:
-        chunks.append((STATS, stats_payload(coded.stats)))
-    return container.assemble(chunks)
+    coded.chunk_cache = chunks
+    return chunks
 
 
 def _head_payload(h: Header) -> bytes:

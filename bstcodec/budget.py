@@ -47,10 +47,22 @@ PRUNING_RETRIES = 20
 #: Re-quantise the basis when the final step strays this far from its reference.
 REFERENCE_DRIFT = 1.5
 #: Candidate DCT segment lengths of the default model (plus one global DCT).
-SEGMENT_LENGTHS = (32, 64, 128, 256, 512, 1024, 2048)
+SEGMENT_LENGTHS = (32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048)
+#: Per basis kind, the segment lengths whose rate proxy is within this share of
+#: the best are solved exactly (at most PLAN_CANDIDATES of them): the proxy
+#: ignores the gaps, and real sizes differ by several % between close ranks.
+PLAN_PROXY_MARGIN = 0.1
+PLAN_CANDIDATES = 3
+#: The identity shape basis is not solved when its rate proxy is this many times
+#: the PCA basis's and the latter is at least SHAPE_SKIP_MIN_BITS (below, the
+#: proxy ignores what dominates: the basis and the mask). On the shared
+#: recordings the identity basis won only at ratios <= 1.51 (BTS, basket_sprint)
+#: and the PCA basis won every case above 1.6 (tools/bench.py sizes).
+SHAPE_SKIP_RATIO = 1.6
+SHAPE_SKIP_MIN_BITS = 2048.0
 #: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction,
 #: when at least REFILL_MIN_MISSING of the coordinates are missing.
-FILL_PASSES = 1
+FILL_PASSES = 3
 REFILL_MIN_MISSING = 0.02
 #: Byte-budget search: at most BYTES_ITERATIONS solves; it stops when the file
 #: is within BYTES_TOLERANCE of the budget or the RMSE bracket is this tight.
@@ -98,9 +110,14 @@ class ModelChoice:
 
 
 class EnergyHistogram:
-    """Log-binned energies of a set of coefficients, for fast step guesses and rate proxies."""
+    """Log-binned energies of a set of coefficients, for fast step guesses and rate proxies.
 
-    def __init__(self, c: np.ndarray):
+    Each non-empty bin is summarised by its count and energy; its level is the
+    mean energy of its coefficients, so that the water-filling error is a
+    continuous, increasing function of the step.
+    """
+
+    def __init__(self, c: np.ndarray, weight: float = 1.0):
         flat = c.ravel()
         stride = max(1, flat.size // HIST_SAMPLES)  # a regular subsample, scaled back up
         e = flat[::stride] ** 2
@@ -108,17 +125,20 @@ class EnergyHistogram:
         if e.size == 0:
             self.count = np.zeros(1)
             self.energy = np.zeros(1)
-            self.offset = 0
+            self._level = np.ones(1)
             return
         bins = np.floor(np.log2(e) * HIST_BINS_PER_OCTAVE).astype(np.int64)
-        self.offset = int(bins.min())
-        bins -= self.offset
-        self.count = np.bincount(bins).astype(np.float64) * stride
-        self.energy = np.bincount(bins, weights=e) * stride
+        bins -= bins.min()
+        count = np.bincount(bins).astype(np.float64)
+        energy = np.bincount(bins, weights=e)
+        used = count > 0
+        self._level = energy[used] / count[used]
+        self.count = count[used] * stride * weight
+        self.energy = energy[used] * stride * weight
 
     def level(self) -> np.ndarray:
-        """Representative energy of each bin."""
-        return 2.0 ** ((np.arange(len(self.count)) + self.offset + 0.5) / HIST_BINS_PER_OCTAVE)
+        """Mean energy of the coefficients of each bin (ascending)."""
+        return self._level
 
     def water_filling_error(self, step: float) -> float:
         """Squared error if each coefficient costs min(c², step²/12)."""
@@ -127,15 +147,20 @@ class EnergyHistogram:
         return float(self.energy[below].sum() + self.count[~below].sum() * d)
 
     def step_for(self, target: float) -> float:
-        """Largest step whose water-filling error is <= ``target``."""
-        lo, hi = 1e-12, float(np.sqrt(12 * self.level()[-1])) * 4 + 1e-9
-        for _ in range(80):
-            mid = math.sqrt(lo * hi)
-            if self.water_filling_error(mid) <= target:
-                lo = mid
-            else:
-                hi = mid
-        return lo
+        """Largest step whose water-filling error is <= ``target``.
+
+        The error is continuous and piecewise linear in d = step² / 12, with a
+        break at each bin level: solved exactly on the segment where it crosses.
+        """
+        level = self.level()
+        below_energy = np.concatenate([[0.0], np.cumsum(self.energy)[:-1]])
+        above_count = self.count.sum() - np.concatenate([[0.0], np.cumsum(self.count)[:-1]])
+        over = np.flatnonzero(below_energy + level * above_count > target)
+        if not over.size:  # every coefficient may be dropped
+            return float(np.sqrt(12 * level[-1])) * 4 + 1e-9
+        i = int(over[0])
+        d = (target - below_energy[i]) / above_count[i]
+        return float(np.sqrt(12 * max(d, 0.0))) if d > 0 else 1e-12
 
     def rate_proxy(self, step: float) -> float:
         """Bits of entropy-coding the quantised coefficients, approximately: sum of log2(1 + |c| / step)."""
@@ -181,9 +206,22 @@ class Solver:
         return self._full[key]
 
     def histogram(self, shape: int, length: int) -> EnergyHistogram:
+        """Energy histogram of the coefficients of ``full_coefs(shape, length)``.
+
+        Above HIST_SAMPLES coefficients it is estimated from every n-th column
+        only (transformed alone, scaled back up), so that ranking the segment
+        lengths costs a fraction of a full transform each.
+        """
         key = (shape, length)
         if key not in self._hist:
-            self._hist[key] = EnergyHistogram(self.full_coefs(shape, length))
+            w = self._projected if shape == SHAPE_STORED else self._centred
+            stride = max(1, w.size // HIST_SAMPLES)
+            if key in self._full or stride == 1:
+                self._hist[key] = EnergyHistogram(self.full_coefs(shape, length))
+            else:
+                lengths = model.segment_lengths(self.analysis.n_frames, length)
+                sample = model.transform(np.ascontiguousarray(w[:, ::stride]), lengths)
+                self._hist[key] = EnergyHistogram(sample, w.shape[1] / sample.shape[1])
         return self._hist[key]
 
     # ------------------------------------------------------------------ RMSE budget
@@ -289,11 +327,12 @@ class Solver:
         Steps beyond the one that zeroes every coefficient change nothing, so the
         search stops there.
         """
-        top = float(np.abs(stage.coefs).max(initial=0.0)) / (1 - stage.plan.rounding) * (1 + STEP_TOLERANCE) / 2
+        peak = stage.magnitudes[1]
+        top = peak / (1 - stage.plan.rounding) * (1 + STEP_TOLERANCE) / 2
         top = max(top, self.min_rmse)
         if coef_error(stage, top) <= target_all:
             return top
-        floor = representable_step(stage.coefs, 0.0)
+        floor = representable_step(np.array([peak]), 0.0)
         lo, hi = None, top
         step = min(guess, top)
         for _ in range(STEP_ITERATIONS):
@@ -312,24 +351,31 @@ class Solver:
         return lo
 
     def _auto_plans(self, target: float) -> list[tuple[Plan, float, float]]:
-        """Per shape basis kind, the segment length a rate proxy ranks best, with its step guess.
+        """Per shape basis kind, the segment lengths a rate proxy ranks best, with their step guesses.
 
-        The proxy ranks segment lengths well but not basis kinds, so one
-        candidate per kind is solved exactly.
+        The proxy ranks segment lengths roughly and basis kinds more roughly, so
+        the close candidates of each kind are solved exactly, unless the
+        identity basis's proxy exceeds the PCA basis's by SHAPE_SKIP_RATIO.
         """
         f = self.analysis.n_frames
         lengths = [self.choice.segment] if self.choice.segment else [n for n in SEGMENT_LENGTHS if n < f] + [f]
         target_all = target / self._valid_share
-        plans = []
+        plans, proxies = [], []
         for shape in (SHAPE_STORED, SHAPE_IDENTITY):
             ranked = []
             for length in lengths:
                 hist = self.histogram(shape, length)
                 step = hist.step_for(target_all)
                 ranked.append((hist.rate_proxy(step), length, step))
-            _, length, step = min(ranked)
-            plans.append((Plan(segment=length, shape=shape), step, 0.0))
-        return plans
+            ranked.sort()
+            best = ranked[0][0]
+            close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
+            plans.append([(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close])
+            proxies.append(best)
+        stored, identity = proxies
+        if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:
+            return plans[0]  # the identity basis cannot win: do not solve it
+        return plans[0] + plans[1]
 
     # ------------------------------------------------------------------ paper model
 

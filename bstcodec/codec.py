@@ -10,7 +10,7 @@ from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .channels import same_bits
 from .errors import BudgetError, FormatError, InputError, UsageError
 from .model import analyse
-from .motion import Motion, max_error_3d, rmse_3d, valid_mask
+from .motion import Motion, error_3d, valid_mask
 from .threads import one_blas_thread
 from .units import mm_per_unit, parse_length, parse_size
 
@@ -173,8 +173,7 @@ def encode(
             raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
     else:
         decoded = decode(data)
-        achieved = rmse_3d(motion.points, decoded.points, valid)
-        worst = max_error_3d(motion.points, decoded.points, valid)
+        achieved, worst = error_3d(motion.points, decoded.points, valid)
         _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless)
     stats.rmse_mm, stats.max_error_mm = achieved, worst
     coded.stats = stats
@@ -376,4 +375,4 @@ def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size:
 def error_of(original: Motion, decoded: Motion) -> tuple[float, float]:
     """(3D RMSE, max error) in mm of ``decoded`` against ``original`` on its valid samples."""
     mask = valid_mask(original.points)
-    return rmse_3d(original.points, decoded.points, mask), max_error_3d(original.points, decoded.points, mask)
+    return error_3d(original.points, decoded.points, mask)

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
 from . import model, tablemodel
 from .bitstream import FLAG_PAPER, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
+from .entropy import MAX_MAGNITUDE
+from .errors import BudgetError
 from .motion import XYZ
 from .quantisation import basis_exponents, quantise, quantise_basis, representable_step
 
@@ -100,6 +103,12 @@ class Stage:
     coefs: np.ndarray
     outside: float
 
+    @cached_property
+    def magnitudes(self) -> tuple[np.ndarray, float]:
+        """|coefs| and its largest value (for :func:`coef_error`)."""
+        a = np.abs(self.coefs)
+        return a, float(a.max(initial=0.0))
+
 
 def prepare(
     analysis: model.Analysis,
@@ -174,10 +183,13 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     d = full.shape[1]
     if d == 0:
         return 0
-    q = quantise(full, step, plan.rounding)
-    err = full - q * step
-    gain = np.einsum("ij,ij->j", full, full) - np.einsum("ij,ij->j", err, err)
-    bits = np.where(q != 0, np.log2(np.abs(q) + 1.0) + NONZERO_BITS, ZERO_BITS).sum(axis=0)
+    a = np.abs(full)
+    m = np.floor(a / step + plan.rounding)  # |quantised|, as floats
+    err = a - m * step
+    gain = np.einsum("ij,ij->j", a, a) - np.einsum("ij,ij->j", err, err)
+    bits = np.log2(m + 1.0)
+    bits += np.where(m > 0, NONZERO_BITS, ZERO_BITS)
+    bits = bits.sum(axis=0)
     entries = d - np.arange(d)
     entry_range = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))
     bits = bits + entries * (np.log2(np.maximum(entry_range, 1.0)) + BASIS_ENTRY_BITS)
@@ -187,9 +199,20 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
 
 
 def coef_error(stage: Stage, step: float) -> float:
-    """Squared error over all entries (gaps included) of coding ``stage`` with ``step``."""
-    c = stage.coefs
-    err = c - quantise(c, step, stage.plan.rounding) * step
+    """Squared error over all entries (gaps included) of coding ``stage`` with ``step``.
+
+    The error of sign(c) floor(|c| / step + r) step is that of |c|: the
+    magnitudes are taken once per stage, and no integers are formed.
+    """
+    a, peak = stage.magnitudes
+    rounding = stage.plan.rounding
+    if peak / step + rounding > MAX_MAGNITUDE:
+        raise BudgetError("quantiser step too small for the data range (use a larger error budget)")
+    err = a / step
+    err += rounding
+    np.floor(err, out=err)
+    err *= step
+    np.subtract(a, err, out=err)
     return stage.outside + float(np.einsum("ij,ij->", err, err))
 
 

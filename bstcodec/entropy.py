@@ -85,6 +85,10 @@ def _extra_bits_per_token() -> np.ndarray:
 EXTRA_BITS = _extra_bits_per_token()
 _CLASS_BASE = token_ranges()[0].astype(np.int64)
 _TOKEN_SIGN = token_ranges()[2]
+#: Value of each token with zero extra bits (sign included).
+_SIGNED_BASE = _TOKEN_SIGN * _CLASS_BASE
+#: Integers q with |q| < TOKEN_LOOKUP are tokenized by a lookup in _TOKEN_OF[q + TOKEN_LOOKUP].
+TOKEN_LOOKUP = 1 << 12
 
 
 def magnitude_class(m: np.ndarray) -> np.ndarray:
@@ -104,6 +108,16 @@ def magnitude_class(m: np.ndarray) -> np.ndarray:
     return cls
 
 
+def _token_lookup() -> np.ndarray:
+    q = np.arange(-TOKEN_LOOKUP + 1, TOKEN_LOOKUP)
+    tokens = 2 * magnitude_class(np.abs(q)) - 1 + (q < 0)
+    tokens[q == 0] = 0
+    return np.concatenate([[0], tokens])  # index 0 (q = -TOKEN_LOOKUP) is never used
+
+
+_TOKEN_OF = _token_lookup()
+
+
 def tokenize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Split integers into tokens and the extra-bit values of their classes.
 
@@ -111,9 +125,14 @@ def tokenize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     q = np.asarray(values, dtype=np.int64)
     m = np.abs(q)
-    if m.size and int(m.max()) > MAX_MAGNITUDE:
-        raise ValueError(f"symbol magnitude {int(m.max())} exceeds {MAX_MAGNITUDE}")
-    tokens = np.where(m == 0, 0, 2 * magnitude_class(m) - 1 + (q < 0))
+    top = int(m.max()) if m.size else 0
+    if top > MAX_MAGNITUDE:
+        raise ValueError(f"symbol magnitude {top} exceeds {MAX_MAGNITUDE}")
+    if top < TOKEN_LOOKUP:  # the usual case: a table lookup
+        tokens = _TOKEN_OF[q + TOKEN_LOOKUP]
+    else:
+        tokens = 2 * magnitude_class(m) - 1 + (q < 0)
+        tokens[m == 0] = 0
     extra = m - _CLASS_BASE[tokens]
     return tokens, extra
 
@@ -325,37 +344,45 @@ class SymbolReader:
 
     def read(self, count: int, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
         """Decode ``count`` integers coded with ``tables`` (one per value, or one for all)."""
-        tables = np.broadcast_to(np.asarray(tables, dtype=np.int64), (count,))
         if count == 0:
             return np.zeros(0, dtype=np.int64)
         charge(count, self._reader, what)
+        tables = np.asarray(tables, dtype=np.int64)
         if tables.min() < 0 or tables.max() >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
-        order = np.argsort(tables.astype(np.uint8), kind="stable")  # radix sort: tables < 256
-        sorted_tables = tables[order]
-        bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
-        parts = []
-        for start, stop in zip(np.r_[0, bounds], np.r_[bounds, count], strict=True):
-            parts.append(self._coder.decode(_model(int(sorted_tables[start])), int(stop - start)))
-        tokens = np.concatenate(parts).astype(np.int64)
-        widths = EXTRA_BITS[tokens]
-        extra = self._read_bits(widths, what)
+        if tables.size == 1 or tables.min() == tables.max():  # one run: nothing to reorder
+            tokens = np.asarray(self._coder.decode(_model(int(tables.flat[0])), count), dtype=np.int64)
+            return self._values(tokens, what)
+        tables = np.broadcast_to(tables, (count,)).astype(np.uint8)
+        order = np.argsort(tables, kind="stable")  # radix sort: tables < 256
+        runs = np.bincount(tables, minlength=N_TABLES)
+        tokens = np.empty(count, dtype=np.int64)
+        start = 0
+        for table in np.flatnonzero(runs):  # ascending table index, as written
+            stop = start + int(runs[table])
+            tokens[start:stop] = self._coder.decode(_model(int(table)), stop - start)
+            start = stop
         values = np.empty(count, dtype=np.int64)
-        values[order] = detokenize(tokens, extra)
+        values[order] = self._values(tokens, what)
+        return values
+
+    def _values(self, tokens: np.ndarray, what: str) -> np.ndarray:
+        """The integers of ``tokens``, their extra bits read from the bit stream."""
+        values = _SIGNED_BASE[tokens]
+        classed = np.flatnonzero(tokens >= FIRST_CLASS_TOKEN)
+        if classed.size:
+            t = tokens[classed]
+            values[classed] += _TOKEN_SIGN[t] * self._read_bits(EXTRA_BITS[t], what)
         return values
 
     def _read_bits(self, widths: np.ndarray, what: str) -> np.ndarray:
+        """Fields of ``widths`` (all > 0) bits, in order, from the extra-bit stream."""
         total = int(widths.sum())
         if total > self._n_bits - self._bitpos:
             raise self._reader.error(f"{what}: extra bits run past the end of the block")
-        out = np.zeros(len(widths), dtype=np.int64)
-        if total:
-            nz = np.flatnonzero(widths)
-            w = widths[nz]
-            offsets = self._bitpos + np.cumsum(w) - w
-            out[nz] = _unpack_fields(self._raw, offsets, w)
+        offsets = self._bitpos + np.cumsum(widths) - widths
         self._bitpos += total
-        return out
+        return _unpack_fields(self._raw, offsets, widths)
 
     def finish(self, what: str = "symbol block") -> None:
         """Check that every word and every extra bit was used."""

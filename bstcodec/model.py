@@ -17,6 +17,11 @@ from .bitstream import SHAPE_IDENTITY, Coded
 from .errors import FormatError
 from .motion import XYZ, valid_mask
 
+#: Samples over which a gap's end velocities are measured (:func:`fill_gaps`),
+#: and the columns filled at a time.
+SLOPE_SAMPLES = 2
+FILL_COLUMN_BATCH = 8
+
 
 @dataclass
 class Analysis:
@@ -81,27 +86,72 @@ class Analysis:
 
 
 def analyse(points: np.ndarray, modelled: np.ndarray | None = None, fallback: np.ndarray | None = None) -> Analysis:
-    """Select the modelled markers and fill their gaps by linear interpolation in time.
+    """Select the modelled markers and fill their gaps smoothly in time (:func:`fill_gaps`).
 
-    Before the first and after the last valid sample a marker holds its nearest
-    valid position. The bilinear fit later refines the fill (fit, fill, refit).
     A block-wise encoder passes the recording's ``modelled`` markers and, for
     those with no valid sample in the block, ``fallback`` positions (P x 3).
+    The bilinear fit later refines the fill (fit, fill, refit).
     """
     valid = valid_mask(points)
     if modelled is None:
         modelled = np.flatnonzero(valid.any(axis=0))
     valid = valid[:, modelled]
     x = np.array(points[:, modelled, :], dtype=np.float64)
-    frames = np.arange(points.shape[0])
-    for j in np.flatnonzero(~valid.all(axis=0)):
-        ok = valid[:, j]
-        if not ok.any():
-            x[:, j] = fallback[modelled[j]] if fallback is not None else 0.0
-            continue
-        for c in range(XYZ):
-            x[~ok, j, c] = np.interp(frames[~ok], frames[ok], x[ok, j, c])
-    return Analysis(x.reshape(points.shape[0], -1), valid, modelled)
+    empty = ~valid.any(axis=0)
+    if empty.any():
+        x[:, empty] = fallback[modelled[empty]] if fallback is not None else 0.0
+    x = x.reshape(points.shape[0], -1)
+    ok = np.repeat(valid | empty, XYZ, axis=1)
+    if not ok.all():
+        x = fill_gaps(x, ok)
+    return Analysis(x, valid, modelled)
+
+
+def fill_gaps(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Fill the samples of each column of ``x`` where ``ok`` is False (every column has one True).
+
+    Inside a gap: the cubic Hermite curve between the valid samples that bound
+    it, with the end velocities of the valid trajectory (differences over up to
+    SLOPE_SAMPLES samples; the chord's slope when no neighbour is valid). The
+    fill is smooth (C1) at both ends, so it costs the DCT fewer high
+    frequencies than straight lines would. Before the first and after the last
+    valid sample a column holds its nearest valid value.
+    """
+    out = x.copy()
+    gappy = np.flatnonzero(~ok.all(axis=0))
+    for c in range(0, len(gappy), FILL_COLUMN_BATCH):  # bounds the index arrays
+        cols = gappy[c : c + FILL_COLUMN_BATCH]
+        out[:, cols] = _fill_columns(x[:, cols], ok[:, cols])
+    return out
+
+
+def _fill_columns(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    n = x.shape[0]
+    idx = np.arange(n)[:, None]
+    prev = np.maximum.accumulate(np.where(ok, idx, -1), axis=0)
+    after = np.flip(np.minimum.accumulate(np.flip(np.where(ok, idx, n), axis=0), axis=0), axis=0)
+    out = x.copy()
+    i, j = np.nonzero(~ok & (prev >= 0) & (after < n))
+    a, b = prev[i, j], after[i, j]
+    h = (b - a).astype(np.float64)
+    ya, yb = x[a, j], x[b, j]
+    chord = (yb - ya) / h
+    va, vb = chord.copy(), chord.copy()
+    use_a = use_b = np.ones(len(i), dtype=bool)
+    for d in range(1, SLOPE_SAMPLES + 1):  # the widest run of valid samples beside each end wins
+        ia, ib = np.maximum(a - d, 0), np.minimum(b + d, n - 1)
+        use_a = use_a & (a - d >= 0) & ok[ia, j]
+        use_b = use_b & (b + d < n) & ok[ib, j]
+        va = np.where(use_a, (ya - x[ia, j]) / d, va)
+        vb = np.where(use_b, (x[ib, j] - yb) / d, vb)
+    t = (i - a) / h
+    t2, t3 = t * t, t * t * t
+    out[i, j] = (2 * t3 - 3 * t2 + 1) * ya + (t3 - 2 * t2 + t) * h * va + (3 * t2 - 2 * t3) * yb + (t3 - t2) * h * vb
+    i, j = np.nonzero(~ok & (prev < 0))
+    out[i, j] = x[after[i, j], j]
+    i, j = np.nonzero(~ok & (after >= n))
+    out[i, j] = x[prev[i, j], j]
+    return out
 
 
 def segment_lengths(n_frames: int, length: int) -> np.ndarray:
@@ -154,20 +204,26 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     segments = range(len(coded.segments)) if segments is None else segments
     chosen = coded.segments[segments.start : segments.stop]
     identity = coded.shape.kind == SHAPE_IDENTITY
-    basis = None if identity else coded.shape.basis(coded.dim)[:, : coded.ks]
+    # Θ (q Δ) Bᵀ = Θ q (Δ Bᵀ): the step is folded into the (small) basis.
+    scaled = None if identity else coded.coef_step * coded.shape.basis(coded.dim)[:, : coded.ks].T
     mean = coded.shape.mean()
     parts = []
     for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
         blocks = [chosen[first + i].q for i in range(n)]
         kt = max(b.shape[0] for b in blocks)
-        stack = np.zeros((n, kt, coded.ks))
-        for i, b in enumerate(blocks):
-            stack[i, : b.shape[0]] = b
-        w = bases.idct(stack * coded.coef_step, length, axis=1).reshape(n * length, coded.ks)
-        parts.append((w if identity else w @ basis.T) + mean)
+        if n == 1:
+            stack = blocks[0].astype(np.float64)[None]
+        else:
+            stack = np.zeros((n, kt, coded.ks))
+            for i, b in enumerate(blocks):
+                stack[i, : b.shape[0]] = b
+        w = bases.idct(stack, length, axis=1).reshape(n * length, coded.ks)
+        x = w * coded.coef_step if identity else w @ scaled
+        x += mean
+        parts.append(x)
     if not parts:
         return np.zeros((0, coded.dim))
-    return np.concatenate(parts, axis=0)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
 
 
 def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:

@@ -82,25 +82,32 @@ def valid_mask(points: np.ndarray) -> np.ndarray:
     return finite & ~origin
 
 
+def squared_distances(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Squared Euclidean distance of each valid (frame, marker) sample of ``reference``."""
+    if mask is None:
+        mask = valid_mask(reference)
+    diff = np.subtract(decoded, reference, dtype=np.float64)
+    with np.errstate(invalid="ignore"):  # missing samples are NaN, and are not selected
+        return np.einsum("fpc,fpc->fp", diff, diff)[mask]
+
+
+def error_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> tuple[float, float]:
+    """(3D RMSE, largest 3D error) over the valid samples of ``reference``; (0, 0) without any."""
+    d2 = squared_distances(reference, decoded, mask)
+    if not d2.size:
+        return 0.0, 0.0
+    return float(np.sqrt(np.mean(d2))), float(np.sqrt(np.max(d2)))
+
+
 def rmse_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> float:
     """3D RMSE in the unit of the inputs over the valid samples of ``reference``.
 
     sqrt(mean over valid (frame, marker) samples of the squared Euclidean
     distance). Returns 0.0 when there is no valid sample.
     """
-    if mask is None:
-        mask = valid_mask(reference)
-    if not mask.any():
-        return 0.0
-    diff = decoded[mask] - reference[mask]
-    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))))
+    return error_3d(reference, decoded, mask)[0]
 
 
 def max_error_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> float:
     """Largest Euclidean distance over the valid samples of ``reference``."""
-    if mask is None:
-        mask = valid_mask(reference)
-    if not mask.any():
-        return 0.0
-    diff = decoded[mask] - reference[mask]
-    return float(np.sqrt(np.max(np.sum(diff * diff, axis=1))))
+    return error_3d(reference, decoded, mask)[1]

@@ -32,6 +32,10 @@ GAIN_OFFSETS = np.arange(-8, 9)
 LEVEL_OFFSETS = np.arange(-4, 5)
 #: Coordinate-descent rounds over (G, B, P).
 FIT_ROUNDS = 2
+#: (cell, token) pairs are counted with a histogram when its size is at most
+#: COUNTING_SPACE_PER_CODE per coefficient plus COUNTING_SPACE, else by sorting.
+COUNTING_SPACE_PER_CODE = 4
+COUNTING_SPACE = 1 << 20
 
 
 @dataclass
@@ -120,12 +124,18 @@ def _cell_tokens(coefs, lengths, ks):
         if not q.size:
             continue
         tok = tokenize(q.ravel())[0]
-        comp = np.tile(np.arange(ks), q.shape[0])
-        band = np.repeat(bands(q.shape[0], int(length)), ks)
-        codes.append(((s * ks + comp) * N_BANDS + band) * N_TOKENS + tok)
+        cell = (s * ks + np.arange(ks))[None, :] * N_BANDS + bands(q.shape[0], int(length))[:, None]
+        codes.append(cell.ravel() * N_TOKENS + tok)
     if not codes:
         return None
-    unique, count = np.unique(np.concatenate(codes), return_counts=True)
+    codes = np.concatenate(codes)
+    space = len(coefs) * ks * N_BANDS * N_TOKENS
+    if space <= COUNTING_SPACE_PER_CODE * codes.size + COUNTING_SPACE:  # counting beats sorting
+        hist = np.bincount(codes, minlength=space)
+        unique = np.flatnonzero(hist)
+        count = hist[unique]
+    else:
+        unique, count = np.unique(codes, return_counts=True)
     tok = unique % N_TOKENS
     cell = unique // N_TOKENS
     band = cell % N_BANDS
@@ -138,10 +148,11 @@ def _best_offsets(cost, tok, count, base, key, n_keys, offsets, current) -> np.n
     """For each key, the value (current + offset) minimising the cost given ``base``."""
     best = np.full(n_keys, np.inf)
     out = current.copy()
+    flat_cost = cost.ravel()
     for o in offsets:
         value = current + o
         t = np.clip(base + value[key], 0, N_TABLES - 1)
-        c = np.bincount(key, weights=count * cost[t, tok], minlength=n_keys)
+        c = np.bincount(key, weights=count * flat_cost[t * N_TOKENS + tok], minlength=n_keys)
         better = c < best
         best[better] = c[better]
         out[better] = value[better]

@@ -34,10 +34,12 @@ from bstcodec.extras import METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT
 
 OUT = ROOT / "spec" / "vectors"
 SEED = 20261213
-#: Generator cases of the lossless vectors, chosen so that their EXAC lists ties
-#: (``_check_case`` refuses to write them otherwise).
-LATTICE_TIE_CASE = 101
-FLOAT32_TIE_CASE = 200
+#: Generator cases of the EXAC vectors, chosen so that their EXAC lists ties or
+#: corrections (``_check_case`` refuses to write them otherwise).
+LATTICE_TIE_CASE = 110
+FLOAT32_TIE_CASE = 205
+MAX_ERROR_TIE_CASE = 635
+MAX_ERROR_METRES_TIE_CASE = 700
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -362,14 +364,14 @@ def _exact_cases() -> list[dict]:
         dict(
             name="max-error",
             about="EXAC kind 2: --max-error 0.5mm alone, outlier samples corrected",
-            motion=_outliers("mm", _rng(6)),
+            motion=_outliers("mm", _rng(MAX_ERROR_TIE_CASE)),
             options=dict(max_error=0.5),
             ties=True,
         ),
         dict(
             name="max-error-metres",
             about="EXAC kind 2 in a file in metres: --max-error 0.5mm with --rmse 0.3mm (corrections in mm)",
-            motion=_outliers("m", _rng(7)),
+            motion=_outliers("m", _rng(MAX_ERROR_METRES_TIE_CASE)),
             options=dict(max_error=0.5, rmse=0.3),
             ties=True,
         ),

@@ -1,0 +1,111 @@
+"""Properties of the encoder's fast paths: each is checked against the direct computation it replaces."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from bstcodec import budget, entropy, model
+from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
+from bstcodec.encoder import Plan, coef_error, prepare
+from bstcodec.quantisation import quantise
+
+seeds = st.integers(0, 2**31 - 1)
+
+
+@given(seed=seeds, share=st.floats(0.001, 0.999))
+def test_step_for_solves_the_water_filling_error(seed, share):
+    rng = np.random.default_rng(seed)
+    hist = budget.EnergyHistogram(rng.laplace(0, rng.uniform(0.1, 100), size=rng.integers(10, 5000)))
+    target = share * float(hist.energy.sum())
+    step = hist.step_for(target)
+    assert np.isclose(hist.water_filling_error(step), target, rtol=1e-9)
+    assert hist.water_filling_error(step * 1.001) > target  # the largest such step
+
+
+@given(seed=seeds, step=st.floats(0.01, 50.0), rounding=st.sampled_from([0.5, 0.4, 0.3]))
+def test_coef_error_is_the_quantisation_error(seed, step, rounding):
+    rng = np.random.default_rng(seed)
+    points = np.cumsum(rng.normal(0, 5, size=(int(rng.integers(2, 300)), int(rng.integers(1, 12)), 3)), axis=0)
+    analysis = model.analyse(points)
+    plan = Plan(segment=int(rng.integers(1, 400)), shape=SHAPE_IDENTITY, rounding=rounding)
+    stage = prepare(analysis, plan, step, 1.0)
+    direct = stage.coefs - quantise(stage.coefs, step, rounding) * step
+    assert np.isclose(coef_error(stage, step), stage.outside + float((direct**2).sum()), rtol=1e-12, atol=1e-9)
+
+
+@given(seed=seeds, gap_share=st.floats(0.0, 0.9))
+def test_gap_fill_keeps_valid_samples_and_is_finite(seed, gap_share):
+    rng = np.random.default_rng(seed)
+    frames = int(rng.integers(1, 400))
+    x = np.cumsum(rng.normal(0, 3, size=(frames, 9)), axis=0)
+    ok = rng.random(x.shape) >= gap_share
+    ok[rng.integers(frames), :] = True  # every column has a valid sample
+    filled = model.fill_gaps(np.where(ok, x, np.nan), ok)
+    assert np.array_equal(filled[ok], x[ok])
+    assert np.isfinite(filled).all()
+    lo, hi = np.where(ok, x, np.inf).min(axis=0), np.where(ok, x, -np.inf).max(axis=0)
+    span = hi - lo + 1.0
+    assert (filled >= lo - 4 * span).all() and (filled <= hi + 4 * span).all()  # no runaway extrapolation
+
+
+def test_gap_fill_is_exact_on_lines_and_holds_the_ends():
+    t = np.arange(20.0)
+    x = np.stack([3 * t - 7, -0.5 * t + 2], axis=1)
+    ok = np.ones_like(x, dtype=bool)
+    ok[5:12] = False  # inside: the line itself (end slopes equal the chord)
+    ok[:2, 1] = False  # before the first valid sample: held
+    ok[17:, 0] = False  # after the last one: held
+    filled = model.fill_gaps(np.where(ok, x, np.nan), ok)
+    assert np.allclose(filled[2:17], x[2:17])
+    assert np.allclose(filled[:2, 1], x[2, 1])
+    assert np.allclose(filled[17:, 0], x[16, 0])
+
+
+def test_gap_fill_is_smooth_at_the_gap_ends():
+    t = np.arange(60.0)
+    x = (np.sin(t / 9.0) * 100)[:, None]
+    ok = np.ones_like(x, dtype=bool)
+    ok[20:40] = False
+    filled = model.fill_gaps(np.where(ok, x, np.nan), ok)[:, 0]
+    linear = np.interp(t, t[ok[:, 0]], x[ok[:, 0], 0])
+    # Second differences (the kinks a DCT pays for) at the gap ends are smaller than a straight line's.
+    kink = np.abs(np.diff(filled, 2))[[18, 19, 38, 39]].max()
+    assert kink < np.abs(np.diff(linear, 2))[[18, 19, 38, 39]].max() / 2
+
+
+def test_column_subsample_histogram_estimates_the_full_one():
+    rng = np.random.default_rng(1)
+    frames, dim = 4000, 60
+    points = np.cumsum(rng.normal(0, 2, size=(frames, dim // 3, 3)), axis=0)
+    header = Header(n_frames=frames, n_markers=dim // 3, rate=100.0, first_frame=0, units="mm")
+    solver = budget.Solver(model.analyse(points), header, [""] * (dim // 3), budget.ModelChoice())
+    for shape in (SHAPE_STORED, SHAPE_IDENTITY):
+        estimate = solver.histogram(shape, 256)
+        full = budget.EnergyHistogram(solver.full_coefs(shape, 256))
+        assert np.isclose(estimate.count.sum(), full.count.sum(), rtol=0.05)
+        step = full.step_for(0.01 * full.energy.sum())
+        assert np.isclose(estimate.rate_proxy(step), full.rate_proxy(step), rtol=0.25)
+
+
+def test_identity_basis_is_not_solved_when_the_pca_proxy_is_far_better():
+    rng = np.random.default_rng(2)
+    frames, markers = 2000, 30
+    latent = np.cumsum(rng.normal(0, 3, size=(frames, 3)), axis=0)  # rank-3 motion: PCA wins by far
+    points = (latent @ rng.normal(size=(3, markers * 3))).reshape(frames, markers, 3) + 1000.0
+    header = Header(n_frames=frames, n_markers=markers, rate=100.0, first_frame=0, units="mm")
+    solver = budget.Solver(model.analyse(points), header, [""] * markers, budget.ModelChoice())
+    plans = solver._auto_plans(1.0 * frames * markers)
+    assert {plan.shape for plan, _, _ in plans} == {SHAPE_STORED}
+    assert 1 <= len(plans) <= budget.PLAN_CANDIDATES
+
+
+@given(values=st.lists(st.integers(-(2**31) + 1, 2**31 - 1), max_size=200))
+def test_tokenize_lookup_matches_the_class_rule(values):
+    q = np.array(values + [0, 1, -1, entropy.TOKEN_LOOKUP - 1, 1 - entropy.TOKEN_LOOKUP], dtype=np.int64)
+    tokens, extra = entropy.tokenize(q)
+    m = np.abs(q)
+    expected = np.where(m == 0, 0, 2 * entropy.magnitude_class(m) - 1 + (q < 0))
+    assert np.array_equal(tokens, expected)
+    assert np.array_equal(entropy.detokenize(tokens, extra), q)
