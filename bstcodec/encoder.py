@@ -254,4 +254,3 @@ def _truncate_rows(q: np.ndarray) -> np.ndarray:
 def reconstruct(coded: Coded) -> np.ndarray:
     """The decoder's (F, 3Pm) reconstruction of the modelled markers."""
     return model.synthesize_modelled(coded)
-

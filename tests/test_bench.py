@@ -45,3 +45,13 @@ def test_quick_bench_meets_every_target(tmp_path: Path, capsys: pytest.CaptureFi
         if r["knob_fail"] is not None:  # the bisection is tight: a slightly larger knob misses
             assert r["knob_fail"] / r["knob"] <= 1 + doc["knob_rel_tol"] + 1e-9, r
     assert "| optotrak |" in (out / "bench.md").read_text()
+
+
+def test_readme_results_are_the_bench_reports():
+    """The README's result blocks are copies of docs/bench (tools/readme_results.py)."""
+    from tools import readme_results
+
+    readme = readme_results.README.read_text(encoding="utf-8")
+    assert readme_results.render(readme) == readme
+    for name in readme_results.BLOCKS:
+        assert f"<!-- bench:{name} -->" in readme

@@ -17,6 +17,7 @@ Every reconstruction's error is measured here: 3D RMSE (mm) over the valid sampl
     python tools/bench.py --curves                 # also sweep 0.25..4 mm for the plot
     python tools/bench.py --quick                  # smoke run: bundled sample, one target
     python tools/bench.py --speed                  # timing on a ~5000-frame recording
+    python tools/bench.py --speed --profile        # ... and where the time goes (cProfile)
 
 Outputs in ``--out``: ``bench.md``, ``bench.json``, ``rate_distortion.png``
 (``speed.md`` and ``speed.json`` with ``--speed``).
@@ -101,6 +102,8 @@ LEGEND_FONT_SIZE = 7
 SPEED_SOURCES = ("kinematics_tennis_serve.c3d", "kinematics_tennis_serve_nan.c3d")
 SPEED_FRAMES = 5000
 SPEED_TARGET_MM = 2.0
+#: --speed --profile: functions listed per profile.
+PROFILE_LINES = 30
 #: --speed: repetitions (median) of bstcodec encode/decode and of SZ3 compress/decompress.
 SPEED_REPS = 3
 SPEED_SZ3_REPS = 25
@@ -709,6 +712,24 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
     }
 
 
+def profile_speed(folder: Path) -> str:
+    """cProfile of one bstcodec encode and one decode of the speed recording (top functions)."""
+    import cProfile
+    import io
+    import pstats
+
+    motion = speed_recording(folder)
+    data = bstcodec.encode(motion, rmse=SPEED_TARGET_MM)  # warm caches and imports
+    out = io.StringIO()
+    calls = {"encode": lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM), "decode": lambda: bstcodec.decode(data)}
+    for name, fn in calls.items():
+        profiler = cProfile.Profile()
+        profiler.runcall(fn)
+        out.write(f"# bstcodec.{name}, by cumulative time\n")
+        pstats.Stats(profiler, stream=out).sort_stats("cumulative").print_stats(PROFILE_LINES)
+    return out.getvalue()
+
+
 def render_speed(s: dict) -> str:
     """Markdown for the ``--speed`` result."""
     m = s["machine"]
@@ -777,6 +798,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--quick", action="store_true", help="smoke run: one recording, one target")
     parser.add_argument("--lossless", action="store_true", help="with --quick: still run the lossless comparisons")
     parser.add_argument("--speed", action="store_true", help="timing mode on a ~5000-frame recording")
+    parser.add_argument("--profile", action="store_true", help="--speed: also write speed-profile.txt (cProfile)")
     parser.add_argument("--reps", type=positive_int, default=SPEED_REPS, help="--speed: bstcodec repetitions")
     parser.add_argument("--sz3-reps", type=positive_int, default=SPEED_SZ3_REPS, help="--speed: SZ3 repetitions")
     return parser.parse_args(argv)
@@ -793,6 +815,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         text = render_speed(result)
         (args.out / "speed.md").write_text(text)
         print(text)
+        if args.profile:
+            report = profile_speed(folder)
+            (args.out / "speed-profile.txt").write_text(report)
+            print(report)
         return 0
 
     targets = args.targets or (DEFAULT_TARGETS_MM if not args.quick else (QUICK_TARGET_MM,))
