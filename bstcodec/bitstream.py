@@ -22,7 +22,7 @@ from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables
 
 FORMAT_MAJOR = 1
-FORMAT_MINOR = 0
+FORMAT_MINOR = 1
 
 #: Chunk types (upper-case first letter: critical; lower case: ancillary).
 LABELS = "LABL"
@@ -73,6 +73,8 @@ class Header:
     first_frame: int = 0
     units: str = "mm"
     mm_per_unit: float = 1.0
+    #: The file's format minor version (an encoder writes FORMAT_MINOR).
+    format_minor: int = FORMAT_MINOR
 
 
 @dataclass
@@ -385,8 +387,9 @@ class ParsedFile:
     t_gain: int = FIXED_TABLE
 
 
-#: Critical chunk types handled by other modules: C3D parameters, analogs, point meta data.
-EXTRA_CHUNK_TYPES = {"PARM", "ANLG", "PMET", "EXAC"}
+#: Chunk types handled by other modules (each at most once): C3D parameters, analogs,
+#: point meta data, exact points, and the ancillary C3D header events.
+EXTRA_CHUNK_TYPES = {"PARM", "ANLG", "PMET", "EXAC", "evnt"}
 
 
 def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:
@@ -492,7 +495,7 @@ def _read_head(chunk: container.Chunk) -> Header:
     mm = r.finite("millimetres per unit", positive=True)
     units = r.text("units", limit=MAX_UNITS_BYTES)
     r.expect_end("HEAD chunk")
-    return Header(n_frames, n_markers, rate, first_frame, units, mm)
+    return Header(n_frames, n_markers, rate, first_frame, units, mm, minor)
 
 
 def _check_expansion(header: Header, file_size: int) -> None:

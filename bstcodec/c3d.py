@@ -11,7 +11,16 @@ import numpy as np
 
 from . import c3dwriter
 from .errors import DataLossWarning, InputError, UnsupportedError
-from .extras import METADATA, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, Extras
+from .extras import (
+    EVENT_LABEL_BYTES,
+    MAX_HEADER_EVENTS,
+    METADATA,
+    TYPE_CHAR,
+    TYPE_FLOAT,
+    TYPE_INT,
+    Extras,
+    HeaderEvents,
+)
 from .motion import XYZ, Motion
 from .units import mm_per_unit
 
@@ -92,6 +101,7 @@ def read_c3d(path: str | os.PathLike) -> Motion:
         analogs=analogs[0].astype(np.float64) if analogs.size else None,
         residuals=residuals if residuals is not None and not _trivial_residuals(residuals, xyz) else None,
         camera_masks=_cameras_or_none(meta.get("camera_masks")),
+        events=_header_events(path, c["header"]["events"]),
     )
     return Motion(
         points=xyz,
@@ -101,6 +111,27 @@ def read_c3d(path: str | os.PathLike) -> Motion:
         units=units,
         extras=extras,
     )
+
+
+def _header_events(path: str | os.PathLike, events: dict) -> HeaderEvents | None:
+    """The header's event block: key, count, flags and label bytes from the file, times from ezc3d.
+
+    ezc3d converts the times from the file's processor format; the key and the
+    count are little-endian words in Intel and DEC files. None for an all-zero block.
+    """
+    with open(path, "rb") as f:
+        header = f.read(c3dwriter.BLOCK_BYTES)
+    if len(header) < c3dwriter.BLOCK_BYTES or len(events["events_time"]) != MAX_HEADER_EVENTS:
+        return None
+    labels = header[c3dwriter.H_EVENT_LABELS : c3dwriter.H_EVENT_LABELS + MAX_HEADER_EVENTS * EVENT_LABEL_BYTES]
+    block = HeaderEvents(
+        key=int.from_bytes(header[c3dwriter.H_FOUR_CHAR : c3dwriter.H_FOUR_CHAR + 2], "little"),
+        count=int.from_bytes(header[c3dwriter.H_EVENT_COUNT : c3dwriter.H_EVENT_COUNT + 2], "little"),
+        times=np.asarray(events["events_time"], dtype=np.float32),
+        display=np.frombuffer(header, dtype=np.uint8, count=MAX_HEADER_EVENTS, offset=c3dwriter.H_EVENT_DISPLAY),
+        labels=[labels[i : i + EVENT_LABEL_BYTES] for i in range(0, len(labels), EVENT_LABEL_BYTES)],
+    )
+    return None if block.empty() else block
 
 
 def _trivial_residuals(residuals: np.ndarray, xyz: np.ndarray) -> bool:
@@ -138,6 +169,7 @@ def write_c3d(motion: Motion, path: str | os.PathLike) -> None:
         analogs=analogs,
         first_frame=motion.first_frame,
         rate=motion.rate,
+        events=extras.events if extras is not None else None,
     )
 
 

@@ -56,7 +56,7 @@ import numpy as np
 
 from . import channels
 from .errors import DataLossWarning
-from .extras import METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT
+from .extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT
 
 #: Bytes per C3D block.
 BLOCK_BYTES = 512
@@ -86,6 +86,12 @@ H_DATA_START = 8 * WORD_BYTES
 H_ANALOG_PER_FRAME = 9 * WORD_BYTES
 H_FRAME_RATE = 10 * WORD_BYTES
 H_FOUR_CHAR = 149 * WORD_BYTES
+#: The event block: key (word 150, H_FOUR_CHAR), count (word 151), 18 float times
+#: (words 153-188), 18 display flag bytes (words 189-197), 18 four-byte labels (words 199-234).
+H_EVENT_COUNT = 150 * WORD_BYTES
+H_EVENT_TIMES = 152 * WORD_BYTES
+H_EVENT_DISPLAY = 188 * WORD_BYTES
+H_EVENT_LABELS = 198 * WORD_BYTES
 
 #: Most frames ezc3d reads back (POINT:FRAMES is a 16-bit word, 0xFFFF means "see the header").
 MAX_FRAMES = 0xFFFE
@@ -155,6 +161,7 @@ def write(
     analogs: np.ndarray | None = None,
     first_frame: int = 0,
     rate: float,
+    events=None,
 ) -> None:
     """Write a C3D file that ezc3d reads back as given.
 
@@ -180,6 +187,8 @@ def write(
         0-based index of the first frame (ezc3d's ``header.points.first_frame``).
     rate
         Frame rate in Hz (header; ``POINT:RATE`` keeps its value when present).
+    events
+        :class:`~bstcodec.extras.HeaderEvents` for the header's event block, or None.
 
     Notes
     -----
@@ -213,6 +222,8 @@ def write(
     _set_layout(params, n_points, n_frames, analogs.shape[0], integer)
     spf = analogs.shape[1] // n_frames if analogs.shape[0] else _ezc3d_samples_per_frame(params, 0)
     sections = _sections(params, data, (n_points, analogs.shape[0], spf), first_frame, rate, lost)
+    if events is not None:
+        sections[0] = _with_events(sections[0], events)
     if lost:
         warnings.warn("C3D output: " + "; ".join(lost), DataLossWarning, stacklevel=2)
     with open(path, "wb") as f:
@@ -637,6 +648,17 @@ def _header(
     struct.pack_into("<f", header, H_FRAME_RATE, rate)
     struct.pack_into("<H", header, H_FOUR_CHAR, FOUR_CHAR_LABELS)
     return bytes(header)
+
+
+def _with_events(header: bytes, events) -> bytes:
+    """``header`` with the event block of ``events`` (a :class:`~bstcodec.extras.HeaderEvents`), verbatim."""
+    out = bytearray(header)
+    struct.pack_into("<H", out, H_FOUR_CHAR, events.key)
+    struct.pack_into("<H", out, H_EVENT_COUNT, events.count)
+    out[H_EVENT_TIMES : H_EVENT_TIMES + 4 * MAX_HEADER_EVENTS] = np.asarray(events.times, dtype="<f4").tobytes()
+    out[H_EVENT_DISPLAY : H_EVENT_DISPLAY + MAX_HEADER_EVENTS] = np.asarray(events.display, dtype=np.uint8).tobytes()
+    out[H_EVENT_LABELS : H_EVENT_LABELS + 4 * MAX_HEADER_EVENTS] = b"".join(events.labels)
+    return bytes(out)
 
 
 def _parameter_section(params: dict, lost: list[str]) -> bytes:

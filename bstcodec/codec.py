@@ -247,7 +247,7 @@ ANALOG_OPTIONS = ("lossless", "lossy", "drop")
 
 
 def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> list[tuple[str, bytes]]:
-    """PARM, ANLG and PMET chunks of ``motion.extras`` (what a C3D holds besides points)."""
+    """PARM, ANLG, PMET and evnt chunks of ``motion.extras`` (what a C3D holds besides points)."""
     if analogs not in ANALOG_OPTIONS:
         raise UsageError(f"analogs must be one of {', '.join(ANALOG_OPTIONS)}, got {analogs!r}")
     if (analogs == "lossy") != (analog_error is not None):
@@ -277,6 +277,8 @@ def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> li
             raise UsageError(str(exc)) from exc
     if ex.residuals is not None or ex.camera_masks is not None:
         chunks.append((extras.POINT_META, extras.point_meta_payload(ex)))
+    if ex.events is not None and not ex.events.empty():
+        chunks.append((extras.HEADER_EVENTS, extras.events_payload(ex.events)))
     return chunks
 
 
@@ -343,7 +345,7 @@ def _decode(data: bytes, frames: slice | None) -> Motion:
 
 
 def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size: int) -> extras.Extras | None:
-    """The PARM/ANLG/PMET chunks of a file, cut to frames [start, stop)."""
+    """The PARM/ANLG/PMET/evnt chunks of a file, cut to frames [start, stop) (events are kept whole)."""
     h = parsed.coded.header
     found = {c.type: c for c in parsed.chunks if c.type in extras.CHUNK_TYPES}
     if not found:
@@ -369,6 +371,9 @@ def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size:
                 raise FormatError("PMET residuals mark valid samples missing", offset=c.offset, chunk=c.type)
         ex.residuals = None if residuals is None else residuals[start:stop]
         ex.camera_masks = None if cameras is None else cameras[start:stop]
+    if extras.HEADER_EVENTS in found:
+        c = found[extras.HEADER_EVENTS]
+        ex.events = extras.read_events(c.payload, c.offset)
     return ex
 
 

@@ -3,7 +3,8 @@
 - ``PARM``: every parameter group and parameter (name, type, dimensions, value,
   description, lock), serialised field by field (``spec/bst-format.md`` §13);
 - ``ANLG``: the analog channels (a channel block, :mod:`bstcodec.channels`);
-- ``PMET``: point residuals and camera masks, one channel per marker each.
+- ``PMET``: point residuals and camera masks, one channel per marker each;
+- ``evnt`` (ancillary, format 1.1): the events of the C3D header block.
 """
 
 from __future__ import annotations
@@ -21,7 +22,12 @@ from .binary import ByteReader, ByteWriter, decompress_exact
 PARAMETERS = "PARM"
 ANALOGS = "ANLG"
 POINT_META = "PMET"
-CHUNK_TYPES = frozenset({PARAMETERS, ANALOGS, POINT_META})
+HEADER_EVENTS = "evnt"
+CHUNK_TYPES = frozenset({PARAMETERS, ANALOGS, POINT_META, HEADER_EVENTS})
+#: The C3D header has this many event slots, each with a label of this many bytes.
+MAX_HEADER_EVENTS = 18
+EVENT_LABEL_BYTES = 4
+U16_MAX = 0xFFFF
 
 #: C3D parameter types as ezc3d reports them.
 TYPE_CHAR, TYPE_BYTE, TYPE_INT, TYPE_FLOAT = -1, 1, 2, 4
@@ -37,6 +43,52 @@ CAMERA_BITS = 7
 _ZSTD_LEVEL = 19
 #: PMET holds residual channels then camera-mask channels.
 PMET_RESIDUALS, PMET_CAMERAS = 0, 1
+
+
+@dataclass
+class HeaderEvents:
+    """The event block of a C3D header, kept verbatim: all MAX_HEADER_EVENTS slots.
+
+    Attributes
+    ----------
+    key
+        Header word 150 (12345: four-character labels).
+    count
+        Header word 151: how many slots are events.
+    times
+        Time of each slot in seconds, as float32 (the header's type).
+    display
+        The display flag byte of each slot.
+    labels
+        The EVENT_LABEL_BYTES label bytes of each slot.
+    """
+
+    key: int
+    count: int
+    times: np.ndarray
+    display: np.ndarray
+    labels: list[bytes]
+
+    def __post_init__(self) -> None:
+        self.times = np.asarray(self.times, dtype=np.float32)
+        self.display = np.asarray(self.display, dtype=np.uint8)
+        self.labels = [bytes(label) for label in self.labels]
+        slots = (len(self.times), len(self.display), len(self.labels))
+        if slots != (MAX_HEADER_EVENTS,) * 3 or any(len(x) != EVENT_LABEL_BYTES for x in self.labels):
+            raise ValueError(f"header events: {MAX_HEADER_EVENTS} times, flags and {EVENT_LABEL_BYTES}-byte labels")
+        if not (0 <= self.key <= U16_MAX and 0 <= self.count <= U16_MAX):
+            raise ValueError("header event key and count are 16-bit words")
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, HeaderEvents):
+            return NotImplemented
+        return (self.key, self.count, self.labels) == (other.key, other.count, other.labels) and (
+            self.times.tobytes() == other.times.tobytes() and self.display.tobytes() == other.display.tobytes()
+        )
+
+    def empty(self) -> bool:
+        """True for an all-zero block (nothing to keep)."""
+        return not (self.count or self.times.any() or self.display.any() or any(any(x) for x in self.labels))
 
 
 @dataclass
@@ -56,6 +108,8 @@ class Extras:
         (F, P) point residuals, or None.
     camera_masks
         (F, P) uint8 camera masks (bit i: camera i), or None.
+    events
+        The C3D header's events, or None.
     """
 
     parameters: dict = field(default_factory=dict)
@@ -63,6 +117,7 @@ class Extras:
     residuals: np.ndarray | None = None
     camera_masks: np.ndarray | None = None
     analog_error: float | None = None
+    events: HeaderEvents | None = None
 
     def copy(self) -> Extras:
         return copy.deepcopy(self)
@@ -111,9 +166,38 @@ def check(extras: Extras, n_frames: int, n_markers: int) -> None:
     for name, value in (("residuals", extras.residuals), ("camera masks", extras.camera_masks)):
         if value is not None and np.asarray(value).shape != (n_frames, n_markers):
             raise InputError(f"{name} must be ({n_frames}, {n_markers}), got {np.asarray(value).shape}")
+    if extras.events is not None and not isinstance(extras.events, HeaderEvents):
+        raise InputError(f"header events must be a HeaderEvents, got {type(extras.events).__name__}")
     cams = extras.camera_masks
     if cams is not None and cams.size and (np.asarray(cams).min() < 0 or np.asarray(cams).max() >= 1 << CAMERA_BITS):
         raise InputError("camera masks must be integers 0..127")
+
+
+# --------------------------------------------------------------------------- header events
+
+
+def events_payload(events: HeaderEvents) -> bytes:
+    """``evnt``: u16 key, u16 count, then per slot f32 time, u8 display flag, 4-byte label."""
+    w = ByteWriter()
+    w.u16(events.key)
+    w.u16(events.count)
+    for time, display, label in zip(events.times, events.display, events.labels, strict=True):
+        w.raw(np.float32(time).astype("<f4").tobytes())
+        w.u8(int(display))
+        w.raw(label)
+    return w.getvalue()
+
+
+def read_events(payload: bytes, offset: int) -> HeaderEvents:
+    r = ByteReader(payload, offset, HEADER_EVENTS)
+    key, count = r.u16("event key"), r.u16("event count")
+    times, display, labels = [], [], []
+    for _ in range(MAX_HEADER_EVENTS):
+        times.append(np.frombuffer(bytes(r.take(4, "event time")), dtype="<f4")[0])
+        display.append(r.u8("event display flag"))
+        labels.append(bytes(r.take(EVENT_LABEL_BYTES, "event label")))
+    r.expect_end("evnt chunk")
+    return HeaderEvents(key, count, np.array(times, dtype=np.float32), np.array(display, dtype=np.uint8), labels)
 
 
 # --------------------------------------------------------------------------- parameters

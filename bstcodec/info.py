@@ -26,7 +26,7 @@ def summary(data: bytes) -> dict:
     ks = coded.ks
     out = {
         "bytes": len(data),
-        "format_version": f"{bitstream.FORMAT_MAJOR}.{bitstream.FORMAT_MINOR}",
+        "format_version": f"{bitstream.FORMAT_MAJOR}.{h.format_minor}",
         "frames": h.n_frames,
         "markers": h.n_markers,
         "rate_hz": h.rate,

@@ -34,8 +34,10 @@ N_BANDS = 29
 LEVEL_LIMIT = 384
 #: Chunks that appear exactly once, and chunks that appear at most once (§2).
 ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
-AT_MOST_ONCE = ("PARM", "ANLG", "PMET", "EXAC")
-CRITICAL = {*ONCE, *AT_MOST_ONCE, "COEF", "BEND"}
+AT_MOST_ONCE = ("PARM", "ANLG", "PMET", "EXAC", "evnt")
+CRITICAL = {*ONCE, "PARM", "ANLG", "PMET", "EXAC", "COEF", "BEND"}
+#: §13 evnt: the C3D header's 18 event slots.
+EVENT_SLOTS = 18
 
 # §12 channel blocks.
 MAX_CHANNELS = 65536
@@ -770,4 +772,18 @@ def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int) -> dic
         meta, layout = read_point_meta(parts["PMET"][0], n_frames, n_markers)
         out.update(meta)
         out["layout"].update(layout)
+    if "evnt" in parts:
+        out["header_events"] = read_header_events(parts["evnt"][0])
+    return out
+
+
+def read_header_events(payload: bytes) -> dict:
+    """§13 ``evnt``: u16 key, u16 count, 18 x (f32 time, u8 display flag, 4-byte label)."""
+    r = Reader(payload)
+    out = {"key": r.unpack("H"), "count": r.unpack("H"), "times": [], "display": [], "labels": []}
+    for _ in range(EVENT_SLOTS):
+        out["times"].append(r.unpack("f"))
+        out["display"].append(r.unpack("B"))
+        out["labels"].append(r.take(4).decode("latin-1"))
+    r.done()
     return out

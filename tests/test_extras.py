@@ -1,7 +1,8 @@
 """What a C3D holds besides points, through the API: parameters (``PARM``),
 analog channels (``ANLG``: lossless in every channel mode, lossy within a
-bound, or dropped), point residuals and camera masks (``PMET``), frame-range
-decoding of them, and the options that select them.
+bound, or dropped), point residuals and camera masks (``PMET``), the C3D
+header's event block (``evnt``), frame-range decoding of them, and the options
+that select them.
 
 Recordings are built in memory (``Motion`` + ``Extras``), not read from C3D
 files, except for the shared recordings with analogs.
@@ -15,7 +16,9 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec.extras import METADATA, Extras
+from bstcodec import container
+from bstcodec import extras as extras_module
+from bstcodec.extras import MAX_HEADER_EVENTS, METADATA, Extras, HeaderEvents
 from tools.make_vectors import point_meta
 
 from . import reference_decoder
@@ -340,3 +343,66 @@ def test_malformed_extras_are_input_errors(broken):
     motion.extras = Extras(**broken)
     with pytest.raises(bstcodec.InputError):
         bstcodec.encode(motion, rmse=POINT_RMSE)
+
+
+# --------------------------------------------------------------------------- header events (evnt, format 1.1)
+
+
+def _events(count: int = 3) -> HeaderEvents:
+    times = np.zeros(MAX_HEADER_EVENTS, dtype=np.float32)
+    times[:count] = np.linspace(0.1, 2.0, count)
+    times[-1] = np.nan  # an unused slot's bits are kept too
+    display = np.zeros(MAX_HEADER_EVENTS, dtype=np.uint8)
+    display[:count] = 1
+    labels = [b"RHS ", b"\xe9t\x00 ", b"STOP"][:count] + [b"    "] * (MAX_HEADER_EVENTS - count)
+    return HeaderEvents(key=12345, count=count, times=times, display=display, labels=labels)
+
+
+def _walk_motion(extras: Extras) -> bstcodec.Motion:
+    rng = np.random.default_rng(7)
+    pts = np.cumsum(rng.normal(0, 2, size=(FRAMES, MARKERS, 3)), axis=0)
+    return bstcodec.Motion(pts, ["a", "b", "c"], 100.0, extras=extras)
+
+
+def test_header_events_survive_the_codec_verbatim():
+    events = _events()
+    decoded = bstcodec.decode(bstcodec.encode(_walk_motion(Extras(events=events)), rmse=POINT_RMSE))
+    assert decoded.extras.events == events
+    assert decoded.extras.events.times.tobytes() == events.times.tobytes()  # NaN bits included
+
+
+def test_header_events_survive_a_c3d_round_trip(tmp_path):
+    import ezc3d
+
+    events = _events()
+    path = tmp_path / "events.c3d"
+    bstcodec.write(_walk_motion(Extras(events=events)), path)
+    assert bstcodec.read(path).extras.events == events
+    header = ezc3d.c3d(str(path))["header"]["events"]
+    assert header["events_time"][:3] == tuple(float(t) for t in events.times[:3])
+    assert header["events_label"][0] == "RHS "
+
+
+def test_an_all_zero_event_block_is_not_stored(tmp_path):
+    path = tmp_path / "none.c3d"
+    bstcodec.write(_walk_motion(Extras()), path)
+    assert bstcodec.read(path).extras.events is None  # our writer's empty block reads as nothing
+    empty = HeaderEvents(0, 0, np.zeros(MAX_HEADER_EVENTS), np.zeros(MAX_HEADER_EVENTS), [bytes(4)] * MAX_HEADER_EVENTS)
+    data = bstcodec.encode(_walk_motion(Extras(events=empty)), rmse=POINT_RMSE)
+    assert extras_module.HEADER_EVENTS not in {c.type for c in container.iter_chunks(data)}
+
+
+@pytest.mark.parametrize("size", [0, 165, 167])
+def test_a_malformed_event_chunk_is_refused(size):
+    data = bstcodec.encode(_walk_motion(Extras(events=_events())), rmse=POINT_RMSE)
+    chunks = [(c.type, c.payload) for c in container.iter_chunks(data) if c.type != container.END]
+    broken = [(t, (p + b"\0" * size)[:size] if t == extras_module.HEADER_EVENTS else p) for t, p in chunks]
+    with pytest.raises(bstcodec.FormatError, match="evnt"):
+        bstcodec.decode(container.assemble(broken))
+
+
+def test_header_events_must_be_header_events():
+    with pytest.raises(bstcodec.InputError, match="HeaderEvents"):
+        bstcodec.encode(_walk_motion(Extras(events={"count": 1})), rmse=POINT_RMSE)
+    with pytest.raises(ValueError, match="18 times"):
+        HeaderEvents(12345, 1, np.zeros(3), np.zeros(3), [b"    "] * 3)

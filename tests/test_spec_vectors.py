@@ -69,7 +69,7 @@ def _dtype(key: str):
 
 def _library_extras(motion: bstcodec.Motion) -> dict:
     """The extras of a decoded Motion, in the JSON's terms."""
-    from tools.make_vectors import parameters_json
+    from tools.make_vectors import events_json, parameters_json
 
     ex = motion.extras
     if ex is None:
@@ -77,6 +77,8 @@ def _library_extras(motion: bstcodec.Motion) -> dict:
     out = {key: getattr(ex, key) for key in EXTRA_KEYS if getattr(ex, key) is not None}
     if ex.parameters:
         out["parameters"] = parameters_json(ex.parameters)
+    if ex.events is not None:
+        out["header_events"] = events_json(ex.events)
     return out
 
 
@@ -87,6 +89,7 @@ def _check_extras(found: dict, exp: dict) -> None:
         if key in exp:
             _bit_exact(np.asarray(found[key]), exp[key], _dtype(key))
     assert found.get("parameters") == exp.get("parameters")
+    assert found.get("header_events") == exp.get("header_events")
 
 
 VALID = [e for e in MANIFEST if e["valid"]]

@@ -6,7 +6,7 @@ For each recording ezc3d reads: ``bstcodec.encode(read(f), rmse=1)`` then
 ``decode`` then ``write`` a C3D; ezc3d reads both files and the script compares
 the analog samples (bit for bit), every parameter (type, value, description)
 except those that describe the storage layout, the first frame, the frame
-count and rate, and the missing samples. One line per file; exit 1 if any differs.
+count and rate, the header's events (times, labels), and the missing samples. One line per file; exit 1 if any differs.
 """
 
 from __future__ import annotations
@@ -58,6 +58,8 @@ def check(path: Path, out: Path) -> list[str]:
     problems = parameters_differing(a["parameters"], b["parameters"])
     if not np.array_equal(a["data"]["analogs"], b["data"]["analogs"]):
         problems.append("analog samples")
+    if a["header"]["events"] != b["header"]["events"]:
+        problems.append("header events")
     ha, hb = a["header"]["points"], b["header"]["points"]
     for key in ("first_frame", "last_frame", "frame_rate"):
         if ha[key] != hb[key]:

@@ -30,7 +30,16 @@ sys.path.insert(0, str(ROOT))
 import bstcodec  # noqa: E402
 from bstcodec import channels, container, entropy, exact  # noqa: E402
 from bstcodec.binary import ByteReader, ByteWriter  # noqa: E402
-from bstcodec.extras import METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, Extras  # noqa: E402
+from bstcodec.extras import (  # noqa: E402
+    MAX_HEADER_EVENTS,
+    METADATA,
+    TYPE_BYTE,
+    TYPE_CHAR,
+    TYPE_FLOAT,
+    TYPE_INT,
+    Extras,
+    HeaderEvents,
+)
 
 OUT = ROOT / "spec" / "vectors"
 SEED = 20261213
@@ -235,7 +244,7 @@ def point_meta(pts: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, n
 
 
 def _extras_cases() -> list[dict]:
-    """PARM, ANLG (every channel mode and coding, lossless and lossy) and PMET."""
+    """PARM, ANLG (every channel mode and coding, lossless and lossy), PMET and evnt."""
     out = []
     rng = _rng(1)
     pts = _walk(4, 2, rng)
@@ -303,7 +312,39 @@ def _extras_cases() -> list[dict]:
             options=dict(rmse=1.0),
         )
     )
+
+    rng = _rng(8)
+    pts = _walk(5, 2, rng)
+    out.append(
+        dict(
+            name="header-events",
+            about="evnt (format 1.1): a C3D header event block, 3 events, unused slots kept verbatim",
+            motion=bstcodec.Motion(pts, ["a", "b"], 100.0, extras=Extras(events=_header_events())),
+            options=dict(rmse=1.0),
+        )
+    )
     return out
+
+
+def _header_events() -> HeaderEvents:
+    """Three events (times in s, display flags 1), unused slots of spaces as some writers leave them."""
+    times = np.zeros(MAX_HEADER_EVENTS, dtype=np.float32)
+    times[:3] = (0.25, 1.5, 2.125)
+    display = np.zeros(MAX_HEADER_EVENTS, dtype=np.uint8)
+    display[:3] = 1
+    labels = [b"RHS ", b"LTO ", b"\xe9vt1"] + [b"    "] * (MAX_HEADER_EVENTS - 3)
+    return HeaderEvents(key=12345, count=3, times=times, display=display, labels=labels)
+
+
+def events_json(events: HeaderEvents) -> dict:
+    """A header event block in the vectors' JSON terms (labels as latin-1 text)."""
+    return {
+        "key": events.key,
+        "count": events.count,
+        "times": [float(t) for t in events.times],
+        "display": [int(d) for d in events.display],
+        "labels": [label.decode("latin-1") for label in events.labels],
+    }
 
 
 # --------------------------------------------------------------------------- EXAC
@@ -547,6 +588,8 @@ def _expected(motion: bstcodec.Motion, points_exact: bool = False) -> dict:
             out["residuals"] = ex.residuals.tolist()
         if ex.camera_masks is not None:
             out["camera_masks"] = ex.camera_masks.astype(int).tolist()
+        if ex.events is not None:
+            out["header_events"] = events_json(ex.events)
     return out
 
 
