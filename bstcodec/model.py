@@ -85,12 +85,19 @@ class Analysis:
         return float(np.einsum("ij,ij->", diff, diff))
 
 
-def analyse(points: np.ndarray, modelled: np.ndarray | None = None, fallback: np.ndarray | None = None) -> Analysis:
-    """Select the modelled markers and fill their gaps smoothly in time (:func:`fill_gaps`).
+def analyse(
+    points: np.ndarray,
+    modelled: np.ndarray | None = None,
+    fallback: np.ndarray | None = None,
+    *,
+    smooth: bool = True,
+) -> Analysis:
+    """Select the modelled markers and fill their gaps in time (:func:`fill_gaps`).
 
     A block-wise encoder passes the recording's ``modelled`` markers and, for
     those with no valid sample in the block, ``fallback`` positions (P x 3).
-    The bilinear fit later refines the fill (fit, fill, refit).
+    The bilinear fit later refines the fill (fit, fill, refit). ``smooth``
+    False fills by linear interpolation (the study's fixed, plain fill).
     """
     valid = valid_mask(points)
     if modelled is None:
@@ -103,29 +110,30 @@ def analyse(points: np.ndarray, modelled: np.ndarray | None = None, fallback: np
     x = x.reshape(points.shape[0], -1)
     ok = np.repeat(valid | empty, XYZ, axis=1)
     if not ok.all():
-        x = fill_gaps(x, ok)
+        x = fill_gaps(x, ok, smooth=smooth)
     return Analysis(x, valid, modelled)
 
 
-def fill_gaps(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+def fill_gaps(x: np.ndarray, ok: np.ndarray, *, smooth: bool = True) -> np.ndarray:
     """Fill the samples of each column of ``x`` where ``ok`` is False (every column has one True).
 
     Inside a gap: the cubic Hermite curve between the valid samples that bound
     it, with the end velocities of the valid trajectory (differences over up to
     SLOPE_SAMPLES samples; the chord's slope when no neighbour is valid). The
     fill is smooth (C1) at both ends, so it costs the DCT fewer high
-    frequencies than straight lines would. Before the first and after the last
+    frequencies than straight lines would (``smooth`` False: the chord's slope
+    at both ends, i.e. linear interpolation). Before the first and after the last
     valid sample a column holds its nearest valid value.
     """
     out = x.copy()
     gappy = np.flatnonzero(~ok.all(axis=0))
     for c in range(0, len(gappy), FILL_COLUMN_BATCH):  # bounds the index arrays
         cols = gappy[c : c + FILL_COLUMN_BATCH]
-        out[:, cols] = _fill_columns(x[:, cols], ok[:, cols])
+        out[:, cols] = _fill_columns(x[:, cols], ok[:, cols], smooth)
     return out
 
 
-def _fill_columns(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+def _fill_columns(x: np.ndarray, ok: np.ndarray, smooth: bool) -> np.ndarray:
     n = x.shape[0]
     idx = np.arange(n)[:, None]
     prev = np.maximum.accumulate(np.where(ok, idx, -1), axis=0)
@@ -138,7 +146,7 @@ def _fill_columns(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
     chord = (yb - ya) / h
     va, vb = chord.copy(), chord.copy()
     use_a = use_b = np.ones(len(i), dtype=bool)
-    for d in range(1, SLOPE_SAMPLES + 1):  # the widest run of valid samples beside each end wins
+    for d in range(1, SLOPE_SAMPLES + 1 if smooth else 1):  # the widest valid run beside each end wins
         ia, ib = np.maximum(a - d, 0), np.minimum(b + d, n - 1)
         use_a = use_a & (a - d >= 0) & ok[ia, j]
         use_b = use_b & (b + d < n) & ok[ib, j]

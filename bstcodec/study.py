@@ -13,7 +13,8 @@ For each recording (paper §3, with the codec's 3D RMSE over the valid samples):
 5. ``summary.json`` / ``summary.md``, per recording and aggregated.
 
 The model is the codec's: S (F x 3P, markers with a valid sample, gaps filled by
-:func:`bstcodec.model.analyse`) minus its mean shape, bases fitted on the centred
+linear interpolation, :func:`bstcodec.model.analyse` with ``smooth=False``, so that
+the study does not move with the codec's own fill) minus its mean shape, bases fitted on the centred
 data, reconstruction Θ C Bᵀ + mean with C = Θᵀ S B (eq. 7). The RMSE is exact over
 the valid samples only: the all-entries error from Parseval (tail sums, so tiny errors
 stay precise) minus the error at the filled samples, from one quadratic expansion for
@@ -25,6 +26,7 @@ ever formed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -178,7 +180,7 @@ def prepare(points: np.ndarray) -> Prepared:
     InputError
         No marker has a valid sample, or fewer than ``MIN_FRAMES`` frames.
     """
-    a = analyse(points)
+    a = analyse(points, smooth=False)  # a fixed fill: the study does not move with the codec's
     if a.dim == 0 or a.n_valid == 0:
         raise InputError("no marker has a valid sample")
     if a.n_frames < MIN_FRAMES:
@@ -481,7 +483,7 @@ def float32_bytes(pair: str, ks: int, kt: int, f: int, d: int) -> int:
 
 
 def codec_bytes(motion: Motion, ks: int, kt: int, model_rmse: float) -> dict:
-    """Size of a real ``.bst`` (paper model, PCA-DCT Ks x Kt) near the model's RMSE.
+    """Size of a real ``.bst`` of the points (paper model, PCA-DCT Ks x Kt) near the model's RMSE.
 
     The coder quantises, so the target is a little above the truncation RMSE;
     the first factor of ``CODEC_RMSE_FACTORS`` the coder can meet is used.
@@ -490,6 +492,7 @@ def codec_bytes(motion: Motion, ks: int, kt: int, model_rmse: float) -> dict:
     """
     from .codec import decode, encode, error_of
 
+    motion = dataclasses.replace(motion, extras=None)  # the points' file: analogs and parameters are not the model's
     message = ""
     for factor in CODEC_RMSE_FACTORS:
         target = max(model_rmse, EXACT_RMSE_MM) * factor

@@ -109,3 +109,15 @@ def test_tokenize_lookup_matches_the_class_rule(values):
     expected = np.where(m == 0, 0, 2 * entropy.magnitude_class(m) - 1 + (q < 0))
     assert np.array_equal(tokens, expected)
     assert np.array_equal(entropy.detokenize(tokens, extra), q)
+
+
+@given(seed=seeds)
+def test_plain_gap_fill_is_linear_interpolation(seed):
+    rng = np.random.default_rng(seed)
+    x = np.cumsum(rng.normal(0, 3, size=(200, 4)), axis=0)
+    ok = rng.random(x.shape) > 0.5
+    ok[0] = ok[-1] = True
+    filled = model.fill_gaps(np.where(ok, x, np.nan), ok, smooth=False)
+    t = np.arange(len(x))
+    for j in range(x.shape[1]):
+        assert np.allclose(filled[:, j], np.interp(t, t[ok[:, j]], x[ok[:, j], j]), rtol=0, atol=1e-9)

@@ -41,7 +41,7 @@ class Direct:
 
     def __init__(self, points: np.ndarray):
         self.points = points
-        self.a = analyse(points)
+        self.a = analyse(points, smooth=False)  # the study fills gaps linearly
         self.xc = self.a.x - self.a.mean
         self.shape_pca = bases.pca(self.xc)[1]
         energy, vectors = np.linalg.eigh(self.xc @ self.xc.T)
