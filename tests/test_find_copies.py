@@ -1,4 +1,5 @@
-"""tools/find_copies.py finds a marker that repeats another's motion at a lag, and nothing else."""
+"""tools/find_copies.py finds a marker that repeats another's motion at a lag, and nothing else;
+tools/delta_coder_estimate.py meets its error target on the valid samples only."""
 
 from __future__ import annotations
 
@@ -25,3 +26,17 @@ def test_a_lagged_translated_copy_is_found():
 
 def test_independent_markers_are_not_copies():
     assert find_copies(_walks(300, 6, 1)) == []
+
+
+def test_delta_coder_estimate_meets_its_target_and_skips_gaps():
+    from tools.delta_coder_estimate import DELTA_ORDER, quantiser_step, residuals
+
+    pts = _walks(120, 3, 2)
+    pts[10:20, 1] = np.nan
+    valid = ~np.isnan(pts).any(axis=2)
+    step = quantiser_step(pts, valid, 0.5)
+    err = pts[valid] - np.round(pts[valid] / step) * step
+    rmse = np.sqrt((err**2).sum(axis=1).mean())
+    assert 0.45 <= rmse <= 0.5  # the largest step that meets the target, not a much smaller one
+    r, ctx = residuals(pts, valid, step)
+    assert len(r) == len(ctx) == 3 * (valid.sum() - DELTA_ORDER * valid.shape[1])
