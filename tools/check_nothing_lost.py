@@ -72,6 +72,12 @@ def check(path: Path, out: Path) -> list[str]:
     return problems
 
 
+def header_event_count(path: Path) -> int:
+    """Header word 151 of a C3D: how many of its 18 event slots are events."""
+    events = bstcodec.read(path).extras.events
+    return 0 if events is None else events.count
+
+
 def main() -> int:
     args = [Path(a) for a in sys.argv[1:]] or [DEFAULT, DEFAULT / "formats"]
     files = [p for a in args for p in (sorted(a.glob("*.c3d")) if a.is_dir() else [a])]
@@ -84,7 +90,9 @@ def main() -> int:
                 print(f"{path.name}: not encodable: {exc}")
                 continue
             bad += bool(problems)
-            print(f"{path.name}: {'identical' if not problems else 'DIFFERS: ' + ', '.join(problems)}")
+            events = header_event_count(path)
+            held = f" ({events} header events)" if events else ""
+            print(f"{path.name}: {'identical' + held if not problems else 'DIFFERS: ' + ', '.join(problems)}")
     return 1 if bad else 0
 
 
