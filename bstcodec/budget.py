@@ -57,7 +57,8 @@ PLAN_CANDIDATES = 3
 #: the PCA basis's and the latter is at least SHAPE_SKIP_MIN_BITS (below, the
 #: proxy ignores what dominates: the basis and the mask). On the shared
 #: recordings the identity basis won only at ratios <= 1.51 (BTS, basket_sprint)
-#: and the PCA basis won every case above 1.6 (tools/bench.py sizes).
+#: and the PCA basis won every case above 1.6 (both kinds solved on every shared
+#: recording at 0.5, 1 and 2 mm when this rule was added).
 SHAPE_SKIP_RATIO = 1.6
 SHAPE_SKIP_MIN_BITS = 2048.0
 #: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction,
@@ -79,6 +80,10 @@ MIN_RELATIVE_RMSE = 1e-7
 #: and the number of coefficients it samples at most.
 HIST_BINS_PER_OCTAVE = 8
 HIST_SAMPLES = 1 << 16
+#: Step guesses: the smallest, and the multiple of the largest level's step
+#: returned when the whole budget covers every coefficient.
+STEP_FLOOR = 1e-12
+STEP_ABOVE_ALL = 4.0
 
 
 @dataclass
@@ -156,11 +161,11 @@ class EnergyHistogram:
         below_energy = np.concatenate([[0.0], np.cumsum(self.energy)[:-1]])
         above_count = self.count.sum() - np.concatenate([[0.0], np.cumsum(self.count)[:-1]])
         over = np.flatnonzero(below_energy + level * above_count > target)
-        if not over.size:  # every coefficient may be dropped
-            return float(np.sqrt(12 * level[-1])) * 4 + 1e-9
+        if not over.size:  # every coefficient may be dropped: a step well above the largest
+            return float(np.sqrt(12 * level[-1])) * STEP_ABOVE_ALL + STEP_FLOOR
         i = int(over[0])
         d = (target - below_energy[i]) / above_count[i]
-        return float(np.sqrt(12 * max(d, 0.0))) if d > 0 else 1e-12
+        return float(np.sqrt(12 * d)) if d > 0 else STEP_FLOOR
 
     def rate_proxy(self, step: float) -> float:
         """Bits of entropy-coding the quantised coefficients, approximately: sum of log2(1 + |c| / step)."""
