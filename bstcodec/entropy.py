@@ -347,10 +347,11 @@ class SymbolReader:
         if count == 0:
             return np.zeros(0, dtype=np.int64)
         charge(count, self._reader, what)
-        tables = np.asarray(tables, dtype=np.int64)
-        if tables.min() < 0 or tables.max() >= N_TABLES:
+        tables = np.asarray(tables)
+        lowest, highest = int(tables.min()), int(tables.max())
+        if lowest < 0 or highest >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
-        if tables.size == 1 or tables.min() == tables.max():  # one run: nothing to reorder
+        if tables.size == 1 or lowest == highest:  # one run: nothing to reorder
             tokens = np.asarray(self._coder.decode(_model(int(tables.flat[0])), count), dtype=np.int64)
             return self._values(tokens, what)
         tables = np.broadcast_to(tables, (count,)).astype(np.uint8)

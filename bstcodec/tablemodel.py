@@ -62,10 +62,11 @@ def group(b: np.ndarray, n: int) -> np.ndarray:
 
 
 def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> np.ndarray:
-    """(kt, Ks) table indices of one segment's coefficients."""
+    """(kt, Ks) table indices of one segment's coefficients (int16: P, B and G are a few hundred at most)."""
     b = bands(kt, length)
-    t = model.p[:, group(b, model.n_p)].T + model.b[b][:, None] + gains[group(b, model.n_g)][:, None]
-    return np.clip(t, 0, N_TABLES - 1)
+    rows = (model.b[b] + gains[group(b, model.n_g)]).astype(np.int16)
+    t = model.p.astype(np.int16)[:, group(b, model.n_p)].T + rows[:, None]
+    return np.clip(t, 0, N_TABLES - 1, out=t)
 
 
 def fit(coefs: list[np.ndarray], lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:
