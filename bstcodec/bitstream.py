@@ -21,8 +21,8 @@ from .errors import FormatError, UsageError
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables
 
-FORMAT_MAJOR = 1
-FORMAT_MINOR = 1
+FORMAT_MAJOR = 2
+FORMAT_MINOR = 0
 
 #: Chunk types (upper-case first letter: critical; lower case: ancillary).
 LABELS = "LABL"

@@ -8,9 +8,13 @@ section "Symbol blocks"):
 2. each value is coded with one of 96 frozen token tables (two-sided geometric
    distributions of increasing scale, ``data/token_weights.csv``); the encoder
    picks the table per group of values and stores its index;
-3. tokens go through one rANS stream per symbol block (64-bit state, 32-bit
-   words, 24-bit probabilities; constriction's ``AnsCoder``), extra bits through
-   a plain MSB-first bit stream.
+3. a token is coded as a *zero flag* (binary, with the table's probability of
+   0) and, when non-zero, as a token of the table's non-zero part: a binary
+   decision is about 3x cheaper to decode than one among 139 tokens, and most
+   coefficients are 0;
+4. flags and tokens go through one rANS stream per symbol block (64-bit state,
+   32-bit words, 24-bit probabilities; constriction's ``AnsCoder``), extra bits
+   through a plain MSB-first bit stream.
 """
 
 from __future__ import annotations
@@ -151,17 +155,63 @@ def weights() -> np.ndarray:
     return table
 
 
+def frequencies() -> np.ndarray:
+    """(N_TABLES, N_TOKENS) token frequencies out of 2**PRECISION_BITS: weight + 1."""
+    return weights() + 1
+
+
+@functools.cache
+def zero_frequencies() -> np.ndarray:
+    """(N_TABLES, 2) frequencies of the zero flag: [token 0, any other token]."""
+    f0 = frequencies()[:, 0]
+    return np.stack([f0, (1 << PRECISION_BITS) - f0], axis=1)
+
+
+@functools.cache
+def nonzero_frequencies() -> np.ndarray:
+    """(N_TABLES, N_TOKENS - 1) frequencies of tokens 1.. given a non-zero value.
+
+    ``g[s] = (f[s] << 24) // (2**24 - f[0])``, the rounding deficit added to token 1
+    (the most likely non-zero token), so that each row sums to 2**24.
+    """
+    f = frequencies()
+    rest = (1 << PRECISION_BITS) - f[:, :1]
+    g = (f[:, 1:] << PRECISION_BITS) // rest
+    g[:, 0] += (1 << PRECISION_BITS) - g.sum(axis=1)
+    return g
+
+
 @functools.cache
 def cost_table() -> np.ndarray:
-    """Ideal cost in bits of each token under each table, extra bits included."""
-    return PRECISION_BITS - np.log2(weights() + 1.0) + EXTRA_BITS[None, :]
+    """Ideal cost in bits of each token under each table: its flag, its non-zero token, its extra bits."""
+    flag = PRECISION_BITS - np.log2(zero_frequencies().astype(np.float64))
+    cost = np.empty((N_TABLES, N_TOKENS))
+    cost[:, 0] = flag[:, 0]
+    cost[:, 1:] = flag[:, 1:] + PRECISION_BITS - np.log2(nonzero_frequencies().astype(np.float64))
+    return cost + EXTRA_BITS[None, :]
+
+
+def _categorical(freq: np.ndarray):
+    """constriction's model with exactly the integer frequencies ``freq`` (summing to 2**PRECISION_BITS).
+
+    Its fast quantisation gives each symbol 1 + its share of 2**24 - n: passing
+    ``freq - 1`` reproduces ``freq`` exactly (tests/test_entropy.py probes every table).
+    """
+    import constriction
+
+    return constriction.stream.model.Categorical((freq - 1).astype(np.float64), perfect=False)
 
 
 @functools.cache
-def _model(table: int):
-    import constriction
+def zero_model(table: int):
+    """The zero-flag model of ``table`` (symbol 0: the value is 0)."""
+    return _categorical(zero_frequencies()[table])
 
-    return constriction.stream.model.Categorical(weights()[table].astype(np.float64), perfect=False)
+
+@functools.cache
+def nonzero_model(table: int):
+    """The model of ``table``'s non-zero tokens (symbol s is token s + 1)."""
+    return _categorical(nonzero_frequencies()[table])
 
 
 def cost_bits(values: np.ndarray, tables: np.ndarray | int) -> float:
@@ -270,8 +320,10 @@ class SymbolWriter:
         import constriction
 
         coder = constriction.stream.stack.AnsCoder()
-        for table, tokens in reversed(self._runs):
-            coder.encode_reverse(tokens, _model(table))
+        for table, tokens in reversed(self._runs):  # a stack: pushed in reverse decoding order
+            flags = tokens != 0
+            coder.encode_reverse(tokens[flags] - 1, nonzero_model(table))
+            coder.encode_reverse(flags.astype(np.int32), zero_model(table))
         words = np.asarray(coder.get_compressed(), dtype="<u4")
         if self._extra:
             raw = _pack_bits(np.concatenate([e for e, _ in self._extra]), np.concatenate([w for _, w in self._extra]))
@@ -352,8 +404,7 @@ class SymbolReader:
         if lowest < 0 or highest >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
         if tables.size == 1 or lowest == highest:  # one run: nothing to reorder
-            tokens = np.asarray(self._coder.decode(_model(int(tables.flat[0])), count), dtype=np.int64)
-            return self._values(tokens, what)
+            return self._values(self._run(int(tables.flat[0]), count), what)
         tables = np.broadcast_to(tables, (count,)).astype(np.uint8)
         order = np.argsort(tables, kind="stable")  # radix sort: tables < 256
         runs = np.bincount(tables, minlength=N_TABLES)
@@ -361,11 +412,19 @@ class SymbolReader:
         start = 0
         for table in np.flatnonzero(runs):  # ascending table index, as written
             stop = start + int(runs[table])
-            tokens[start:stop] = self._coder.decode(_model(int(table)), stop - start)
+            tokens[start:stop] = self._run(int(table), stop - start)
             start = stop
         values = np.empty(count, dtype=np.int64)
         values[order] = self._values(tokens, what)
         return values
+
+    def _run(self, table: int, count: int) -> np.ndarray:
+        """Tokens of ``count`` values coded with ``table``: their zero flags, then the non-zero tokens."""
+        flags = np.asarray(self._coder.decode(zero_model(table), count), dtype=np.int64)
+        nonzero = np.flatnonzero(flags)
+        if nonzero.size:
+            flags[nonzero] = np.asarray(self._coder.decode(nonzero_model(table), nonzero.size), dtype=np.int64) + 1
+        return flags
 
     def _values(self, tokens: np.ndarray, what: str) -> np.ndarray:
         """The integers of ``tokens``, their extra bits read from the bit stream."""

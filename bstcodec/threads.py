@@ -17,15 +17,27 @@ from typing import TypeVar
 F = TypeVar("F", bound=Callable)
 
 
+@functools.cache
+def _controller():
+    """threadpoolctl's view of the loaded BLAS libraries (None without threadpoolctl).
+
+    Finding the libraries scans the process's shared objects (about 0.5 ms): done once.
+    """
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        return None
+    return ThreadpoolController()
+
+
 @contextlib.contextmanager
 def single_threaded() -> Iterator[None]:
     """Limit BLAS to one thread inside the block (no-op without threadpoolctl)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+    controller = _controller()
+    if controller is None:  # pragma: no cover
         yield
         return
-    with threadpool_limits(1, user_api="blas"):
+    with controller.limit(limits=1, user_api="blas"):
         yield
 
 

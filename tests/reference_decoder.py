@@ -107,16 +107,24 @@ class Reader:
             raise ValueError("trailing bytes")
 
 
-def tables() -> list[tuple[list[int], list[int]]]:
+def _cumulative(freq: list[int]) -> tuple[list[int], list[int]]:
+    cum = [0]
+    for f in freq:
+        cum.append(cum[-1] + f)
+    return freq, cum
+
+
+def tables() -> list[tuple[tuple[list[int], list[int]], tuple[list[int], list[int]]]]:
+    """§3.2: per table, the zero-flag and the non-zero-token distributions (frequencies, cumulative)."""
     rows = (SPEC / "token_weights.csv").read_text().split()
     out = []
     for row in rows:
         freq = [int(v) + 1 for v in row.split(",")]
         assert sum(freq) == 1 << 24
-        cum = [0]
-        for f in freq:
-            cum.append(cum[-1] + f)
-        out.append((freq, cum))
+        rest = (1 << 24) - freq[0]
+        g = [(f << 24) // rest for f in freq[1:]]
+        g[0] += (1 << 24) - sum(g)
+        out.append((_cumulative([freq[0], rest]), _cumulative(g)))
     return out
 
 
@@ -160,8 +168,7 @@ class SymbolBlock:
         self.bits = "".join(f"{b:08b}" for b in raw)
         self.bitpos = 0
 
-    def token(self, t: int) -> int:
-        freq, cum = TABLES[t]
+    def symbol(self, freq: list[int], cum: list[int]) -> int:
         x = self.head & ((1 << 24) - 1)
         lo, hi = 0, len(freq) - 1
         while lo < hi:  # the token s with cum[s] <= x < cum[s+1]
@@ -188,7 +195,14 @@ class SymbolBlock:
         if any(not 0 <= x < N_TABLES for x in ts):
             raise ValueError("table index out of range")
         order = sorted(range(n), key=lambda i: ts[i])
-        toks = {i: self.token(ts[i]) for i in order}
+        runs: dict[int, list[int]] = {}
+        for i in order:
+            runs.setdefault(ts[i], []).append(i)
+        toks = {}
+        for t, run in runs.items():  # §3.5: per run (ascending t), its zero flags, then its non-zero tokens
+            flags = [self.symbol(*TABLES[t][0]) for _ in run]
+            for i, flag in zip(run, flags, strict=True):
+                toks[i] = self.symbol(*TABLES[t][1]) + 1 if flag else 0
         out = [0] * n
         for i in order:
             tok = toks[i]
@@ -577,7 +591,7 @@ def decode(data: bytes) -> dict:
 
     r = Reader(parts["HEAD"][0])  # §4
     major, _minor = r.unpack("H"), r.unpack("H")
-    if major != 1:
+    if major != 2:
         raise ValueError("unsupported version")
     n_frames, n_markers = r.unpack("I"), r.unpack("I")
     rate, first_frame, mm_per_unit = r.unpack("d"), r.unpack("q"), r.unpack("d")

@@ -318,7 +318,7 @@ def _extras_cases() -> list[dict]:
     out.append(
         dict(
             name="header-events",
-            about="evnt (format 1.1): a C3D header event block, 3 events, unused slots kept verbatim",
+            about="evnt (ancillary): a C3D header event block, 3 events, unused slots kept verbatim",
             motion=bstcodec.Motion(pts, ["a", "b"], 100.0, extras=Extras(events=_header_events())),
             options=dict(rmse=1.0),
         )
@@ -438,7 +438,7 @@ def _unknown_critical(data: bytes) -> bytes:
 def _bad_version(data: bytes) -> bytes:
     chunks = _chunk_list(data)
     head = bytearray(chunks[0][1])
-    head[0:2] = struct.pack("<H", 2)
+    head[0:2] = struct.pack("<H", bstcodec.bitstream.FORMAT_MAJOR + 1)
     return container.assemble([("HEAD", bytes(head))] + chunks[1:])
 
 
@@ -520,7 +520,7 @@ INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
     ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
     ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-    ("bad-version", "pca-segments", _bad_version, "format major version 2"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 3 (this decoder reads 2.x)"),
     ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
     ("empty", "pca-segments", lambda d: b"", "an empty file"),
     ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),
