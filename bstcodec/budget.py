@@ -185,6 +185,7 @@ class Solver:
         self.min_rmse = max(spread, 1.0) * MIN_RELATIVE_RMSE
         self._full: dict[tuple[int, int], np.ndarray] = {}
         self._hist: dict[tuple[int, int], EnergyHistogram] = {}
+        self._columns: dict[int, np.ndarray] = {}
 
     # ------------------------------------------------------------------ shared precomputation
 
@@ -224,8 +225,10 @@ class Solver:
             if key in self._full or stride == 1:
                 self._hist[key] = EnergyHistogram(self.full_coefs(shape, length))
             else:
-                lengths = model.segment_lengths(self.analysis.n_frames, length)
-                sample = model.transform(np.ascontiguousarray(w[:, ::stride]), lengths)
+                if shape not in self._columns:  # the same columns for every length
+                    self._columns[shape] = np.ascontiguousarray(w[:, ::stride])
+                columns = self._columns[shape]
+                sample = model.transform(columns, model.segment_lengths(self.analysis.n_frames, length))
                 self._hist[key] = EnergyHistogram(sample, w.shape[1] / sample.shape[1])
         return self._hist[key]
 

@@ -420,11 +420,12 @@ class SymbolReader:
 
     def _run(self, table: int, count: int) -> np.ndarray:
         """Tokens of ``count`` values coded with ``table``: their zero flags, then the non-zero tokens."""
-        flags = np.asarray(self._coder.decode(zero_model(table), count), dtype=np.int64)
-        nonzero = np.flatnonzero(flags)
-        if nonzero.size:
-            flags[nonzero] = np.asarray(self._coder.decode(nonzero_model(table), nonzero.size), dtype=np.int64) + 1
-        return flags
+        tokens = self._coder.decode(zero_model(table), count)  # int32 flags, then tokens in place
+        nonzero = tokens.astype(bool)
+        n_nonzero = int(np.count_nonzero(nonzero))
+        if n_nonzero:
+            tokens[nonzero] = self._coder.decode(nonzero_model(table), n_nonzero) + 1
+        return tokens
 
     def _values(self, tokens: np.ndarray, what: str) -> np.ndarray:
         """The integers of ``tokens``, their extra bits read from the bit stream."""

@@ -258,5 +258,5 @@ def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
         out[:, coded.modelled] = x
     missing = np.ones((n_frames, n_markers), dtype=bool)
     missing[:, coded.modelled] = ~coded.mask[f0:f1]
-    np.copyto(out, np.nan, where=missing[..., None])
+    out[missing] = np.nan  # a few rows of 3 usually: cheaper than a masked copy of every coordinate
     return out
