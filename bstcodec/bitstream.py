@@ -13,13 +13,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import zstandard
 
-from . import container
+from . import container, runs
 from .bases import householder_basis
 from .binary import ByteReader, ByteWriter, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, symbol_budget
 from .errors import FormatError, UsageError
 from .motion import XYZ
-from .tablemodel import N_BANDS, P_START, TableModel, coef_tables
+from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables
 
 FORMAT_MAJOR = 2
 FORMAT_MINOR = 0
@@ -37,6 +37,8 @@ SHAPE_IDENTITY = 0
 SHAPE_STORED = 1
 #: MODL flag: the coefficients are the paper's rectangular Ks x Kt block (informative).
 FLAG_PAPER = 1
+#: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.runs`).
+FLAG_RUNS = 2
 
 #: Largest marker count (C3D stores it in 16 bits).
 MAX_MARKERS = 65535
@@ -105,7 +107,11 @@ class Shape:
 
 @dataclass
 class Segment:
-    """One DCT segment: its length, table gains and (Kt x Ks) quantised coefficients."""
+    """One DCT segment: its length, table gains and quantised coefficients.
+
+    ``q`` is Kt x Ks, or with mask-adaptive runs the segment's coefficients in
+    file order (:mod:`bstcodec.runs`).
+    """
 
     length: int
     gains: np.ndarray
@@ -200,9 +206,11 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
         chunks.extend((COEFFICIENTS, payload) for payload in coded.coef_payloads)
     else:
         t_gain = gain_table(coded)
+        cells = run_cells(coded.mask, coded.segment_lengths) if coded.flags & FLAG_RUNS else None
         for first in range(0, len(coded.segments), SEGMENTS_PER_CHUNK):
             stop = min(first + SEGMENTS_PER_CHUNK, len(coded.segments))
-            chunks.append((COEFFICIENTS, coef_payload(coded.tables, t_gain, first, coded.segments[first:stop])))
+            held = None if cells is None else cells[first:stop]
+            chunks.append((COEFFICIENTS, coef_payload(coded.tables, t_gain, first, coded.segments[first:stop], held)))
     coded.chunk_cache = chunks
     return chunks
 
@@ -345,17 +353,37 @@ def gain_table(coded: Coded) -> int:
     return best_table(np.concatenate([s.gains for s in coded.segments]))
 
 
-def coef_payload(tables: TableModel, t_gain: int, first: int, segments: list[Segment]) -> bytes:
-    """A COEF chunk holding ``segments``, the first being segment number ``first``."""
+def run_cells(mask: np.ndarray, lengths: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per segment, the (component, band) of each coefficient with mask-adaptive runs."""
+    lay = runs.layout(mask, lengths)
+    bounds = np.cumsum(lay.counts)[:-1]
+    return list(zip(np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
+
+
+def coef_payload(
+    tables: TableModel,
+    t_gain: int,
+    first: int,
+    segments: list[Segment],
+    cells: list[tuple[np.ndarray, np.ndarray]] | None = None,
+) -> bytes:
+    """A COEF chunk holding ``segments``, the first being segment number ``first``.
+
+    ``cells`` (mask-adaptive runs) gives each segment's (component, band) per coefficient.
+    """
     w = ByteWriter()
     w.varint(first)
     w.varint(len(segments))
-    for seg in segments:
-        kt = seg.q.shape[0]
+    for i, seg in enumerate(segments):
         sym = SymbolWriter()
-        sym.add([kt], FIXED_TABLE)
-        sym.add(seg.gains, t_gain)
-        sym.add(seg.q, coef_tables(tables, seg.gains, kt, seg.length))
+        if cells is None:
+            kt = seg.q.shape[0]
+            sym.add([kt], FIXED_TABLE)
+            sym.add(seg.gains, t_gain)
+            sym.add(seg.q, coef_tables(tables, seg.gains, kt, seg.length))
+        else:
+            sym.add(seg.gains, t_gain)
+            sym.add(seg.q, entry_tables(tables, seg.gains, *cells[i]))
         block = sym.getvalue()
         w.varint(len(block))
         w.raw(block)
@@ -433,6 +461,9 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     n_modelled = len(mdl["modelled"])
     mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
     shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
+    if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
+        raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
+    mdl["mask"] = mask
     lengths = mdl["lengths"]
     wanted = range(len(lengths)) if frames is None else segment_range(lengths, frames)[0]
     segments: list[Segment | None] = [None] * len(lengths)
@@ -462,7 +493,14 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
 def decode_segments(parsed: ParsedFile, wanted: range) -> None:
     """Decode the coefficients of the segments ``wanted`` of an already parsed file (in place)."""
     coded = parsed.coded
-    mdl = {"lengths": coded.segment_lengths, "tables": coded.tables, "ks": coded.ks, "t_gain": parsed.t_gain}
+    mdl = {
+        "lengths": coded.segment_lengths,
+        "tables": coded.tables,
+        "ks": coded.ks,
+        "t_gain": parsed.t_gain,
+        "flags": coded.flags,
+        "mask": coded.mask,
+    }
     fresh: list[Segment | None] = [None] * len(coded.segments)
     for chunk in parsed.chunks:
         if chunk.type == COEFFICIENTS:
@@ -529,7 +567,7 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
     if kind != MODEL_BILINEAR:
         raise FormatError(f"model kind {kind} is not supported")
     flags = r.u8("model flags")
-    if flags & ~FLAG_PAPER:
+    if flags & ~(FLAG_PAPER | FLAG_RUNS):
         raise r.error(f"unknown model flags {flags:#x}")
     coef_step = r.finite("coefficient step", positive=True)
     s = SymbolReader(r)
@@ -643,6 +681,7 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Sh
 def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> None:
     r = _reader(chunk)
     lengths = mdl["lengths"]
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     first = r.varint("first segment", len(lengths))
     count = r.varint("segment count", len(lengths) - first)
     for s in range(first, first + count):
@@ -651,7 +690,12 @@ def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range)
         size = r.varint("segment size", r.remaining())
         block = ByteReader(r.take(size, "segment"), r.offset - size, chunk.type)
         length = int(lengths[s])
-        segments[s] = _read_segment(block, mdl, length) if s in wanted else Segment(length, None, None)
+        if s not in wanted:
+            segments[s] = Segment(length, None, None)
+        elif mdl["flags"] & FLAG_RUNS:
+            segments[s] = _read_run_segment(block, mdl, int(starts[s]), length)
+        else:
+            segments[s] = _read_segment(block, mdl, length)
     r.expect_end("COEF chunk")
 
 
@@ -662,13 +706,29 @@ def _read_segment(r: ByteReader, mdl: dict, length: int) -> Segment:
     kt = int(s.read(1, FIXED_TABLE, "segment header")[0])
     if not 0 <= kt <= length:
         raise r.error(f"Kt = {kt} out of range for a {length}-frame segment")
-    gains = s.read(tables.n_g, mdl["t_gain"], "segment gains")
-    if np.abs(gains).max(initial=0) > 4 * N_TABLES:
-        raise r.error("segment gain out of range")
+    gains = _read_gains(r, s, mdl)
     q = s.read(kt * ks, coef_tables(tables, gains, kt, length).ravel(), "coefficients").reshape(kt, ks)
     s.finish("segment symbols")
     r.expect_end("segment")
     return Segment(length, gains, q)
+
+
+def _read_run_segment(r: ByteReader, mdl: dict, start: int, length: int) -> Segment:
+    """A segment with mask-adaptive runs: gains, then one coefficient per valid coordinate (§9)."""
+    s = SymbolReader(r)
+    gains = _read_gains(r, s, mdl)
+    (col, band), = run_cells(mdl["mask"][start : start + length], np.array([length]))
+    q = s.read(len(col), entry_tables(mdl["tables"], gains, col, band), "coefficients")
+    s.finish("segment symbols")
+    r.expect_end("segment")
+    return Segment(length, gains, q)
+
+
+def _read_gains(r: ByteReader, s: SymbolReader, mdl: dict) -> np.ndarray:
+    gains = s.read(mdl["tables"].n_g, mdl["t_gain"], "segment gains")
+    if np.abs(gains).max(initial=0) > 4 * N_TABLES:
+        raise r.error("segment gain out of range")
+    return gains
 
 
 def _read_stats(chunk: container.Chunk) -> Stats:

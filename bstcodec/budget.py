@@ -17,7 +17,7 @@ import numpy as np
 
 from . import bitstream, model
 from .bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
-from .encoder import Plan, coef_error, finish, prepare, reconstruct
+from .encoder import Plan, coef_error, energy, finish, prepare, reconstruct
 from .errors import BudgetError, UsageError
 from .quantisation import ROUND_NEAREST, representable_step
 
@@ -104,6 +104,8 @@ class ModelChoice:
     ``kind`` is ``"auto"`` (segmented DCT, quantiser-chosen support) or
     ``"paper"`` (one global DCT, rectangular Ks x Kt block chosen by the 20-80
     rule with ``alpha``, by the optimal-alpha ``search``, or fixed ``ks``/``kt``).
+    ``runs`` lets the auto model code the identity basis by mask-adaptive runs
+    when samples are missing.
     """
 
     kind: str = "auto"
@@ -112,6 +114,7 @@ class ModelChoice:
     ks: int | None = None
     kt: int | None = None
     segment: int | None = None
+    runs: bool = True
 
 
 class EnergyHistogram:
@@ -256,7 +259,7 @@ class Solver:
             best = self._paper_fallback(target)
         if best is None:
             raise failure
-        if 1 - self._valid_share >= REFILL_MIN_MISSING:
+        if 1 - self._valid_share >= REFILL_MIN_MISSING and not best.plan.runs:  # runs do not code the gaps
             best = self._refill(best, target)
         return best
 
@@ -287,7 +290,7 @@ class Solver:
     def _solve(self, plan: Plan, target: float, guess: float, expected: float = 0.0) -> Result:
         """Largest step meeting ``target`` for ``plan``, verified by reconstruction."""
         a = self.analysis
-        share = self._valid_share
+        share = 1.0 if plan.runs else self._valid_share  # runs: coef_error is the error on valid samples
         stage = self._stage(plan, guess, target / share, expected)
         for _ in range(VERIFY_ROUNDS):
             try:
@@ -322,7 +325,7 @@ class Solver:
         allowed = expected + OUTSIDE_SHARE * (target_all - expected)
         stage = prepare(self.analysis, plan, reference, target_all, full)
         for _ in range(PRUNING_RETRIES):
-            hopeless = stage.outside + float(np.einsum("ij,ij->", stage.coefs, stage.coefs)) > target_all
+            hopeless = stage.outside + energy(stage.coefs) > target_all
             if plan.shape != SHAPE_STORED or stage.outside < allowed or not hopeless:
                 break
             reference /= 2  # the basis is too coarse, or the pruning kept too few components
@@ -378,7 +381,8 @@ class Solver:
             ranked.sort()
             best = ranked[0][0]
             close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
-            plans.append([(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close])
+            runs = shape == SHAPE_IDENTITY and self.choice.runs and self._valid_share < 1
+            plans.append([(Plan(segment=length, shape=shape, runs=runs), step, 0.0) for _, length, step in close])
             proxies.append(best)
         stored, identity = proxies
         if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:

@@ -18,8 +18,8 @@ from functools import cached_property
 
 import numpy as np
 
-from . import model, tablemodel
-from .bitstream import FLAG_PAPER, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
+from . import model, runs, tablemodel
+from .bitstream import FLAG_PAPER, FLAG_RUNS, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
 from .entropy import MAX_MAGNITUDE
 from .errors import BudgetError
 from .motion import XYZ
@@ -65,6 +65,9 @@ class Plan:
     components
         Number of PCA components, fixed beforehand (block-wise encoding);
         ``None`` lets the rate–distortion pruning decide.
+    runs
+        Identity basis only: transform each valid run of each coordinate alone
+        (mask-adaptive runs, :mod:`bstcodec.runs`) instead of whole segments.
     """
 
     segment: int
@@ -77,6 +80,7 @@ class Plan:
     ks: int | None = None
     kt: int | None = None
     components: int | None = None
+    runs: bool = False
 
     @property
     def paper(self) -> bool:
@@ -90,7 +94,8 @@ class Plan:
 class Stage:
     """A model whose mean and basis are quantised; the coefficients are not yet.
 
-    ``coefs`` is F x Ks in :func:`model.transform` layout; ``outside`` the squared
+    ``coefs`` is F x Ks in :func:`model.transform` layout, or with mask-adaptive
+    runs the coefficients in file order (``layout``); ``outside`` the squared
     error of the (quantised-mean-centred) data outside the basis span.
     """
 
@@ -102,6 +107,7 @@ class Stage:
     reference_step: float
     coefs: np.ndarray
     outside: float
+    layout: runs.Layout | None = None
 
     @cached_property
     def magnitudes(self) -> tuple[np.ndarray, float]:
@@ -134,6 +140,11 @@ def prepare(
         mean_step = representable_step(analysis.mean, mean_step if mean_step > 0 else 1.0)
     mean_q = quantise(analysis.mean, mean_step)
     xc = analysis.x - mean_q * mean_step
+    if plan.runs:  # every valid coordinate is a coefficient: nothing lies outside, gaps cost nothing
+        lay = runs.layout(analysis.valid, lengths)
+        coefs = runs.transform(runs.gather(xc, lay), lay)
+        shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
+        return Stage(analysis, plan, lengths, shape, d, reference_step, coefs, 0.0, lay)
     if plan.shape == SHAPE_IDENTITY:
         ks, basis = d, None
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
@@ -213,7 +224,12 @@ def coef_error(stage: Stage, step: float) -> float:
     np.floor(err, out=err)
     err *= step
     np.subtract(a, err, out=err)
-    return stage.outside + float(np.einsum("ij,ij->", err, err))
+    return stage.outside + energy(err)
+
+
+def energy(a: np.ndarray) -> float:
+    """Sum of squares of a 1-D or 2-D array."""
+    return float(np.einsum("ij,ij->", a, a) if a.ndim == 2 else np.einsum("i,i->", a, a))
 
 
 def finish(
@@ -225,12 +241,23 @@ def finish(
     """
     plan = stage.plan
     q_all = quantise(stage.coefs, step, plan.rounding)
-    split = model.split_segments(q_all, stage.lengths)
-    blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [_truncate_rows(q) for q in split]
-    if tables is None:
-        tables, gains = tablemodel.fit(blocks, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+    lay = stage.layout
+    if lay is not None and not q_all.any():  # decodes as the mean either way; empty dense segments are smaller
+        lay = None
+        blocks = [np.zeros((0, stage.ks), dtype=np.int64) for _ in stage.lengths]
+        cells = blocks
+    elif lay is not None:
+        bounds = np.cumsum(lay.counts)[:-1]
+        blocks = np.split(q_all, bounds)
+        cells = list(zip(blocks, np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
     else:
-        gains = tablemodel.fit_gains(blocks, stage.lengths, tables)
+        split = model.split_segments(q_all, stage.lengths)
+        blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [_truncate_rows(q) for q in split]
+        cells = blocks
+    if tables is None:
+        tables, gains = tablemodel.fit(cells, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+    else:
+        gains = tablemodel.fit_gains(cells, stage.lengths, tables)
     return Coded(
         header=header,
         labels=labels,
@@ -241,7 +268,7 @@ def finish(
         shape=stage.shape,
         tables=tables,
         segments=[Segment(int(n), g, q) for n, g, q in zip(stage.lengths, gains, blocks, strict=True)],
-        flags=FLAG_PAPER if plan.paper else 0,
+        flags=(FLAG_PAPER if plan.paper else 0) | (FLAG_RUNS if lay is not None else 0),
     )
 
 

@@ -17,7 +17,10 @@ def summary(data: bytes) -> dict:
     parsed = bitstream.read(data)
     coded = parsed.coded
     h = coded.header
-    kts = np.array([seg.q.shape[0] for seg in coded.segments], dtype=np.int64)
+    adaptive = bool(coded.flags & bitstream.FLAG_RUNS)
+    # With mask-adaptive runs, a segment's coefficients are one per valid coordinate: Kt is its length.
+    kts = np.array([seg.length if adaptive else seg.q.shape[0] for seg in coded.segments], dtype=np.int64)
+    n_coefs = sum(seg.q.size for seg in coded.segments)
     n_samples = h.n_frames * h.n_markers
     chunk_bytes: dict[str, int] = {}
     for chunk in parsed.chunks:
@@ -36,13 +39,14 @@ def summary(data: bytes) -> dict:
         "missing_fraction": 1 - int(coded.mask.sum()) / n_samples if n_samples else 0.0,
         "model": "paper" if coded.flags & bitstream.FLAG_PAPER else "auto",
         "shape_basis": "pca" if coded.shape.kind == SHAPE_STORED else "identity",
+        "mask_adaptive_runs": adaptive,
         "ks": ks,
         "kt_max": kt_max,
         "kt_mean": float(kts.mean()) if kts.size else 0.0,
         "alpha": ks / (ks + kt_max) if ks + kt_max else 0.0,
         "segments": len(coded.segments),
         "segment_frames": int(coded.segment_lengths.max()),
-        "coefficients": int(kts.sum()) * ks,
+        "coefficients": int(n_coefs),
         "coef_step_mm": coded.coef_step,
         "mean_step_mm": coded.shape.mean_step,
         "chunks": chunk_bytes,
@@ -78,7 +82,9 @@ def render(info: dict, name: str) -> str:
         f"({info['duration_s']:.2f} s), first frame {info['first_frame']}, units {info['units']}",
         f"missing   {100 * info['missing_fraction']:.1f} % of samples",
         f"model     {info['model']}: {info['shape_basis']} shape basis Ks = {info['ks']}, "
-        f"{info['segments']} DCT segment(s) of <= {info['segment_frames']} frames, "
+        f"{info['segments']} DCT segment(s) of <= {info['segment_frames']} frames"
+        + (" (DCT of each valid run)" if info["mask_adaptive_runs"] else "")
+        + ", "
         f"Kt <= {info['kt_max']} (mean {info['kt_mean']:.1f}), alpha = {info['alpha']:.3f}, "
         f"{info['coefficients']} coefficients",
         f"steps     coefficients {info['coef_step_mm']:.4g} mm, mean {info['mean_step_mm']:.4g} mm"

@@ -12,8 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
-from . import bases
-from .bitstream import SHAPE_IDENTITY, Coded
+from . import bases, runs
+from .bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
 from .errors import FormatError
 from .motion import XYZ, valid_mask
 
@@ -211,6 +211,8 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     """Reconstruct the modelled coordinates (frames of ``segments`` x 3Pm)."""
     segments = range(len(coded.segments)) if segments is None else segments
     chosen = coded.segments[segments.start : segments.stop]
+    if coded.flags & FLAG_RUNS:
+        return _synthesize_runs(coded, segments)
     identity = coded.shape.kind == SHAPE_IDENTITY
     # Θ (q Δ) Bᵀ = Θ q (Δ Bᵀ): the step is folded into the (small) basis.
     scaled = None if identity else coded.coef_step * coded.shape.basis(coded.dim)[:, : coded.ks].T
@@ -232,6 +234,24 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     if not parts:
         return np.zeros((0, coded.dim))
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
+
+
+def _synthesize_runs(coded: Coded, segments: range) -> np.ndarray:
+    """Mask-adaptive runs: each valid run of each coordinate is the inverse DCT of its coefficients.
+
+    Missing samples (which no coefficient describes) come out as the mean.
+    """
+    starts = coded.segment_starts()
+    lengths = coded.segment_lengths[segments.start : segments.stop]
+    f0 = int(starts[segments.start]) if len(lengths) else 0
+    n_frames = int(lengths.sum())
+    lay = runs.layout(coded.mask[f0 : f0 + n_frames], lengths)
+    chosen = coded.segments[segments.start : segments.stop]
+    q = np.concatenate([s.q for s in chosen]) if chosen else np.zeros(0)
+    x = np.zeros((n_frames, coded.dim))
+    x[lay.frame, lay.col] = runs.transform(q * coded.coef_step, lay, inverse=True)
+    x += coded.shape.mean()
+    return x
 
 
 def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:

@@ -48,12 +48,17 @@ class TableModel:
     b: np.ndarray
 
 
-def bands(kt: int, length: int) -> np.ndarray:
-    """Band of each DCT row u < kt of a segment of ``length`` frames."""
-    u = np.arange(kt, dtype=np.int64)
+def band_of(u: np.ndarray, length: np.ndarray | int) -> np.ndarray:
+    """Band of DCT index ``u`` of a transform of ``length`` samples: 0 for u = 0, else by u / length."""
+    u = np.asarray(u, dtype=np.int64)
     out = 1 + magnitude_class((u << BAND_RESOLUTION_BITS) // length)
     out[u == 0] = 0
     return out
+
+
+def bands(kt: int, length: int) -> np.ndarray:
+    """Band of each DCT row u < kt of a segment of ``length`` frames."""
+    return band_of(np.arange(kt, dtype=np.int64), length)
 
 
 def group(b: np.ndarray, n: int) -> np.ndarray:
@@ -69,8 +74,20 @@ def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> n
     return np.clip(t, 0, N_TABLES - 1, out=t)
 
 
-def fit(coefs: list[np.ndarray], lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:
-    """Choose P, B and G for quantised coefficients (list of kt_s x Ks arrays).
+def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """Table of each coefficient of one segment given its component ``col`` and ``band`` (mask-adaptive runs).
+
+    The formula of :func:`coef_tables`, per entry instead of per (row, column).
+    """
+    t = model.p[col, group(band, model.n_p)] + model.b[band] + gains[group(band, model.n_g)]
+    return np.clip(t, 0, N_TABLES - 1)
+
+
+def fit(coefs: list, lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:
+    """Choose P, B and G for quantised coefficients.
+
+    ``coefs`` holds per segment a kt_s x Ks array, or (values, component, band)
+    arrays (mask-adaptive runs).
 
     Coordinate descent on the exact coded size. Every term depends on the
     coefficient only through its cell (segment, component, band) and token, so
@@ -103,7 +120,7 @@ def fit(coefs: list[np.ndarray], lengths: np.ndarray, ks: int, n_p: int, n_g: in
     return TableModel(n_p, n_g, p, bb), g_flat.reshape(n_seg, n_g)
 
 
-def fit_gains(coefs: list[np.ndarray], lengths: np.ndarray, model: TableModel) -> np.ndarray:
+def fit_gains(coefs: list, lengths: np.ndarray, model: TableModel) -> np.ndarray:
     """The segment gains G (n_segments x NG) for fixed P and B (a block of a longer recording)."""
     n_seg, ks = len(coefs), model.p.shape[0]
     gains = np.zeros(n_seg * model.n_g, dtype=np.int64)
@@ -122,6 +139,13 @@ def _cell_tokens(coefs, lengths, ks):
     """Distinct (token, component, band, segment) of the coefficients, with their counts."""
     codes = []
     for s, (q, length) in enumerate(zip(coefs, lengths, strict=True)):
+        if isinstance(q, tuple):  # (values, component, band)
+            values, comp, band = q
+            if not values.size:
+                continue
+            cell = (s * ks + comp) * N_BANDS + band
+            codes.append(cell * N_TOKENS + tokenize(values)[0])
+            continue
         if not q.size:
             continue
         tok = tokenize(q.ravel())[0]

@@ -610,8 +610,10 @@ def decode(data: bytes) -> dict:
     lr.done()
 
     r = Reader(parts["MODL"][0])  # §6
-    if r.unpack("B") != 0 or r.unpack("B") & ~1:
+    kind, flags = r.unpack("B"), r.unpack("B")
+    if kind != 0 or flags & ~3:
         raise ValueError("bad model kind or flags")
+    adaptive = bool(flags & 2)
     step = r.unpack("d")
     sb = SymbolBlock(r)
     pm, ks, ns, n_p, n_g, t_marker, t_length, t_p, t_b, t_gain = sb.read(10, FIXED)
@@ -671,6 +673,8 @@ def decode(data: bytes) -> dict:
     sb = SymbolBlock(r)
     (t_mean,) = table_indices(sb.read(1, FIXED))
     mean = np.array(sb.read(d, t_mean), dtype=np.float64) * mean_step
+    if adaptive and kind != 0:
+        raise ValueError("mask-adaptive runs need the identity basis")
     if kind == 0:
         if ks != d:
             raise ValueError("identity needs Ks = D")
@@ -692,6 +696,7 @@ def decode(data: bytes) -> dict:
     sb.finish()
     r.done()
 
+    starts = [sum(lengths[:s]) for s in range(ns)]
     coefs: dict[int, tuple[int, list[int]]] = {}
     for payload in parts.get("COEF", []):  # §9
         r = Reader(payload)
@@ -703,6 +708,11 @@ def decode(data: bytes) -> dict:
                 raise ValueError("segment twice")
             br = Reader(r.take(r.varint()))
             sb = SymbolBlock(br)
+            if adaptive:
+                coefs[s] = _run_segment(sb, n_g, t_gain, mask[starts[s] : starts[s] + lengths[s]], level_p, level_b)
+                sb.finish()
+                br.done()
+                continue
             (kt,) = sb.read(1, FIXED)
             if not 0 <= kt <= lengths[s]:
                 raise ValueError("Kt")
@@ -725,6 +735,12 @@ def decode(data: bytes) -> dict:
     points = np.full((n_frames, n_markers, 3), np.nan)  # §10
     start = 0
     for s, length in enumerate(lengths):
+        if adaptive:
+            for k, a, n, q in coefs[s]:
+                x = dct_basis(n, n) @ (np.array(q, dtype=np.float64) * step) + mean[k]
+                points[start + a : start + a + n, modelled[k // 3], k % 3] = x
+            start += length
+            continue
         kt, q = coefs[s]
         c = np.array(q, dtype=np.float64).reshape(kt, ks) * step
         x = dct_basis(length, kt) @ c @ basis.T + mean
@@ -750,6 +766,43 @@ def decode(data: bytes) -> dict:
     out.update(_extras(parts, n_frames, n_markers))
     if exact is not None:
         out["layout"]["exact"] = exact
+    return out
+
+
+def _segment_runs(seg_mask: np.ndarray) -> list[tuple[int, int, int]]:
+    """§9.2: (column k, first frame a, length n) of every run of a segment, in file order."""
+    out = []
+    for k in range(3 * seg_mask.shape[1]):
+        f, length = 0, len(seg_mask)
+        while f < length:
+            if not seg_mask[f, k // 3]:
+                f += 1
+                continue
+            a = f
+            while f < length and seg_mask[f, k // 3]:
+                f += 1
+            out.append((k, a, f - a))
+    return out
+
+
+def _run_segment(sb: SymbolBlock, n_g: int, t_gain: int, seg_mask, level_p, level_b) -> list:
+    """§9 with mask-adaptive runs: gains, then the coefficients of each run (§9.1 tables with band(u, n))."""
+    gains = sb.read(n_g, t_gain)
+    if any(abs(g) > LEVEL_LIMIT for g in gains):
+        raise ValueError("gain")
+    n_p = level_p.shape[1]
+    runs = _segment_runs(seg_mask)
+    tabs = []
+    for k, _, n in runs:
+        for u in range(n):
+            b = band(u, n)
+            t = level_p[k][(b * n_p) // 29] + level_b[b] + gains[(b * n_g) // 29]
+            tabs.append(min(max(int(t), 0), 95))
+    values = sb.read(len(tabs), tabs)
+    out, pos = [], 0
+    for k, a, n in runs:
+        out.append((k, a, n, values[pos : pos + n]))
+        pos += n
     return out
 
 

@@ -6,9 +6,10 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bstcodec import budget, entropy, model
+import bstcodec
+from bstcodec import budget, entropy, info, model, runs
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
-from bstcodec.encoder import Plan, coef_error, prepare
+from bstcodec.encoder import Plan, coef_error, energy, prepare
 from bstcodec.quantisation import quantise
 
 seeds = st.integers(0, 2**31 - 1)
@@ -158,3 +159,57 @@ def test_flag_and_token_cost_about_the_one_table_cost():
     p = f / f.sum(axis=1, keepdims=True)
     excess = ((cost - direct) * p).sum(axis=1)  # bits per value, for values drawn from each table
     assert excess.max() < 1e-3
+
+
+@given(seed=seeds, missing=st.floats(0.0, 0.7))
+def test_runs_cover_each_valid_coordinate_once_and_are_orthonormal(seed, missing):
+    """§9.2: one coefficient per valid coordinate, runs inside one segment and one valid stretch; Parseval."""
+    rng = np.random.default_rng(seed)
+    frames, markers = int(rng.integers(1, 80)), int(rng.integers(1, 4))
+    mask = rng.random((frames, markers)) >= missing
+    lengths = model.segment_lengths(frames, int(rng.integers(1, frames + 1)))
+    lay = runs.layout(mask, lengths)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    per_segment = [3 * int(mask[a : a + n].sum()) for a, n in zip(starts, lengths, strict=True)]
+    assert lay.counts.tolist() == per_segment
+    assert sorted(zip(lay.frame.tolist(), lay.col.tolist(), strict=True)) == sorted(
+        (int(f), int(k)) for f, k in zip(*np.nonzero(np.repeat(mask, 3, axis=1)), strict=True)
+    )
+    segment_of = np.searchsorted(starts, lay.frame, side="right") - 1
+    for start, n in zip(lay.run_start, lay.run_length, strict=True):
+        frames_of_run = lay.frame[start : start + n]
+        assert (np.diff(frames_of_run) == 1).all() and (lay.col[start : start + n] == lay.col[start]).all()
+        assert (segment_of[start : start + n] == segment_of[start]).all()
+    x = rng.normal(size=(frames, 3 * markers))
+    values = runs.gather(x, lay)
+    coefs = runs.transform(values, lay)
+    assert np.isclose(energy(coefs), energy(values))
+    assert np.allclose(runs.transform(coefs, lay, inverse=True), values)
+
+
+def _gappy_walk(frames: int, markers: int, seed: int) -> np.ndarray:
+    """Noisy random walks with long gaps in every marker."""
+    rng = np.random.default_rng(seed)
+    pts = np.cumsum(rng.normal(0, 2.0, size=(frames, markers, 3)), axis=0) + rng.normal(0, 300, (markers, 3))
+    for p in range(markers):
+        for _ in range(4):
+            a = int(rng.integers(0, frames - 20))
+            pts[a : a + int(rng.integers(5, 20)), p] = np.nan
+    return pts
+
+
+def test_mask_adaptive_runs_meet_the_budget_and_beat_coding_the_gaps():
+    """On gappy data the identity basis with runs is chosen, meets the RMSE and is smaller than coding the gaps."""
+    pts = _gappy_walk(300, 6, seed=5)
+    motion = bstcodec.Motion(pts, [f"m{i}" for i in range(6)], 100.0)
+    data = bstcodec.encode(motion, rmse=0.5, model="auto")
+    assert info.summary(data)["mask_adaptive_runs"]
+    decoded = bstcodec.decode(data)
+    assert bstcodec.rmse_3d(pts, decoded.points) <= 0.5
+    assert np.array_equal(np.isnan(decoded.points), np.isnan(pts))
+    header = Header(n_frames=300, n_markers=6, rate=100.0, first_frame=0, units="mm")
+    target = 0.25 * int(bstcodec.valid_mask(pts).sum())
+    dense = budget.Solver(model.analyse(pts), header, motion.labels, budget.ModelChoice(runs=False))
+    dense_plans = [p for p, _, _ in dense._auto_plans(target)]
+    assert all(not p.runs for p in dense_plans)
+    assert len(data) < dense.solve_rmse(0.5).size

@@ -134,3 +134,26 @@ def test_nothing_lost_on_bundled_samples(name, tmp_path):
     from tools.check_nothing_lost import check
 
     assert check(getattr(samples, name), tmp_path / "out.c3d") == []
+
+
+#: The shared recordings with the most missing samples (BTS 52 %, basket sprint 39 %).
+GAPPY = ["BTS.c3d", "kinematics_basket_sprint.c3d"]
+#: Smallest saving of mask-adaptive runs over coding the gap fill there, at 0.5 mm
+#: (measured 25 % and 32 % when runs were added).
+RUNS_MIN_SAVING = 0.15
+
+
+@pytest.mark.parametrize("name", GAPPY)
+def test_mask_adaptive_runs_pay_on_gappy_recordings(shared_mocap, name):
+    """§9.2 on real data: the default encoder picks runs, and they beat coding the gaps by at least 15 %."""
+    from bstcodec import budget, info, model
+    from bstcodec.bitstream import Header
+
+    motion = bstcodec.read(shared_mocap / name)
+    motion.extras = None
+    data = bstcodec.encode(motion, rmse=0.5)
+    assert info.summary(data)["mask_adaptive_runs"]
+    assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= 0.5
+    header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
+    dense = budget.Solver(model.analyse(motion.points), header, motion.labels, budget.ModelChoice(runs=False))
+    assert len(data) <= (1 - RUNS_MIN_SAVING) * dense.solve_rmse(0.5).size

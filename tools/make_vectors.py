@@ -49,6 +49,9 @@ LATTICE_TIE_CASE = 110
 FLOAT32_TIE_CASE = 205
 MAX_ERROR_TIE_CASE = 635
 MAX_ERROR_METRES_TIE_CASE = 700
+#: Generator case and noise (mm) of the mask-adaptive runs vector.
+RUNS_CASE = 800
+RUNS_NOISE_MM = 0.5
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -72,7 +75,22 @@ def _walk(frames: int, markers: int, rng: np.random.Generator) -> np.ndarray:
 
 def cases() -> list[dict]:
     """Every valid vector: name, about, motion, encoder options (and ``exact`` for lossless ones)."""
-    return _point_cases() + _extras_cases() + _exact_cases()
+    return _point_cases() + _extras_cases() + _exact_cases() + _runs_cases()
+
+
+def _runs_cases() -> list[dict]:
+    """Mask-adaptive runs (format 2.0): gappy noisy markers, runs cut by gaps and by segment ends."""
+    rng = _rng(RUNS_CASE)
+    pts = _walk(40, 3, rng)
+    pts[5:9, 0] = np.nan
+    pts[20:23, 0] = np.nan
+    pts[0:3, 1] = np.nan
+    pts[30:, 1] = np.nan
+    pts[14:18, 2] = np.nan
+    pts += rng.normal(0, RUNS_NOISE_MM, pts.shape)
+    about = "identity basis with mask-adaptive runs: 3 segments (16, 16, 8), runs of 1 to 16 frames"
+    motion = bstcodec.Motion(pts, ["p", "q", "r"], 100.0)
+    return [dict(name="identity-runs", about=about, motion=motion, options=dict(rmse=0.3, segment=16))]
 
 
 def _point_cases() -> list[dict]:
@@ -515,6 +533,14 @@ def _exact_position_past_end(data: bytes) -> bytes:
     return _replace(data, exact.EXACT, payload)
 
 
+def _runs_with_basis(data: bytes) -> bytes:
+    """MODL of a stored-basis file with the mask-adaptive runs flag set."""
+    chunks = _chunk_list(data)
+    model = next(p for t, p in chunks if t == "MODL")
+    flagged = model[:1] + bytes([model[1] | bstcodec.bitstream.FLAG_RUNS]) + model[2:]
+    return _replace(data, "MODL", flagged)
+
+
 #: Invalid vectors built from a valid one: (name, base vector, make, why).
 INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
@@ -529,6 +555,7 @@ INVALID = (
     ("camera-mask-range", "camera-masks-only", _camera_mask_range, "PMET camera mask 128 (> 127, §13)"),
     ("pmet-shape", "camera-masks-only", _pmet_wrong_shape, "PMET block of 1 channel for P = 2 markers (§13)"),
     ("exac-position", "camera-masks-only", _exact_position_past_end, "EXAC kind 2 position p = V (§14)"),
+    ("runs-with-basis", "pca-segments", _runs_with_basis, "MODL flag bit 1 (runs) with a stored basis (§6)"),
 )
 
 

@@ -1,0 +1,91 @@
+"""Mask-adaptive DCT runs: the trajectory basis of the identity shape basis on gappy data.
+
+With the identity shape basis every coordinate is coded on its own, so its
+trajectory inside a segment need not be transformed over the whole segment: the
+valid runs of its marker (from ``MASK``) are transformed alone, each by the
+orthonormal DCT-II of its own length (a shape-adaptive DCT). No coefficient
+describes a missing sample, so gaps cost nothing and the error over the valid
+samples is, by Parseval, exactly the coefficients' quantisation error.
+
+File order of a segment's coefficients (spec §9): column k = 0 .. D-1 (x, y, z
+of modelled marker k // 3), then the marker's valid runs inside the segment in
+frame order, then the DCT index u = 0 .. n-1 of the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bases
+from .motion import XYZ
+from .tablemodel import band_of
+
+
+@dataclass
+class Layout:
+    """Where the coefficients of consecutive segments sit, one entry per coefficient in file order.
+
+    Attributes
+    ----------
+    col, frame, band
+        Per coefficient: its column k, the frame of its run's sample u (counted
+        from the first segment's first frame) and its band ``band_of(u, n)``.
+    run_start, run_length
+        Per run: offset of its first coefficient, and its length n.
+    counts
+        Coefficients per segment.
+    """
+
+    col: np.ndarray
+    frame: np.ndarray
+    band: np.ndarray
+    run_start: np.ndarray
+    run_length: np.ndarray
+    counts: np.ndarray
+
+
+def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
+    """The layout of the segments of ``lengths`` covering the (sum(lengths), Pm) validity ``mask``."""
+    cols, frames, bands, starts, sizes, counts = [], [], [], [], [], []
+    first, offset = 0, 0
+    for length in np.asarray(lengths, dtype=np.int64):
+        length = int(length)
+        valid = np.repeat(mask[first : first + length].T, XYZ, axis=0)  # D x L: column-major file order
+        begins = valid.copy()
+        begins[:, 1:] &= ~valid[:, :-1]
+        col, frame = np.nonzero(valid)
+        run = np.cumsum(begins[col, frame]) - 1  # run index of each coefficient
+        run_first = np.flatnonzero(begins[col, frame])
+        size = np.diff(np.r_[run_first, col.size]).astype(np.int64)
+        u = np.arange(col.size) - run_first[run]
+        cols.append(col)
+        frames.append(frame + first)
+        bands.append(band_of(u, size[run]))
+        starts.append(run_first + offset)
+        sizes.append(size)
+        counts.append(col.size)
+        first += length
+        offset += col.size
+    cat = _concat
+    return Layout(cat(cols), cat(frames), cat(bands), cat(starts), cat(sizes), np.array(counts, dtype=np.int64))
+
+
+def _concat(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
+
+
+def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:
+    """DCT-II of every run of ``values`` (file order), or its inverse: runs of one length at a time."""
+    out = np.empty(len(values), dtype=np.float64)
+    for n in np.unique(lay.run_length):
+        idx = lay.run_start[lay.run_length == n][:, None] + np.arange(n)
+        block = values[idx]
+        out[idx] = bases.idct(block, int(n), axis=1) if inverse else bases.dct(block, axis=1)
+    return out
+
+
+def gather(x: np.ndarray, lay: Layout) -> np.ndarray:
+    """The samples of ``x`` (frames x D) at the layout's positions, in file order."""
+    return x[lay.frame, lay.col]
