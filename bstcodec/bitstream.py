@@ -717,7 +717,7 @@ def _read_run_segment(r: ByteReader, mdl: dict, start: int, length: int) -> Segm
     """A segment with mask-adaptive runs: gains, then one coefficient per valid coordinate (§9)."""
     s = SymbolReader(r)
     gains = _read_gains(r, s, mdl)
-    (col, band), = run_cells(mdl["mask"][start : start + length], np.array([length]))
+    ((col, band),) = run_cells(mdl["mask"][start : start + length], np.array([length]))
     q = s.read(len(col), entry_tables(mdl["tables"], gains, col, band), "coefficients")
     s.finish("segment symbols")
     r.expect_end("segment")

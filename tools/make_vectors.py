@@ -52,6 +52,7 @@ MAX_ERROR_METRES_TIE_CASE = 700
 #: Generator case and noise (mm) of the mask-adaptive runs vector.
 RUNS_CASE = 800
 RUNS_NOISE_MM = 0.5
+LOSSLESS_RUNS_TIE_CASE = 903
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -90,7 +91,26 @@ def _runs_cases() -> list[dict]:
     pts += rng.normal(0, RUNS_NOISE_MM, pts.shape)
     about = "identity basis with mask-adaptive runs: 3 segments (16, 16, 8), runs of 1 to 16 frames"
     motion = bstcodec.Motion(pts, ["p", "q", "r"], 100.0)
-    return [dict(name="identity-runs", about=about, motion=motion, options=dict(rmse=0.3, segment=16))]
+    lossless = dict(
+        name="lossless-runs",
+        about="EXAC kind 0 over mask-adaptive runs: a gappy noisy lattice, exact, ties listed",
+        motion=_gappy_lattice_motion(_rng(LOSSLESS_RUNS_TIE_CASE)),
+        options=dict(lossless=True),
+        exact=True,
+        ties=True,
+    )
+    return [dict(name="identity-runs", about=about, motion=motion, options=dict(rmse=0.3, segment=16)), lossless]
+
+
+def _gappy_lattice_motion(rng: np.random.Generator) -> bstcodec.Motion:
+    """Noisy integers times POINT:SCALE with a gap in every marker (the identity basis with runs wins)."""
+    pts = _walk(24, 3, rng) + rng.normal(0, RUNS_NOISE_MM, (24, 3, 3))
+    pts = np.round(pts / LATTICE_SCALE) * LATTICE_SCALE
+    pts[3:6, 0] = np.nan
+    pts[10:12, 1] = np.nan
+    pts[18:, 2] = np.nan
+    params = {"POINT": _group(SCALE=_param(TYPE_FLOAT, np.array([LATTICE_SCALE]), "the lattice quantum"))}
+    return bstcodec.Motion(pts, ["p", "q", "r"], 100.0, extras=Extras(parameters=params))
 
 
 def _point_cases() -> list[dict]:
