@@ -35,6 +35,8 @@ STATS = "stat"
 MODEL_BILINEAR = 0
 SHAPE_IDENTITY = 0
 SHAPE_STORED = 1
+#: A stored basis per group of consecutive markers (block diagonal): e.g. one per subject.
+SHAPE_GROUPED = 2
 #: MODL flag: the coefficients are the paper's rectangular Ks x Kt block (informative).
 FLAG_PAPER = 1
 #: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.runs`).
@@ -84,7 +86,10 @@ class Shape:
     """``SHAP``: mean shape and shape basis.
 
     The mean is ``mean_q * mean_step``; stored basis column j has Householder
-    coordinates ``basis_q[j] * ldexp(basis_step, basis_exp[j])`` (D - j values).
+    coordinates ``basis_q[j] * ldexp(basis_step, basis_exp[j])`` (d - j' values,
+    d and j' the dimension and the column index within its group). A
+    ``SHAPE_STORED`` basis is one group of every marker; ``SHAPE_GROUPED`` has
+    ``group_markers[g]`` consecutive markers and ``group_ks[g]`` columns per group.
     """
 
     kind: int
@@ -93,16 +98,39 @@ class Shape:
     basis_step: float = 1.0
     basis_exp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     basis_q: list[np.ndarray] = field(default_factory=list)
+    group_markers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    group_ks: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def mean(self) -> np.ndarray:
         return self.mean_q * self.mean_step
 
+    def groups(self, dim: int) -> list[tuple[int, int, int, int]]:
+        """(first row, rows, first column, columns) of each block of a stored basis."""
+        if self.kind == SHAPE_GROUPED:
+            rows, cols = XYZ * np.asarray(self.group_markers, dtype=np.int64), np.asarray(self.group_ks)
+        else:
+            rows, cols = np.array([dim]), np.array([len(self.basis_exp)])
+        r0 = np.concatenate([[0], np.cumsum(rows)[:-1]])
+        c0 = np.concatenate([[0], np.cumsum(cols)[:-1]])
+        return [(int(a), int(b), int(c), int(d)) for a, b, c, d in zip(r0, rows, c0, cols, strict=True)]
+
+    def column_sizes(self, dim: int) -> np.ndarray:
+        """Householder coordinates of each stored column: its block's rows minus its index in the block."""
+        parts = [d - np.arange(k) for _, d, _, k in self.groups(dim)]
+        return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
+
     def basis(self, dim: int) -> np.ndarray:
-        """The D x Ks orthonormal shape basis (identity for ``SHAPE_IDENTITY``)."""
+        """The D x Ks orthonormal shape basis (identity for ``SHAPE_IDENTITY``, block diagonal when grouped)."""
         if self.kind == SHAPE_IDENTITY:
             return np.eye(dim)
         steps = np.ldexp(self.basis_step, self.basis_exp.astype(np.int64))
-        return householder_basis([q * s for q, s in zip(self.basis_q, steps, strict=True)], dim)
+        coords = [q * s for q, s in zip(self.basis_q, steps, strict=True)]
+        if self.kind == SHAPE_STORED:
+            return householder_basis(coords, dim)
+        out = np.zeros((dim, len(coords)))
+        for r0, d, c0, k in self.groups(dim):
+            out[r0 : r0 + d, c0 : c0 + k] = householder_basis(coords[c0 : c0 + k], d)
+        return out
 
 
 @dataclass
@@ -336,7 +364,11 @@ def _shape_payload(coded: Coded) -> bytes:
     s = SymbolWriter()
     s.add([t_mean], FIXED_TABLE)
     s.add(sh.mean_q, t_mean)
-    if sh.kind == SHAPE_STORED:
+    if sh.kind == SHAPE_GROUPED:
+        s.add([len(sh.group_markers)], FIXED_TABLE)
+        s.add(sh.group_markers, FIXED_TABLE)
+        s.add(sh.group_ks, FIXED_TABLE)
+    if sh.kind in (SHAPE_STORED, SHAPE_GROUPED):
         tables = np.array([best_table(q) for q in sh.basis_q], dtype=np.int64)
         s.add(sh.basis_exp, FIXED_TABLE)
         s.add(tables, FIXED_TABLE)
@@ -651,7 +683,7 @@ def expand_runs(
 def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Shape:
     r = _reader(chunk)
     kind = r.u8("shape basis kind")
-    if kind not in (SHAPE_IDENTITY, SHAPE_STORED):
+    if kind not in (SHAPE_IDENTITY, SHAPE_STORED, SHAPE_GROUPED):
         raise FormatError(f"shape basis kind {kind} is not supported")
     if kind == SHAPE_IDENTITY and ks != dim:
         raise r.error(f"identity shape basis needs Ks = {dim}, MODL says {ks}")
@@ -662,20 +694,37 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Sh
     _check_tables(r, [t_mean], "shape header")
     mean_q = s.read(dim, t_mean, "mean shape")
     shape = Shape(kind, mean_step, mean_q, basis_step)
-    if kind == SHAPE_STORED:
+    if kind == SHAPE_GROUPED:
+        _read_groups(r, s, shape, ks, dim // XYZ)
+    if kind in (SHAPE_STORED, SHAPE_GROUPED):
         shape.basis_exp = s.read(ks, FIXED_TABLE, "basis step exponents")
         if np.abs(shape.basis_exp).max(initial=0) > MAX_STEP_EXPONENT:
             raise r.error("basis step exponent out of range")
         tables = s.read(ks, FIXED_TABLE, "basis tables")
         _check_tables(r, tables, "basis tables")
-        if dim * ks * ks > BASIS_WORK_PER_BYTE * file_size + BASIS_WORK_ALLOWANCE:
+        work = sum(d * k * k for _, d, _, k in shape.groups(dim)) if kind == SHAPE_GROUPED else dim * ks * ks
+        if work > BASIS_WORK_PER_BYTE * file_size + BASIS_WORK_ALLOWANCE:
             raise r.error(f"a {dim} x {ks} basis is implausible for a {file_size}-byte file")
-        sizes = dim - np.arange(ks)
+        sizes = shape.column_sizes(dim)
         values = s.read(int(sizes.sum()), np.repeat(tables, sizes), "basis")
         shape.basis_q = np.split(values, np.cumsum(sizes)[:-1]) if ks else []
     s.finish("SHAP symbols")
     r.expect_end("SHAP chunk")
     return shape
+
+
+def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modelled: int) -> None:
+    """The marker groups of a grouped basis: 2..Pm groups of >= 1 markers, Ks split among them."""
+    n_groups = int(s.read(1, FIXED_TABLE, "basis group count")[0])
+    if not 2 <= n_groups <= n_modelled:
+        raise r.error(f"{n_groups} basis groups for {n_modelled} modelled markers")
+    markers = s.read(n_groups, FIXED_TABLE, "basis group markers")
+    columns = s.read(n_groups, FIXED_TABLE, "basis group columns")
+    if (markers < 1).any() or int(markers.sum()) != n_modelled:
+        raise r.error(f"basis group sizes must be positive and sum to {n_modelled} markers")
+    if (columns < 0).any() or (columns > XYZ * markers).any() or int(columns.sum()) != ks:
+        raise r.error(f"basis group columns must lie in 0..3 x markers and sum to Ks = {ks}")
+    shape.group_markers, shape.group_ks = markers, columns
 
 
 def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> None:

@@ -105,7 +105,8 @@ class ModelChoice:
     ``"paper"`` (one global DCT, rectangular Ks x Kt block chosen by the 20-80
     rule with ``alpha``, by the optimal-alpha ``search``, or fixed ``ks``/``kt``).
     ``runs`` lets the auto model code the identity basis by mask-adaptive runs
-    when samples are missing.
+    when samples are missing; ``groups`` lets it try one PCA basis per subject
+    (:func:`marker_groups`).
     """
 
     kind: str = "auto"
@@ -115,6 +116,7 @@ class ModelChoice:
     kt: int | None = None
     segment: int | None = None
     runs: bool = True
+    groups: bool = True
 
 
 class EnergyHistogram:
@@ -384,6 +386,10 @@ class Solver:
             runs = shape == SHAPE_IDENTITY and self.choice.runs and self._valid_share < 1
             plans.append([(Plan(segment=length, shape=shape, runs=runs), step, 0.0) for _, length, step in close])
             proxies.append(best)
+        groups = marker_groups(self.labels, self.analysis.modelled) if self.choice.groups else None
+        if groups is not None:  # the proxy ignores the basis, which is what grouping saves: solve it
+            plan, step, expected = plans[0][0]
+            plans[0].append((plan.replace(groups=groups), step, expected))
         stored, identity = proxies
         if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:
             return plans[0]  # the identity basis cannot win: do not solve it
@@ -500,6 +506,30 @@ class Solver:
         # No miss below yet: extrapolate with the usual slope (size ~ rmse ** -1).
         guess = lo_r * (lo.size / budget_bytes)
         return max(guess, math.sqrt(floor * lo_r)) if floor else guess
+
+
+#: Labels "Subject:Marker" (Vicon, Nexus, Motive) name the subject before this separator.
+SUBJECT_SEPARATOR = ":"
+
+
+def marker_groups(labels: list[str], modelled: np.ndarray) -> tuple[int, ...] | None:
+    """Markers per subject, when the modelled markers form at least two consecutive runs of one subject each.
+
+    The subject is the label's part before the first ``SUBJECT_SEPARATOR``; two
+    actors captured together move independently, so one PCA basis each is
+    smaller than a joint one of (3 P)^2 numbers. ``None`` when there is a single
+    subject or a subject's markers are not consecutive.
+    """
+    subjects = [
+        labels[int(i)].split(SUBJECT_SEPARATOR, 1)[0] if SUBJECT_SEPARATOR in labels[int(i)] else None for i in modelled
+    ]
+    if not subjects or None in subjects:
+        return None
+    starts = [0] + [i for i in range(1, len(subjects)) if subjects[i] != subjects[i - 1]]
+    names = [subjects[i] for i in starts]
+    if len(starts) < 2 or len(set(names)) != len(names):
+        return None
+    return tuple(int(n) for n in np.diff([*starts, len(subjects)]))
 
 
 def paper_sizes(

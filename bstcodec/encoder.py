@@ -19,7 +19,7 @@ from functools import cached_property
 import numpy as np
 
 from . import model, runs, tablemodel
-from .bitstream import FLAG_PAPER, FLAG_RUNS, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
+from .bitstream import FLAG_PAPER, FLAG_RUNS, SHAPE_GROUPED, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
 from .entropy import MAX_MAGNITUDE
 from .errors import BudgetError
 from .motion import XYZ
@@ -68,6 +68,9 @@ class Plan:
     runs
         Identity basis only: transform each valid run of each coordinate alone
         (mask-adaptive runs, :mod:`bstcodec.runs`) instead of whole segments.
+    groups
+        Stored basis only: markers per group of consecutive markers, each group
+        with its own PCA basis (a block-diagonal basis, ``SHAPE_GROUPED``).
     """
 
     segment: int
@@ -81,6 +84,7 @@ class Plan:
     kt: int | None = None
     components: int | None = None
     runs: bool = False
+    groups: tuple[int, ...] | None = None
 
     @property
     def paper(self) -> bool:
@@ -149,6 +153,10 @@ def prepare(
         ks, basis = d, None
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
         w = xc
+    elif plan.groups is not None:
+        shape, basis = _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q)
+        ks = basis.shape[1]
+        w = xc @ basis
     else:
         energy, vectors = analysis.pca
         if plan.paper or plan.components is not None:
@@ -169,6 +177,30 @@ def prepare(
     if plan.shape == SHAPE_IDENTITY:
         drop_unseen(coefs, analysis.valid, lengths)
     return Stage(analysis, plan, lengths, shape, ks, reference_step, coefs, max(outside, 0.0))
+
+
+def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q) -> tuple[Shape, np.ndarray]:
+    """A PCA basis per marker group, each pruned and quantised alone; the block-diagonal D x Ks basis."""
+    d = analysis.dim
+    bounds = XYZ * np.cumsum([0, *plan.groups])
+    exps, coords, columns, blocks = [], [], [], []
+    for (energy, vectors), a, b in zip(analysis.grouped_pca(plan.groups), bounds[:-1], bounds[1:], strict=True):
+        full = model.transform(xc[:, a:b] @ vectors, lengths)
+        k = useful_components(full, energy, reference_step, plan)
+        e = basis_exponents(energy[:k], reference_step, plan.basis_factor, int(b - a))
+        c, block = quantise_basis(vectors[:, :k], np.ldexp(reference_step, e))
+        exps.append(e)
+        coords += c
+        columns.append(k)
+        blocks.append(block)
+    basis = np.zeros((d, sum(columns)))
+    for block, a, c0, k in zip(blocks, bounds[:-1], np.cumsum([0, *columns[:-1]]), columns, strict=True):
+        basis[a : a + block.shape[0], c0 : c0 + k] = block
+    groups = np.array(plan.groups, dtype=np.int64)
+    shape = Shape(
+        SHAPE_GROUPED, mean_step, mean_q, reference_step, np.concatenate(exps), coords, groups, np.array(columns)
+    )
+    return shape, basis
 
 
 def drop_unseen(coefs: np.ndarray, valid: np.ndarray, lengths: np.ndarray) -> None:

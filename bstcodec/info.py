@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import bitstream, container
-from .bitstream import SHAPE_STORED
+from .bitstream import SHAPE_GROUPED, SHAPE_STORED
 from .motion import XYZ
 
 #: Bytes of one float32 coordinate, the reference for compression ratios.
@@ -38,7 +38,7 @@ def summary(data: bytes) -> dict:
         "units": h.units,
         "missing_fraction": 1 - int(coded.mask.sum()) / n_samples if n_samples else 0.0,
         "model": "paper" if coded.flags & bitstream.FLAG_PAPER else "auto",
-        "shape_basis": "pca" if coded.shape.kind == SHAPE_STORED else "identity",
+        "shape_basis": _basis_name(coded.shape),
         "mask_adaptive_runs": adaptive,
         "ks": ks,
         "kt_max": kt_max,
@@ -52,7 +52,7 @@ def summary(data: bytes) -> dict:
         "chunks": chunk_bytes,
         "ratio_float32": n_samples * XYZ * FLOAT32_BYTES / len(data),
     }
-    if coded.shape.kind == SHAPE_STORED and ks:
+    if coded.shape.kind in (SHAPE_STORED, SHAPE_GROUPED) and ks:
         steps = np.ldexp(coded.shape.basis_step, coded.shape.basis_exp)
         out["basis_step_range"] = [float(steps.min()), float(steps.max())]
     st = coded.stats
@@ -72,6 +72,12 @@ def summary(data: bytes) -> dict:
     if parsed.unknown:
         out["unknown_chunks"] = parsed.unknown
     return out
+
+
+def _basis_name(shape) -> str:
+    if shape.kind == SHAPE_GROUPED:
+        return f"pca per subject ({'+'.join(str(int(n)) for n in shape.group_markers)} markers)"
+    return "pca" if shape.kind == SHAPE_STORED else "identity"
 
 
 def render(info: dict, name: str) -> str:

@@ -67,6 +67,15 @@ class Analysis:
         """(energy, basis) of the centred data, see :func:`bases.pca`."""
         return bases.pca(self.x - self.mean)
 
+    def grouped_pca(self, groups: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(energy, basis) of each group of ``groups[g]`` consecutive markers (cached per grouping)."""
+        cache = self.__dict__.setdefault("_grouped_pca", {})
+        if groups not in cache:
+            bounds = XYZ * np.cumsum([0, *groups])
+            centred = self.x - self.mean
+            cache[groups] = [bases.pca(centred[:, a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        return cache[groups]
+
     def with_model(self, mean: np.ndarray, pca: tuple[np.ndarray, np.ndarray]) -> Analysis:
         """This block of a longer recording, with the recording's mean and PCA."""
         block = Analysis(self.x, self.valid, self.modelled)

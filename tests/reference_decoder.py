@@ -679,18 +679,33 @@ def decode(data: bytes) -> dict:
         if ks != d:
             raise ValueError("identity needs Ks = D")
         basis = np.eye(d)
-    elif kind == 1:
+    elif kind in (1, 2):
+        groups = [(pm, ks)]  # (markers, columns) per group
+        if kind == 2:
+            (n_groups,) = sb.read(1, FIXED)
+            if not 2 <= n_groups <= pm:
+                raise ValueError("group count")
+            markers, cols = sb.read(n_groups, FIXED), sb.read(n_groups, FIXED)
+            if min(markers) < 1 or sum(markers) != pm or sum(cols) != ks:
+                raise ValueError("group sizes")
+            if any(not 0 <= c <= 3 * n for n, c in zip(markers, cols, strict=True)):
+                raise ValueError("group columns")
+            groups = list(zip(markers, cols, strict=True))
         exps = sb.read(ks, FIXED)
         if any(abs(e) > 60 for e in exps):
             raise ValueError("exponent")
         tabs = table_indices(sb.read(ks, FIXED))
-        sizes = [d - k for k in range(ks)]
+        sizes = [3 * n - j for n, c in groups for j in range(c)]
         values = sb.read(sum(sizes), [t for t, n in zip(tabs, sizes, strict=True) for _ in range(n)])
         coords, pos = [], 0
         for k, n in enumerate(sizes):
             coords.append(np.array(values[pos : pos + n], dtype=np.float64) * (basis_step * 2.0 ** exps[k]))
             pos += n
-        basis = householder(coords, d)
+        basis = np.zeros((d, ks))  # block diagonal: group g's rows 3 M[g].., columns K[g]..
+        row = col = 0
+        for n, c in groups:
+            basis[row : row + 3 * n, col : col + c] = householder(coords[col : col + c], 3 * n)
+            row, col = row + 3 * n, col + c
     else:
         raise ValueError("shape kind")
     sb.finish()

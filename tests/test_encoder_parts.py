@@ -213,3 +213,38 @@ def test_mask_adaptive_runs_meet_the_budget_and_beat_coding_the_gaps():
     dense_plans = [p for p, _, _ in dense._auto_plans(target)]
     assert all(not p.runs for p in dense_plans)
     assert len(data) < dense.solve_rmse(0.5).size
+
+
+def test_marker_groups_are_consecutive_subjects():
+    assert budget.marker_groups(["a:x", "a:y", "b:x"], np.arange(3)) == (2, 1)
+    assert budget.marker_groups(["a:x", "b:y", "a:z"], np.arange(3)) is None  # a subject split in two runs
+    assert budget.marker_groups(["a:x", "a:y"], np.arange(2)) is None  # one subject
+    assert budget.marker_groups(["a:x", "y", "b:z"], np.arange(3)) is None  # a label without subject
+    assert budget.marker_groups(["a:x", "b:never", "b:y", "c:z"], np.array([0, 2, 3])) == (1, 1, 1)
+
+
+def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects():
+    """Two subjects moving independently: the grouped basis is chosen, exact zeros off its blocks, smaller file."""
+    rng = np.random.default_rng(11)
+
+    def subject(markers: int) -> np.ndarray:
+        body = np.cumsum(rng.normal(0, 4, (200, 1, 3)), axis=0)
+        limb = np.cumsum(rng.normal(0, 3, (200, 1, 1)), axis=0) * rng.normal(0, 1, (1, markers, 3))
+        return body + limb + rng.normal(0, 300, (1, markers, 3)) + rng.normal(0, 0.2, (200, markers, 3))
+
+    pts = np.concatenate([subject(6), subject(5)], axis=1)
+    labels = [f"ann:{i}" for i in range(6)] + [f"bob:{i}" for i in range(5)]
+    motion = bstcodec.Motion(pts, labels, 100.0)
+    data = bstcodec.encode(motion, rmse=0.5)
+    coded = bstcodec.bitstream.read(data).coded
+    assert coded.shape.kind == bstcodec.bitstream.SHAPE_GROUPED
+    assert coded.shape.group_markers.tolist() == [6, 5]
+    basis = coded.shape.basis(coded.dim)
+    k0 = int(coded.shape.group_ks[0])
+    assert not basis[18:, :k0].any() and not basis[:18, k0:].any()
+    assert np.allclose(basis.T @ basis, np.eye(basis.shape[1]))
+    assert bstcodec.rmse_3d(pts, bstcodec.decode(data).points) <= 0.5
+    header = Header(n_frames=200, n_markers=11, rate=100.0, first_frame=0, units="mm")
+    joint = budget.Solver(model.analyse(pts), header, labels, budget.ModelChoice(groups=False)).solve_rmse(0.5)
+    assert joint.coded.shape.kind != bstcodec.bitstream.SHAPE_GROUPED
+    assert len(data) < joint.size

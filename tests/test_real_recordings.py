@@ -157,3 +157,24 @@ def test_mask_adaptive_runs_pay_on_gappy_recordings(shared_mocap, name):
     header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
     dense = budget.Solver(model.analyse(motion.points), header, motion.labels, budget.ModelChoice(runs=False))
     assert len(data) <= (1 - RUNS_MIN_SAVING) * dense.solve_rmse(0.5).size
+
+
+#: Shared recordings with two subjects ("Subject:Marker" labels): two actors, an actor and a box.
+MULTI_SUBJECT = ["kinematics_tennis_serve_2players.c3d", "vicon_analogs.c3d"]
+#: Smallest saving of a basis per subject over one joint basis there (measured 8-10 % when added).
+GROUPS_MIN_SAVING = 0.05
+
+
+@pytest.mark.parametrize("name", MULTI_SUBJECT)
+def test_a_basis_per_subject_pays_on_multi_subject_recordings(shared_mocap, name):
+    from bstcodec import budget, model
+    from bstcodec.bitstream import SHAPE_GROUPED, Header
+
+    motion = bstcodec.read(shared_mocap / name)
+    motion.extras = None
+    data = bstcodec.encode(motion, rmse=1.0)
+    assert bstcodec.bitstream.read(data).coded.shape.kind == SHAPE_GROUPED
+    assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= 1.0
+    header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
+    joint = budget.Solver(model.analyse(motion.points), header, motion.labels, budget.ModelChoice(groups=False))
+    assert len(data) <= (1 - GROUPS_MIN_SAVING) * joint.solve_rmse(1.0).size

@@ -53,6 +53,8 @@ MAX_ERROR_METRES_TIE_CASE = 700
 RUNS_CASE = 800
 RUNS_NOISE_MM = 0.5
 LOSSLESS_RUNS_TIE_CASE = 903
+#: Generator case of the grouped-basis vector.
+GROUPS_CASE = 850
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -76,11 +78,11 @@ def _walk(frames: int, markers: int, rng: np.random.Generator) -> np.ndarray:
 
 def cases() -> list[dict]:
     """Every valid vector: name, about, motion, encoder options (and ``exact`` for lossless ones)."""
-    return _point_cases() + _extras_cases() + _exact_cases() + _runs_cases()
+    return _point_cases() + _extras_cases() + _exact_cases() + _v2_cases()
 
 
-def _runs_cases() -> list[dict]:
-    """Mask-adaptive runs (format 2.0): gappy noisy markers, runs cut by gaps and by segment ends."""
+def _v2_cases() -> list[dict]:
+    """Format 2.0: mask-adaptive runs (gaps cut runs, so do segment ends) and a basis per subject."""
     rng = _rng(RUNS_CASE)
     pts = _walk(40, 3, rng)
     pts[5:9, 0] = np.nan
@@ -99,7 +101,24 @@ def _runs_cases() -> list[dict]:
         exact=True,
         ties=True,
     )
-    return [dict(name="identity-runs", about=about, motion=motion, options=dict(rmse=0.3, segment=16)), lossless]
+    rng = _rng(GROUPS_CASE)
+    two = np.concatenate([_subject(rng, 48, 4), _subject(rng, 48, 3)], axis=1)
+    labels = [f"ann:{n}" for n in "abcd"] + [f"bob:{n}" for n in "abc"]
+    groups = dict(
+        name="pca-groups",
+        about="SHAP kind 2: subjects ann (4 markers) and bob (3), one Householder basis each, 3 segments",
+        motion=bstcodec.Motion(two, labels, 100.0),
+        options=dict(rmse=0.5, segment=16),
+    )
+    runs = dict(name="identity-runs", about=about, motion=motion, options=dict(rmse=0.3, segment=16))
+    return [runs, lossless, groups]
+
+
+def _subject(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
+    """One subject: a body drifting as a random walk and a limb swinging along one direction per marker."""
+    body = np.cumsum(rng.normal(0, 4, (frames, 1, 3)), axis=0)
+    limb = np.cumsum(rng.normal(0, 3, (frames, 1, 1)), axis=0) * rng.normal(0, 1, (1, markers, 3))
+    return body + limb + rng.normal(0, 300, (1, markers, 3)) + rng.normal(0, 0.2, (frames, markers, 3))
 
 
 def _gappy_lattice_motion(rng: np.random.Generator) -> bstcodec.Motion:
@@ -561,6 +580,14 @@ def _runs_with_basis(data: bytes) -> bytes:
     return _replace(data, "MODL", flagged)
 
 
+def _group_sizes(data: bytes) -> bytes:
+    """A grouped basis whose groups hold one marker more than the file models."""
+    coded = bstcodec.bitstream.read(data).coded
+    coded.shape.group_markers = coded.shape.group_markers + np.eye(len(coded.shape.group_markers), dtype=np.int64)[-1]
+    coded.chunk_cache = None
+    return bstcodec.bitstream.write(coded)
+
+
 #: Invalid vectors built from a valid one: (name, base vector, make, why).
 INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
@@ -576,6 +603,7 @@ INVALID = (
     ("pmet-shape", "camera-masks-only", _pmet_wrong_shape, "PMET block of 1 channel for P = 2 markers (§13)"),
     ("exac-position", "camera-masks-only", _exact_position_past_end, "EXAC kind 2 position p = V (§14)"),
     ("runs-with-basis", "pca-segments", _runs_with_basis, "MODL flag bit 1 (runs) with a stored basis (§6)"),
+    ("group-sizes", "pca-groups", _group_sizes, "SHAP kind 2 with groups of 4 + 4 markers for Pm = 7 (§8)"),
 )
 
 
