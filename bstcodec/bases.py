@@ -97,6 +97,17 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     return out
 
 
+def block_diagonal(blocks: list[np.ndarray]) -> np.ndarray:
+    """The matrix holding ``blocks`` one after the other along its diagonal, zero elsewhere."""
+    rows, cols = sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for b in blocks:
+        out[r : r + b.shape[0], c : c + b.shape[1]] = b
+        r, c = r + b.shape[0], c + b.shape[1]
+    return out
+
+
 def _unit(x: np.ndarray) -> np.ndarray:
     """x / |x| without overflow (e_1 for a zero or non-finite vector)."""
     x = np.asarray(x, dtype=np.float64)

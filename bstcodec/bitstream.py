@@ -14,7 +14,7 @@ import numpy as np
 import zstandard
 
 from . import container, runs
-from .bases import householder_basis
+from .bases import block_diagonal, householder_basis
 from .binary import ByteReader, ByteWriter, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, symbol_budget
 from .errors import FormatError, UsageError
@@ -127,10 +127,7 @@ class Shape:
         coords = [q * s for q, s in zip(self.basis_q, steps, strict=True)]
         if self.kind == SHAPE_STORED:
             return householder_basis(coords, dim)
-        out = np.zeros((dim, len(coords)))
-        for r0, d, c0, k in self.groups(dim):
-            out[r0 : r0 + d, c0 : c0 + k] = householder_basis(coords[c0 : c0 + k], d)
-        return out
+        return block_diagonal([householder_basis(coords[c0 : c0 + k], d) for _, d, c0, k in self.groups(dim)])
 
 
 @dataclass

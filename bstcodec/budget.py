@@ -17,7 +17,7 @@ import numpy as np
 
 from . import bitstream, model
 from .bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
-from .encoder import Plan, coef_error, energy, finish, prepare, reconstruct
+from .encoder import Plan, coef_error, finish, prepare, reconstruct, sum_of_squares
 from .errors import BudgetError, UsageError
 from .quantisation import ROUND_NEAREST, representable_step
 
@@ -327,7 +327,7 @@ class Solver:
         allowed = expected + OUTSIDE_SHARE * (target_all - expected)
         stage = prepare(self.analysis, plan, reference, target_all, full)
         for _ in range(PRUNING_RETRIES):
-            hopeless = stage.outside + energy(stage.coefs) > target_all
+            hopeless = stage.outside + sum_of_squares(stage.coefs) > target_all
             if plan.shape != SHAPE_STORED or stage.outside < allowed or not hopeless:
                 break
             reference /= 2  # the basis is too coarse, or the pruning kept too few components

@@ -19,6 +19,7 @@ from functools import cached_property
 import numpy as np
 
 from . import model, runs, tablemodel
+from .bases import block_diagonal
 from .bitstream import FLAG_PAPER, FLAG_RUNS, SHAPE_GROUPED, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
 from .entropy import MAX_MAGNITUDE
 from .errors import BudgetError
@@ -181,7 +182,6 @@ def prepare(
 
 def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q) -> tuple[Shape, np.ndarray]:
     """A PCA basis per marker group, each pruned and quantised alone; the block-diagonal D x Ks basis."""
-    d = analysis.dim
     bounds = XYZ * np.cumsum([0, *plan.groups])
     exps, coords, columns, blocks = [], [], [], []
     for (energy, vectors), a, b in zip(analysis.grouped_pca(plan.groups), bounds[:-1], bounds[1:], strict=True):
@@ -193,9 +193,7 @@ def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_
         coords += c
         columns.append(k)
         blocks.append(block)
-    basis = np.zeros((d, sum(columns)))
-    for block, a, c0, k in zip(blocks, bounds[:-1], np.cumsum([0, *columns[:-1]]), columns, strict=True):
-        basis[a : a + block.shape[0], c0 : c0 + k] = block
+    basis = block_diagonal(blocks)
     groups = np.array(plan.groups, dtype=np.int64)
     shape = Shape(
         SHAPE_GROUPED, mean_step, mean_q, reference_step, np.concatenate(exps), coords, groups, np.array(columns)
@@ -256,10 +254,10 @@ def coef_error(stage: Stage, step: float) -> float:
     np.floor(err, out=err)
     err *= step
     np.subtract(a, err, out=err)
-    return stage.outside + energy(err)
+    return stage.outside + sum_of_squares(err)
 
 
-def energy(a: np.ndarray) -> float:
+def sum_of_squares(a: np.ndarray) -> float:
     """Sum of squares of a 1-D or 2-D array."""
     return float(np.einsum("ij,ij->", a, a) if a.ndim == 2 else np.einsum("i,i->", a, a))
 

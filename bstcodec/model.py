@@ -219,9 +219,9 @@ def split_segments(c: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:
 def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarray:
     """Reconstruct the modelled coordinates (frames of ``segments`` x 3Pm)."""
     segments = range(len(coded.segments)) if segments is None else segments
-    chosen = coded.segments[segments.start : segments.stop]
     if coded.flags & FLAG_RUNS:
         return _synthesize_runs(coded, segments)
+    chosen = coded.segments[segments.start : segments.stop]
     identity = coded.shape.kind == SHAPE_IDENTITY
     # Θ (q Δ) Bᵀ = Θ q (Δ Bᵀ): the step is folded into the (small) basis.
     scaled = None if identity else coded.coef_step * coded.shape.basis(coded.dim)[:, : coded.ks].T

@@ -139,18 +139,9 @@ def _cell_tokens(coefs, lengths, ks):
     """Distinct (token, component, band, segment) of the coefficients, with their counts."""
     codes = []
     for s, (q, length) in enumerate(zip(coefs, lengths, strict=True)):
-        if isinstance(q, tuple):  # (values, component, band)
-            values, comp, band = q
-            if not values.size:
-                continue
-            cell = (s * ks + comp) * N_BANDS + band
+        values, cell = _segment_cells(q, int(length), s, ks)
+        if values.size:
             codes.append(cell * N_TOKENS + tokenize(values)[0])
-            continue
-        if not q.size:
-            continue
-        tok = tokenize(q.ravel())[0]
-        cell = (s * ks + np.arange(ks))[None, :] * N_BANDS + bands(q.shape[0], int(length))[:, None]
-        codes.append(cell.ravel() * N_TOKENS + tok)
     if not codes:
         return None
     codes = np.concatenate(codes)
@@ -167,6 +158,18 @@ def _cell_tokens(coefs, lengths, ks):
     comp = (cell // N_BANDS) % ks
     seg = cell // (N_BANDS * ks)
     return tok, comp, band, seg, count.astype(np.float64)
+
+
+def _segment_cells(q, length: int, s: int, ks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Values of segment ``s`` and their cells (s * Ks + component) * N_BANDS + band.
+
+    ``q`` is a Kt x Ks block (cells by broadcasting) or (values, component, band) arrays.
+    """
+    if isinstance(q, tuple):
+        values, comp, band = q
+        return values, (s * ks + comp) * N_BANDS + band
+    cell = (s * ks + np.arange(ks))[None, :] * N_BANDS + bands(q.shape[0], length)[:, None]
+    return q.ravel(), cell.ravel()
 
 
 def _best_offsets(cost, tok, count, base, key, n_keys, offsets, current) -> np.ndarray:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 import bstcodec
 from bstcodec import budget, entropy, info, model, runs
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
-from bstcodec.encoder import Plan, coef_error, energy, prepare
+from bstcodec.encoder import Plan, coef_error, prepare, sum_of_squares
 from bstcodec.quantisation import quantise
 
 seeds = st.integers(0, 2**31 - 1)
@@ -183,7 +183,7 @@ def test_runs_cover_each_valid_coordinate_once_and_are_orthonormal(seed, missing
     x = rng.normal(size=(frames, 3 * markers))
     values = runs.gather(x, lay)
     coefs = runs.transform(values, lay)
-    assert np.isclose(energy(coefs), energy(values))
+    assert np.isclose(sum_of_squares(coefs), sum_of_squares(values))
     assert np.allclose(runs.transform(coefs, lay, inverse=True), values)
 
 

@@ -136,45 +136,34 @@ def test_nothing_lost_on_bundled_samples(name, tmp_path):
     assert check(getattr(samples, name), tmp_path / "out.c3d") == []
 
 
-#: The shared recordings with the most missing samples (BTS 52 %, basket sprint 39 %).
-GAPPY = ["BTS.c3d", "kinematics_basket_sprint.c3d"]
-#: Smallest saving of mask-adaptive runs over coding the gap fill there, at 0.5 mm
-#: (measured 25 % and 32 % when runs were added).
-RUNS_MIN_SAVING = 0.15
+#: Format 2.0's modelling choices on the shared recordings they were made for:
+#: (recording, target mm, the ModelChoice switch, smallest saving over the file without it).
+#: Runs on the gappiest recordings (BTS 52 %, basket sprint 39 % missing; measured 25 % and
+#: 32 % smaller at 0.5 mm when added); a basis per subject on the two-subject ones (two
+#: actors; an actor and a box; measured 8-10 %).
+MODEL_CHOICES = [
+    ("BTS.c3d", 0.5, "runs", 0.15),
+    ("kinematics_basket_sprint.c3d", 0.5, "runs", 0.15),
+    ("kinematics_tennis_serve_2players.c3d", 1.0, "groups", 0.05),
+    ("vicon_analogs.c3d", 1.0, "groups", 0.05),
+]
 
 
-@pytest.mark.parametrize("name", GAPPY)
-def test_mask_adaptive_runs_pay_on_gappy_recordings(shared_mocap, name):
-    """§9.2 on real data: the default encoder picks runs, and they beat coding the gaps by at least 15 %."""
+@pytest.mark.parametrize(("name", "target", "switch", "saving"), MODEL_CHOICES)
+def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, target, switch, saving):
+    """The default encoder picks the choice, meets the budget, and beats the file made without it."""
     from bstcodec import budget, info, model
-    from bstcodec.bitstream import Header
-
-    motion = bstcodec.read(shared_mocap / name)
-    motion.extras = None
-    data = bstcodec.encode(motion, rmse=0.5)
-    assert info.summary(data)["mask_adaptive_runs"]
-    assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= 0.5
-    header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
-    dense = budget.Solver(model.analyse(motion.points), header, motion.labels, budget.ModelChoice(runs=False))
-    assert len(data) <= (1 - RUNS_MIN_SAVING) * dense.solve_rmse(0.5).size
-
-
-#: Shared recordings with two subjects ("Subject:Marker" labels): two actors, an actor and a box.
-MULTI_SUBJECT = ["kinematics_tennis_serve_2players.c3d", "vicon_analogs.c3d"]
-#: Smallest saving of a basis per subject over one joint basis there (measured 8-10 % when added).
-GROUPS_MIN_SAVING = 0.05
-
-
-@pytest.mark.parametrize("name", MULTI_SUBJECT)
-def test_a_basis_per_subject_pays_on_multi_subject_recordings(shared_mocap, name):
-    from bstcodec import budget, model
     from bstcodec.bitstream import SHAPE_GROUPED, Header
 
     motion = bstcodec.read(shared_mocap / name)
     motion.extras = None
-    data = bstcodec.encode(motion, rmse=1.0)
-    assert bstcodec.bitstream.read(data).coded.shape.kind == SHAPE_GROUPED
-    assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= 1.0
+    data = bstcodec.encode(motion, rmse=target)
+    if switch == "runs":
+        assert info.summary(data)["mask_adaptive_runs"]
+    else:
+        assert bstcodec.bitstream.read(data).coded.shape.kind == SHAPE_GROUPED
+    assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= target
     header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
-    joint = budget.Solver(model.analyse(motion.points), header, motion.labels, budget.ModelChoice(groups=False))
-    assert len(data) <= (1 - GROUPS_MIN_SAVING) * joint.solve_rmse(1.0).size
+    without = budget.ModelChoice(**{switch: False})
+    reference = budget.Solver(model.analyse(motion.points), header, motion.labels, without).solve_rmse(target)
+    assert len(data) <= (1 - saving) * reference.size
