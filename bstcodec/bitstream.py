@@ -182,6 +182,14 @@ class Coded:
     coef_payloads: list[bytes] | None = None
     #: Set by :func:`write`: the serialised points chunks (``coded`` is not changed after writing).
     chunk_cache: list[tuple[str, bytes]] | None = field(default=None, repr=False, compare=False)
+    #: Mask-adaptive runs: the layout of all segments (built once, by the encoder or on first use).
+    layout_cache: runs.Layout | None = field(default=None, repr=False, compare=False)
+
+    def runs_layout(self) -> runs.Layout:
+        """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.runs`)."""
+        if self.layout_cache is None:
+            self.layout_cache = runs.layout(self.mask, self.segment_lengths)
+        return self.layout_cache
 
     @property
     def n_modelled(self) -> int:
@@ -231,7 +239,7 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
         chunks.extend((COEFFICIENTS, payload) for payload in coded.coef_payloads)
     else:
         t_gain = gain_table(coded)
-        cells = run_cells(coded.mask, coded.segment_lengths) if coded.flags & FLAG_RUNS else None
+        cells = run_cells(coded.runs_layout()) if coded.flags & FLAG_RUNS else None
         for first in range(0, len(coded.segments), SEGMENTS_PER_CHUNK):
             stop = min(first + SEGMENTS_PER_CHUNK, len(coded.segments))
             held = None if cells is None else cells[first:stop]
@@ -382,9 +390,8 @@ def gain_table(coded: Coded) -> int:
     return best_table(np.concatenate([s.gains for s in coded.segments]))
 
 
-def run_cells(mask: np.ndarray, lengths: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per segment, the (component, band) of each coefficient with mask-adaptive runs."""
-    lay = runs.layout(mask, lengths)
+def run_cells(lay: runs.Layout) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per segment of ``lay``, the (component, band) of each coefficient with mask-adaptive runs."""
     bounds = np.cumsum(lay.counts)[:-1]
     return list(zip(np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
 
@@ -763,7 +770,7 @@ def _read_run_segment(r: ByteReader, mdl: dict, start: int, length: int) -> Segm
     """A segment with mask-adaptive runs: gains, then one coefficient per valid coordinate (§9)."""
     s = SymbolReader(r)
     gains = _read_gains(r, s, mdl)
-    ((col, band),) = run_cells(mdl["mask"][start : start + length], np.array([length]))
+    ((col, band),) = run_cells(runs.layout(mdl["mask"][start : start + length], np.array([length])))
     q = s.read(len(col), entry_tables(mdl["tables"], gains, col, band), "coefficients")
     s.finish("segment symbols")
     r.expect_end("segment")

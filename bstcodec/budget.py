@@ -383,8 +383,12 @@ class Solver:
             ranked.sort()
             best = ranked[0][0]
             close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
-            runs = shape == SHAPE_IDENTITY and self.choice.runs and self._valid_share < 1
-            plans.append([(Plan(segment=length, shape=shape, runs=runs), step, 0.0) for _, length, step in close])
+            kind = [(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close]
+            if shape == SHAPE_IDENTITY and self.choice.runs and self._valid_share < 1:
+                # Runs pay on long gaps and lose on many short ones in smooth data (a run's DCT
+                # starts afresh): both are solved.
+                kind += [(plan.replace(runs=True), step, expected) for plan, step, expected in kind]
+            plans.append(kind)
             proxies.append(best)
         groups = marker_groups(self.labels, self.analysis.modelled) if self.choice.groups else None
         if groups is not None:  # the proxy ignores the basis, which is what grouping saves: solve it

@@ -146,7 +146,7 @@ def prepare(
     mean_q = quantise(analysis.mean, mean_step)
     xc = analysis.x - mean_q * mean_step
     if plan.runs:  # every valid coordinate is a coefficient: nothing lies outside, gaps cost nothing
-        lay = runs.layout(analysis.valid, lengths)
+        lay = analysis.runs_layout(lengths)
         coefs = runs.transform(runs.gather(xc, lay), lay)
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
         return Stage(analysis, plan, lengths, shape, d, reference_step, coefs, 0.0, lay)
@@ -299,6 +299,7 @@ def finish(
         tables=tables,
         segments=[Segment(int(n), g, q) for n, g, q in zip(stage.lengths, gains, blocks, strict=True)],
         flags=(FLAG_PAPER if plan.paper else 0) | (FLAG_RUNS if lay is not None else 0),
+        layout_cache=lay,
     )
 
 

@@ -67,6 +67,14 @@ class Analysis:
         """(energy, basis) of the centred data, see :func:`bases.pca`."""
         return bases.pca(self.x - self.mean)
 
+    def runs_layout(self, lengths: np.ndarray) -> runs.Layout:
+        """The mask-adaptive runs of segments of ``lengths`` (cached per segmentation)."""
+        cache = self.__dict__.setdefault("_runs_layout", {})
+        key = tuple(int(n) for n in lengths)
+        if key not in cache:
+            cache[key] = runs.layout(self.valid, lengths)
+        return cache[key]
+
     def grouped_pca(self, groups: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
         """(energy, basis) of each group of ``groups[g]`` consecutive markers (cached per grouping)."""
         cache = self.__dict__.setdefault("_grouped_pca", {})
@@ -254,7 +262,8 @@ def _synthesize_runs(coded: Coded, segments: range) -> np.ndarray:
     lengths = coded.segment_lengths[segments.start : segments.stop]
     f0 = int(starts[segments.start]) if len(lengths) else 0
     n_frames = int(lengths.sum())
-    lay = runs.layout(coded.mask[f0 : f0 + n_frames], lengths)
+    whole = len(lengths) == len(coded.segments)
+    lay = coded.runs_layout() if whole else runs.layout(coded.mask[f0 : f0 + n_frames], lengths)
     chosen = coded.segments[segments.start : segments.stop]
     q = np.concatenate([s.q for s in chosen]) if chosen else np.zeros(0)
     x = np.zeros((n_frames, coded.dim))

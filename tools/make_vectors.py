@@ -52,7 +52,7 @@ MAX_ERROR_METRES_TIE_CASE = 700
 #: Generator case and noise (mm) of the mask-adaptive runs vector.
 RUNS_CASE = 800
 RUNS_NOISE_MM = 0.5
-LOSSLESS_RUNS_TIE_CASE = 903
+LOSSLESS_RUNS_TIE_CASE = 910
 #: Generator case of the grouped-basis vector.
 GROUPS_CASE = 850
 #: Invalid vectors of the first release (their manifest entries come first).
