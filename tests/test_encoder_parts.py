@@ -248,3 +248,24 @@ def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects
     joint = budget.Solver(model.analyse(pts), header, labels, budget.ModelChoice(groups=False)).solve_rmse(0.5)
     assert joint.coded.shape.kind != bstcodec.bitstream.SHAPE_GROUPED
     assert len(data) < joint.size
+
+
+def test_runs_never_cost_more_than_coding_the_gaps():
+    """Many short gaps in smooth narrow-band motion: runs lose (each restarts its DCT), so dense identity must stay."""
+    rng = np.random.default_rng(3)
+    frames, markers = 6000, 6
+    t = np.arange(frames)[:, None, None] / 100.0
+    pts = np.sin(t * rng.uniform(0.5, 3, (1, markers, 3)) + rng.uniform(0, 6, (1, markers, 3))) * 200
+    pts = pts + rng.normal(0, 300, (1, markers, 3)) + rng.normal(0, 0.3, (frames, markers, 3))
+    for p in range(markers):
+        for a in rng.integers(0, frames - 50, 40):
+            pts[a : a + int(rng.integers(1, 50)), p] = np.nan
+    labels = [f"m{i}" for i in range(markers)]
+    header = Header(n_frames=frames, n_markers=markers, rate=100.0, first_frame=0, units="mm")
+    analysis = model.analyse(pts)
+    dense = budget.Solver(analysis, header, labels, budget.ModelChoice(runs=False)).solve_rmse(1.0)
+    chosen = budget.Solver(analysis, header, labels, budget.ModelChoice()).solve_rmse(1.0)
+    only_runs = budget.Solver(analysis, header, labels, budget.ModelChoice())
+    runs_plans = [(p, s, e) for p, s, e in only_runs._auto_plans(1.0 * int(analysis.n_valid)) if p.runs]
+    assert runs_plans  # the runs variants are candidates...
+    assert chosen.size <= dense.size  # ...but never make the file bigger
