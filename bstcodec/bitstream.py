@@ -499,7 +499,8 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
     if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
         raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
-    mdl["mask"] = mask
+    layout = runs.layout(mask, mdl["lengths"]) if mdl["flags"] & FLAG_RUNS else None
+    mdl["cells"] = run_cells(layout) if layout is not None else None
     lengths = mdl["lengths"]
     wanted = range(len(lengths)) if frames is None else segment_range(lengths, frames)[0]
     segments: list[Segment | None] = [None] * len(lengths)
@@ -520,6 +521,7 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
         tables=mdl["tables"],
         segments=segments,
         flags=mdl["flags"],
+        layout_cache=layout,
         stats=stats,
     )
     unknown = [c.type for c in chunks if c.type not in known]
@@ -535,7 +537,7 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
         "ks": coded.ks,
         "t_gain": parsed.t_gain,
         "flags": coded.flags,
-        "mask": coded.mask,
+        "cells": run_cells(coded.runs_layout()) if coded.flags & FLAG_RUNS else None,
     }
     fresh: list[Segment | None] = [None] * len(coded.segments)
     for chunk in parsed.chunks:
@@ -734,7 +736,6 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
 def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> None:
     r = _reader(chunk)
     lengths = mdl["lengths"]
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     first = r.varint("first segment", len(lengths))
     count = r.varint("segment count", len(lengths) - first)
     for s in range(first, first + count):
@@ -746,7 +747,7 @@ def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range)
         if s not in wanted:
             segments[s] = Segment(length, None, None)
         elif mdl["flags"] & FLAG_RUNS:
-            segments[s] = _read_run_segment(block, mdl, int(starts[s]), length)
+            segments[s] = _read_run_segment(block, mdl, s, length)
         else:
             segments[s] = _read_segment(block, mdl, length)
     r.expect_end("COEF chunk")
@@ -766,11 +767,11 @@ def _read_segment(r: ByteReader, mdl: dict, length: int) -> Segment:
     return Segment(length, gains, q)
 
 
-def _read_run_segment(r: ByteReader, mdl: dict, start: int, length: int) -> Segment:
-    """A segment with mask-adaptive runs: gains, then one coefficient per valid coordinate (§9)."""
+def _read_run_segment(r: ByteReader, mdl: dict, index: int, length: int) -> Segment:
+    """Segment ``index`` with mask-adaptive runs: gains, then one coefficient per valid coordinate (§9)."""
     s = SymbolReader(r)
     gains = _read_gains(r, s, mdl)
-    ((col, band),) = run_cells(runs.layout(mdl["mask"][start : start + length], np.array([length])))
+    col, band = mdl["cells"][index]
     q = s.read(len(col), entry_tables(mdl["tables"], gains, col, band), "coefficients")
     s.finish("segment symbols")
     r.expect_end("segment")

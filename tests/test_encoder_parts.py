@@ -207,6 +207,10 @@ def test_mask_adaptive_runs_meet_the_budget_and_beat_coding_the_gaps():
     decoded = bstcodec.decode(data)
     assert bstcodec.rmse_3d(pts, decoded.points) <= 0.5
     assert np.array_equal(np.isnan(decoded.points), np.isnan(pts))
+    segmented = bstcodec.encode(motion, rmse=0.5, segment=64)
+    assert info.summary(segmented)["mask_adaptive_runs"]
+    part = bstcodec.decode(segmented, frames=slice(70, 190))  # the runs of segments 1 and 2 only
+    assert np.array_equal(part.points, bstcodec.decode(segmented).points[70:190], equal_nan=True)
     header = Header(n_frames=300, n_markers=6, rate=100.0, first_frame=0, units="mm")
     target = 0.25 * int(bstcodec.valid_mask(pts).sum())
     dense = budget.Solver(model.analyse(pts), header, motion.labels, budget.ModelChoice(runs=False))
