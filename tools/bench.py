@@ -684,6 +684,7 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
     variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
     sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
     algorithm = peers.SZ3_ALGORITHMS[SPEED_SZ3_ALGORITHM]
+    segments = bstcodec.bitstream.read(data).coded.segments
     prep_s, layout = median_time(lambda: peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask)), sz3_reps)
     sz3_encode_s, stream = median_time(lambda: peers.sz3_compress(layout, sz3.knob, algorithm), sz3_reps)
     sz3_decode_s, _ = median_time(lambda: peers.sz3_decompress(stream, layout.shape), sz3_reps)
@@ -696,6 +697,8 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
         "reps": reps,
         "sz3_reps": sz3_reps,
         "bst_bytes": len(data),
+        "bst_coefficients": int(sum(s.q.size for s in segments)),
+        "bst_nonzero": int(sum(np.count_nonzero(s.q) for s in segments)),
         "bst_rmse_mm": rec.error(decoded.points),
         "bst_encode_s": encode_s,
         "bst_decode_s": decode_s,
@@ -761,6 +764,8 @@ def render_speed(s: dict) -> str:
             f"(gap filling + layout: {s['sz3_fill_and_layout_s'] * 1e3:.2f} ms more).",
             "",
             *_table(["", "encode ms", "decode ms", "bytes", "3D RMSE mm"], rows),
+            "",
+            f"The `.bst` file codes {s['bst_coefficients']:,} coefficients, {s['bst_nonzero']:,} of them non-zero.",
             "",
             f"Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), load {m['load_average']}, "
             f"{m['platform']}, Python {m['python']}, numpy {m['numpy']}, pysz {m['pysz']}.",
