@@ -175,8 +175,14 @@ def prepare(
         keep = np.concatenate([np.arange(n) < plan.kt for n in lengths])
         coefs[~keep] = 0.0
     outside = float(np.einsum("ij,ij->", xc, xc) - np.einsum("ij,ij->", coefs, coefs))
-    if plan.shape == SHAPE_IDENTITY:
-        drop_unseen(coefs, analysis.valid, lengths)
+    n_markers = analysis.valid.shape[1]
+    if plan.shape == SHAPE_IDENTITY:  # every marker is a group of its 3 columns
+        drop_unseen(coefs, analysis.valid, lengths, np.arange(n_markers), np.repeat(np.arange(n_markers), XYZ))
+    elif shape.kind == SHAPE_GROUPED:
+        starts = np.concatenate([[0], np.cumsum(shape.group_markers)[:-1]])
+        drop_unseen(coefs, analysis.valid, lengths, starts, np.repeat(np.arange(len(starts)), shape.group_ks))
+    elif n_markers:  # one group: a segment with no valid sample at all
+        drop_unseen(coefs, analysis.valid, lengths, np.zeros(1, dtype=np.int64), np.zeros(ks, dtype=np.int64))
     return Stage(analysis, plan, lengths, shape, ks, reference_step, coefs, max(outside, 0.0))
 
 
@@ -201,15 +207,22 @@ def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_
     return shape, basis
 
 
-def drop_unseen(coefs: np.ndarray, valid: np.ndarray, lengths: np.ndarray) -> None:
-    """Zero, in place, the coefficients of markers missing for a whole segment (identity basis).
+def drop_unseen(
+    coefs: np.ndarray, valid: np.ndarray, lengths: np.ndarray, group_starts: np.ndarray, column_group: np.ndarray
+) -> None:
+    """Zero, in place, the coefficients of marker groups missing for a whole segment.
 
-    Their decoded values are never used (they come back missing), so coding them
-    would spend bits on the gap fill alone.
+    Coefficient column k describes only the markers of group ``column_group[k]``
+    (consecutive markers from ``group_starts``): each marker alone for the
+    identity basis, a subject for a grouped one, every marker for one basis.
+    When none of a group's markers is valid in a segment, the decoded values of
+    its columns there are never used (they come back missing): coding them would
+    spend bits on the gap fill alone.
     """
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     seen = np.logical_or.reduceat(valid, starts, axis=0)  # (segments, markers)
-    unseen = np.repeat(~seen, XYZ, axis=1)
+    seen = np.logical_or.reduceat(seen, group_starts, axis=1)  # (segments, groups)
+    unseen = ~seen[:, column_group]
     rows = np.repeat(np.arange(len(lengths)), lengths)
     coefs[unseen[rows]] = 0.0
 

@@ -273,3 +273,25 @@ def test_runs_never_cost_more_than_coding_the_gaps():
     runs_plans = [(p, s, e) for p, s, e in only_runs._auto_plans(1.0 * int(analysis.n_valid)) if p.runs]
     assert runs_plans  # the runs variants are candidates...
     assert chosen.size <= dense.size  # ...but never make the file bigger
+
+
+def test_a_subject_absent_for_whole_segments_costs_no_coefficients():
+    """drop_unseen per marker group: a subject missing over whole segments has zero coefficients there."""
+    rng = np.random.default_rng(12)
+
+    def subject(markers: int) -> np.ndarray:
+        body = np.cumsum(rng.normal(0, 4, (256, 1, 3)), axis=0)
+        limb = np.cumsum(rng.normal(0, 3, (256, 1, 1)), axis=0) * rng.normal(0, 1, (1, markers, 3))
+        return body + limb + rng.normal(0, 300, (1, markers, 3)) + rng.normal(0, 0.2, (256, markers, 3))
+
+    pts = np.concatenate([subject(5), subject(4)], axis=1)
+    pts[:128, 5:] = np.nan  # the second subject enters at frame 128
+    labels = [f"ann:{i}" for i in range(5)] + [f"bob:{i}" for i in range(4)]
+    data = bstcodec.encode(bstcodec.Motion(pts, labels, 100.0), rmse=0.5, segment=32)
+    coded = bstcodec.bitstream.read(data).coded
+    assert coded.shape.kind == bstcodec.bitstream.SHAPE_GROUPED
+    k0 = int(coded.shape.group_ks[0])
+    absent = [s.q for s in coded.segments[:4]]  # frames 0..127
+    present = [s.q for s in coded.segments[4:]]
+    assert all(not q[:, k0:].any() for q in absent) and any(q[:, k0:].any() for q in present)
+    assert bstcodec.rmse_3d(pts, bstcodec.decode(data).points) <= 0.5
