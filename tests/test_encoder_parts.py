@@ -11,6 +11,7 @@ from bstcodec import budget, entropy, info, model, runs
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
 from bstcodec.encoder import Plan, coef_error, prepare, sum_of_squares
 from bstcodec.quantisation import quantise
+from tools.make_vectors import subject_motion
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -231,12 +232,7 @@ def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects
     """Two subjects moving independently: the grouped basis is chosen, exact zeros off its blocks, smaller file."""
     rng = np.random.default_rng(11)
 
-    def subject(markers: int) -> np.ndarray:
-        body = np.cumsum(rng.normal(0, 4, (200, 1, 3)), axis=0)
-        limb = np.cumsum(rng.normal(0, 3, (200, 1, 1)), axis=0) * rng.normal(0, 1, (1, markers, 3))
-        return body + limb + rng.normal(0, 300, (1, markers, 3)) + rng.normal(0, 0.2, (200, markers, 3))
-
-    pts = np.concatenate([subject(6), subject(5)], axis=1)
+    pts = np.concatenate([subject_motion(rng, 200, 6), subject_motion(rng, 200, 5)], axis=1)
     labels = [f"ann:{i}" for i in range(6)] + [f"bob:{i}" for i in range(5)]
     motion = bstcodec.Motion(pts, labels, 100.0)
     data = bstcodec.encode(motion, rmse=0.5)
@@ -279,12 +275,7 @@ def test_a_subject_absent_for_whole_segments_costs_no_coefficients():
     """drop_unseen per marker group: a subject missing over whole segments has zero coefficients there."""
     rng = np.random.default_rng(12)
 
-    def subject(markers: int) -> np.ndarray:
-        body = np.cumsum(rng.normal(0, 4, (256, 1, 3)), axis=0)
-        limb = np.cumsum(rng.normal(0, 3, (256, 1, 1)), axis=0) * rng.normal(0, 1, (1, markers, 3))
-        return body + limb + rng.normal(0, 300, (1, markers, 3)) + rng.normal(0, 0.2, (256, markers, 3))
-
-    pts = np.concatenate([subject(5), subject(4)], axis=1)
+    pts = np.concatenate([subject_motion(rng, 256, 5), subject_motion(rng, 256, 4)], axis=1)
     pts[:128, 5:] = np.nan  # the second subject enters at frame 128
     labels = [f"ann:{i}" for i in range(5)] + [f"bob:{i}" for i in range(4)]
     data = bstcodec.encode(bstcodec.Motion(pts, labels, 100.0), rmse=0.5, segment=32)

@@ -102,7 +102,7 @@ def _v2_cases() -> list[dict]:
         ties=True,
     )
     rng = _rng(GROUPS_CASE)
-    two = np.concatenate([_subject(rng, 48, 4), _subject(rng, 48, 3)], axis=1)
+    two = np.concatenate([subject_motion(rng, 48, 4), subject_motion(rng, 48, 3)], axis=1)
     labels = [f"ann:{n}" for n in "abcd"] + [f"bob:{n}" for n in "abc"]
     groups = dict(
         name="pca-groups",
@@ -114,7 +114,7 @@ def _v2_cases() -> list[dict]:
     return [runs, lossless, groups]
 
 
-def _subject(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
+def subject_motion(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
     """One subject: a body drifting as a random walk and a limb swinging along one direction per marker."""
     body = np.cumsum(rng.normal(0, 4, (frames, 1, 3)), axis=0)
     limb = np.cumsum(rng.normal(0, 3, (frames, 1, 1)), axis=0) * rng.normal(0, 1, (1, markers, 3))
