@@ -21,7 +21,9 @@ from .errors import FormatError, UsageError
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables
 
-FORMAT_MAJOR = 2
+FORMAT_MAJOR = 3
+#: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk), so 2.x files decode unchanged.
+READABLE_MAJORS = (2, 3)
 FORMAT_MINOR = 0
 
 #: Chunk types (upper-case first letter: critical; lower case: ancillary).
@@ -30,6 +32,7 @@ MODEL = "MODL"
 MASK = "MASK"
 SHAPE = "SHAP"
 COEFFICIENTS = "COEF"
+COPY = "COPY"
 STATS = "stat"
 
 MODEL_BILINEAR = 0
@@ -37,6 +40,9 @@ SHAPE_IDENTITY = 0
 SHAPE_STORED = 1
 #: A stored basis per group of consecutive markers (block diagonal): e.g. one per subject.
 SHAPE_GROUPED = 2
+#: As SHAPE_GROUPED, but a group may reuse an earlier group's basis (subjects with one marker set).
+SHAPE_SHARED = 3
+GROUPED_KINDS = (SHAPE_GROUPED, SHAPE_SHARED)
 #: MODL flag: the coefficients are the paper's rectangular Ks x Kt block (informative).
 FLAG_PAPER = 1
 #: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.runs`).
@@ -77,8 +83,9 @@ class Header:
     first_frame: int = 0
     units: str = "mm"
     mm_per_unit: float = 1.0
-    #: The file's format minor version (an encoder writes FORMAT_MINOR).
+    #: The file's format version (an encoder writes FORMAT_MAJOR.FORMAT_MINOR).
     format_minor: int = FORMAT_MINOR
+    format_major: int = FORMAT_MAJOR
 
 
 @dataclass
@@ -90,6 +97,8 @@ class Shape:
     d and j' the dimension and the column index within its group). A
     ``SHAPE_STORED`` basis is one group of every marker; ``SHAPE_GROUPED`` has
     ``group_markers[g]`` consecutive markers and ``group_ks[g]`` columns per group.
+    ``SHAPE_SHARED`` adds ``group_source[g]``: 0 when group g stores its basis,
+    s > 0 when it uses the first ``group_ks[g]`` columns of group g - s's.
     """
 
     kind: int
@@ -100,13 +109,14 @@ class Shape:
     basis_q: list[np.ndarray] = field(default_factory=list)
     group_markers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     group_ks: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    group_source: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def mean(self) -> np.ndarray:
         return self.mean_q * self.mean_step
 
     def groups(self, dim: int) -> list[tuple[int, int, int, int]]:
         """(first row, rows, first column, columns) of each block of a stored basis."""
-        if self.kind == SHAPE_GROUPED:
+        if self.kind in GROUPED_KINDS:
             rows, cols = XYZ * np.asarray(self.group_markers, dtype=np.int64), np.asarray(self.group_ks)
         else:
             rows, cols = np.array([dim]), np.array([len(self.basis_exp)])
@@ -114,9 +124,24 @@ class Shape:
         c0 = np.concatenate([[0], np.cumsum(cols)[:-1]])
         return [(int(a), int(b), int(c), int(d)) for a, b, c, d in zip(r0, rows, c0, cols, strict=True)]
 
+    def sources(self) -> np.ndarray:
+        """Per block, the block whose stored columns it uses (itself unless ``SHAPE_SHARED`` says otherwise)."""
+        n = len(self.group_markers) if self.kind in GROUPED_KINDS else 1
+        own = np.arange(n, dtype=np.int64)
+        return own - self.group_source if self.kind == SHAPE_SHARED else own
+
+    def stored(self, dim: int) -> list[tuple[int, int, int, int]]:
+        """(rows, first stored column, columns, block index) of each block that stores its columns."""
+        out, first = [], 0
+        for i, ((_, rows, _, k), src) in enumerate(zip(self.groups(dim), self.sources(), strict=True)):
+            if src == i:
+                out.append((rows, first, k, i))
+                first += k
+        return out
+
     def column_sizes(self, dim: int) -> np.ndarray:
         """Householder coordinates of each stored column: its block's rows minus its index in the block."""
-        parts = [d - np.arange(k) for _, d, _, k in self.groups(dim)]
+        parts = [rows - np.arange(k) for rows, _, k, _ in self.stored(dim)]
         return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
 
     def basis(self, dim: int) -> np.ndarray:
@@ -127,7 +152,9 @@ class Shape:
         coords = [q * s for q, s in zip(self.basis_q, steps, strict=True)]
         if self.kind == SHAPE_STORED:
             return householder_basis(coords, dim)
-        return block_diagonal([householder_basis(coords[c0 : c0 + k], d) for _, d, c0, k in self.groups(dim)])
+        own = {i: householder_basis(coords[c0 : c0 + k], rows) for rows, c0, k, i in self.stored(dim)}
+        blocks = [own[int(src)][:, :k] for (_, _, _, k), src in zip(self.groups(dim), self.sources(), strict=True)]
+        return block_diagonal(blocks)
 
 
 @dataclass
@@ -369,11 +396,13 @@ def _shape_payload(coded: Coded) -> bytes:
     s = SymbolWriter()
     s.add([t_mean], FIXED_TABLE)
     s.add(sh.mean_q, t_mean)
-    if sh.kind == SHAPE_GROUPED:
+    if sh.kind in GROUPED_KINDS:
         s.add([len(sh.group_markers)], FIXED_TABLE)
         s.add(sh.group_markers, FIXED_TABLE)
         s.add(sh.group_ks, FIXED_TABLE)
-    if sh.kind in (SHAPE_STORED, SHAPE_GROUPED):
+    if sh.kind == SHAPE_SHARED:
+        s.add(sh.group_source, FIXED_TABLE)
+    if sh.kind in (SHAPE_STORED, *GROUPED_KINDS):
         tables = np.array([best_table(q) for q in sh.basis_q], dtype=np.int64)
         s.add(sh.basis_exp, FIXED_TABLE)
         s.add(tables, FIXED_TABLE)
@@ -451,9 +480,9 @@ class ParsedFile:
     t_gain: int = FIXED_TABLE
 
 
-#: Chunk types handled by other modules (each at most once): C3D parameters, analogs,
+#: Chunk types handled by other modules (each at most once): copies, C3D parameters, analogs,
 #: point meta data, exact points, and the ancillary C3D header events.
-EXTRA_CHUNK_TYPES = {"PARM", "ANLG", "PMET", "EXAC", "evnt"}
+EXTRA_CHUNK_TYPES = {COPY, "PARM", "ANLG", "PMET", "EXAC", "evnt"}
 
 
 def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:
@@ -497,6 +526,8 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     n_modelled = len(mdl["modelled"])
     mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
     shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
+    if header.format_major < FORMAT_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
+        raise FormatError(f"a {header.format_major}.x file cannot hold shared basis groups or COPY (added in 3.0)")
     if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
         raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
     layout = runs.layout(mask, mdl["lengths"]) if mdl["flags"] & FLAG_RUNS else None
@@ -558,8 +589,9 @@ def _reader(chunk: container.Chunk) -> ByteReader:
 def _read_head(chunk: container.Chunk) -> Header:
     r = _reader(chunk)
     major, minor = r.u16("format major version"), r.u16("format minor version")
-    if major != FORMAT_MAJOR:
-        raise FormatError(f"format version {major}.{minor} is not supported (this decoder reads {FORMAT_MAJOR}.x)")
+    if major not in READABLE_MAJORS:
+        readable = " and ".join(f"{m}.x" for m in READABLE_MAJORS)
+        raise FormatError(f"format version {major}.{minor} is not supported (this decoder reads {readable})")
     n_frames = r.u32("frame count")
     n_markers = r.u32("marker count")
     if n_frames < 1:
@@ -571,7 +603,7 @@ def _read_head(chunk: container.Chunk) -> Header:
     mm = r.finite("millimetres per unit", positive=True)
     units = r.text("units", limit=MAX_UNITS_BYTES)
     r.expect_end("HEAD chunk")
-    return Header(n_frames, n_markers, rate, first_frame, units, mm, minor)
+    return Header(n_frames, n_markers, rate, first_frame, units, mm, minor, major)
 
 
 def _check_expansion(header: Header, file_size: int) -> None:
@@ -689,7 +721,7 @@ def expand_runs(
 def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Shape:
     r = _reader(chunk)
     kind = r.u8("shape basis kind")
-    if kind not in (SHAPE_IDENTITY, SHAPE_STORED, SHAPE_GROUPED):
+    if kind not in (SHAPE_IDENTITY, SHAPE_STORED, *GROUPED_KINDS):
         raise FormatError(f"shape basis kind {kind} is not supported")
     if kind == SHAPE_IDENTITY and ks != dim:
         raise r.error(f"identity shape basis needs Ks = {dim}, MODL says {ks}")
@@ -700,20 +732,22 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Sh
     _check_tables(r, [t_mean], "shape header")
     mean_q = s.read(dim, t_mean, "mean shape")
     shape = Shape(kind, mean_step, mean_q, basis_step)
-    if kind == SHAPE_GROUPED:
+    stored_ks = ks
+    if kind in GROUPED_KINDS:
         _read_groups(r, s, shape, ks, dim // XYZ)
-    if kind in (SHAPE_STORED, SHAPE_GROUPED):
-        shape.basis_exp = s.read(ks, FIXED_TABLE, "basis step exponents")
+        stored_ks = sum(k for _, _, k, _ in shape.stored(dim))
+    if kind in (SHAPE_STORED, *GROUPED_KINDS):
+        shape.basis_exp = s.read(stored_ks, FIXED_TABLE, "basis step exponents")
         if np.abs(shape.basis_exp).max(initial=0) > MAX_STEP_EXPONENT:
             raise r.error("basis step exponent out of range")
-        tables = s.read(ks, FIXED_TABLE, "basis tables")
+        tables = s.read(stored_ks, FIXED_TABLE, "basis tables")
         _check_tables(r, tables, "basis tables")
-        work = sum(d * k * k for _, d, _, k in shape.groups(dim)) if kind == SHAPE_GROUPED else dim * ks * ks
+        work = sum(d * k * k for d, _, k, _ in shape.stored(dim)) if kind in GROUPED_KINDS else dim * ks * ks
         if work > BASIS_WORK_PER_BYTE * file_size + BASIS_WORK_ALLOWANCE:
             raise r.error(f"a {dim} x {ks} basis is implausible for a {file_size}-byte file")
         sizes = shape.column_sizes(dim)
         values = s.read(int(sizes.sum()), np.repeat(tables, sizes), "basis")
-        shape.basis_q = np.split(values, np.cumsum(sizes)[:-1]) if ks else []
+        shape.basis_q = np.split(values, np.cumsum(sizes)[:-1]) if stored_ks else []
     s.finish("SHAP symbols")
     r.expect_end("SHAP chunk")
     return shape
@@ -731,6 +765,14 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
     if (columns < 0).any() or (columns > XYZ * markers).any() or int(columns.sum()) != ks:
         raise r.error(f"basis group columns must lie in 0..3 x markers and sum to Ks = {ks}")
     shape.group_markers, shape.group_ks = markers, columns
+    if shape.kind == SHAPE_SHARED:
+        source = s.read(n_groups, FIXED_TABLE, "basis group sources")
+        owner = np.arange(n_groups) - source
+        if (source < 0).any() or (owner < 0).any():
+            raise r.error("a basis group's source must be itself or an earlier group")
+        if (source[owner] != 0).any() or (markers[owner] != markers).any() or (columns > columns[owner]).any():
+            raise r.error("a shared basis group must use a group storing its basis, with as many markers and columns")
+        shape.group_source = source
 
 
 def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> None:

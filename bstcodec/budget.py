@@ -106,7 +106,8 @@ class ModelChoice:
     rule with ``alpha``, by the optimal-alpha ``search``, or fixed ``ks``/``kt``).
     ``runs`` lets the auto model code the identity basis by mask-adaptive runs
     when samples are missing; ``groups`` lets it try one PCA basis per subject
-    (:func:`marker_groups`).
+    (:func:`marker_groups`), and ``shared`` one basis for subjects with the same
+    marker set (:func:`shared_sources`).
     """
 
     kind: str = "auto"
@@ -117,6 +118,7 @@ class ModelChoice:
     segment: int | None = None
     runs: bool = True
     groups: bool = True
+    shared: bool = True
 
 
 class EnergyHistogram:
@@ -261,6 +263,14 @@ class Solver:
             best = self._paper_fallback(target)
         if best is None:
             raise failure
+        return self._finish(best, target)
+
+    def resolve(self, best: Result, rmse: float) -> Result:
+        """:meth:`solve_rmse` for a tighter ``rmse``, keeping the plan ``best`` was solved with."""
+        target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
+        return self._finish(self._solve(best.plan, target, best.coded.coef_step), target)
+
+    def _finish(self, best: Result, target: float) -> Result:
         if 1 - self._valid_share >= REFILL_MIN_MISSING and not best.plan.runs:  # runs do not code the gaps
             best = self._refill(best, target)
         return best
@@ -394,6 +404,9 @@ class Solver:
         if groups is not None:  # the proxy ignores the basis, which is what grouping saves: solve it
             plan, step, expected = plans[0][0]
             plans[0].append((plan.replace(groups=groups), step, expected))
+            sources = shared_sources(self.labels, self.analysis.modelled, groups) if self.choice.shared else None
+            if sources is not None:
+                plans[0].append((plan.replace(groups=groups, sources=sources), step, expected))
         stored, identity = proxies
         if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:
             return plans[0]  # the identity basis cannot win: do not solve it
@@ -534,6 +547,19 @@ def marker_groups(labels: list[str], modelled: np.ndarray) -> tuple[int, ...] | 
     if len(starts) < 2 or len(set(names)) != len(names):
         return None
     return tuple(int(n) for n in np.diff([*starts, len(subjects)]))
+
+
+def shared_sources(labels: list[str], modelled: np.ndarray, groups: tuple[int, ...]) -> tuple[int, ...] | None:
+    """Per marker group, 0 or s > 0 when the group g - s before it has the same marker names in the same order.
+
+    Subjects wearing one marker set move alike; one basis for all of them is
+    stored once. ``None`` when no two groups have the same marker names.
+    """
+    names = [labels[int(i)].split(SUBJECT_SEPARATOR, 1)[1] for i in modelled]
+    bounds = np.cumsum([0, *groups])
+    sets = [tuple(names[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    sources = tuple(g - sets.index(s) for g, s in enumerate(sets))
+    return sources if any(sources) else None
 
 
 def paper_sizes(

@@ -65,6 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     enc.add_argument("--ks", type=int, help="paper model: number of PCA shape vectors")
     enc.add_argument("--kt", type=int, help="paper model: number of DCT trajectory vectors")
     enc.add_argument("--segment", type=int, help="auto model: DCT segment length in frames")
+    enc.add_argument(
+        "--no-copies",
+        action="store_false",
+        dest="find_copies",
+        help="do not store repeated stretches of trajectories as copies (COPY)",
+    )
     enc.add_argument("--rate", type=float, help="frame rate (Hz) for inputs that store none (.npy)")
     enc.add_argument("--analogs", choices=("lossless", "lossy", "drop"), default="lossless",
                      help="analog channels: lossless (default), lossy (with --analog-error) or drop")
@@ -208,6 +214,7 @@ ENCODE_OPTIONS = (
     "max_error",
     "analogs",
     "analog_error",
+    "find_copies",
 )
 
 

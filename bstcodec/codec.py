@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container, entropy, exact, extras, model, stream
+from . import bitstream, container, copies, entropy, exact, extras, model, stream
 from .bitstream import Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .channels import same_bits
@@ -93,6 +93,7 @@ def encode(
     analogs: str = "lossless",
     analog_error: float | None = None,
     source_bytes: int | None = None,
+    find_copies: bool = True,
 ) -> bytes:
     """Compress ``motion`` into ``.bst`` bytes.
 
@@ -124,6 +125,10 @@ def encode(
         ``analog_error``, in the channel's units) or ``"drop"``.
     source_bytes
         Size of the source file, recorded for ``info``.
+    find_copies
+        Look for samples that repeat another marker's at a time lag (plus a
+        constant) and store them as copies (``COPY``) instead of coding them
+        twice; RMSE and byte budgets only, up to STREAM_FRAMES frames.
     """
     if rmse is not None and bytes is not None:
         raise UsageError("give either an RMSE or a byte budget, not both")
@@ -155,17 +160,13 @@ def encode(
             raise UsageError(f"above {stream.STREAM_FRAMES} frames only --rmse budgets are available")
         coded = stream.encode_blocks(motion, target_rmse, header, choice)
         valid = None
-    else:
-        solver = Solver(analyse(motion.points), header, motion.labels, choice)
+    elif lossless or bound is not None:
         valid = valid_mask(motion.points)
-        if lossless or bound is not None:
-            coded, extra = _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound)
-        elif target_bytes is not None:
-            reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
-            reserve += sum(len(container.frame(t, p)) for t, p in extra)
-            coded = solver.solve_bytes(target_bytes, overhead=reserve).coded
-        else:
-            coded = solver.solve_rmse(target_rmse).coded
+        solver = Solver(analyse(motion.points), header, motion.labels, choice)
+        coded, extra = _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound)
+    else:
+        budgets = (target_rmse, target_bytes)
+        coded, extra, valid = _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies)
     data = bitstream.write(coded, extra)
     if long:
         achieved, worst = stream.measure(motion.points, data)
@@ -181,6 +182,35 @@ def encode(
     if target_bytes is not None and len(out) > target_bytes:
         out = data
     return out
+
+
+#: With copies, the chosen plan is solved again (at most this many times) with its budget scaled
+#: by target / achieved and this margin, when the copies' errors push the whole file over the target.
+COPY_RESOLVES = 3
+COPY_RESOLVE_MARGIN = 0.999
+
+
+def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
+    """(coded, chunks, valid) under an RMSE or byte budget, repeated samples stored as copies."""
+    target_rmse, target_bytes = budgets
+    valid = valid_mask(motion.points)
+    found = copies.find(motion.points) if find_copies else None
+    solver = Solver(analyse(copies.without(motion.points, found)), header, motion.labels, choice)
+    if found is not None:
+        extra = [(copies.COPY, copies.payload(found)), *extra]
+    if target_bytes is not None:
+        reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
+        reserve += sum(len(container.frame(t, p)) for t, p in extra)
+        return solver.solve_bytes(target_bytes, overhead=reserve).coded, extra, valid
+    result = solver.solve_rmse(target_rmse)
+    model_rmse = target_rmse
+    for _ in range(COPY_RESOLVES if found is not None else 0):
+        achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, extra)).points, valid)
+        if achieved <= target_rmse:
+            break
+        model_rmse *= target_rmse / achieved * COPY_RESOLVE_MARGIN
+        result = solver.resolve(result, model_rmse)
+    return result.coded, extra, valid
 
 
 #: RMSE of the lossy layer under --lossless, in quanta of the source (the integer
@@ -319,16 +349,23 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
 
 def _decode(data: bytes, frames: slice | None) -> Motion:
     parsed = bitstream.read(bytes(data), frames=frames)
-    coded = parsed.coded
-    exactness = [c for c in parsed.chunks if c.type == exact.EXACT]
-    if exactness and frames is not None:  # residuals index the whole recording: decode it all
+    types = {c.type for c in parsed.chunks}
+    if copies.COPY in types and exact.EXACT in types:
+        raise FormatError("a file cannot hold both COPY and EXAC")
+    if frames is not None and types & {copies.COPY, exact.EXACT}:  # they index the whole recording: decode it all
         parsed = bitstream.read(bytes(data))
-        coded = parsed.coded
+    coded = parsed.coded
+    repeated = copies.of_file(parsed)
     points = model.synthesize(coded, parsed.segments)
-    if exactness:
+    if repeated is not None:
+        points = repeated.apply(points)
+        if not np.isfinite(points[repeated.destinations(*points.shape[:2])]).all():
+            raise FormatError("copied samples are not finite (corrupt offsets)", chunk=copies.COPY)
+    if exact.EXACT in types:
+        exactness = next(c for c in parsed.chunks if c.type == exact.EXACT)
         valid_all = np.zeros(points.shape[:2], dtype=bool)
         valid_all[:, coded.modelled] = coded.mask
-        points = exact.apply(exactness[0].payload, exactness[0].offset, points, valid_all, coded.header.mm_per_unit)
+        points = exact.apply(exactness.payload, exactness.offset, points, valid_all, coded.header.mm_per_unit)
     f0 = int(coded.segment_starts()[parsed.segments.start])
     start, stop = 0, coded.header.n_frames
     if frames is not None:

@@ -20,7 +20,19 @@ import numpy as np
 
 from . import model, runs, tablemodel
 from .bases import block_diagonal
-from .bitstream import FLAG_PAPER, FLAG_RUNS, SHAPE_GROUPED, SHAPE_IDENTITY, SHAPE_STORED, Coded, Header, Segment, Shape
+from .bitstream import (
+    FLAG_PAPER,
+    FLAG_RUNS,
+    GROUPED_KINDS,
+    SHAPE_GROUPED,
+    SHAPE_IDENTITY,
+    SHAPE_SHARED,
+    SHAPE_STORED,
+    Coded,
+    Header,
+    Segment,
+    Shape,
+)
 from .entropy import MAX_MAGNITUDE
 from .errors import BudgetError
 from .motion import XYZ
@@ -72,6 +84,9 @@ class Plan:
     groups
         Stored basis only: markers per group of consecutive markers, each group
         with its own PCA basis (a block-diagonal basis, ``SHAPE_GROUPED``).
+    sources
+        With ``groups``: per group 0, or s > 0 when group g uses group g - s's
+        basis (one PCA of both groups' data; ``SHAPE_SHARED``).
     """
 
     segment: int
@@ -86,6 +101,7 @@ class Plan:
     components: int | None = None
     runs: bool = False
     groups: tuple[int, ...] | None = None
+    sources: tuple[int, ...] | None = None
 
     @property
     def paper(self) -> bool:
@@ -178,7 +194,7 @@ def prepare(
     n_markers = analysis.valid.shape[1]
     if plan.shape == SHAPE_IDENTITY:  # every marker is a group of its 3 columns
         drop_unseen(coefs, analysis.valid, lengths, np.arange(n_markers), np.repeat(np.arange(n_markers), XYZ))
-    elif shape.kind == SHAPE_GROUPED:
+    elif shape.kind in GROUPED_KINDS:
         starts = np.concatenate([[0], np.cumsum(shape.group_markers)[:-1]])
         drop_unseen(coefs, analysis.valid, lengths, starts, np.repeat(np.arange(len(starts)), shape.group_ks))
     elif n_markers:  # one group: a segment with no valid sample at all
@@ -187,22 +203,38 @@ def prepare(
 
 
 def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q) -> tuple[Shape, np.ndarray]:
-    """A PCA basis per marker group, each pruned and quantised alone; the block-diagonal D x Ks basis."""
+    """A PCA basis per marker group (or per set of groups sharing one), pruned and quantised; the D x Ks basis.
+
+    A shared basis is pruned on the coefficients of all its groups.
+    """
     bounds = XYZ * np.cumsum([0, *plan.groups])
-    exps, coords, columns, blocks = [], [], [], []
-    for (energy, vectors), a, b in zip(analysis.grouped_pca(plan.groups), bounds[:-1], bounds[1:], strict=True):
-        full = model.transform(xc[:, a:b] @ vectors, lengths)
-        k = useful_components(full, energy, reference_step, plan)
-        e = basis_exponents(energy[:k], reference_step, plan.basis_factor, int(b - a))
-        c, block = quantise_basis(vectors[:, :k], np.ldexp(reference_step, e))
+    n = len(plan.groups)
+    owner = np.arange(n) - np.asarray(plan.sources or [0] * n, dtype=np.int64)
+    exps, coords, blocks, columns = [], [], {}, np.zeros(n, dtype=np.int64)
+    for g, (energy, vectors) in enumerate(analysis.grouped_pca(plan.groups, plan.sources)):
+        if owner[g] != g:
+            continue
+        users = np.flatnonzero(owner == g)
+        own = [model.transform(xc[:, bounds[u] : bounds[u + 1]] @ vectors, lengths) for u in users]
+        k = useful_components(np.concatenate(own), energy, reference_step, plan)
+        e = basis_exponents(energy[:k], reference_step, plan.basis_factor, int(bounds[g + 1] - bounds[g]))
+        c, blocks[g] = quantise_basis(vectors[:, :k], np.ldexp(reference_step, e))
         exps.append(e)
         coords += c
-        columns.append(k)
-        blocks.append(block)
-    basis = block_diagonal(blocks)
-    groups = np.array(plan.groups, dtype=np.int64)
+        columns[g] = k
+        for u, full in zip(users[1:], own[1:], strict=True):  # the basis is paid for: each user keeps what it needs
+            columns[u] = useful_components(full[:, :k], energy[:k], reference_step, plan, stored=False)
+    basis = block_diagonal([blocks[int(o)][:, : columns[g]] for g, o in enumerate(owner)])
     shape = Shape(
-        SHAPE_GROUPED, mean_step, mean_q, reference_step, np.concatenate(exps), coords, groups, np.array(columns)
+        SHAPE_SHARED if plan.sources else SHAPE_GROUPED,
+        mean_step,
+        mean_q,
+        reference_step,
+        np.concatenate(exps),
+        coords,
+        np.array(plan.groups, dtype=np.int64),
+        columns,
+        np.array(plan.sources or [], dtype=np.int64),
     )
     return shape, basis
 
@@ -227,12 +259,13 @@ def drop_unseen(
     coefs[unseen[rows]] = 0.0
 
 
-def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: Plan) -> int:
+def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: Plan, stored: bool = True) -> int:
     """Number of leading PCA components worth their cost (rate–distortion pruning).
 
     Component k removes sum(c² - (c - ĉ)²) of squared error and costs its
-    coefficients' bits plus D - k basis entries; the prefix with the largest
-    total (removed error - RD_SLOPE * step² * bits) wins.
+    coefficients' bits plus D - k basis entries (none when the basis is
+    already ``stored`` for another group); the prefix with the largest total
+    (removed error - RD_SLOPE * step² * bits) wins.
     """
     d = full.shape[1]
     if d == 0:
@@ -245,8 +278,9 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     bits += np.where(m > 0, NONZERO_BITS, ZERO_BITS)
     bits = bits.sum(axis=0)
     entries = d - np.arange(d)
-    entry_range = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))
-    bits = bits + entries * (np.log2(np.maximum(entry_range, 1.0)) + BASIS_ENTRY_BITS)
+    if stored:
+        entry_range = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))
+        bits = bits + entries * (np.log2(np.maximum(entry_range, 1.0)) + BASIS_ENTRY_BITS)
     benefit = np.cumsum(gain - RD_SLOPE * step * step * bits)
     best = int(np.argmax(benefit))
     return best + 1 if benefit[best] > 0 else 0

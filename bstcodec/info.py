@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container
-from .bitstream import SHAPE_GROUPED, SHAPE_STORED
+from . import bitstream, container, copies
+from .bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
 from .motion import XYZ
 
 #: Bytes of one float32 coordinate, the reference for compression ratios.
@@ -27,16 +27,20 @@ def summary(data: bytes) -> dict:
         chunk_bytes[chunk.type] = chunk_bytes.get(chunk.type, 0) + len(chunk.payload) + container.CHUNK_OVERHEAD
     kt_max = int(kts.max()) if kts.size else 0
     ks = coded.ks
+    repeated = copies.of_file(parsed)
+    n_copied = int(repeated.count.sum()) if repeated is not None else 0
     out = {
         "bytes": len(data),
-        "format_version": f"{bitstream.FORMAT_MAJOR}.{h.format_minor}",
+        "format_version": f"{h.format_major}.{h.format_minor}",
         "frames": h.n_frames,
         "markers": h.n_markers,
         "rate_hz": h.rate,
         "duration_s": h.n_frames / h.rate,
         "first_frame": h.first_frame,
         "units": h.units,
-        "missing_fraction": 1 - int(coded.mask.sum()) / n_samples if n_samples else 0.0,
+        "missing_fraction": 1 - (int(coded.mask.sum()) + n_copied) / n_samples if n_samples else 0.0,
+        "copies": len(repeated) if repeated is not None else 0,
+        "copied_samples": n_copied,
         "model": "paper" if coded.flags & bitstream.FLAG_PAPER else "auto",
         "shape_basis": _basis_name(coded.shape),
         "mask_adaptive_runs": adaptive,
@@ -52,7 +56,7 @@ def summary(data: bytes) -> dict:
         "chunks": chunk_bytes,
         "ratio_float32": n_samples * XYZ * FLOAT32_BYTES / len(data),
     }
-    if coded.shape.kind in (SHAPE_STORED, SHAPE_GROUPED) and ks:
+    if coded.shape.kind in (SHAPE_STORED, *GROUPED_KINDS) and ks:
         steps = np.ldexp(coded.shape.basis_step, coded.shape.basis_exp)
         out["basis_step_range"] = [float(steps.min()), float(steps.max())]
     st = coded.stats
@@ -75,8 +79,9 @@ def summary(data: bytes) -> dict:
 
 
 def _basis_name(shape) -> str:
-    if shape.kind == SHAPE_GROUPED:
-        return f"pca per subject ({'+'.join(str(int(n)) for n in shape.group_markers)} markers)"
+    if shape.kind in GROUPED_KINDS:
+        shared = ", shared by subjects with one marker set" if shape.kind == SHAPE_SHARED else ""
+        return f"pca per subject ({'+'.join(str(int(n)) for n in shape.group_markers)} markers{shared})"
     return "pca" if shape.kind == SHAPE_STORED else "identity"
 
 
@@ -86,7 +91,12 @@ def render(info: dict, name: str) -> str:
         f"file      {name}: {info['bytes']} bytes, .bst format {info['format_version']}",
         f"motion    {info['frames']} frames x {info['markers']} markers @ {info['rate_hz']:g} Hz "
         f"({info['duration_s']:.2f} s), first frame {info['first_frame']}, units {info['units']}",
-        f"missing   {100 * info['missing_fraction']:.1f} % of samples",
+        f"missing   {100 * info['missing_fraction']:.1f} % of samples"
+        + (
+            f"; {info['copied_samples']} samples copied from other markers or frames ({info['copies']} copies)"
+            if info["copies"]
+            else ""
+        ),
         f"model     {info['model']}: {info['shape_basis']} shape basis Ks = {info['ks']}, "
         f"{info['segments']} DCT segment(s) of <= {info['segment_frames']} frames"
         + (" (DCT of each valid run)" if info["mask_adaptive_runs"] else "")

@@ -75,14 +75,26 @@ class Analysis:
             cache[key] = runs.layout(self.valid, lengths)
         return cache[key]
 
-    def grouped_pca(self, groups: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(energy, basis) of each group of ``groups[g]`` consecutive markers (cached per grouping)."""
+    def grouped_pca(
+        self, groups: tuple[int, ...], sources: tuple[int, ...] | None = None
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(energy, basis) of each group of ``groups[g]`` consecutive markers (cached per grouping).
+
+        With ``sources`` (0, or s > 0: group g uses group g - s's basis), a basis
+        is the PCA of the stacked data of every group that uses it; its users get
+        the same entry.
+        """
         cache = self.__dict__.setdefault("_grouped_pca", {})
-        if groups not in cache:
+        key = (groups, sources)
+        if key not in cache:
             bounds = XYZ * np.cumsum([0, *groups])
             centred = self.x - self.mean
-            cache[groups] = [bases.pca(centred[:, a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        return cache[groups]
+            owner = np.arange(len(groups)) - np.asarray(sources or [0] * len(groups), dtype=np.int64)
+            scatter = [centred[:, a:b].T @ centred[:, a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+            users = {int(o): np.flatnonzero(owner == o) for o in set(owner)}
+            pcas = {o: bases.pca_of_scatter(sum(scatter[u] for u in us)) for o, us in users.items()}
+            cache[key] = [pcas[int(o)] for o in owner]
+        return cache[key]
 
     def with_model(self, mean: np.ndarray, pca: tuple[np.ndarray, np.ndarray]) -> Analysis:
         """This block of a longer recording, with the recording's mean and PCA."""

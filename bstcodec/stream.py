@@ -140,8 +140,8 @@ def encode_blocks(motion: Motion, rmse: float, header: Header, choice: ModelChoi
 def iter_decode(data: bytes, block: int = BLOCK_FRAMES) -> Iterator[tuple[int, np.ndarray]]:
     """Yield (first frame, (frames, P, 3) points) for consecutive runs of segments."""
     parsed = bitstream.read(data, frames=slice(0, 1))
-    if any(c.type == "EXAC" for c in parsed.chunks):
-        raise UsageError("block-wise decoding does not apply the exact (lossless or max-error) layer")
+    if any(c.type in ("EXAC", "COPY") for c in parsed.chunks):
+        raise UsageError("block-wise decoding does not apply the exact (lossless or max-error) layer or copies")
     coded = parsed.coded
     starts = coded.segment_starts()
     first = 0

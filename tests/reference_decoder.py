@@ -6,7 +6,7 @@ is complete. It is slow (pure-Python rANS) and meant for the small files of
 NaN for missing samples, labels, rate, first frame and units, and, when the
 file holds them, ``parameters`` (§13, see :func:`read_parameters`),
 ``analogs`` (channels x samples float64), ``residuals`` (F x P float64) and
-``camera_masks`` (F x P uint8); ``EXAC`` (§14) is applied to the points.
+``camera_masks`` (F x P uint8); ``COPY`` (§17) and ``EXAC`` (§14) are applied to the points.
 ``layout`` tells how the file was coded (for the coverage checks of the
 tests): (mode, coding, order) per channel of ``analogs``, ``residuals`` and
 ``camera_masks``, and ``exact`` = (kind, positions listed). It raises
@@ -34,8 +34,12 @@ N_BANDS = 29
 LEVEL_LIMIT = 384
 #: Chunks that appear exactly once, and chunks that appear at most once (§2).
 ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
-AT_MOST_ONCE = ("PARM", "ANLG", "PMET", "EXAC", "evnt")
-CRITICAL = {*ONCE, "PARM", "ANLG", "PMET", "EXAC", "COEF", "BEND"}
+AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
+CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "COEF", "BEND"}
+#: §4: majors read; §16: what major 2 may not hold.
+MAJORS = (2, 3)
+#: §17: the fields of a copy.
+COPY_FIELDS = 8
 #: §13 evnt: the C3D header's 18 event slots.
 EVENT_SLOTS = 18
 
@@ -506,6 +510,52 @@ def read_point_meta(payload: bytes, n_frames: int, n_markers: int) -> tuple[dict
     return out, layout
 
 
+# --- §17 COPY ----------------------------------------------------------------------------------------
+
+
+def apply_copies(payload: bytes, points: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """§17: the points with every copy filled in, and the validity including the copied samples."""
+    n_frames, n_markers = valid.shape
+    r = Reader(payload)
+    step = r.finite()
+    if not step > 0:
+        raise ValueError("copy step")
+    sb = SymbolBlock(r)
+    (n,) = sb.read(1, FIXED)
+    if not 1 <= n <= n_frames * n_markers:
+        raise ValueError("copy count")
+    tabs = table_indices(sb.read(COPY_FIELDS, FIXED))
+    fields = []
+    for t in tabs:
+        deltas, value = sb.read(n, t), 0
+        column = []
+        for x in deltas:
+            value += x
+            column.append(value)
+        fields.append(column)
+    sb.finish()
+    r.done()
+    out, filled = points.copy(), valid.copy()
+    total = 0
+    for c in range(n):
+        dst = fields[0][c]
+        src, lag, start, count = fields[1][c] + dst, fields[2][c], fields[3][c], fields[4][c]
+        offset = np.array([fields[5 + a][c] for a in range(3)], dtype=np.float64) * step
+        total += count
+        if not (0 <= dst < n_markers and 0 <= src < n_markers and count >= 1 and total <= n_frames * n_markers):
+            raise ValueError("copy markers or count")
+        if not (start >= 0 and start + count <= n_frames and start + lag >= 0 and start + lag + count <= n_frames):
+            raise ValueError("copy frames")
+        if not np.isfinite(offset).all():
+            raise ValueError("copy offset")
+        rows, src_rows = slice(start, start + count), slice(start + lag, start + lag + count)
+        if filled[rows, dst].any() or not valid[src_rows, src].all():
+            raise ValueError("copy destination not missing, copied twice, or source not valid")
+        out[rows, dst] = points[src_rows, src] + offset
+        filled[rows, dst] = True
+    return out, filled
+
+
 # --- §14 EXAC --------------------------------------------------------------------------------------
 
 
@@ -591,8 +641,12 @@ def decode(data: bytes) -> dict:
 
     r = Reader(parts["HEAD"][0])  # §4
     major, _minor = r.unpack("H"), r.unpack("H")
-    if major != 2:
+    if major not in MAJORS:
         raise ValueError("unsupported version")
+    if major == 2 and "COPY" in parts:
+        raise ValueError("COPY in a 2.x file")
+    if "COPY" in parts and "EXAC" in parts:
+        raise ValueError("COPY and EXAC together")
     n_frames, n_markers = r.unpack("I"), r.unpack("I")
     rate, first_frame, mm_per_unit = r.unpack("d"), r.unpack("q"), r.unpack("d")
     units = r.text()
@@ -679,9 +733,12 @@ def decode(data: bytes) -> dict:
         if ks != d:
             raise ValueError("identity needs Ks = D")
         basis = np.eye(d)
-    elif kind in (1, 2):
+    elif kind in (1, 2, 3):
+        if kind == 3 and major == 2:
+            raise ValueError("shape kind 3 in a 2.x file")
         groups = [(pm, ks)]  # (markers, columns) per group
-        if kind == 2:
+        owner = [0]  # the group whose stored block each group uses
+        if kind in (2, 3):
             (n_groups,) = sb.read(1, FIXED)
             if not 2 <= n_groups <= pm:
                 raise ValueError("group count")
@@ -691,20 +748,34 @@ def decode(data: bytes) -> dict:
             if any(not 0 <= c <= 3 * n for n, c in zip(markers, cols, strict=True)):
                 raise ValueError("group columns")
             groups = list(zip(markers, cols, strict=True))
-        exps = sb.read(ks, FIXED)
+            owner = list(range(n_groups))
+            if kind == 3:
+                src = sb.read(n_groups, FIXED)
+                owner = [g - v for g, v in enumerate(src)]
+                for g, o in enumerate(owner):
+                    if src[g] < 0 or o < 0 or src[o] != 0 or markers[o] != markers[g] or cols[g] > cols[o]:
+                        raise ValueError("group source")
+        stored = [g for g, o in enumerate(owner) if o == g]
+        n_stored = sum(groups[g][1] for g in stored)
+        exps = sb.read(n_stored, FIXED)
         if any(abs(e) > 60 for e in exps):
             raise ValueError("exponent")
-        tabs = table_indices(sb.read(ks, FIXED))
-        sizes = [3 * n - j for n, c in groups for j in range(c)]
+        tabs = table_indices(sb.read(n_stored, FIXED))
+        sizes = [3 * groups[g][0] - j for g in stored for j in range(groups[g][1])]
         values = sb.read(sum(sizes), [t for t, n in zip(tabs, sizes, strict=True) for _ in range(n)])
         coords, pos = [], 0
         for k, n in enumerate(sizes):
             coords.append(np.array(values[pos : pos + n], dtype=np.float64) * (basis_step * 2.0 ** exps[k]))
             pos += n
+        blocks, pos = {}, 0
+        for g in stored:  # stored blocks, their columns in group order
+            n, c = groups[g]
+            blocks[g] = householder(coords[pos : pos + c], 3 * n)
+            pos += c
         basis = np.zeros((d, ks))  # block diagonal: group g's rows 3 M[g].., columns K[g]..
         row = col = 0
-        for n, c in groups:
-            basis[row : row + 3 * n, col : col + c] = householder(coords[col : col + c], 3 * n)
+        for (n, c), o in zip(groups, owner, strict=True):
+            basis[row : row + 3 * n, col : col + c] = blocks[o][:, :c]
             row, col = row + 3 * n, col + c
     else:
         raise ValueError("shape kind")
@@ -765,6 +836,8 @@ def decode(data: bytes) -> dict:
         start += length
     valid = np.zeros((n_frames, n_markers), dtype=bool)
     valid[:, modelled] = mask
+    if "COPY" in parts:  # §17
+        points, valid = apply_copies(parts["COPY"][0], points, valid)
     exact = None
     if "EXAC" in parts:  # §14
         points, exact = apply_exact(parts["EXAC"][0], points, valid, mm_per_unit)

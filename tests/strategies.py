@@ -9,6 +9,8 @@ import bstcodec
 
 MAX_FRAMES = 3000
 MAX_MARKERS = 100
+#: Stretches repeated by the strategy are longer than the shortest copy the encoder looks for.
+COPY_MIN_FRAMES = 50
 
 
 @st.composite
@@ -34,6 +36,11 @@ def motions(draw, max_frames: int = MAX_FRAMES, max_markers: int = MAX_MARKERS) 
         pts[:, rng.integers(markers)] = np.nan  # never valid
     if draw(st.booleans()) and frames > 2:
         pts[frames // 2, 0] = 0.0  # an exact (0, 0, 0) sample is missing
+    if markers > 1 and frames > 2 * COPY_MIN_FRAMES and draw(st.booleans()):  # a repeated stretch (COPY)
+        lag = draw(st.integers(-frames // 2, frames // 2))
+        src, dst = rng.choice(markers, 2, replace=False)
+        a, b = max(0, -lag), min(frames, frames - lag)
+        pts[a:b, dst] = pts[a + lag : b + lag, src] + rng.normal(0, 100, 3)
     labels = draw(st.lists(st.sampled_from(["", "A", "B", "LASI", "é"]), min_size=markers, max_size=markers))
     return bstcodec.Motion(
         pts,

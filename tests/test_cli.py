@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import bstcodec
@@ -122,3 +123,19 @@ def test_debug_shows_traceback(tmp_path):
 def test_help_and_version():
     assert run("--help").returncode == 0
     assert bstcodec.__version__ in run("--version").stdout.decode()
+
+
+def test_copies_in_info_and_no_copies_option(tmp_path):
+    """A recording with a repeated marker: info reports the copy (and no missing samples); --no-copies has none."""
+    rng = np.random.default_rng(0)
+    pts = np.cumsum(rng.normal(0, 3, (300, 3, 3)), axis=0)
+    pts[:, 2] = pts[:, 0] + 100.0
+    src = tmp_path / "rec.npz"
+    bstcodec.write(bstcodec.Motion(pts, ["a", "b", "c"], 100.0), src)
+    for extra, copied in (((), True), (("--no-copies",), False)):
+        bst = tmp_path / f"rec{len(extra)}.bst"
+        assert run("encode", str(src), str(bst), "--rmse", "1mm", *extra).returncode == 0
+        info = json.loads(run("info", str(bst), "--json").stdout)
+        assert info["missing_fraction"] == 0.0
+        assert (info["copied_samples"] == 300) is copied and ("COPY" in info["chunks"]) is copied
+        assert bstcodec.error_of(bstcodec.Motion(pts, ["a", "b", "c"], 100.0), bstcodec.read(bst))[0] <= 1.0

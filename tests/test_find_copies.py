@@ -1,11 +1,12 @@
-"""tools/find_copies.py finds a marker that repeats another's motion at a lag, and nothing else;
+"""tools/find_copies.py reports a marker that repeats another's motion at a lag, and nothing else;
 tools/delta_coder_estimate.py meets its error target on the valid samples only."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from tools.find_copies import MIN_OVERLAP, find_copies
+import bstcodec
+from tools.find_copies import describe
 
 
 def _walks(frames: int, markers: int, seed: int) -> np.ndarray:
@@ -13,19 +14,19 @@ def _walks(frames: int, markers: int, seed: int) -> np.ndarray:
     return np.cumsum(rng.normal(0, 2, size=(frames, markers, 3)), axis=0) + rng.normal(0, 500, size=(1, markers, 3))
 
 
-def test_a_lagged_translated_copy_is_found():
+def test_the_report_names_the_copy_and_counts_its_samples():
     pts = _walks(400, 4, 0)
     lag = 37
-    span = len(pts) - lag  # the copy spans the whole overlap at that lag
-    pts[:span, 3] = pts[lag:, 1] + (100.0, -40.0, 7.0)  # marker 3 repeats marker 1, 37 frames earlier
-    pts[120:130, 1] = np.nan  # a gap in the source does not hide the copy
-    found = find_copies(pts)
-    assert [(j, i, lag_found) for j, i, lag_found, _, _ in found] == [(3, 1, lag)]
-    assert MIN_OVERLAP <= found[0][3] <= span - 1
+    span = len(pts) - lag
+    pts[:span, 3] = pts[lag:, 1] + (100.0, -40.0, 7.0)  # marker 3 repeats marker 1, 37 frames later
+    lines = describe(bstcodec.Motion(pts, ["a", "b", "c", "d"], 100.0))
+    assert lines[0].startswith(f"'d' frames 0..{span - 1} = 'b' +{lag} frames + (100, -40, 7) mm")
+    assert lines[-1].startswith(f"1 copies: {span} of 1600 valid samples")
 
 
 def test_independent_markers_are_not_copies():
-    assert find_copies(_walks(300, 6, 1)) == []
+    lines = describe(bstcodec.Motion(_walks(300, 6, 1), list("abcdef"), 100.0))
+    assert lines == ["0 copies: 0 of 1800 valid samples (0 %) repeat other samples"]
 
 
 def test_delta_coder_estimate_meets_its_target_and_skips_gaps():

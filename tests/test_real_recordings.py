@@ -151,19 +151,62 @@ MODEL_CHOICES = [
 
 @pytest.mark.parametrize(("name", "target", "switch", "saving"), MODEL_CHOICES)
 def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, target, switch, saving):
-    """The default encoder picks the choice, meets the budget, and beats the file made without it."""
+    """The default encoder picks the choice, meets the budget, and beats the file made without it.
+
+    Copies (format 3.0) are left out on both sides: the comparison is the model's.
+    """
     from bstcodec import budget, info, model
-    from bstcodec.bitstream import SHAPE_GROUPED, Header
+    from bstcodec.bitstream import GROUPED_KINDS, Header
 
     motion = bstcodec.read(shared_mocap / name)
     motion.extras = None
-    data = bstcodec.encode(motion, rmse=target)
+    data = bstcodec.encode(motion, rmse=target, find_copies=False)
     if switch == "runs":
         assert info.summary(data)["mask_adaptive_runs"]
     else:
-        assert bstcodec.bitstream.read(data).coded.shape.kind == SHAPE_GROUPED
+        assert bstcodec.bitstream.read(data).coded.shape.kind in GROUPED_KINDS
     assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= target
     header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
     without = budget.ModelChoice(**{switch: False})
     reference = budget.Solver(model.analyse(motion.points), header, motion.labels, without).solve_rmse(target)
     assert len(data) <= (1 - saving) * reference.size
+
+
+#: kinematics_tennis_serve_2players: the second player repeats the first 200 frames later
+#: (39 markers over 399 of 599 frames, translated by (2000, -2000, 0) mm); both wear one marker set.
+TWO_PLAYERS = "kinematics_tennis_serve_2players.c3d"
+
+
+def test_copies_are_found_and_pay_on_the_two_player_recording(shared_mocap):
+    """COPY holds the repeated player: 39 copies of 399 frames at lag 200, and the file is 20 % smaller."""
+    from bstcodec import copies
+
+    motion = bstcodec.read(shared_mocap / TWO_PLAYERS)
+    motion.extras = None
+    found = copies.find(motion.points)
+    assert found is not None and len(found) == 39
+    assert set(found.lag.tolist()) == {200} and set(found.count.tolist()) == {399}
+    assert found.src.tolist() == list(range(39)) and found.dst.tolist() == list(range(39, 78))
+    np.testing.assert_allclose(found.offset * found.step, np.tile([2000.0, -2000.0, 0.0], (39, 1)), atol=1e-3)
+    data = bstcodec.encode(motion, rmse=0.5)
+    decoded = bstcodec.decode(data)
+    assert bstcodec.rmse_3d(motion.points, decoded.points) <= 0.5
+    assert np.array_equal(np.isnan(decoded.points), np.isnan(motion.points))
+    assert len(data) <= 0.8 * len(bstcodec.encode(motion, rmse=0.5, find_copies=False))
+
+
+def test_shared_basis_pays_on_the_two_player_recording(shared_mocap):
+    """Both players wear one marker set: the encoder stores one basis for both (kind 3), smaller than two."""
+    from bstcodec import budget, copies, model
+    from bstcodec.bitstream import SHAPE_SHARED, Header
+
+    motion = bstcodec.read(shared_mocap / TWO_PLAYERS)
+    points = copies.without(motion.points, copies.find(motion.points))
+    header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
+    sizes = {}
+    for shared in (True, False):
+        solver = budget.Solver(model.analyse(points), header, motion.labels, budget.ModelChoice(shared=shared))
+        result = solver.solve_rmse(0.5)
+        sizes[shared] = (result.size, result.coded.shape.kind)
+    assert sizes[True][1] == SHAPE_SHARED and sizes[False][1] != SHAPE_SHARED
+    assert sizes[True][0] <= 0.99 * sizes[False][0]

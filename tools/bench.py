@@ -679,7 +679,11 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
     motion = speed_recording(folder)
     rec = prepare(motion, "speed")
     log(f"speed: {motion.n_frames} x {motion.n_markers}, {rec.mask.mean():.2%} valid; bstcodec x {reps} ...")
-    encode_s, data = median_time(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM), reps)
+    # The pieces repeat one another: a default encode would store them as copies (COPY), which
+    # recordings rarely allow. The model is timed without copy search, plus the search alone.
+    model_s, data = median_time(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), reps)
+    search_s, _ = median_time(lambda: bstcodec.copies.find(motion.points), reps)
+    encode_s = model_s + search_s
     decode_s, decoded = median_time(lambda: bstcodec.decode(data), reps)
     variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
     sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
@@ -701,6 +705,9 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
         "bst_nonzero": int(sum(np.count_nonzero(s.q) for s in segments)),
         "bst_rmse_mm": rec.error(decoded.points),
         "bst_encode_s": encode_s,
+        "bst_model_encode_s": model_s,
+        "bst_copy_search_s": search_s,
+        "bst_bytes_with_copies": len(bstcodec.encode(motion, rmse=SPEED_TARGET_MM)),
         "bst_decode_s": decode_s,
         "sz3_layout": f"{peers.LAYOUT_1D.name}/{SPEED_SZ3_ALGORITHM}",
         "sz3_abs_bound_mm": sz3.knob,
@@ -722,9 +729,13 @@ def profile_speed(folder: Path) -> str:
     import pstats
 
     motion = speed_recording(folder)
-    data = bstcodec.encode(motion, rmse=SPEED_TARGET_MM)  # warm caches and imports
+    data = bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False)  # warm caches and imports
     out = io.StringIO()
-    calls = {"encode": lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM), "decode": lambda: bstcodec.decode(data)}
+    calls = {
+        "encode": lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False),
+        "copies.find": lambda: bstcodec.copies.find(motion.points),
+        "decode": lambda: bstcodec.decode(data),
+    }
     for name, fn in calls.items():
         profiler = cProfile.Profile()
         profiler.runcall(fn)
@@ -766,6 +777,11 @@ def render_speed(s: dict) -> str:
             *_table(["", "encode ms", "decode ms", "bytes", "3D RMSE mm"], rows),
             "",
             f"The `.bst` file codes {s['bst_coefficients']:,} coefficients, {s['bst_nonzero']:,} of them non-zero.",
+            "",
+            "The recording's pieces repeat one another, which a default encode stores as copies (`COPY`, "
+            f"{s['bst_bytes_with_copies']} bytes); real recordings rarely allow that, so the encode is timed "
+            f"without copy search ({s['bst_model_encode_s'] * 1e3:.1f} ms) plus the copy search alone "
+            f"({s['bst_copy_search_s'] * 1e3:.1f} ms), and the decode on the file without copies.",
             "",
             f"Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), load {m['load_average']}, "
             f"{m['platform']}, Python {m['python']}, numpy {m['numpy']}, pysz {m['pysz']}.",

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import channels, container, entropy, exact  # noqa: E402
+from bstcodec import channels, container, copies, entropy, exact  # noqa: E402
 from bstcodec.binary import ByteReader, ByteWriter  # noqa: E402
 from bstcodec.extras import (  # noqa: E402
     MAX_HEADER_EVENTS,
@@ -55,6 +55,11 @@ RUNS_NOISE_MM = 0.5
 LOSSLESS_RUNS_TIE_CASE = 910
 #: Generator case of the grouped-basis vector.
 GROUPS_CASE = 850
+#: Generator cases of the copy and shared-basis vectors; the copy's lag (frames) and offset (mm).
+COPIES_CASE = 870
+COPY_LAG = -10
+COPY_OFFSET_MM = (250.0, -125.5, 0.0)
+SHARED_CASE = 880
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -78,7 +83,7 @@ def _walk(frames: int, markers: int, rng: np.random.Generator) -> np.ndarray:
 
 def cases() -> list[dict]:
     """Every valid vector: name, about, motion, encoder options (and ``exact`` for lossless ones)."""
-    return _point_cases() + _extras_cases() + _exact_cases() + _v2_cases()
+    return _point_cases() + _extras_cases() + _exact_cases() + _v2_cases() + _v3_cases()
 
 
 def _v2_cases() -> list[dict]:
@@ -112,6 +117,44 @@ def _v2_cases() -> list[dict]:
     )
     runs = dict(name="identity-runs", about=about, motion=motion, options=dict(rmse=0.3, segment=16))
     return [runs, lossless, groups]
+
+
+def _v3_cases() -> list[dict]:
+    """Format 3.0: a marker that copies another one 10 frames later, and two subjects sharing a basis."""
+    rng = _rng(COPIES_CASE)
+    pts = _walk(80, 3, rng) + rng.normal(0, 0.2, (80, 3, 3))
+    pts[10:, 2] = pts[:70, 0] + np.array(COPY_OFFSET_MM)
+    pts[:10, 2] = np.nan
+    pts[30:36, 1] = np.nan
+    copied = dict(
+        name="copies",
+        about="COPY: marker r repeats marker p 10 frames later (+ 250, -125.5, 0 mm) over frames 10..79",
+        motion=bstcodec.Motion(pts, ["p", "q", "r"], 100.0),
+        options=dict(rmse=0.5),
+        chunk="COPY",
+    )
+    rng = _rng(SHARED_CASE)
+    labels = [f"{who}:{n}" for who in ("ann", "bob") for n in "abcd"]
+    shared = dict(
+        name="shared-basis",
+        about="SHAP kind 3: subjects ann and bob wear one marker set (a, b, c, d); bob uses ann's basis",
+        motion=bstcodec.Motion(twin_subjects(rng, 64, 4), labels, 100.0),
+        options=dict(rmse=0.3, segment=16),
+        shape_kind=bstcodec.bitstream.SHAPE_SHARED,
+    )
+    return [copied, shared]
+
+
+def twin_subjects(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
+    """Two subjects with one marker set: the same limb directions, each its own walk and place."""
+    directions = rng.normal(0, 1, (1, markers, 3))
+    place = rng.normal(0, 300, (1, markers, 3))
+    out = []
+    for shift in (0.0, 1500.0):
+        body = np.cumsum(rng.normal(0, 4, (frames, 1, 3)), axis=0)
+        limb = np.cumsum(rng.normal(0, 3, (frames, 1, 1)), axis=0) * directions
+        out.append(body + limb + place + shift + rng.normal(0, 0.2, (frames, markers, 3)))
+    return np.concatenate(out, axis=1)
 
 
 def subject_motion(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
@@ -588,12 +631,47 @@ def _group_sizes(data: bytes) -> bytes:
     return bstcodec.bitstream.write(coded)
 
 
+def _edit_copies(data: bytes, **changes) -> bytes:
+    """The file's COPY payload with fields of its (single) copy changed."""
+    parsed = bstcodec.bitstream.read(data)
+    found = copies.of_file(parsed)
+    fields = {name: getattr(found, name) for name in ("dst", "src", "lag", "start", "count", "offset")}
+    fields.update({k: np.asarray(v, dtype=np.int64) for k, v in changes.items()})
+    return _replace(data, "COPY", copies.payload(copies.Copies(**fields)))
+
+
+def _copy_source_missing(data: bytes) -> bytes:
+    """Marker q (missing in frames 30..35) as the copy's source."""
+    return _edit_copies(data, src=[1])
+
+
+def _copy_into_valid(data: bytes) -> bytes:
+    """Marker q (valid in most frames) as the copy's destination."""
+    return _edit_copies(data, dst=[1])
+
+
+def _copy_in_version_2(data: bytes) -> bytes:
+    """The copies vector declaring format 2.0, which has no COPY chunk."""
+    chunks = _chunk_list(data)
+    head = bytearray(chunks[0][1])
+    head[0:2] = struct.pack("<H", 2)
+    return container.assemble([("HEAD", bytes(head))] + chunks[1:])
+
+
+def _shared_source(data: bytes) -> bytes:
+    """SHAP kind 3 whose second group names group -1 as its source."""
+    coded = bstcodec.bitstream.read(data).coded
+    coded.shape.group_source = coded.shape.group_source + 1
+    coded.chunk_cache = None
+    return bstcodec.bitstream.write(coded)
+
+
 #: Invalid vectors built from a valid one: (name, base vector, make, why).
 INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
     ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
     ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-    ("bad-version", "pca-segments", _bad_version, "format major version 3 (this decoder reads 2.x)"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 4 (this decoder reads 2.x and 3.x)"),
     ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
     ("empty", "pca-segments", lambda d: b"", "an empty file"),
     ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),
@@ -604,6 +682,10 @@ INVALID = (
     ("exac-position", "camera-masks-only", _exact_position_past_end, "EXAC kind 2 position p = V (§14)"),
     ("runs-with-basis", "pca-segments", _runs_with_basis, "MODL flag bit 1 (runs) with a stored basis (§6)"),
     ("group-sizes", "pca-groups", _group_sizes, "SHAP kind 2 with groups of 4 + 4 markers for Pm = 7 (§8)"),
+    ("copy-source-missing", "copies", _copy_source_missing, "COPY whose source samples include missing ones (§17)"),
+    ("copy-into-valid", "copies", _copy_into_valid, "COPY into marker q, whose samples are valid in MASK (§17)"),
+    ("copy-in-2.0", "copies", _copy_in_version_2, "a COPY chunk in a file of major version 2 (§16)"),
+    ("shared-source", "shared-basis", _shared_source, "SHAP kind 3: group 0 uses group -1, group 1 group 0 (§8)"),
 )
 
 
@@ -669,7 +751,12 @@ def _expected(motion: bstcodec.Motion, points_exact: bool = False) -> dict:
 
 
 def _check_case(case: dict, data: bytes, decoded: bstcodec.Motion) -> None:
-    """What each vector claims: lossless ones exact with a tie listed, lossy analogs within their bound."""
+    """What each vector claims: lossless ones exact with a tie listed, lossy analogs within their bound,
+    the chunk or basis kind it shows present."""
+    if "chunk" in case and case["chunk"] not in [c.type for c in container.iter_chunks(data)]:
+        raise RuntimeError(f"{case['name']}: the encoder wrote no {case['chunk']} chunk")
+    if "shape_kind" in case and bstcodec.bitstream.read(data).coded.shape.kind != case["shape_kind"]:
+        raise RuntimeError(f"{case['name']}: the encoder chose another shape basis kind")
     if case.get("ties") and not _exact_ties(data):
         raise RuntimeError(f"{case['name']}: EXAC lists no tie any more: choose another seed")
     if case.get("exact") and not np.array_equal(decoded.points, case["motion"].points, equal_nan=True):

@@ -21,7 +21,7 @@ import zstandard
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
-from bstcodec import bitstream, channels, container, extras  # noqa: E402
+from bstcodec import bitstream, channels, container, copies, extras  # noqa: E402
 from bstcodec.binary import ByteWriter  # noqa: E402
 from bstcodec.bitstream import Coded, Header, Segment, Shape  # noqa: E402
 from bstcodec.tablemodel import N_BANDS, P_START, TableModel  # noqa: E402
@@ -144,6 +144,27 @@ def parameter_dimensions_overflow(dimension: int = 1024, ndim: int = 7) -> bytes
     return _with_chunk(extras.PARAMETERS, payload.getvalue())
 
 
+def copies_everywhere(n_markers: int = 65535, n_frames: int = 20) -> bytes:
+    """:func:`all_missing` with a COPY chunk filling every sample of every marker but 0 from marker 0.
+
+    65534 copies of 20 frames in a few bytes (the fields barely change): the
+    decoder builds per-sample indices (1.3 million) before it finds that the
+    sources are missing.
+    """
+    n = n_markers - 1
+    ones = np.ones(n, dtype=np.int64)
+    found = copies.Copies(
+        dst=np.arange(1, n_markers),
+        src=np.zeros(n, dtype=np.int64),
+        lag=0 * ones,
+        start=0 * ones,
+        count=n_frames * ones,
+        offset=np.zeros((n, 3), dtype=np.int64),
+    )
+    chunks = [(c.type, c.payload) for c in container.iter_chunks(all_missing(n_markers, n_frames))]
+    return container.assemble([*chunks[:-1], (bitstream.COPY, copies.payload(found))])
+
+
 #: Regression file name -> builder.
 BUILDERS: dict[str, Callable[[], bytes]] = {
     "labl-zstd-content-size.bst": labels_huge_content_size,
@@ -153,6 +174,7 @@ BUILDERS: dict[str, Callable[[], bytes]] = {
     "expansion-all-missing.bst": all_missing,
     "anlg-unbounded-samples.bst": analogs_many_samples,
     "parm-dimensions-overflow.bst": parameter_dimensions_overflow,
+    "copy-every-marker.bst": copies_everywhere,
 }
 
 
