@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import bitstream, container, copies, entropy, exact, extras, model, stream
@@ -184,8 +186,9 @@ def encode(
     return out
 
 
-#: With copies, the chosen plan is solved again (at most this many times) with its budget scaled
-#: by target / achieved and this margin, when the copies' errors push the whole file over the target.
+#: With copies, the chosen plan is solved again (at most this many times) with the model's own
+#: error scaled by target / achieved and this margin, when the copies' errors push the whole file
+#: over the target; if that fails, the recording is coded without copies.
 COPY_RESOLVES = 3
 COPY_RESOLVE_MARGIN = 0.999
 
@@ -196,21 +199,25 @@ def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
     valid = valid_mask(motion.points)
     found = copies.find(motion.points) if find_copies else None
     solver = Solver(analyse(copies.without(motion.points, found)), header, motion.labels, choice)
-    if found is not None:
-        extra = [(copies.COPY, copies.payload(found)), *extra]
+    chunks = extra if found is None else [(copies.COPY, copies.payload(found)), *extra]
     if target_bytes is not None:
         reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
-        reserve += sum(len(container.frame(t, p)) for t, p in extra)
-        return solver.solve_bytes(target_bytes, overhead=reserve).coded, extra, valid
+        reserve += sum(len(container.frame(t, p)) for t, p in chunks)
+        return solver.solve_bytes(target_bytes, overhead=reserve).coded, chunks, valid
     result = solver.solve_rmse(target_rmse)
-    model_rmse = target_rmse
-    for _ in range(COPY_RESOLVES if found is not None else 0):
-        achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, extra)).points, valid)
+    if found is None:
+        return result.coded, chunks, valid
+    for _ in range(COPY_RESOLVES):
+        achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, chunks)).points, valid)
         if achieved <= target_rmse:
-            break
-        model_rmse *= target_rmse / achieved * COPY_RESOLVE_MARGIN
-        result = solver.resolve(result, model_rmse)
-    return result.coded, extra, valid
+            return result.coded, chunks, valid
+        # Tighter than the model's own error now, so that the solution must change.
+        model_rmse = math.sqrt(result.sq_error / max(solver.analysis.n_valid, 1))
+        result = solver.resolve(result, model_rmse * target_rmse / achieved * COPY_RESOLVE_MARGIN)
+    achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, chunks)).points, valid)
+    if achieved <= target_rmse:
+        return result.coded, chunks, valid
+    return _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies=False)
 
 
 #: RMSE of the lossy layer under --lossless, in quanta of the source (the integer

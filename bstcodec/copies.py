@@ -6,7 +6,7 @@ Byte-matching compressors (xz, zstd) find such repeats; a bilinear model codes
 them twice. The encoder finds them (:func:`find`), leaves them out of the
 model (they are missing in ``MASK``) and stores where each comes from
 (:func:`payload`); the decoder copies the decoded source samples
-(:func:`apply`), so a copy has its source's error.
+(:meth:`Copies.apply`), so a copy has its source's error.
 
 A copy c sets, for f = 0 .. count - 1,
 
@@ -24,16 +24,18 @@ import numpy as np
 
 from .binary import ByteReader, ByteWriter
 from .bitstream import COPY
-from .entropy import FIXED_TABLE, SymbolReader, SymbolWriter, best_table
-from .motion import XYZ
+from .entropy import FIXED_TABLE, MAX_MAGNITUDE, SymbolReader, SymbolWriter, best_table
+from .motion import XYZ, valid_mask
 
 #: Velocity grid (mm per frame) and length (frames) of the windows hashed to find copy candidates.
 HASH_GRID_MM = 0.5
 HASH_WINDOW = 8
 #: A window is hashed only when some velocity reaches this many grid steps: slow windows all look alike.
 ACTIVE_STEPS = 2
-#: Velocities on the grid become one integer per frame, x + B y + B^2 z (exact in float64).
+#: Velocities on the grid become one integer per frame, x + B y + B^2 z, exact in float64 once
+#: clipped to MAX_GRID_STEPS (faster samples only share hash values more often).
 FRAME_CODE_BASE = 4099
+MAX_GRID_STEPS = 2**20
 #: One window in HASH_SAMPLING (a power of two) is kept, chosen by its first frame's hash bits above
 #: HASH_SAMPLING_SHIFT.
 HASH_SAMPLING = 4
@@ -46,8 +48,10 @@ MIN_VOTES = 4
 MIN_FRAMES = 50
 #: Largest 3D distance (mm) between a sample and its copy's prediction (offset rounding included).
 TOLERANCE_MM = 1e-3
-#: Offsets are integers times this step (mm): its rounding error is far below any budget.
+#: Offsets are integers times this step (mm): its rounding error is far below any budget. Copies
+#: farther than MAX_OFFSET steps (262 m) are not kept: differences of two offsets must fit a symbol.
 OFFSET_STEP_MM = 2.0**-12
+MAX_OFFSET = MAX_MAGNITUDE // 2
 #: Copied samples a decoder fills per batch (its index arrays hold 32 bytes per sample).
 APPLY_BATCH = 1 << 20
 #: Fields per copy in the payload: destination, source, lag, start, count and the 3 offset integers.
@@ -122,9 +126,10 @@ def _window_hashes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     a window and its copy are kept or dropped together, and only kept windows
     are hashed.
     """
-    g = np.diff(points, axis=0)  # (F - 1, P, 3) velocities, NaN where a sample is missing (never inf)
+    g = np.diff(points, axis=0)  # (F - 1, P, 3) velocities, NaN where a sample is missing
     g *= 1.0 / HASH_GRID_MM
     np.rint(g, out=g)
+    np.clip(g, -MAX_GRID_STEPS, MAX_GRID_STEPS, out=g)  # keeps the frame code exact (NaN stays NaN)
     fast = np.abs(g) >= ACTIVE_STEPS
     moving = fast[..., 0] | fast[..., 1] | fast[..., 2]  # (a reduction over an axis of 3 is slower)
     code = g[..., 0] + FRAME_CODE_BASE * g[..., 1] + FRAME_CODE_BASE**2 * g[..., 2]  # an integer per frame
@@ -203,6 +208,8 @@ def _matches(points: np.ndarray, dst: int, src: int, lag: int) -> list[tuple[int
     out = []
     for a, n in _runs(finite & (np.linalg.norm(np.where(finite[:, None], d - guess, np.inf), axis=1) <= TOLERANCE_MM)):
         offset = np.rint(d[a : a + n].mean(axis=0) / OFFSET_STEP_MM)
+        if not (np.abs(offset) <= MAX_OFFSET).all():
+            continue
         error = np.linalg.norm(d[a : a + n] - offset * OFFSET_STEP_MM, axis=1)
         for b, m in _runs(error <= TOLERANCE_MM):
             out.append((lo + a + b, m, offset.astype(np.int64)))
@@ -221,6 +228,17 @@ def find(points: np.ndarray) -> Copies | None:
     n_frames, n_markers, _ = points.shape
     if n_frames <= max(MIN_FRAMES, HASH_WINDOW) or n_markers == 0:
         return None
+    shown = np.isfinite(points).all(axis=2) & ~valid_mask(points)
+    if shown.any():  # finite samples the codec counts as missing (C3D's exact (0, 0, 0)): neither copy nor source
+        points = points.copy()
+        points[shown] = np.nan
+    with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: their differences overflow, no match
+        return _find(points)
+
+
+def _find(points: np.ndarray) -> Copies | None:
+    """:func:`find` for a recording long enough to hold a copy."""
+    n_frames, n_markers, _ = points.shape
     copied = np.zeros((n_frames, n_markers), dtype=bool)
     source = np.zeros((n_frames, n_markers), dtype=bool)
     kept = []

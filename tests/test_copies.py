@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -126,3 +128,28 @@ def test_malformed_copies_are_refused(fields, why):
     valid = _valid(20, 2, [(slice(0, 15), 1)])
     with pytest.raises(FormatError, match=why):
         copies.read(copies.payload(c), 0, 20, valid)
+
+
+def test_far_or_huge_copies_are_not_kept_and_encode_cleanly():
+    """A copy 1 km away has an offset too large for a symbol (not kept); coordinates near 1e308 warn nothing."""
+    pts = _plant(_moving(200, 2, 9), dst=1, src=0, lag=0, rows=slice(0, 200), offset=(1e6, 0.0, 0.0))
+    assert copies.find(pts) is None
+    assert bstcodec.rmse_3d(pts, bstcodec.decode(bstcodec.encode(bstcodec.Motion(pts, ["a", "b"], 100.0))).points) <= 1
+    huge = np.where(_moving(200, 2, 10) > 0, 1.5e308, -1.5e308)  # frame differences overflow to inf
+    huge[:, 1] = huge[:, 0]
+    with warnings.catch_warnings():  # no overflow warning escapes; the exact duplicate is still found
+        warnings.simplefilter("error")
+        found = copies.find(huge)
+    assert found is not None and found.count.tolist() == [200] and not found.offset.any()
+
+
+def test_a_zero_sample_is_missing_for_copies_too():
+    """(0, 0, 0) is a missing sample (C3D): it is neither copied nor a copy's source."""
+    pts = _plant(_moving(200, 2, 11), dst=1, src=0, lag=0, rows=slice(0, 200), offset=(5.0, 0.0, 0.0))
+    pts[100, 0] = 0.0
+    found = copies.find(pts)
+    assert found is not None
+    _, _, src_frames, src_markers = found._samples()
+    assert not ((src_frames == 100) & (src_markers == 0)).any()
+    motion = bstcodec.Motion(pts, ["a", "b"], 100.0)
+    assert bstcodec.error_of(motion, bstcodec.decode(bstcodec.encode(motion, rmse=0.5)))[0] <= 0.5

@@ -42,7 +42,8 @@ INTERESTING_INTS: tuple[int, ...] = (
 )
 #: Chunk types a mutant may gain: known ones, an unknown critical and an unknown ancillary.
 CHUNK_TYPES: tuple[str, ...] = (
-    "HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "PARM", "ANLG", "PMET", "EXAC", "stat", "BEND", "Xtra", "xtra"
+    "HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "COPY", "PARM", "ANLG", "PMET", "EXAC", "stat", "BEND", "Xtra",
+    "xtra",
 )  # fmt: skip
 #: Largest number of edits one mutant receives.
 MAX_EDITS = 8
@@ -179,7 +180,7 @@ def parse_seed(data: bytes) -> list[SeedChunk]:
 
 def _symbol_modules() -> list:
     """The bstcodec modules that may create a SymbolReader while decoding."""
-    names = ("bitstream", "channels", "exact", "extras")
+    names = ("bitstream", "channels", "copies", "exact", "extras")
     return [m for m in (sys.modules.get(f"bstcodec.{n}") for n in names) if m is not None]
 
 
