@@ -56,7 +56,7 @@ import numpy as np
 
 from . import channels
 from .errors import DataLossWarning
-from .extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT
+from .extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, U16_MAX
 
 #: Bytes per C3D block.
 BLOCK_BYTES = 512
@@ -99,8 +99,6 @@ MAX_FRAMES = 0xFFFE
 LAYOUT_PARAMETERS = frozenset(
     {("POINT", "DATA_START"), ("POINT", "FRAMES"), ("POINT", "USED"), ("ANALOG", "USED"), ("ROTATION", "DATA_START")}
 )
-#: Largest unsigned 16-bit header word.
-U16_MAX = 0xFFFF
 INT16_MIN, INT16_MAX = -(1 << 15), (1 << 15) - 1
 INT8_MIN, INT8_MAX = -(1 << 7), (1 << 7) - 1
 U8_MAX = 0xFF

@@ -27,6 +27,7 @@ CHUNK_TYPES = frozenset({PARAMETERS, ANALOGS, POINT_META, HEADER_EVENTS})
 #: The C3D header has this many event slots, each with a label of this many bytes.
 MAX_HEADER_EVENTS = 18
 EVENT_LABEL_BYTES = 4
+#: Largest unsigned 16-bit word (C3D header words, event keys and counts).
 U16_MAX = 0xFFFF
 
 #: C3D parameter types as ezc3d reports them.
