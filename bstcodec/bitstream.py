@@ -22,7 +22,7 @@ from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables
 
 FORMAT_MAJOR = 3
-#: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk), so 2.x files decode unchanged.
+#: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged.
 READABLE_MAJORS = (2, 3)
 FORMAT_MINOR = 0
 
