@@ -207,16 +207,13 @@ def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
     result = solver.solve_rmse(target_rmse)
     if found is None:
         return result.coded, chunks, valid
-    for _ in range(COPY_RESOLVES):
+    for attempt in range(COPY_RESOLVES + 1):
         achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, chunks)).points, valid)
         if achieved <= target_rmse:
             return result.coded, chunks, valid
-        # Tighter than the model's own error now, so that the solution must change.
-        model_rmse = math.sqrt(result.sq_error / max(solver.analysis.n_valid, 1))
-        result = solver.resolve(result, model_rmse * target_rmse / achieved * COPY_RESOLVE_MARGIN)
-    achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, chunks)).points, valid)
-    if achieved <= target_rmse:
-        return result.coded, chunks, valid
+        if attempt < COPY_RESOLVES:  # tighter than the model's own error now, so that the solution must change
+            model_rmse = math.sqrt(result.sq_error / max(solver.analysis.n_valid, 1))
+            result = solver.resolve(result, model_rmse * target_rmse / achieved * COPY_RESOLVE_MARGIN)
     return _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies=False)
 
 
