@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.fft
+import scipy.linalg.lapack
 
 
 def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -86,14 +87,40 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     O(D Ks) memory and O(D Ks^2) time.
     """
     ks = len(coords)
+    if ks == 0:
+        return np.eye(dim, 0)
+    # Row j of `w` holds x_j / |x_j| - e_1 in its first D - j entries (zeros after).
+    w = np.zeros((ks, dim))
+    for j, x in enumerate(coords):
+        w[j, : len(x)] = x
+    w = _unit_rows(w)
+    w[:, 0] -= 1.0
+    norm = np.einsum("ij,ij->i", w, w)
+    head = w[:, 0]
+    if ((head == 0.0) & (norm > 0.0)).any():  # a reflection LAPACK's form (v[0] = 1) cannot hold
+        return _reflect_columns(w, norm, dim)
+    # LAPACK's H = I - tau v v^T with v = w / w[0] and tau = 2 w[0]^2 / |w|^2 is the same reflection.
+    a = np.zeros((dim, ks))
+    tau = np.zeros(ks)
+    rows = np.flatnonzero(norm > 0.0)
+    for j in rows:
+        a[j:, j] = w[j, : dim - j] / head[j]
+    tau[rows] = 2.0 * head[rows] ** 2 / norm[rows]
+    q, _, info = scipy.linalg.lapack.dorgqr(a, tau)
+    if info != 0:  # pragma: no cover - dorgqr only fails on bad arguments
+        return _reflect_columns(w, norm, dim)
+    return q
+
+
+def _reflect_columns(w: np.ndarray, norm: np.ndarray, dim: int) -> np.ndarray:
+    """:func:`householder_basis` by applying the reflections I - 2 w w^T / |w|^2 one by one."""
+    ks = len(w)
     out = np.eye(dim, ks)
     for j in range(ks - 1, -1, -1):
-        w = _unit(coords[j])
-        w[0] -= 1.0
-        norm = float(w @ w)
-        if norm > 0.0:
+        if norm[j] > 0.0:
+            wj = w[j, : dim - j]
             tail = out[j:]
-            tail -= (2.0 / norm) * np.outer(w, w @ tail)
+            tail -= np.outer(wj * (2.0 / norm[j]), wj @ tail)
     return out
 
 
@@ -108,11 +135,13 @@ def block_diagonal(blocks: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def _unit(x: np.ndarray) -> np.ndarray:
-    """x / |x| without overflow (e_1 for a zero or non-finite vector)."""
-    x = np.asarray(x, dtype=np.float64)
-    peak = float(np.abs(x).max(initial=0.0))
-    if not np.isfinite(peak) or peak == 0.0:
-        return np.eye(len(x))[0]
-    y = x / peak
-    return y / np.sqrt(y @ y)
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    """Each row of ``x`` divided by its length without overflow (e_1 for a zero or non-finite row)."""
+    peak = np.abs(x).max(axis=1, initial=0.0)
+    bad = ~np.isfinite(peak) | (peak == 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y = x / peak[:, None]
+        y /= np.sqrt(np.einsum("ij,ij->i", y, y))[:, None]
+    y[bad] = 0.0
+    y[bad, 0] = 1.0
+    return y

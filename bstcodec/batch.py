@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from . import bitstream
+from . import allocator, bitstream
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
 from .codec import DEFAULT_RMSE_MM, _choice
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
@@ -521,7 +521,7 @@ def _run_pool(
     """Worker processes; on Ctrl-C the files not started are dropped and those in progress finish."""
     results: list[FileResult | None] = [None] * len(pairs)
     context = multiprocessing.get_context(START_METHOD)
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_ignore_interrupt)
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_start_worker)
     try:
         futures = {pool.submit(worker, src, dst): i for i, (src, dst) in enumerate(pairs)}
         for future in concurrent.futures.as_completed(futures):
@@ -540,9 +540,10 @@ def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def _ignore_interrupt() -> None:
-    """Worker initializer: Ctrl-C is for the parent, which stops the batch between files."""
+def _start_worker() -> None:
+    """Worker initializer: Ctrl-C is for the parent, which stops the batch between files; memory is kept."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    allocator.keep_freed_memory()
 
 
 def _outcome(future: concurrent.futures.Future, src: str, dst: str) -> FileResult:

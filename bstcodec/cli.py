@@ -14,6 +14,7 @@ import traceback
 import warnings
 from pathlib import Path
 
+from .allocator import keep_freed_memory
 from .errors import EXIT_OK, BstError, OutputError, UsageError
 
 EXIT_INTERNAL = 70
@@ -420,6 +421,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return 1
+        keep_freed_memory()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             status = args.func(args)

@@ -134,9 +134,12 @@ def tokenize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"symbol magnitude {top} exceeds {MAX_MAGNITUDE}")
     if top < TOKEN_LOOKUP:  # the usual case: a table lookup
         tokens = _TOKEN_OF[q + TOKEN_LOOKUP]
-    else:
-        tokens = 2 * magnitude_class(m) - 1 + (q < 0)
-        tokens[m == 0] = 0
+    else:  # the lookup for most values, the class formula for the few large ones
+        big = np.flatnonzero(m >= TOKEN_LOOKUP)
+        small = q.copy()
+        small[big] = 0
+        tokens = _TOKEN_OF[small + TOKEN_LOOKUP]
+        tokens[big] = 2 * magnitude_class(m[big]) - 1 + (q[big] < 0)
     extra = m - _CLASS_BASE[tokens]
     return tokens, extra
 
@@ -404,28 +407,33 @@ class SymbolReader:
         if lowest < 0 or highest >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
         if tables.size == 1 or lowest == highest:  # one run: nothing to reorder
-            return self._values(self._run(int(tables.flat[0]), count), what)
+            where, tokens = self._run(int(tables.flat[0]), count)
+            values = np.zeros(count, dtype=np.int64)
+            values[where] = self._values(tokens, what)
+            return values
         tables = np.broadcast_to(tables, (count,)).astype(np.uint8)
-        order = np.argsort(tables, kind="stable")  # radix sort: tables < 256
         runs = np.bincount(tables, minlength=N_TABLES)
-        tokens = np.empty(count, dtype=np.int64)
-        start = 0
+        wheres, parts, start = [], [], 0
         for table in np.flatnonzero(runs):  # ascending table index, as written
-            stop = start + int(runs[table])
-            tokens[start:stop] = self._run(int(table), stop - start)
-            start = stop
-        values = np.empty(count, dtype=np.int64)
-        values[order] = self._values(tokens, what)
+            where, tokens = self._run(int(table), int(runs[table]))
+            wheres.append(where + start)
+            parts.append(tokens)
+            start += int(runs[table])
+        where = np.concatenate(wheres)
+        values = np.zeros(count, dtype=np.int64)
+        if where.size:  # the decoding order is by table, then by position (stable)
+            values[np.argsort(tables, kind="stable")[where]] = self._values(np.concatenate(parts), what)
         return values
 
-    def _run(self, table: int, count: int) -> np.ndarray:
-        """Tokens of ``count`` values coded with ``table``: their zero flags, then the non-zero tokens."""
-        tokens = self._coder.decode(zero_model(table), count)  # int32 flags, then tokens in place
-        nonzero = tokens.astype(bool)
-        n_nonzero = int(np.count_nonzero(nonzero))
-        if n_nonzero:
-            tokens[nonzero] = self._coder.decode(nonzero_model(table), n_nonzero) + 1
-        return tokens
+    def _run(self, table: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """``count`` values coded with ``table``: their zero flags, then the non-zero tokens.
+
+        Returns the indices (within the run) of the non-zero values and their tokens.
+        """
+        where = np.flatnonzero(self._coder.decode(zero_model(table), count))
+        if not where.size:
+            return where, where
+        return where, self._coder.decode(nonzero_model(table), where.size) + 1
 
     def _values(self, tokens: np.ndarray, what: str) -> np.ndarray:
         """The integers of ``tokens``, their extra bits read from the bit stream."""

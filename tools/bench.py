@@ -18,6 +18,7 @@ Every reconstruction's error is measured here: 3D RMSE (mm) over the valid sampl
     python tools/bench.py --quick                  # smoke run: bundled sample, one target
     python tools/bench.py --speed                  # timing on a ~5000-frame recording
     python tools/bench.py --speed --profile        # ... and where the time goes (cProfile)
+    python tools/bench.py --speed --system-allocator  # ... with glibc's default thresholds
 
 Outputs in ``--out``: ``bench.md``, ``bench.json``, ``rate_distortion.png``
 (``speed.md`` and ``speed.json`` with ``--speed``).
@@ -33,6 +34,7 @@ import lzma
 import math
 import os
 import platform
+import resource
 import statistics
 import sys
 import time
@@ -49,6 +51,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 
 import bstcodec  # noqa: E402
+import bstcodec.allocator  # noqa: E402
 import bstcodec.extras  # noqa: E402
 from bstcodec.samples import SMALL_SAMPLE  # noqa: E402
 
@@ -674,8 +677,21 @@ def median_time(fn: Callable[[], object], reps: int) -> tuple[float, object]:
     return statistics.median(times), out
 
 
-def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
-    """Time bstcodec encode/decode and SZ3 compress/decompress on the speed recording."""
+def page_faults(fn: Callable[[], object], reps: int) -> float:
+    """Minor page faults per call of ``fn`` (fresh pages the kernel maps for new arrays)."""
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(reps):
+        fn()
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / reps
+
+
+def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = False) -> dict:
+    """Time bstcodec encode/decode and SZ3 compress/decompress on the speed recording.
+
+    Unless ``system_allocator``, freed memory is kept for reuse (as ``bstc`` does,
+    :mod:`bstcodec.allocator`); the setting is the process's, so SZ3 runs with it too.
+    """
+    kept = False if system_allocator else bstcodec.allocator.keep_freed_memory()
     motion = speed_recording(folder)
     rec = prepare(motion, "speed")
     log(f"speed: {motion.n_frames} x {motion.n_markers}, {rec.mask.mean():.2%} valid; bstcodec x {reps} ...")
@@ -685,6 +701,10 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
     search_s, _ = median_time(lambda: bstcodec.copies.find(motion.points), reps)
     encode_s = model_s + search_s
     decode_s, decoded = median_time(lambda: bstcodec.decode(data), reps)
+    faults = {
+        "encode": page_faults(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), 1),
+        "decode": page_faults(lambda: bstcodec.decode(data), reps),
+    }
     variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
     sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
     algorithm = peers.SZ3_ALGORITHMS[SPEED_SZ3_ALGORITHM]
@@ -718,6 +738,8 @@ def run_speed(folder: Path, reps: int, sz3_reps: int) -> dict:
         "sz3_fill_and_layout_s": prep_s,
         "encode_over_sz3": encode_s / sz3_encode_s,
         "decode_over_sz3": decode_s / sz3_decode_s,
+        "freed_memory_kept": kept,
+        "page_faults_per_call": faults,
         "machine": machine(),
     }
 
@@ -742,6 +764,10 @@ def profile_speed(folder: Path) -> str:
         out.write(f"# bstcodec.{name}, by cumulative time\n")
         pstats.Stats(profiler, stream=out).sort_stats("cumulative").print_stats(PROFILE_LINES)
     return out.getvalue()
+
+
+#: How the speed report names the allocator setting (:mod:`bstcodec.allocator`).
+ALLOCATOR_NOTE = {True: "kept for reuse (as `bstc` does)", False: "returned to the system (glibc's default)"}
 
 
 def render_speed(s: dict) -> str:
@@ -783,6 +809,10 @@ def render_speed(s: dict) -> str:
             f"without copy search ({s['bst_model_encode_s'] * 1e3:.1f} ms) plus the copy search alone "
             f"({s['bst_copy_search_s'] * 1e3:.1f} ms), and the decode on the file without copies.",
             "",
+            f"Allocator: freed memory {ALLOCATOR_NOTE[s['freed_memory_kept']]}; "
+            f"page faults per bstcodec encode {s['page_faults_per_call']['encode']:,.0f}, "
+            f"per decode {s['page_faults_per_call']['decode']:,.0f}.",
+            "",
             f"Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), load {m['load_average']}, "
             f"{m['platform']}, Python {m['python']}, numpy {m['numpy']}, pysz {m['pysz']}.",
             "",
@@ -821,6 +851,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--speed", action="store_true", help="timing mode on a ~5000-frame recording")
     parser.add_argument("--profile", action="store_true", help="--speed: also write speed-profile.txt (cProfile)")
     parser.add_argument("--reps", type=positive_int, default=SPEED_REPS, help="--speed: bstcodec repetitions")
+    parser.add_argument(
+        "--system-allocator", action="store_true", help="--speed: leave glibc's thresholds (bstc raises them)"
+    )
     parser.add_argument("--sz3-reps", type=positive_int, default=SPEED_SZ3_REPS, help="--speed: SZ3 repetitions")
     return parser.parse_args(argv)
 
@@ -831,7 +864,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.speed:
         folder = next((p for p in args.paths if p.is_dir()), DEFAULT_DATA)
-        result = run_speed(folder, args.reps, args.sz3_reps)
+        result = run_speed(folder, args.reps, args.sz3_reps, args.system_allocator)
         (args.out / "speed.json").write_text(json.dumps(result, indent=2) + "\n")
         text = render_speed(result)
         (args.out / "speed.md").write_text(text)
