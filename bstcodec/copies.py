@@ -25,7 +25,7 @@ import numpy as np
 from .binary import ByteReader, ByteWriter
 from .bitstream import COPY
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, SymbolReader, SymbolWriter, best_table
-from .motion import XYZ, valid_mask
+from .motion import XYZ, finite_samples, valid_mask
 
 #: Velocity grid (mm per frame) and length (frames) of the windows hashed to find copy candidates.
 HASH_GRID_MM = 0.5
@@ -201,19 +201,24 @@ def _matches(points: np.ndarray, dst: int, src: int, lag: int) -> list[tuple[int
     if hi - lo < MIN_FRAMES:
         return []
     d = points[lo:hi, dst] - points[lo + lag : hi + lag, src]
-    finite = np.isfinite(d).all(axis=1)
+    finite = np.isfinite(d[:, 0] + d[:, 1] + d[:, 2])  # NaN (or an overflow) in any coordinate
     if np.count_nonzero(finite) < MIN_FRAMES:
         return []
     guess = np.median(d[finite], axis=0)
     out = []
-    for a, n in _runs(finite & (np.linalg.norm(np.where(finite[:, None], d - guess, np.inf), axis=1) <= TOLERANCE_MM)):
+    for a, n in _runs(_squared_norms(d - guess) <= TOLERANCE_MM**2):  # NaN compares False
         offset = np.rint(d[a : a + n].mean(axis=0) / OFFSET_STEP_MM)
         if not (np.abs(offset) <= MAX_OFFSET).all():
             continue
-        error = np.linalg.norm(d[a : a + n] - offset * OFFSET_STEP_MM, axis=1)
-        for b, m in _runs(error <= TOLERANCE_MM):
+        for b, m in _runs(_squared_norms(d[a : a + n] - offset * OFFSET_STEP_MM) <= TOLERANCE_MM**2):
             out.append((lo + a + b, m, offset.astype(np.int64)))
     return out
+
+
+def _squared_norms(e: np.ndarray) -> np.ndarray:
+    """Squared length of each row of the (n, 3) ``e``."""
+    e = e * e
+    return e[:, 0] + e[:, 1] + e[:, 2]
 
 
 def find(points: np.ndarray) -> Copies | None:
@@ -228,7 +233,7 @@ def find(points: np.ndarray) -> Copies | None:
     n_frames, n_markers, _ = points.shape
     if n_frames <= max(MIN_FRAMES, HASH_WINDOW) or n_markers == 0:
         return None
-    shown = np.isfinite(points).all(axis=2) & ~valid_mask(points)
+    shown = finite_samples(points) & ~valid_mask(points)
     if shown.any():  # finite samples the codec counts as missing (C3D's exact (0, 0, 0)): neither copy nor source
         points = points.copy()
         points[shown] = np.nan

@@ -77,9 +77,17 @@ def valid_mask(points: np.ndarray) -> np.ndarray:
     A sample is missing when any coordinate is NaN or when it is exactly
     (0, 0, 0), which some systems write for an occluded marker.
     """
-    finite = np.isfinite(points).all(axis=2)
-    origin = (points == 0).all(axis=2)
-    return finite & ~origin
+    return finite_samples(points) & ~_all_xyz(points == 0)
+
+
+def finite_samples(points: np.ndarray) -> np.ndarray:
+    """(F, P) mask of the samples whose three coordinates are finite."""
+    return _all_xyz(np.isfinite(points))
+
+
+def _all_xyz(flags: np.ndarray) -> np.ndarray:
+    """``flags.all(axis=2)`` for (F, P, 3) booleans (a reduction over an axis of 3 is several times slower)."""
+    return flags[..., 0] & flags[..., 1] & flags[..., 2]
 
 
 def squared_distances(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
