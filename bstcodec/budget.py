@@ -36,6 +36,11 @@ TARGET_MARGIN = 1e-4
 #: Step search: iterations, and the bracket ratio that ends it.
 STEP_ITERATIONS = 30
 STEP_TOLERANCE = 1.005
+#: Step search: the error's assumed growth exponent before two tries measure it, and the largest
+#: factor one extrapolated try moves the step by.
+STEP_EXPONENT_GUESS = 1.0
+STEP_MIN_EXPONENT = 1e-3
+STEP_MAX_MOVE = 8.0
 #: Verification rounds (reconstruct, correct the valid/all error ratio), and the
 #: factor by which a failed round raises the ratio beyond the one it measured.
 VERIFY_ROUNDS = 8
@@ -53,6 +58,8 @@ SEGMENT_LENGTHS = (32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 204
 #: ignores the gaps, and real sizes differ by several % between close ranks.
 PLAN_PROXY_MARGIN = 0.1
 PLAN_CANDIDATES = 3
+#: Segment lengths are ranked coarse to fine: every RANK_STRIDE-th candidate first.
+RANK_STRIDE = 4
 #: The identity shape basis is not solved when its rate proxy is this many times
 #: the PCA basis's and the latter is at least SHAPE_SKIP_MIN_BITS (below, the
 #: proxy ignores what dominates: the basis and the mask). On the shared
@@ -345,33 +352,37 @@ class Solver:
         return stage
 
     def _search_step(self, stage, target_all: float, guess: float) -> float:
-        """Largest step with coef_error <= target_all (bracketed geometric search).
+        """Largest step with coef_error <= target_all, to within STEP_TOLERANCE.
 
-        Steps beyond the one that zeroes every coefficient change nothing, so the
-        search stops there.
+        The error grows about as a power of the step: each try is the log-log
+        secant of the bracket's ends (extrapolated while one end is missing),
+        moved to within STEP_TOLERANCE of an end when the secant falls that
+        close, so that the next try can close the bracket. Steps beyond the one
+        that zeroes every coefficient change nothing, so the search stops there.
         """
         peak = stage.magnitudes[1]
         top = peak / (1 - stage.plan.rounding) * (1 + STEP_TOLERANCE) / 2
         top = max(top, self.min_rmse)
-        if coef_error(stage, top) <= target_all:
+        top_error = coef_error(stage, top)
+        if top_error <= target_all:
             return top
         floor = representable_step(np.array([peak]), 0.0)
-        lo, hi = None, top
-        step = min(guess, top)
+        lo, hi = (0.0, 0.0), (top, top_error)  # (step, error) of the largest passing, smallest failing try
+        step, last = min(guess, top), None
         for _ in range(STEP_ITERATIONS):
             if step < floor:
                 break
-            if coef_error(stage, step) <= target_all:
-                lo = step
-                step = math.sqrt(step * hi)
-            else:
-                hi = step
-                step = step / 2 if lo is None else math.sqrt(lo * step)
-            if lo is not None and hi / lo < STEP_TOLERANCE:
+            err = coef_error(stage, step)
+            if err <= target_all and step > lo[0]:
+                lo = (step, err)
+            elif err > target_all and step < hi[0]:
+                hi = (step, err)
+            if lo[0] > 0 and hi[0] / lo[0] < STEP_TOLERANCE:
                 break
-        if lo is None:
+            step, last = _next_step(lo, hi, (step, err), last, target_all), (step, err)
+        if lo[0] == 0:
             raise BudgetError("the RMSE budget cannot be met with this model size (increase --ks/--kt)")
-        return lo
+        return lo[0]
 
     def _auto_plans(self, target: float) -> list[tuple[Plan, float, float]]:
         """Per shape basis kind, the segment lengths a rate proxy ranks best, with their step guesses.
@@ -385,12 +396,7 @@ class Solver:
         target_all = target / self._valid_share
         plans, proxies = [], []
         for shape in (SHAPE_STORED, SHAPE_IDENTITY):
-            ranked = []
-            for length in lengths:
-                hist = self.histogram(shape, length)
-                step = hist.step_for(target_all)
-                ranked.append((hist.rate_proxy(step), length, step))
-            ranked.sort()
+            ranked = self._rank_lengths(shape, lengths, target_all)
             best = ranked[0][0]
             close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
             kind = [(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close]
@@ -411,6 +417,25 @@ class Solver:
         if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:
             return plans[0]  # the identity basis cannot win: do not solve it
         return plans[0] + plans[1]
+
+    def _rank_lengths(self, shape: int, lengths: list[int], target_all: float) -> list[tuple[float, int, float]]:
+        """(rate proxy, length, step guess) of segment lengths, best first, coarse to fine.
+
+        Every RANK_STRIDE-th length (and the last) first; then, until none is
+        left, the unranked neighbours of every length within PLAN_PROXY_MARGIN
+        of the best so far (the proxy varies slowly with the length).
+        """
+        ranked: dict[int, tuple[float, int, float]] = {}
+        todo = set(range(0, len(lengths), RANK_STRIDE)) | {len(lengths) - 1}
+        while todo:
+            for i in sorted(todo):
+                hist = self.histogram(shape, lengths[i])
+                step = hist.step_for(target_all)
+                ranked[i] = (hist.rate_proxy(step), lengths[i], step)
+            best = min(r[0] for r in ranked.values())
+            near = [i for i, r in ranked.items() if r[0] <= best * (1 + PLAN_PROXY_MARGIN)]
+            todo = {j for i in near for j in (i - 1, i + 1) if 0 <= j < len(lengths) and j not in ranked}
+        return sorted(ranked.values())
 
     # ------------------------------------------------------------------ paper model
 
@@ -527,6 +552,27 @@ class Solver:
 
 #: Labels "Subject:Marker" (Vicon, Nexus, Motive) name the subject before this separator.
 SUBJECT_SEPARATOR = ":"
+
+
+def _next_step(lo, hi, current, last, target: float) -> float:
+    """Next try of :meth:`Solver._search_step` from the (step, error) pairs so far.
+
+    ``lo`` and ``hi`` are the largest passing try (step 0 while there is none)
+    and the smallest failing one, ``current`` and ``last`` the two latest tries.
+    """
+    (a, ea), (b, eb) = lo, hi
+    if a > 0:  # a bracket: the log-log secant, kept inside it
+        close = STEP_TOLERANCE * (1 - 1e-3)
+        if b / a <= close * close or not 0 < ea < eb:
+            return math.sqrt(a * b)
+        t = math.log(target / ea) / math.log(eb / ea)
+        return min(max(a * (b / a) ** t, a * close), b / close)  # near an end, a try may close the bracket
+    s, e = current  # every try failed: extrapolate down with the exponent the last two show
+    exponent = STEP_EXPONENT_GUESS
+    if last is not None and last[0] != s and last[1] > 0 and e > 0 and last[1] != e:
+        exponent = max(math.log(e / last[1]) / math.log(s / last[0]), STEP_MIN_EXPONENT)
+    move = (target / e) ** (1 / exponent) if e > 0 else 1 / STEP_MAX_MOVE
+    return min(s * max(move, 1 / STEP_MAX_MOVE), b / STEP_TOLERANCE)
 
 
 def marker_groups(labels: list[str], modelled: np.ndarray) -> tuple[int, ...] | None:

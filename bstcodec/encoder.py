@@ -271,12 +271,17 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     if d == 0:
         return 0
     a = np.abs(full)
-    m = np.floor(a / step + plan.rounding)  # |quantised|, as floats
-    err = a - m * step
+    m = a / step
+    m += plan.rounding
+    np.floor(m, out=m)  # |quantised|, as floats
+    err = m * step
+    np.subtract(a, err, out=err)
     gain = np.einsum("ij,ij->j", a, a) - np.einsum("ij,ij->j", err, err)
-    bits = np.log2(m + 1.0)
-    bits += np.where(m > 0, NONZERO_BITS, ZERO_BITS)
-    bits = bits.sum(axis=0)
+    nonzero = np.flatnonzero(m)  # most are zero: log2(m + 1) only where it is not
+    column = nonzero % d
+    n_nonzero = np.bincount(column, minlength=d)
+    bits = NONZERO_BITS * n_nonzero + ZERO_BITS * (full.shape[0] - n_nonzero)
+    bits += np.bincount(column, weights=np.log2(m.ravel()[nonzero] + 1.0), minlength=d)
     entries = d - np.arange(d)
     if stored:
         entry_range = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))

@@ -128,20 +128,23 @@ def tokenize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     The token of q is 0 for q = 0, else 2 * magnitude_class(|q|) - 1 + (q < 0).
     """
     q = np.asarray(values, dtype=np.int64)
-    m = np.abs(q)
-    top = int(m.max()) if m.size else 0
-    if top > MAX_MAGNITUDE:
-        raise ValueError(f"symbol magnitude {top} exceeds {MAX_MAGNITUDE}")
-    if top < TOKEN_LOOKUP:  # the usual case: a table lookup
-        tokens = _TOKEN_OF[q + TOKEN_LOOKUP]
-    else:  # the lookup for most values, the class formula for the few large ones
-        big = np.flatnonzero(m >= TOKEN_LOOKUP)
-        small = q.copy()
-        small[big] = 0
-        tokens = _TOKEN_OF[small + TOKEN_LOOKUP]
-        tokens[big] = 2 * magnitude_class(m[big]) - 1 + (q[big] < 0)
-    extra = m - _CLASS_BASE[tokens]
-    return tokens, extra
+    tokens = tokens_of(q)
+    return tokens, np.abs(q) - _CLASS_BASE[tokens]
+
+
+def tokens_of(values: np.ndarray) -> np.ndarray:
+    """The tokens of :func:`tokenize` alone."""
+    q = np.asarray(values, dtype=np.int64)
+    if not q.size:
+        return np.zeros(q.shape, dtype=np.int64)
+    lowest, highest = int(q.min()), int(q.max())
+    if max(-lowest, highest) > MAX_MAGNITUDE:
+        raise ValueError(f"symbol magnitude {max(-lowest, highest)} exceeds {MAX_MAGNITUDE}")
+    tokens = np.take(_TOKEN_OF, q + TOKEN_LOOKUP, mode="clip")  # a table lookup; |q| >= TOKEN_LOOKUP clip
+    if highest >= TOKEN_LOOKUP or lowest <= -TOKEN_LOOKUP:  # the class formula for the few large ones
+        big = np.flatnonzero((q >= TOKEN_LOOKUP) | (q <= -TOKEN_LOOKUP))
+        tokens[big] = 2 * magnitude_class(np.abs(q[big])) - 1 + (q[big] < 0)
+    return tokens
 
 
 def detokenize(tokens: np.ndarray, extra: np.ndarray) -> np.ndarray:
@@ -219,8 +222,7 @@ def nonzero_model(table: int):
 
 def cost_bits(values: np.ndarray, tables: np.ndarray | int) -> float:
     """Ideal coded size in bits of ``values`` under the given tables."""
-    tokens, _ = tokenize(values)
-    return float(cost_table()[tables, tokens].sum())
+    return float(cost_table()[tables, tokens_of(values)].sum())
 
 
 def best_tables(values: np.ndarray, groups: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
@@ -240,7 +242,7 @@ def best_tables(values: np.ndarray, groups: np.ndarray, n_groups: int) -> tuple[
     tables, bits
         Best table per group (``FIXED_TABLE`` for empty groups) and its cost in bits.
     """
-    tokens, _ = tokenize(values)
+    tokens = tokens_of(values)
     hist = np.bincount(np.asarray(groups, dtype=np.int64) * N_TOKENS + tokens, minlength=n_groups * N_TOKENS)
     cost = hist.reshape(n_groups, N_TOKENS).astype(np.float64) @ cost_table().T
     tables = np.argmin(cost, axis=1)
@@ -310,13 +312,21 @@ class SymbolWriter:
             return
         if tables.min() < 0 or tables.max() >= N_TABLES:
             raise ValueError("table index out of range")
-        order = np.argsort(tables.astype(np.uint8), kind="stable")  # radix sort: tables < 256
-        tokens, extra = tokenize(values[order])
-        sorted_tables = tables[order]
-        bounds = np.flatnonzero(np.diff(sorted_tables)) + 1
-        for run, t in zip(np.split(tokens, bounds), sorted_tables[np.r_[0, bounds]], strict=True):
-            self._runs.append((int(t), run.astype(np.int32)))
-        self._extra.append((extra, EXTRA_BITS[tokens]))
+        small = tables.astype(np.uint8)
+        if small.size == 1 or small.min() == small.max():  # one run: nothing to reorder
+            sorted_values = values
+        else:
+            sorted_values = values[np.argsort(small, kind="stable")]  # radix sort: tables < 256
+        tokens = tokens_of(sorted_values)
+        counts = np.bincount(small, minlength=N_TABLES)
+        start = 0
+        for t in np.flatnonzero(counts):
+            stop = start + int(counts[t])
+            self._runs.append((int(t), tokens[start:stop].astype(np.int32)))
+            start = stop
+        classed = np.flatnonzero(tokens >= FIRST_CLASS_TOKEN)  # only class tokens have extra bits
+        t = tokens[classed]
+        self._extra.append((np.abs(sorted_values[classed]) - _CLASS_BASE[t], EXTRA_BITS[t]))
 
     def getvalue(self) -> bytes:
         """Return ``varint n_words | n_words x u32 | varint n_raw | raw bytes``."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .entropy import FIXED_TABLE, N_TABLES, N_TOKENS, cost_table, magnitude_class, tokenize
+from .entropy import FIXED_TABLE, N_TABLES, N_TOKENS, cost_table, magnitude_class, tokens_of
 
 #: Row u > 0 of a segment of length L is in band 1 + magnitude_class((u << BAND_RESOLUTION_BITS) // L).
 BAND_RESOLUTION_BITS = 10
@@ -145,7 +145,7 @@ def _cell_tokens(coefs, lengths, ks):
     for s, (q, length) in enumerate(zip(coefs, lengths, strict=True)):
         values, cell = _segment_cells(q, int(length), s, ks)
         if values.size:
-            codes.append(cell * N_TOKENS + tokenize(values)[0])
+            codes.append(cell * N_TOKENS + tokens_of(values))
     if not codes:
         return None
     codes = np.concatenate(codes)
@@ -181,13 +181,16 @@ def _best_offsets(cost, tok, count, base, key, n_keys, offsets, current) -> np.n
     best = np.full(n_keys, np.inf)
     out = current.copy()
     flat_cost = cost.ravel()
+    level = base + current[key]  # each pair's table before the offset
+    t = np.empty_like(level)
     for o in offsets:
-        value = current + o
-        t = np.clip(base + value[key], 0, N_TABLES - 1)
-        c = np.bincount(key, weights=count * flat_cost[t * N_TOKENS + tok], minlength=n_keys)
+        np.clip(level + o, 0, N_TABLES - 1, out=t)
+        t *= N_TOKENS
+        t += tok
+        c = np.bincount(key, weights=count * flat_cost[t], minlength=n_keys)
         better = c < best
         best[better] = c[better]
-        out[better] = value[better]
+        out[better] = current[better] + o
     return out
 
 

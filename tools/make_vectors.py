@@ -45,14 +45,14 @@ OUT = ROOT / "spec" / "vectors"
 SEED = 20261213
 #: Generator cases of the EXAC vectors, chosen so that their EXAC lists ties or
 #: corrections (``_check_case`` refuses to write them otherwise).
-LATTICE_TIE_CASE = 110
-FLOAT32_TIE_CASE = 205
-MAX_ERROR_TIE_CASE = 635
+LATTICE_TIE_CASE = 118
+FLOAT32_TIE_CASE = 214
+MAX_ERROR_TIE_CASE = 643
 MAX_ERROR_METRES_TIE_CASE = 700
 #: Generator case and noise (mm) of the mask-adaptive runs vector.
 RUNS_CASE = 800
 RUNS_NOISE_MM = 0.5
-LOSSLESS_RUNS_TIE_CASE = 910
+LOSSLESS_RUNS_TIE_CASE = 923
 #: Generator case of the grouped-basis vector.
 GROUPS_CASE = 850
 #: Generator cases of the copy and shared-basis vectors; the copy's lag (frames) and offset (mm).
