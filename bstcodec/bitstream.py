@@ -16,7 +16,7 @@ import zstandard
 from . import container, runs
 from .bases import block_diagonal, householder_basis
 from .binary import ByteReader, ByteWriter, decompress_exact
-from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, symbol_budget
+from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
 from .errors import FormatError, UsageError
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables
@@ -403,11 +403,13 @@ def _shape_payload(coded: Coded) -> bytes:
     if sh.kind == SHAPE_SHARED:
         s.add(sh.group_source, FIXED_TABLE)
     if sh.kind in (SHAPE_STORED, *GROUPED_KINDS):
-        tables = np.array([best_table(q) for q in sh.basis_q], dtype=np.int64)
+        sizes = [len(q) for q in sh.basis_q]
+        values = np.concatenate(sh.basis_q) if sh.basis_q else np.zeros(0, dtype=np.int64)
+        column = np.repeat(np.arange(len(sizes)), sizes)
+        tables = best_tables(values, column, len(sizes))[0]  # the cheapest table of each column
         s.add(sh.basis_exp, FIXED_TABLE)
         s.add(tables, FIXED_TABLE)
-        if sh.basis_q:
-            s.add(np.concatenate(sh.basis_q), np.repeat(tables, [len(q) for q in sh.basis_q]))
+        s.add(values, tables[column])
     w.raw(s.getvalue())
     return w.getvalue()
 

@@ -248,14 +248,10 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     mean = coded.shape.mean()
     parts = []
     for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
-        blocks = [chosen[first + i].q for i in range(n)]
-        kt = max(b.shape[0] for b in blocks)
-        if n == 1:
-            stack = blocks[0].astype(np.float64)[None]
-        else:
-            stack = np.zeros((n, kt, coded.ks))
-            for i, b in enumerate(blocks):
-                stack[i, : b.shape[0]] = b
+        stack = np.zeros((n, length, coded.ks))  # zero-padded to the length: the transform copies nothing more
+        for i in range(n):
+            q = chosen[first + i].q
+            stack[i, : q.shape[0]] = q
         w = bases.idct(stack, length, axis=1).reshape(n * length, coded.ks)
         x = w * coded.coef_step if identity else w @ scaled
         x += mean
