@@ -160,7 +160,7 @@ def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
     frame, marker, h = _window_hashes(points)
     if len(h) < 2:
         return []
-    order = np.argsort(h, kind="stable")
+    order = np.argsort(h)  # not stable: every pair inside a bucket is formed, whatever their order
     h, frame, marker = h[order], frame[order], marker[order]
     first = np.r_[True, h[1:] != h[:-1]]
     bucket = np.cumsum(first) - 1

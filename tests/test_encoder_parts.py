@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import budget, entropy, info, model, runs
+from bstcodec import budget, encoder, entropy, info, model, runs
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
 from bstcodec.encoder import Plan, coef_error, prepare, sum_of_squares
 from bstcodec.quantisation import quantise
@@ -103,6 +104,62 @@ def test_identity_basis_is_not_solved_when_the_pca_proxy_is_far_better():
     assert 1 <= len(plans) <= budget.PLAN_CANDIDATES
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_coarse_to_fine_ranking_finds_the_exhaustive_best_length(seed):
+    rng = np.random.default_rng(seed)
+    frames, markers = int(rng.integers(300, 3000)), int(rng.integers(3, 20))
+    points = np.cumsum(np.cumsum(rng.normal(0, 0.3, size=(frames, markers, 3)), axis=0), axis=0)
+    points += rng.normal(0, rng.uniform(0.01, 2.0), size=points.shape)  # smooth motion plus marker noise
+    solver = budget.Solver(model.analyse(points), None, [""] * markers, budget.ModelChoice())
+    lengths = [n for n in budget.SEGMENT_LENGTHS if n < frames] + [frames]
+    for rmse in (0.3, 1.0, 3.0):
+        target = rmse**2 * frames * markers
+        for shape in (SHAPE_STORED, SHAPE_IDENTITY):
+            ranked = solver._rank_lengths(shape, lengths, target)
+            exhaustive = min(
+                (solver.histogram(shape, n).rate_proxy(solver.histogram(shape, n).step_for(target)), n) for n in lengths
+            )
+            assert ranked[0][:2] == exhaustive
+
+
+@given(seed=seeds, rmse=st.floats(0.05, 20.0), guess_factor=st.floats(0.05, 20.0))
+def test_step_search_returns_a_passing_step_close_to_the_largest(seed, rmse, guess_factor):
+    rng = np.random.default_rng(seed)
+    frames, markers = int(rng.integers(20, 400)), int(rng.integers(1, 10))
+    points = np.cumsum(rng.normal(0, 3, size=(frames, markers, 3)), axis=0)
+    solver = budget.Solver(model.analyse(points), None, [""] * markers, budget.ModelChoice())
+    plan = Plan(segment=int(rng.integers(8, 400)), shape=SHAPE_STORED)
+    target = rmse**2 * frames * markers
+    stage = prepare(solver.analysis, plan, rmse, target)
+    if stage.outside >= target:
+        return  # the basis alone misses the target: no step can reach it
+    guess = budget.EnergyHistogram(stage.coefs).step_for(target - stage.outside) * guess_factor
+    step = solver._search_step(stage, target, guess)
+    assert coef_error(stage, step) <= target
+    peak = stage.magnitudes[1]
+    if step * 1.05 < peak / (1 - plan.rounding):  # below the step that zeroes every coefficient
+        assert coef_error(stage, step * 1.05) > target  # within 5 % of the largest passing step
+
+
+@given(seed=seeds, step=st.floats(0.01, 20.0))
+def test_useful_components_matches_the_dense_formula(seed, step):
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(1, 300)), int(rng.integers(1, 40))
+    full = rng.laplace(0, 1, size=(rows, cols)) * np.geomspace(50, 0.01, num=cols)  # PCA-like decaying columns
+    energy = np.sort(rng.uniform(0, 1e4, size=full.shape[1]))[::-1]
+    plan = Plan(segment=full.shape[0])
+    a = np.abs(full)
+    m = np.floor(a / step + plan.rounding)
+    gain = (a**2).sum(axis=0) - ((a - m * step) ** 2).sum(axis=0)
+    bits = (np.log2(m + 1.0) + np.where(m > 0, encoder.NONZERO_BITS, encoder.ZERO_BITS)).sum(axis=0)
+    entries = full.shape[1] - np.arange(full.shape[1])
+    scale = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))
+    bits += entries * (np.log2(np.maximum(scale, 1.0)) + encoder.BASIS_ENTRY_BITS)
+    benefit = np.cumsum(gain - encoder.RD_SLOPE * step * step * bits)
+    best = int(np.argmax(benefit))
+    assert encoder.useful_components(full, energy, step, plan) == (best + 1 if benefit[best] > 0 else 0)
+
+
 @given(values=st.lists(st.integers(-(2**31) + 1, 2**31 - 1), max_size=200))
 def test_tokenize_lookup_matches_the_class_rule(values):
     q = np.array(values + [0, 1, -1, entropy.TOKEN_LOOKUP - 1, 1 - entropy.TOKEN_LOOKUP], dtype=np.int64)
@@ -110,6 +167,7 @@ def test_tokenize_lookup_matches_the_class_rule(values):
     m = np.abs(q)
     expected = np.where(m == 0, 0, 2 * entropy.magnitude_class(m) - 1 + (q < 0))
     assert np.array_equal(tokens, expected)
+    assert np.array_equal(entropy.tokens_of(q), expected)
     assert np.array_equal(entropy.detokenize(tokens, extra), q)
 
 
