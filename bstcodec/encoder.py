@@ -277,7 +277,7 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     err = m * step
     np.subtract(a, err, out=err)
     gain = np.einsum("ij,ij->j", a, a) - np.einsum("ij,ij->j", err, err)
-    nonzero = np.flatnonzero(m)  # most are zero: log2(m + 1) only where it is not
+    nonzero = np.flatnonzero(m > 0)  # most are zero: log2(m + 1) only where it is not
     column = nonzero % d
     n_nonzero = np.bincount(column, minlength=d)
     bits = NONZERO_BITS * n_nonzero + ZERO_BITS * (full.shape[0] - n_nonzero)

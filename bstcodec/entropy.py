@@ -440,7 +440,7 @@ class SymbolReader:
 
         Returns the indices (within the run) of the non-zero values and their tokens.
         """
-        where = np.flatnonzero(self._coder.decode(zero_model(table), count))
+        where = np.flatnonzero(self._coder.decode(zero_model(table), count).astype(bool))  # bool: numpy's fast path
         if not where.size:
             return where, where
         return where, self._coder.decode(nonzero_model(table), where.size) + 1

@@ -152,7 +152,7 @@ def _cell_tokens(coefs, lengths, ks):
     space = len(coefs) * ks * N_BANDS * N_TOKENS
     if space <= COUNTING_SPACE_PER_CODE * codes.size + COUNTING_SPACE:  # counting beats sorting
         hist = np.bincount(codes, minlength=space)
-        unique = np.flatnonzero(hist)
+        unique = np.flatnonzero(hist > 0)
         count = hist[unique]
     else:
         unique, count = np.unique(codes, return_counts=True)
