@@ -83,8 +83,10 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
 
     The D x D product is never formed: with R_j the reflection (acting on rows
     j..D-1) that maps e_j to the unit x_j, the basis is R_0 R_1 ... R_{Ks-1}
-    applied to the first Ks columns of the identity, evaluated right to left in
-    O(D Ks) memory and O(D Ks^2) time.
+    applied to the first Ks columns of the identity, in O(D Ks) memory and
+    O(D Ks^2) time: one LAPACK ``dorgqr`` call (the reflections in its
+    ``I - tau v v^T`` form), or right to left in numpy when a reflection has
+    no such form (its first entry is 0).
     """
     ks = len(coords)
     if ks == 0:

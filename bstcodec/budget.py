@@ -41,6 +41,9 @@ STEP_TOLERANCE = 1.005
 STEP_EXPONENT_GUESS = 1.0
 STEP_MIN_EXPONENT = 1e-3
 STEP_MAX_MOVE = 8.0
+#: A try is kept this far (a ratio just inside STEP_TOLERANCE) from the bracket's ends, so that it
+#: either closes the bracket or moves an end by nearly the tolerance.
+STEP_CLOSE = STEP_TOLERANCE * (1 - 1e-3)
 #: Verification rounds (reconstruct, correct the valid/all error ratio), and the
 #: factor by which a failed round raises the ratio beyond the one it measured.
 VERIFY_ROUNDS = 8
@@ -562,11 +565,10 @@ def _next_step(lo, hi, current, last, target: float) -> float:
     """
     (a, ea), (b, eb) = lo, hi
     if a > 0:  # a bracket: the log-log secant, kept inside it
-        close = STEP_TOLERANCE * (1 - 1e-3)
-        if b / a <= close * close or not 0 < ea < eb:
+        if b / a <= STEP_CLOSE * STEP_CLOSE or not 0 < ea < eb:
             return math.sqrt(a * b)
         t = math.log(target / ea) / math.log(eb / ea)
-        return min(max(a * (b / a) ** t, a * close), b / close)  # near an end, a try may close the bracket
+        return min(max(a * (b / a) ** t, a * STEP_CLOSE), b / STEP_CLOSE)
     s, e = current  # every try failed: extrapolate down with the exponent the last two show
     exponent = STEP_EXPONENT_GUESS
     if last is not None and last[0] != s and last[1] > 0 and e > 0 and last[1] != e:

@@ -123,7 +123,7 @@ def test_coarse_to_fine_ranking_finds_the_exhaustive_best_length(seed):
 
 
 @given(seed=seeds, rmse=st.floats(0.05, 20.0), guess_factor=st.floats(0.05, 20.0))
-def test_step_search_returns_a_passing_step_close_to_the_largest(seed, rmse, guess_factor):
+def test_step_search_ends_on_a_passing_step_with_a_failing_one_just_above(seed, rmse, guess_factor):
     rng = np.random.default_rng(seed)
     frames, markers = int(rng.integers(20, 400)), int(rng.integers(1, 10))
     points = np.cumsum(rng.normal(0, 3, size=(frames, markers, 3)), axis=0)
@@ -134,11 +134,22 @@ def test_step_search_returns_a_passing_step_close_to_the_largest(seed, rmse, gue
     if stage.outside >= target:
         return  # the basis alone misses the target: no step can reach it
     guess = budget.EnergyHistogram(stage.coefs).step_for(target - stage.outside) * guess_factor
-    step = solver._search_step(stage, target, guess)
+    tries = {}
+
+    def recorded(stage, step):
+        tries[step] = coef_error(stage, step)
+        return tries[step]
+
+    original, budget.coef_error = budget.coef_error, recorded
+    try:
+        step = solver._search_step(stage, target, guess)
+    finally:
+        budget.coef_error = original
     assert coef_error(stage, step) <= target
-    peak = stage.magnitudes[1]
-    if step * 1.05 < peak / (1 - plan.rounding):  # below the step that zeroes every coefficient
-        assert coef_error(stage, step * 1.05) > target  # within 5 % of the largest passing step
+    failing_above = [s for s, err in tries.items() if err > target and step < s < step * budget.STEP_TOLERANCE]
+    zeroes_all = step >= stage.magnitudes[1] / (1 - plan.rounding)  # larger steps change nothing
+    assert failing_above or zeroes_all
+    assert len(tries) <= budget.STEP_ITERATIONS + 1
 
 
 @given(seed=seeds, step=st.floats(0.01, 20.0))
