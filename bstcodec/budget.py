@@ -44,6 +44,9 @@ STEP_MAX_MOVE = 8.0
 #: A try is kept this far (a ratio just inside STEP_TOLERANCE) from the bracket's ends, so that it
 #: either closes the bracket or moves an end by nearly the tolerance.
 STEP_CLOSE = STEP_TOLERANCE * (1 - 1e-3)
+#: After this many tries in a row on the same side of the target, the next one bisects the bracket
+#: (the error is not always a smooth power of the step, and the secant may crawl).
+STEP_STREAK = 3
 #: Verification rounds (reconstruct, correct the valid/all error ratio), and the
 #: factor by which a failed round raises the ratio beyond the one it measured.
 VERIFY_ROUNDS = 8
@@ -360,8 +363,10 @@ class Solver:
         The error grows about as a power of the step: each try is the log-log
         secant of the bracket's ends (extrapolated while one end is missing),
         moved to within STEP_TOLERANCE of an end when the secant falls that
-        close, so that the next try can close the bracket. Steps beyond the one
-        that zeroes every coefficient change nothing, so the search stops there.
+        close, so that the next try can close the bracket; after STEP_STREAK
+        tries on one side, a bisection (the error need not be monotone). Steps
+        beyond the one that zeroes every coefficient change nothing, so the
+        search stops there.
         """
         peak = stage.magnitudes[1]
         top = peak / (1 - stage.plan.rounding) * (1 + STEP_TOLERANCE) / 2
@@ -371,18 +376,24 @@ class Solver:
             return top
         floor = representable_step(np.array([peak]), 0.0)
         lo, hi = (0.0, 0.0), (top, top_error)  # (step, error) of the largest passing, smallest failing try
-        step, last = min(guess, top), None
+        step, previous, side, streak = min(guess, top), None, None, 0
         for _ in range(STEP_ITERATIONS):
             if step < floor:
                 break
             err = coef_error(stage, step)
-            if err <= target_all and step > lo[0]:
+            passed = err <= target_all
+            if passed and step > lo[0]:
                 lo = (step, err)
-            elif err > target_all and step < hi[0]:
+            elif not passed and step < hi[0]:
                 hi = (step, err)
             if lo[0] > 0 and hi[0] / lo[0] < STEP_TOLERANCE:
                 break
-            step, last = _next_step(lo, hi, (step, err), last, target_all), (step, err)
+            streak, side = (streak + 1 if passed == side else 1), passed
+            if lo[0] > 0 and streak >= STEP_STREAK:  # the secant crawls from one end: bisect
+                following, streak = math.sqrt(lo[0] * hi[0]), 0
+            else:
+                following = _next_step(lo, hi, (step, err), previous, target_all)
+            previous, step = (step, err), following
         if lo[0] == 0:
             raise BudgetError("the RMSE budget cannot be met with this model size (increase --ks/--kt)")
         return lo[0]

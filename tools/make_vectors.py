@@ -46,7 +46,7 @@ SEED = 20261213
 #: Generator cases of the EXAC vectors, chosen so that their EXAC lists ties or
 #: corrections (``_check_case`` refuses to write them otherwise).
 LATTICE_TIE_CASE = 118
-FLOAT32_TIE_CASE = 214
+FLOAT32_TIE_CASE = 222
 MAX_ERROR_TIE_CASE = 643
 MAX_ERROR_METRES_TIE_CASE = 700
 #: Generator case and noise (mm) of the mask-adaptive runs vector.
