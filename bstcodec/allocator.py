@@ -15,7 +15,6 @@ The setting is process-wide, so the library never changes it by itself: the
 
 from __future__ import annotations
 
-import ctypes
 import functools
 
 #: glibc's mallopt parameters (malloc.h).
@@ -33,6 +32,8 @@ def keep_freed_memory() -> bool:
 
     A no-op returning False where there is no glibc ``mallopt`` (macOS, Windows, musl's stub).
     """
+    import ctypes  # here, not at import: bstc --help should not pay for it
+
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError, TypeError):
