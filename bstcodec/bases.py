@@ -26,6 +26,14 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
 
 
+def idct_in_place(c: np.ndarray) -> np.ndarray:
+    """Apply Θ along the last axis of ``c`` (float64, C-contiguous, zero-padded to the length), in place."""
+    out = scipy.fft.idct(c, type=2, norm="ortho", axis=-1, overwrite_x=True)
+    if not np.shares_memory(out, c):  # pragma: no cover - pocketfft transforms contiguous rows in place
+        c[...] = out
+    return c
+
+
 def dct_matrix(n: int, k: int | None = None) -> np.ndarray:
     """Return the first ``k`` DCT-II basis vectors of length ``n`` as columns (eq. 10)."""
     k = n if k is None else k
@@ -59,19 +67,6 @@ def pca_of_scatter(scatter: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     flip = vectors[np.argmax(np.abs(vectors), axis=0), np.arange(vectors.shape[1])] < 0
     vectors[:, flip] *= -1.0
     return energy, vectors
-
-
-def reflect(tail: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Right-multiply ``tail`` (D x m) by the Householder reflection that maps e_1 to unit ``u``.
-
-    The first column of the result is ``tail @ u``; the others stay orthogonal to it.
-    """
-    w = u.copy()
-    w[0] -= 1.0
-    norm = float(w @ w)
-    if norm == 0.0:
-        return tail
-    return tail - (2.0 / norm) * np.outer(tail @ w, w)
 
 
 def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:

@@ -13,8 +13,9 @@ section "Symbol blocks"):
    decision is about 3x cheaper to decode than one among 139 tokens, and most
    coefficients are 0;
 4. flags and tokens go through one rANS stream per symbol block (64-bit state,
-   32-bit words, 24-bit probabilities; constriction's ``AnsCoder``), extra bits
-   through a plain MSB-first bit stream.
+   32-bit words, 24-bit probabilities: the streams of constriction's ``AnsCoder``,
+   coded by the compiled loops of :mod:`bstcodec.kernels`), extra bits through a
+   plain MSB-first bit stream.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ N_TOKENS = FIRST_CLASS_TOKEN + 2 * N_CLASSES
 #: Largest magnitude a symbol can carry.
 MAX_MAGNITUDE = 2 ** (CLASS_LAST_OCTAVE + 1) - 1
 
-#: Probabilities are integers out of 2**PRECISION_BITS (constriction's default ANS).
+#: Probabilities are integers out of 2**PRECISION_BITS (as in constriction's default ANS).
 PRECISION_BITS = 24
 N_TABLES = 96
 TABLES_PER_OCTAVE = 4
@@ -197,27 +198,25 @@ def cost_table() -> np.ndarray:
     return cost + EXTRA_BITS[None, :]
 
 
-def _categorical(freq: np.ndarray):
-    """constriction's model with exactly the integer frequencies ``freq`` (summing to 2**PRECISION_BITS).
+@functools.cache
+def coding_tables() -> tuple[np.ndarray, ...]:
+    """What :func:`bstcodec.kernels.decode_read` decodes with.
 
-    Its fast quantisation gives each symbol 1 + its share of 2**24 - n: passing
-    ``freq - 1`` reproduces ``freq`` exactly (tests/test_entropy.py probes every table).
+    The zero-flag frequencies (N_TABLES, 2), the non-zero token frequencies g
+    (N_TABLES, N_TOKENS - 1) and their cumulative sums (N_TABLES, N_TOKENS), all
+    uint64; per table, for each 2**(PRECISION_BITS - LOOKUP_BITS) cumulative values,
+    the first non-zero token whose range reaches them (uint8); per token, its value
+    without extra bits, its sign and its number of extra bits (int64).
     """
-    import constriction
+    from .kernels import LOOKUP_BITS
 
-    return constriction.stream.model.Categorical((freq - 1).astype(np.float64), perfect=False)
-
-
-@functools.cache
-def zero_model(table: int):
-    """The zero-flag model of ``table`` (symbol 0: the value is 0)."""
-    return _categorical(zero_frequencies()[table])
-
-
-@functools.cache
-def nonzero_model(table: int):
-    """The model of ``table``'s non-zero tokens (symbol s is token s + 1)."""
-    return _categorical(nonzero_frequencies()[table])
+    zero = zero_frequencies().astype(np.uint64)
+    freq = nonzero_frequencies().astype(np.uint64)
+    cum = np.zeros((N_TABLES, freq.shape[1] + 1), dtype=np.uint64)
+    np.cumsum(freq, axis=1, out=cum[:, 1:])
+    starts = np.arange(1 << LOOKUP_BITS, dtype=np.uint64) << np.uint64(PRECISION_BITS - LOOKUP_BITS)
+    lookup = np.stack([np.searchsorted(cum[t, 1:], starts, side="right") for t in range(N_TABLES)])
+    return zero, freq, cum, lookup.astype(np.uint8), _SIGNED_BASE, _TOKEN_SIGN, EXTRA_BITS
 
 
 def cost_bits(values: np.ndarray, tables: np.ndarray | int) -> float:
@@ -255,10 +254,8 @@ def best_table(values: np.ndarray) -> int:
     return int(best_tables(values, np.zeros(len(values), dtype=np.int64), 1)[0][0])
 
 
-#: Fields are packed and read this many at a time (bounds the temporary arrays).
+#: Fields are packed this many at a time (bounds the temporary arrays).
 _FIELD_BATCH = 1 << 16
-#: A field of up to 29 bits starting anywhere in a byte spans at most 5 bytes.
-_FIELD_BYTES = 5
 
 
 def _pack_bits(values: np.ndarray, widths: np.ndarray) -> bytes:
@@ -280,19 +277,6 @@ def _pack_bits(values: np.ndarray, widths: np.ndarray) -> bytes:
     return np.packbits(bits).tobytes()
 
 
-def _unpack_fields(raw: np.ndarray, offsets: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """Fields of ``widths`` bits at bit ``offsets`` of ``raw`` (padded with _FIELD_BYTES zero bytes)."""
-    out = np.empty(len(widths), dtype=np.int64)
-    for a in range(0, len(widths), _FIELD_BATCH):
-        o, w = offsets[a : a + _FIELD_BATCH], widths[a : a + _FIELD_BATCH]
-        window = raw[(o >> 3)[:, None] + np.arange(_FIELD_BYTES)].astype(np.int64)
-        word = np.zeros(len(o), dtype=np.int64)
-        for j in range(_FIELD_BYTES):
-            word = (word << 8) | window[:, j]
-        out[a : a + _FIELD_BATCH] = (word >> (8 * _FIELD_BYTES - (o & 7) - w)) & ((1 << w) - 1)
-    return out
-
-
 class SymbolWriter:
     """Collects groups of integers and serialises them as one symbol block.
 
@@ -301,7 +285,9 @@ class SymbolWriter:
     """
 
     def __init__(self) -> None:
-        self._runs: list[tuple[int, np.ndarray]] = []
+        self._run_tables: list[np.ndarray] = []  # per group: the table of each run, ascending
+        self._run_sizes: list[np.ndarray] = []
+        self._tokens: list[np.ndarray] = []  # per group: its tokens in decoding order
         self._extra: list[tuple[np.ndarray, np.ndarray]] = []
 
     def add(self, values: np.ndarray, tables: np.ndarray | int) -> None:
@@ -319,29 +305,27 @@ class SymbolWriter:
             sorted_values = values[np.argsort(small, kind="stable")]  # radix sort: tables < 256
         tokens = tokens_of(sorted_values)
         counts = np.bincount(small, minlength=N_TABLES)
-        start = 0
-        for t in np.flatnonzero(counts):
-            stop = start + int(counts[t])
-            self._runs.append((int(t), tokens[start:stop].astype(np.int32)))
-            start = stop
+        used = np.flatnonzero(counts)
+        self._run_tables.append(used)
+        self._run_sizes.append(counts[used])
+        self._tokens.append(tokens)
         classed = np.flatnonzero(tokens >= FIRST_CLASS_TOKEN)  # only class tokens have extra bits
         t = tokens[classed]
         self._extra.append((np.abs(sorted_values[classed]) - _CLASS_BASE[t], EXTRA_BITS[t]))
 
     def getvalue(self) -> bytes:
         """Return ``varint n_words | n_words x u32 | varint n_raw | raw bytes``."""
-        import constriction
+        from .kernels import encode_runs
 
-        coder = constriction.stream.stack.AnsCoder()
-        for table, tokens in reversed(self._runs):  # a stack: pushed in reverse decoding order
-            flags = tokens != 0
-            coder.encode_reverse(tokens[flags] - 1, nonzero_model(table))
-            coder.encode_reverse(flags.astype(np.int32), zero_model(table))
-        words = np.asarray(coder.get_compressed(), dtype="<u4")
-        if self._extra:
+        if self._tokens:
+            run_tables = np.concatenate(self._run_tables).astype(np.int64)
+            run_starts = np.concatenate([[0], np.cumsum(np.concatenate(self._run_sizes))]).astype(np.int64)
+            tokens = np.concatenate(self._tokens).astype(np.int64)
+            zero, freq, cum = coding_tables()[:3]
+            words = encode_runs(run_tables, run_starts, tokens, zero, freq, cum).astype("<u4")
             raw = _pack_bits(np.concatenate([e for e, _ in self._extra]), np.concatenate([w for _, w in self._extra]))
         else:
-            raw = b""
+            words, raw = np.zeros(0, dtype="<u4"), b""
         out = ByteWriter()
         out.varint(len(words))
         out.raw(words.tobytes())
@@ -391,21 +375,19 @@ class SymbolReader:
     """
 
     def __init__(self, reader: ByteReader):
-        import constriction
+        from . import kernels
 
         self._reader = reader
         n_words = reader.varint("rANS word count", reader.remaining() // _WORD_BYTES)
-        start = reader.offset
         words = np.frombuffer(bytes(reader.take(n_words * _WORD_BYTES, "rANS words")), dtype="<u4")
         if n_words and words[-1] == 0:
             raise reader.error("rANS stream ends in a zero word")
-        self._words_offset = start
-        self._coder = constriction.stream.stack.AnsCoder(words.astype(np.uint32))
+        self._words = words.astype(np.uint32)  # native order, writable: what the kernel is compiled for
+        self._state = kernels.initial_state(self._words)
+        self._decode = kernels.decode_read
         n_raw = reader.varint("extra-bit byte count", reader.remaining())
-        raw = np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8)
-        self._raw = np.concatenate([raw, np.zeros(_FIELD_BYTES, dtype=np.uint8)])
-        self._n_bits = n_raw * _BITS_PER_BYTE
-        self._bitpos = 0
+        self._raw = np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8).copy()
+        self._bits = np.array([0, n_raw * _BITS_PER_BYTE], dtype=np.int64)  # next bit, bits in the stream
 
     def read(self, count: int, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
         """Decode ``count`` integers coded with ``tables`` (one per value, or one for all)."""
@@ -417,58 +399,21 @@ class SymbolReader:
         if lowest < 0 or highest >= N_TABLES:
             raise self._reader.error(f"{what}: table index out of range")
         if tables.size == 1 or lowest == highest:  # one run: nothing to reorder
-            where, tokens = self._run(int(tables.flat[0]), count)
-            values = np.zeros(count, dtype=np.int64)
-            values[where] = self._values(tokens, what)
-            return values
-        tables = np.broadcast_to(tables, (count,)).astype(np.uint8)
-        runs = np.bincount(tables, minlength=N_TABLES)
-        wheres, parts, start = [], [], 0
-        for table in np.flatnonzero(runs):  # ascending table index, as written
-            where, tokens = self._run(int(table), int(runs[table]))
-            wheres.append(where + start)
-            parts.append(tokens)
-            start += int(runs[table])
-        where = np.concatenate(wheres)
+            tables = np.full(1, lowest, dtype=np.uint8)
+        else:
+            tables = np.ascontiguousarray(np.broadcast_to(tables, (count,)), dtype=np.uint8)
         values = np.zeros(count, dtype=np.int64)
-        if where.size:  # the decoding order is by table, then by position (stable)
-            values[np.argsort(tables, kind="stable")[where]] = self._values(np.concatenate(parts), what)
-        return values
-
-    def _run(self, table: int, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """``count`` values coded with ``table``: their zero flags, then the non-zero tokens.
-
-        Returns the indices (within the run) of the non-zero values and their tokens.
-        """
-        where = np.flatnonzero(self._coder.decode(zero_model(table), count).astype(bool))  # bool: numpy's fast path
-        if not where.size:
-            return where, where
-        return where, self._coder.decode(nonzero_model(table), where.size) + 1
-
-    def _values(self, tokens: np.ndarray, what: str) -> np.ndarray:
-        """The integers of ``tokens``, their extra bits read from the bit stream."""
-        values = _SIGNED_BASE[tokens]
-        classed = np.flatnonzero(tokens >= FIRST_CLASS_TOKEN)
-        if classed.size:
-            t = tokens[classed]
-            values[classed] += _TOKEN_SIGN[t] * self._read_bits(EXTRA_BITS[t], what)
-        return values
-
-    def _read_bits(self, widths: np.ndarray, what: str) -> np.ndarray:
-        """Fields of ``widths`` (all > 0) bits, in order, from the extra-bit stream."""
-        total = int(widths.sum())
-        if total > self._n_bits - self._bitpos:
+        if not self._decode(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values):
             raise self._reader.error(f"{what}: extra bits run past the end of the block")
-        offsets = self._bitpos + np.cumsum(widths) - widths
-        self._bitpos += total
-        return _unpack_fields(self._raw, offsets, widths)
+        return values
 
     def finish(self, what: str = "symbol block") -> None:
         """Check that every word and every extra bit was used."""
-        if not self._coder.is_empty():
+        if self._state.any():  # head 0 and the stack empty
             raise self._reader.error(f"{what}: rANS stream not exhausted (corrupt data)")
-        used_bytes = -(-self._bitpos // _BITS_PER_BYTE)
-        partial = self._bitpos % _BITS_PER_BYTE
+        bitpos, n_bits = (int(b) for b in self._bits)
+        used_bytes = -(-bitpos // _BITS_PER_BYTE)
+        partial = bitpos % _BITS_PER_BYTE
         padding = int(self._raw[used_bytes - 1]) & ((1 << (_BITS_PER_BYTE - partial)) - 1) if partial else 0
-        if used_bytes * _BITS_PER_BYTE != self._n_bits or padding:
+        if used_bytes * _BITS_PER_BYTE != n_bits or padding:
             raise self._reader.error(f"{what}: extra-bit stream has unused or non-zero padding bits")

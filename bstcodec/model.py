@@ -243,18 +243,24 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
         return _synthesize_runs(coded, segments)
     chosen = coded.segments[segments.start : segments.stop]
     identity = coded.shape.kind == SHAPE_IDENTITY
-    # Θ (q Δ) Bᵀ = Θ q (Δ Bᵀ): the step is folded into the (small) basis.
-    scaled = None if identity else coded.coef_step * coded.shape.basis(coded.dim)[:, : coded.ks].T
-    mean = coded.shape.mean()
+    ks, mean = coded.ks, coded.shape.mean()
+    # Θ (q Δ) Bᵀ + mean = [Θ q, 1] [Δ Bᵀ; mean]: the step and the mean are folded into the (small) basis.
+    scaled = None if identity else np.vstack([coded.coef_step * coded.shape.basis(coded.dim)[:, :ks].T, mean])
     parts = []
     for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
-        stack = np.zeros((n, length, coded.ks))  # zero-padded to the length: the transform copies nothing more
+        # Component, segment, time: each inverse DCT is a contiguous row, zero-padded to the length.
+        stack = np.zeros((ks + 1, n, length))
         for i in range(n):
             q = chosen[first + i].q
-            stack[i, : q.shape[0]] = q
-        w = bases.idct(stack, length, axis=1).reshape(n * length, coded.ks)
-        x = w * coded.coef_step if identity else w @ scaled
-        x += mean
+            stack[:ks, i, : q.shape[0]] = q.T
+        bases.idct_in_place(stack[:ks])
+        w = stack.reshape(ks + 1, n * length)
+        if identity:
+            x = np.multiply(w[:ks].T, coded.coef_step, order="C")
+            x += mean
+        else:
+            w[ks] = 1.0
+            x = w.T @ scaled
         parts.append(x)
     if not parts:
         return np.zeros((0, coded.dim))
@@ -302,7 +308,7 @@ def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
     else:
         out = np.full((n_frames, n_markers, XYZ), np.nan)
         out[:, coded.modelled] = x
-    missing = np.ones((n_frames, n_markers), dtype=bool)
-    missing[:, coded.modelled] = ~coded.mask[f0:f1]
-    out[missing] = np.nan  # a few rows of 3 usually: cheaper than a masked copy of every coordinate
+    # The modelled markers' missing samples: usually a few rows of 3, cheaper by index than by mask.
+    missing = np.flatnonzero(~coded.mask[f0:f1])
+    out[missing // coded.n_modelled, coded.modelled[missing % coded.n_modelled]] = np.nan
     return out

@@ -63,26 +63,33 @@ def quantise_basis(vectors: np.ndarray, steps: np.ndarray) -> tuple[list[np.ndar
     """Quantise orthonormal columns as Householder coordinates (see :func:`bases.householder_basis`).
 
     Column j is expressed in the orthogonal complement of the already *decoded*
-    columns, so that quantisation errors do not accumulate.
+    columns, so that quantisation errors do not accumulate: its coordinates are
+    those of ``vectors[:, j]`` after the reflections of columns 0..j-1, which are
+    applied to the columns still to quantise only (never to a D x D matrix).
 
     Returns
     -------
     coords, basis
         The integer coordinates of each column (D - j of them) and the decoded basis.
     """
-    from .bases import reflect
+    from .bases import householder_basis
 
     dim, ks = vectors.shape
-    q = np.eye(dim)
+    rest = np.array(vectors, dtype=np.float64)  # column j holds vectors[:, j] after reflections 0..j-1
     coords: list[np.ndarray] = []
     for j in range(ks):
-        x = q[:, j:].T @ vectors[:, j]
+        x = rest[j:, j]
         norm = float(np.sqrt(x @ x))
         x = x / norm if norm > 0 else np.eye(dim - j)[0]
         qi = quantise(x, steps[j])
         if not qi.any():
             qi[int(np.argmax(np.abs(x)))] = 1 if x[int(np.argmax(np.abs(x)))] >= 0 else -1
         coords.append(qi)
-        xi = qi.astype(np.float64)
-        q[:, j:] = reflect(q[:, j:], xi / np.sqrt(xi @ xi))
-    return coords, q[:, :ks]
+        w = qi.astype(np.float64)  # (float: the integers' squares may overflow)
+        w /= np.sqrt(w @ w)  # the reflection mapping e_1 to w, on rows j..D-1
+        w[0] -= 1.0
+        w_norm = float(w @ w)
+        if w_norm > 0.0 and j + 1 < ks:
+            tail = rest[j:, j + 1 :]
+            tail -= np.outer(w * (2.0 / w_norm), w @ tail)
+    return coords, householder_basis(coords, dim)

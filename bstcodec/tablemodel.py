@@ -109,14 +109,13 @@ def fit(coefs: list, lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[
     tok, k, b, s, count = pairs
     key_p = k * n_p + group(b, n_p)
     key_g = s * n_g + group(b, n_g)
-    cost = cost_table()
     hist = np.bincount(key_p * N_TOKENS + tok, weights=count, minlength=ks * n_p * N_TOKENS)
-    p_flat = np.argmin(hist.reshape(ks * n_p, N_TOKENS) @ cost.T, axis=1)
+    p_flat = np.argmin(hist.reshape(ks * n_p, N_TOKENS) @ cost_table().T, axis=1)
     g_flat = gains.ravel()
     for _ in range(FIT_ROUNDS):
-        g_flat = _best_offsets(cost, tok, count, p_flat[key_p] + bb[b], key_g, n_seg * n_g, GAIN_OFFSETS, g_flat)
-        bb = _best_offsets(cost, tok, count, p_flat[key_p] + g_flat[key_g], b, N_BANDS, LEVEL_OFFSETS, bb)
-        p_flat = _best_offsets(cost, tok, count, bb[b] + g_flat[key_g], key_p, ks * n_p, LEVEL_OFFSETS, p_flat)
+        g_flat = _best_offsets(tok, count, p_flat[key_p] + bb[b], key_g, n_seg * n_g, GAIN_OFFSETS, g_flat)
+        bb = _best_offsets(tok, count, p_flat[key_p] + g_flat[key_g], b, N_BANDS, LEVEL_OFFSETS, bb)
+        p_flat = _best_offsets(tok, count, bb[b] + g_flat[key_g], key_p, ks * n_p, LEVEL_OFFSETS, p_flat)
     used_p = np.bincount(key_p, minlength=ks * n_p) > 0
     p = _fill_unused_columns(p_flat.reshape(ks, n_p), used_p.reshape(ks, n_p))
     bb = np.where(np.bincount(b, minlength=N_BANDS) > 0, bb, 0)
@@ -134,7 +133,7 @@ def fit_gains(coefs: list, lengths: np.ndarray, model: TableModel) -> np.ndarray
     tok, k, b, s, count = pairs
     base = model.p[k, group(b, model.n_p)] + model.b[b]
     key = s * model.n_g + group(b, model.n_g)
-    gains = _best_offsets(cost_table(), tok, count, base, key, n_seg * model.n_g, GAIN_OFFSETS, gains)
+    gains = _best_offsets(tok, count, base, key, n_seg * model.n_g, GAIN_OFFSETS, gains)
     gains = np.where(np.bincount(key, minlength=n_seg * model.n_g) > 0, gains, 0)
     return gains.reshape(n_seg, model.n_g)
 
@@ -176,22 +175,12 @@ def _segment_cells(q, length: int, s: int, ks: int) -> tuple[np.ndarray, np.ndar
     return q.ravel(), cell.ravel()
 
 
-def _best_offsets(cost, tok, count, base, key, n_keys, offsets, current) -> np.ndarray:
-    """For each key, the value (current + offset) minimising the cost given ``base``."""
-    best = np.full(n_keys, np.inf)
-    out = current.copy()
-    flat_cost = cost.ravel()
-    level = base + current[key]  # each pair's table before the offset
-    t = np.empty_like(level)
-    for o in offsets:
-        np.clip(level + o, 0, N_TABLES - 1, out=t)
-        t *= N_TOKENS
-        t += tok
-        c = np.bincount(key, weights=count * flat_cost[t], minlength=n_keys)
-        better = c < best
-        best[better] = c[better]
-        out[better] = current[better] + o
-    return out
+def _best_offsets(tok, count, base, key, n_keys, offsets, current) -> np.ndarray:
+    """For each key, the value (current + offset) minimising the cost given ``base`` (the first of equals)."""
+    from .kernels import offset_costs
+
+    costs = offset_costs(tok, count, base + current[key], key, n_keys, offsets, cost_table())
+    return current + offsets[np.argmin(costs, axis=1)]
 
 
 def _fill_unused_columns(p: np.ndarray, used: np.ndarray) -> np.ndarray:

@@ -194,32 +194,6 @@ def test_plain_gap_fill_is_linear_interpolation(seed):
         assert np.allclose(filled[:, j], np.interp(t, t[ok[:, j]], x[ok[:, j], j]), rtol=0, atol=1e-9)
 
 
-def _cumulative_of(model, n_symbols: int) -> np.ndarray:
-    """The cumulative frequencies constriction uses: pushing symbol s on an empty coder leaves head = c[s]."""
-    import constriction
-
-    out = np.zeros(n_symbols, dtype=np.int64)
-    for s in range(n_symbols):
-        coder = constriction.stream.stack.AnsCoder()
-        coder.encode_reverse(np.array([s], dtype=np.int32), model)
-        words = coder.get_compressed()
-        out[s] = int(words[0]) if len(words) else 0
-    return out
-
-
-def test_constriction_models_have_the_specified_integer_frequencies():
-    """§3.2: the zero-flag and non-zero distributions the coder uses are exactly the spec's integers."""
-    total = 1 << entropy.PRECISION_BITS
-    f = entropy.frequencies()
-    zero, nonzero = entropy.zero_frequencies(), entropy.nonzero_frequencies()
-    assert (zero.sum(axis=1) == total).all() and (nonzero.sum(axis=1) == total).all()
-    assert nonzero.min() >= 1 and (zero[:, 0] == f[:, 0]).all()
-    for t in range(entropy.N_TABLES):
-        assert (_cumulative_of(entropy.zero_model(t), 2) == [0, zero[t, 0]]).all()
-        want = np.concatenate([[0], np.cumsum(nonzero[t])[:-1]])
-        assert (_cumulative_of(entropy.nonzero_model(t), entropy.N_TOKENS - 1) == want).all()
-
-
 def test_flag_and_token_cost_about_the_one_table_cost():
     """Splitting a token into zero flag + non-zero token costs almost nothing on the table's own source."""
     cost = entropy.cost_table() - entropy.EXTRA_BITS[None, :]

@@ -111,6 +111,8 @@ PROFILE_LINES = 30
 SPEED_REPS = 3
 SPEED_SZ3_REPS = 25
 SPEED_SZ3_ALGORITHM = "interp-lorenzo"
+#: The ratios summarised over the shared recordings by --speed.
+SPEED_RATIOS = ("encode_over_sz3", "decode_over_sz3")
 
 #: Significant digits kept for floats in the tables.
 TABLE_DIGITS = 4
@@ -705,13 +707,9 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "encode": page_faults(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), 1),
         "decode": page_faults(lambda: bstcodec.decode(data), reps),
     }
-    variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
-    sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
-    algorithm = peers.SZ3_ALGORITHMS[SPEED_SZ3_ALGORITHM]
+    sz3, sz3_encode_s, sz3_decode_s = time_sz3(rec, sz3_reps)
     segments = bstcodec.bitstream.read(data).coded.segments
-    prep_s, layout = median_time(lambda: peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask)), sz3_reps)
-    sz3_encode_s, stream = median_time(lambda: peers.sz3_compress(layout, sz3.knob, algorithm), sz3_reps)
-    sz3_decode_s, _ = median_time(lambda: peers.sz3_decompress(stream, layout.shape), sz3_reps)
+    prep_s, _ = median_time(lambda: peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask)), sz3_reps)
     return {
         "recording": f"{' + '.join(SPEED_SOURCES)} (every 2nd copy reversed), first {SPEED_FRAMES} frames",
         "frames": motion.n_frames,
@@ -740,7 +738,44 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "decode_over_sz3": decode_s / sz3_decode_s,
         "freed_memory_kept": kept,
         "page_faults_per_call": faults,
+        "recordings": [speed_of_recording(path, reps, sz3_reps) for path in find_recordings([folder])],
         "machine": machine(),
+    }
+
+
+def time_sz3(rec: Recording, reps: int) -> tuple[Result, float, float]:
+    """SZ3 at the bound meeting SPEED_TARGET_MM on ``rec``, and its compress and decompress times (s).
+
+    Timed on the prepared 1-D float32 layout (gap filling and layout excluded).
+    """
+    variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
+    sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
+    algorithm = peers.SZ3_ALGORITHMS[SPEED_SZ3_ALGORITHM]
+    layout = peers.LAYOUT_1D.forward(rec.filled)
+    encode_s, stream = median_time(lambda: peers.sz3_compress(layout, sz3.knob, algorithm), reps)
+    decode_s, _ = median_time(lambda: peers.sz3_decompress(stream, layout.shape), reps)
+    return sz3, encode_s, decode_s
+
+
+def speed_of_recording(path: Path, reps: int, sz3_reps: int) -> dict:
+    """bstcodec (default encode at SPEED_TARGET_MM, copy search included) and SZ3 times on one shared recording."""
+    rec = load(path)
+    log(f"speed: {path.name} ...")
+    encode_s, data = median_time(lambda: bstcodec.encode(rec.motion, rmse=SPEED_TARGET_MM), reps)
+    decode_s, _ = median_time(lambda: bstcodec.decode(data), reps)
+    sz3, sz3_encode_s, sz3_decode_s = time_sz3(rec, sz3_reps)
+    return {
+        "name": rec.name,
+        "frames": rec.motion.n_frames,
+        "markers": rec.motion.n_markers,
+        "bst_bytes": len(data),
+        "bst_encode_s": encode_s,
+        "bst_decode_s": decode_s,
+        "sz3_bytes": sz3.nbytes,
+        "sz3_encode_s": sz3_encode_s,
+        "sz3_decode_s": sz3_decode_s,
+        "encode_over_sz3": encode_s / sz3_encode_s,
+        "decode_over_sz3": decode_s / sz3_decode_s,
     }
 
 
@@ -809,6 +844,7 @@ def render_speed(s: dict) -> str:
             f"without copy search ({s['bst_model_encode_s'] * 1e3:.1f} ms) plus the copy search alone "
             f"({s['bst_copy_search_s'] * 1e3:.1f} ms), and the decode on the file without copies.",
             "",
+            *_recording_speeds(s["recordings"]),
             f"Allocator: freed memory {ALLOCATOR_NOTE[s['freed_memory_kept']]}; "
             f"page faults per bstcodec encode {s['page_faults_per_call']['encode']:,.0f}, "
             f"per decode {s['page_faults_per_call']['decode']:,.0f}.",
@@ -818,6 +854,37 @@ def render_speed(s: dict) -> str:
             "",
         ]
     )
+
+
+def _recording_speeds(recordings: list[dict]) -> list[str]:
+    """Markdown lines: the speed table of the shared recordings, with geometric means of the ratios."""
+    if not recordings:
+        return []
+    rows = [
+        [
+            f"{r['name']} ({r['frames']} x {r['markers']})",
+            f"{r['bst_encode_s'] * 1e3:.1f}",
+            f"{r['sz3_encode_s'] * 1e3:.2f}",
+            f"{r['encode_over_sz3']:.0f}x",
+            f"{r['bst_decode_s'] * 1e3:.2f}",
+            f"{r['sz3_decode_s'] * 1e3:.2f}",
+            f"{r['decode_over_sz3']:.1f}x",
+            f"{r['bst_bytes']} / {r['sz3_bytes']}",
+        ]
+        for r in recordings
+    ]
+    means = {key: math.exp(statistics.fmean(math.log(r[key]) for r in recordings)) for key in SPEED_RATIOS}
+    rows.append(
+        ["geometric mean", "", "", f"{means['encode_over_sz3']:.0f}x", "", "", f"{means['decode_over_sz3']:.1f}x", ""]
+    )
+    header = ["shared recording", "encode ms", "SZ3", "ratio", "decode ms", "SZ3", "ratio", "bytes bst / SZ3"]
+    return [
+        f"The shared recordings, one by one (default encode at {_g(SPEED_TARGET_MM)} mm, copy search included; "
+        f"SZ3 at the bound meeting the same RMSE; median of the same numbers of runs):",
+        "",
+        *_table(header, rows),
+        "",
+    ]
 
 
 # --------------------------------------------------------------------------- main

@@ -16,6 +16,7 @@ files are reproducible.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import struct
 import sys
@@ -43,8 +44,10 @@ from bstcodec.extras import (  # noqa: E402
 
 OUT = ROOT / "spec" / "vectors"
 SEED = 20261213
-#: Generator cases of the EXAC vectors, chosen so that their EXAC lists ties or
-#: corrections (``_check_case`` refuses to write them otherwise).
+#: First generator cases tried for the EXAC vectors: each uses the first case from there
+#: (at most TIE_SEARCH of them) whose EXAC lists ties or corrections (:func:`_tie_motion`), so that
+#: an encoder change moves the vector to another recording instead of leaving it without a tie.
+TIE_SEARCH = 200
 LATTICE_TIE_CASE = 118
 FLOAT32_TIE_CASE = 222
 MAX_ERROR_TIE_CASE = 643
@@ -101,7 +104,7 @@ def _v2_cases() -> list[dict]:
     lossless = dict(
         name="lossless-runs",
         about="EXAC kind 0 over mask-adaptive runs: a gappy noisy lattice, exact, ties listed",
-        motion=_gappy_lattice_motion(_rng(LOSSLESS_RUNS_TIE_CASE)),
+        motion=_tie_motion(_gappy_lattice_motion, LOSSLESS_RUNS_TIE_CASE, dict(lossless=True)),
         options=dict(lossless=True),
         exact=True,
         ties=True,
@@ -450,6 +453,15 @@ def events_json(events: HeaderEvents) -> dict:
 # --------------------------------------------------------------------------- EXAC
 
 
+def _tie_motion(make, first_case: int, options: dict) -> bstcodec.Motion:
+    """``make(rng)`` for the first generator case from ``first_case`` whose encoding lists an EXAC tie."""
+    for case in range(first_case, first_case + TIE_SEARCH):
+        motion = make(_rng(case))
+        if _exact_ties(bstcodec.encode(motion, **options)):
+            return motion
+    raise RuntimeError(f"no generator case in {first_case}..{first_case + TIE_SEARCH - 1} lists an EXAC tie")
+
+
 def _exact_ties(data: bytes) -> int:
     """Number of positions the EXAC chunk of ``data`` lists (ties, or corrected samples)."""
     payload = next(c.payload for c in container.iter_chunks(data) if c.type == exact.EXACT)
@@ -489,7 +501,7 @@ def _exact_cases() -> list[dict]:
         dict(
             name="lossless-lattice",
             about="EXAC kind 0: integers times POINT:SCALE = float32(1/12) in mm, exact, ties listed",
-            motion=_lattice_motion(_rng(LATTICE_TIE_CASE)),
+            motion=_tie_motion(_lattice_motion, LATTICE_TIE_CASE, dict(lossless=True)),
             options=dict(lossless=True),
             exact=True,
             ties=True,
@@ -497,7 +509,7 @@ def _exact_cases() -> list[dict]:
         dict(
             name="lossless-float32",
             about="EXAC kind 1: float32 values in metres, exact, ties listed",
-            motion=_float32_motion(_rng(FLOAT32_TIE_CASE)),
+            motion=_tie_motion(_float32_motion, FLOAT32_TIE_CASE, dict(lossless=True)),
             options=dict(lossless=True),
             exact=True,
             ties=True,
@@ -505,14 +517,16 @@ def _exact_cases() -> list[dict]:
         dict(
             name="max-error",
             about="EXAC kind 2: --max-error 0.5mm alone, outlier samples corrected",
-            motion=_outliers("mm", _rng(MAX_ERROR_TIE_CASE)),
+            motion=_tie_motion(functools.partial(_outliers, "mm"), MAX_ERROR_TIE_CASE, dict(max_error=0.5)),
             options=dict(max_error=0.5),
             ties=True,
         ),
         dict(
             name="max-error-metres",
             about="EXAC kind 2 in a file in metres: --max-error 0.5mm with --rmse 0.3mm (corrections in mm)",
-            motion=_outliers("m", _rng(MAX_ERROR_METRES_TIE_CASE)),
+            motion=_tie_motion(
+                functools.partial(_outliers, "m"), MAX_ERROR_METRES_TIE_CASE, dict(max_error=0.5, rmse=0.3)
+            ),
             options=dict(max_error=0.5, rmse=0.3),
             ties=True,
         ),

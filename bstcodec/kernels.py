@@ -1,0 +1,192 @@
+"""The codec's compiled loops (numba), for the work that does not vectorise.
+
+- :func:`decode_read`: the rANS decoder of symbol blocks (spec §3.3-§3.5). The
+  encoder writes its streams with constriction's ``AnsCoder``; decoding a read
+  (a few hundred table runs of zero flags and tokens) through it costs one Python
+  round trip per run, more than the decoding itself. The kernel knows nothing of
+  the format beyond §3.3-§3.5: the caller passes the frequency tables
+  (:func:`bstcodec.entropy.coding_tables`) and checks the table indices; every
+  index it forms is in range by construction (x < 2**24 indexes the lookup, the
+  cumulative table ends at 2**24 > x, the stack pointer only falls while
+  positive, extra bits are bounds-checked), so hostile words cannot make it read
+  or write out of bounds.
+- :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
+  order), which gives the words constriction's ``AnsCoder`` gives (tests/test_kernels.py).
+- :func:`offset_costs`: the coded size of every (key, offset) of the table
+  model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
+
+Importing this module imports numba (a fraction of a second): the codec imports
+it only where a kernel runs. Compiled code is cached next to the module.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+#: Probabilities are integers out of 2**PRECISION_BITS; the state is refilled below 2**WORD_BITS.
+PRECISION_BITS = 24
+WORD_BITS = 32
+#: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
+LOOKUP_BITS = 12
+
+
+def initial_state(words: np.ndarray) -> np.ndarray:
+    """[head, stack size] of a stream of 32-bit ``words`` (spec §3.3, step 1)."""
+    state = np.zeros(2, dtype=np.uint64)
+    if len(words) == 1:
+        state[0] = words[0]
+    elif len(words) >= 2:
+        state[0] = (np.uint64(words[-1]) << np.uint64(WORD_BITS)) | np.uint64(words[-2])
+        state[1] = len(words) - 2
+    return state
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_read(words, state, raw, bits, count, tables, coding, values):  # pragma: no cover
+    """Decode one read of ``count`` values into ``values`` (zeros on entry); spec §3.5.
+
+    ``tables`` holds one table index per value, or one for all; ``coding`` is
+    :func:`bstcodec.entropy.coding_tables`. ``state`` ([head, stack size]) and ``bits``
+    ([next bit, bits in ``raw``]) are advanced in place. Returns False if the extra bits
+    run past the end of ``raw``. (Compiled: coverage cannot see it.)
+    """
+    zero_freq, freq, cum, lookup, token_value, token_sign, token_bits = coding
+    n_tables = zero_freq.shape[0]
+    runs = np.zeros(n_tables, dtype=np.int64)
+    order = np.empty(count, dtype=np.int64)
+    if tables.size == 1:
+        runs[tables[0]] = count
+        for i in range(count):
+            order[i] = i
+    else:
+        for i in range(count):
+            runs[tables[i]] += 1
+        fill = np.zeros(n_tables, dtype=np.int64)
+        total = 0
+        for t in range(n_tables):
+            fill[t] = total
+            total += runs[t]
+        for i in range(count):  # step 1: a stable counting sort by table index
+            t = tables[i]
+            order[fill[t]] = i
+            fill[t] += 1
+    mask = np.uint64((1 << PRECISION_BITS) - 1)
+    shift = np.uint64(PRECISION_BITS)
+    low = np.uint64(1 << WORD_BITS)
+    word_shift = np.uint64(WORD_BITS)
+    lookup_shift = np.uint64(PRECISION_BITS - LOOKUP_BITS)
+    head = state[0]
+    stack = np.int64(state[1])
+    where = np.empty(count, dtype=np.int64)  # positions of the non-zero values, in decoding order
+    tokens = np.empty(count, dtype=np.int64)
+    start = 0
+    found = 0
+    for t in range(n_tables):  # step 2: per run, its zero flags, then its non-zero tokens
+        if runs[t] == 0:
+            continue
+        f0 = zero_freq[t, 0]
+        f1 = zero_freq[t, 1]
+        first = found
+        for j in range(start, start + runs[t]):
+            x = head & mask
+            if x < f0:
+                head = (head >> shift) * f0 + x
+            else:
+                head = (head >> shift) * f1 + (x - f0)
+                where[found] = order[j]
+                found += 1
+            if head < low and stack > 0:
+                stack -= 1
+                head = (head << word_shift) | np.uint64(words[stack])
+        for j in range(first, found):
+            x = head & mask
+            s = np.int64(lookup[t, x >> lookup_shift])
+            while cum[t, s + 1] <= x:
+                s += 1
+            head = (head >> shift) * freq[t, s] + (x - cum[t, s])
+            tokens[j] = s + 1
+            if head < low and stack > 0:
+                stack -= 1
+                head = (head << word_shift) | np.uint64(words[stack])
+        start += runs[t]
+    state[0] = head
+    state[1] = np.uint64(stack)
+    pos = bits[0]
+    end = bits[1]
+    for j in range(found):  # step 3: the extra bits, most significant first (§3.4), in the same order
+        tok = tokens[j]
+        value = token_value[tok]
+        width = token_bits[tok]
+        if width:
+            if pos + width > end:
+                return False
+            extra = 0
+            for _ in range(width):
+                extra = (extra << 1) | ((raw[pos >> 3] >> (7 - (pos & 7))) & 1)
+                pos += 1
+            value += token_sign[tok] * extra
+        values[where[j]] = value
+    bits[0] = pos
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def encode_runs(run_tables, run_starts, tokens, zero_freq, freq, cum):  # pragma: no cover
+    """The rANS words of runs of tokens (spec §3.3, encoding; §3.5): run r codes ``tokens[run_starts[r]:
+    run_starts[r + 1]]`` with table ``run_tables[r]``, its zero flags first, then its non-zero tokens.
+
+    Returns the words, stack bottom first, then the head's low and high word, trailing zero words
+    dropped. (Compiled: coverage cannot see it.)
+    """
+    shift = np.uint64(PRECISION_BITS)
+    word_shift = np.uint64(WORD_BITS)
+    word_mask = np.uint64((1 << WORD_BITS) - 1)
+    full = np.uint64(2 * WORD_BITS - PRECISION_BITS)  # head >> full >= f: pushing would overflow 64 bits
+    stack = np.empty(tokens.size + 2, dtype=np.uint32)  # at most one word per symbol
+    n_words = 0
+    head = np.uint64(0)
+    for r in range(run_tables.size - 1, -1, -1):  # a stack: the last symbol decoded is pushed first
+        t = run_tables[r]
+        for i in range(run_starts[r + 1] - 1, run_starts[r] - 1, -1):  # the non-zero tokens, last first
+            s = tokens[i] - 1
+            if s < 0:
+                continue
+            f = freq[t, s]
+            if (head >> full) >= f:
+                stack[n_words] = np.uint32(head & word_mask)
+                n_words += 1
+                head >>= word_shift
+            head = (head // f << shift) + cum[t, s] + head % f
+        for i in range(run_starts[r + 1] - 1, run_starts[r] - 1, -1):  # then the zero flags, last first
+            nonzero = tokens[i] != 0
+            f = zero_freq[t, 1] if nonzero else zero_freq[t, 0]
+            c = zero_freq[t, 0] if nonzero else np.uint64(0)
+            if (head >> full) >= f:
+                stack[n_words] = np.uint32(head & word_mask)
+                n_words += 1
+                head >>= word_shift
+            head = (head // f << shift) + c + head % f
+    stack[n_words] = np.uint32(head & word_mask)
+    stack[n_words + 1] = np.uint32(head >> word_shift)
+    n_words += 2
+    while n_words > 0 and stack[n_words - 1] == 0:
+        n_words -= 1
+    return stack[:n_words].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def offset_costs(tok, count, level, key, n_keys, offsets, cost):  # pragma: no cover
+    """(n_keys, len(offsets)) sums of ``count * cost[clip(level + offset), tok]`` per key.
+
+    ``cost`` is (N_TABLES, N_TOKENS). The pairs are summed in their order, as
+    ``np.bincount`` would. (Compiled: coverage cannot see it.)
+    """
+    n_tables = cost.shape[0]
+    out = np.zeros((n_keys, offsets.size))
+    for i in range(tok.size):
+        row = out[key[i]]
+        for j in range(offsets.size):
+            t = min(max(level[i] + offsets[j], 0), n_tables - 1)
+            row[j] += count[i] * cost[t, tok[i]]
+    return out

@@ -1,0 +1,182 @@
+"""The compiled loops (bstcodec.kernels) against what they replace.
+
+The rANS coder against constriction's ``AnsCoder``, whose streams the format
+specifies (spec §3.3): constriction is a test dependency only, the reference.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import constriction
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from bstcodec import entropy, kernels
+from bstcodec.binary import ByteReader
+
+seeds = st.integers(0, 2**31 - 1)
+
+
+def _categorical(freq: np.ndarray):
+    """constriction's model with exactly the integer frequencies ``freq`` (summing to 2**PRECISION_BITS).
+
+    Its fast quantisation gives each symbol 1 + its share of 2**24 - n: passing
+    ``freq - 1`` reproduces ``freq`` exactly (checked below for every table).
+    """
+    return constriction.stream.model.Categorical((freq - 1).astype(np.float64), perfect=False)
+
+
+@functools.cache
+def zero_model(table: int):
+    """The zero-flag model of ``table`` (symbol 0: the value is 0)."""
+    return _categorical(entropy.zero_frequencies()[table])
+
+
+@functools.cache
+def nonzero_model(table: int):
+    """The model of ``table``'s non-zero tokens (symbol s is token s + 1)."""
+    return _categorical(entropy.nonzero_frequencies()[table])
+
+
+def _cumulative_of(model, n_symbols: int) -> np.ndarray:
+    """The cumulative frequencies constriction uses: pushing symbol s on an empty coder leaves head = c[s]."""
+    out = np.zeros(n_symbols, dtype=np.int64)
+    for s in range(n_symbols):
+        coder = constriction.stream.stack.AnsCoder()
+        coder.encode_reverse(np.array([s], dtype=np.int32), model)
+        words = coder.get_compressed()
+        out[s] = int(words[0]) if len(words) else 0
+    return out
+
+
+def test_constriction_models_have_the_specified_integer_frequencies():
+    """§3.2: the zero-flag and non-zero distributions the coder uses are exactly the spec's integers."""
+    total = 1 << entropy.PRECISION_BITS
+    f = entropy.frequencies()
+    zero, nonzero = entropy.zero_frequencies(), entropy.nonzero_frequencies()
+    assert (zero.sum(axis=1) == total).all() and (nonzero.sum(axis=1) == total).all()
+    assert nonzero.min() >= 1 and (zero[:, 0] == f[:, 0]).all()
+    for t in range(entropy.N_TABLES):
+        assert (_cumulative_of(zero_model(t), 2) == [0, zero[t, 0]]).all()
+        want = np.concatenate([[0], np.cumsum(nonzero[t])[:-1]])
+        assert (_cumulative_of(nonzero_model(t), entropy.N_TOKENS - 1) == want).all()
+
+
+
+
+def _reference_read(words, raw, count, tables):
+    """§3.5 with constriction's coder and a plain bit reader: the values, the coder empty after, bits used.
+
+    None if the extra bits run past the end of ``raw``.
+    """
+    coder = constriction.stream.stack.AnsCoder(words)
+    tables = np.broadcast_to(tables, (count,))
+    order = np.argsort(tables, kind="stable")
+    where, tokens = [], []
+    for t in np.unique(tables):
+        positions = order[tables[order] == t]
+        flags = coder.decode(zero_model(int(t)), len(positions)).astype(bool)
+        where.append(positions[flags])
+        tokens.append(coder.decode(nonzero_model(int(t)), int(flags.sum())) + 1)
+    bits = np.unpackbits(raw)
+    values, pos = np.zeros(count, dtype=np.int64), 0
+    for i, tok in zip(np.concatenate(where), np.concatenate(tokens), strict=True):
+        width = int(entropy.EXTRA_BITS[tok])
+        if pos + width > len(bits):
+            return None
+        extra = int("".join(map(str, bits[pos : pos + width])) or "0", 2)
+        pos += width
+        values[i] = int(entropy._SIGNED_BASE[tok]) + int(entropy._TOKEN_SIGN[tok]) * extra
+    return values, coder.is_empty(), pos
+
+
+def _kernel_read(words, raw, count, tables):
+    state, bits = kernels.initial_state(words), np.array([0, 8 * len(raw)], dtype=np.int64)
+    values = np.zeros(count, dtype=np.int64)
+    tables = np.ascontiguousarray(tables, dtype=np.uint8).ravel()
+    if not kernels.decode_read(words, state, raw, bits, count, tables, entropy.coding_tables(), values):
+        return None
+    return values, not state.any(), int(bits[0])
+
+
+@given(
+    seed=seeds,
+    count=st.integers(1, 2000),
+    n_words=st.integers(1, 300),
+    n_raw=st.integers(0, 200),
+    one_table=st.booleans(),
+)
+def test_kernel_decodes_any_stream_as_the_reference_does(seed, count, n_words, n_raw, one_table):
+    """Arbitrary (hostile) words and extra bits: the same values, final emptiness and bits used."""
+    rng = np.random.default_rng(seed)
+    words = rng.integers(0, 2**32, n_words, dtype=np.uint64).astype(np.uint32)
+    words[-1] |= 1  # a stream never ends in a zero word (the reader refuses it before decoding)
+    raw = rng.integers(0, 256, n_raw).astype(np.uint8)
+    tables = rng.integers(0, entropy.N_TABLES, 1 if one_table else count).astype(np.uint8)
+    got, want = _kernel_read(words, raw, count, tables), _reference_read(words, raw, count, tables)
+    assert (got is None) == (want is None)
+    if got is not None:
+        assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
+
+
+@given(seed=seeds, count=st.integers(1, 5000), scale=st.floats(0.01, 1e4))
+def test_symbol_reader_returns_what_the_writer_wrote(seed, count, scale):
+    """A symbol block written with constriction reads back exactly, in two reads, and ends empty."""
+    rng = np.random.default_rng(seed)
+    values = np.round(rng.laplace(0.0, scale, count)).astype(np.int64)
+    tables = rng.integers(0, entropy.N_TABLES, count)
+    writer = entropy.SymbolWriter()
+    writer.add(values, tables)
+    writer.add(values[::-1].copy(), entropy.FIXED_TABLE)
+    data = writer.getvalue()
+    with entropy.symbol_budget(len(data) + (1 << 20)):
+        reader = entropy.SymbolReader(ByteReader(data))
+        assert np.array_equal(reader.read(count, tables), values)
+        assert np.array_equal(reader.read(count, entropy.FIXED_TABLE), values[::-1])
+        reader.finish()
+
+
+def test_lookup_finds_every_token_boundary():
+    """The first token of each lookup bucket is the one whose cumulative range holds the bucket's start."""
+    _, freq, cum, lookup = entropy.coding_tables()[:4]
+    step = 1 << (kernels.PRECISION_BITS - kernels.LOOKUP_BITS)
+    starts = np.arange(lookup.shape[1], dtype=np.uint64) * np.uint64(step)
+    for t in range(entropy.N_TABLES):
+        s = lookup[t].astype(np.int64)
+        assert ((cum[t, s] <= starts) & (starts < cum[t, s + 1])).all()
+        assert (cum[t, 1:] - cum[t, :-1] == freq[t]).all() and cum[t, -1] == 1 << kernels.PRECISION_BITS
+
+
+@given(seed=seeds, n_runs=st.integers(1, 8), scale=st.floats(0.01, 1e4))
+def test_kernel_encodes_the_words_constriction_encodes(seed, n_runs, scale):
+    """Runs of flags and tokens pushed in reverse decoding order: the same words, bit for bit."""
+    rng = np.random.default_rng(seed)
+    starts = np.concatenate([[0], np.cumsum(rng.integers(0, 300, n_runs))]).astype(np.int64)
+    tables = rng.integers(0, entropy.N_TABLES, n_runs).astype(np.int64)
+    tokens = entropy.tokens_of(np.round(rng.laplace(0.0, scale, starts[-1])).astype(np.int64))
+    coder = constriction.stream.stack.AnsCoder()
+    for r in range(n_runs - 1, -1, -1):
+        run, t = tokens[starts[r] : starts[r + 1]], int(tables[r])
+        coder.encode_reverse((run[run != 0] - 1).astype(np.int32), nonzero_model(t))
+        coder.encode_reverse((run != 0).astype(np.int32), zero_model(t))
+    zero, freq, cum = entropy.coding_tables()[:3]
+    got = kernels.encode_runs(tables, starts, tokens.astype(np.int64), zero, freq, cum)
+    assert np.array_equal(got, np.asarray(coder.get_compressed(), dtype=np.uint32))
+
+
+@given(seed=seeds, n=st.integers(1, 3000), n_keys=st.integers(1, 60))
+def test_offset_costs_are_the_bincount_sums(seed, n, n_keys):
+    """Per key and offset, the summed cost of the pairs' clipped tables, exactly as np.bincount sums them."""
+    rng = np.random.default_rng(seed)
+    tok = rng.integers(0, entropy.N_TOKENS, n)
+    count = rng.integers(1, 50, n).astype(np.float64)
+    level = rng.integers(-30, entropy.N_TABLES + 30, n)
+    key = rng.integers(0, n_keys, n)
+    offsets = np.arange(-8, 9)
+    cost = entropy.cost_table()
+    got = kernels.offset_costs(tok, count, level, key, n_keys, offsets, cost)
+    for j, o in enumerate(offsets):
+        t = np.clip(level + o, 0, entropy.N_TABLES - 1)
+        assert np.array_equal(got[:, j], np.bincount(key, weights=count * cost[t, tok], minlength=n_keys))
