@@ -12,6 +12,8 @@
   or write out of bounds.
 - :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
   order), which gives the words constriction's ``AnsCoder`` gives (tests/test_kernels.py).
+- :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
+  :mod:`bstcodec.runs`), one pass over the mask.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 
@@ -190,3 +192,43 @@ def offset_costs(tok, count, level, key, n_keys, offsets, cost):  # pragma: no c
             t = min(max(level[i] + offsets[j], 0), n_tables - 1)
             row[j] += count[i] * cost[t, tok[i]]
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def run_layout(  # pragma: no cover
+    mask, lengths, band_of_ratio, ratio_bits, col, frame, band, run_start, run_length, counts
+):
+    """Fill the per-coefficient and per-run arrays of :class:`bstcodec.runs.Layout`; returns the number of runs.
+
+    ``mask`` is (sum(lengths), Pm); the per-coefficient outputs hold 3 x its valid samples, the
+    per-run ones at least as many runs. A coefficient u > 0 of a run of n has band
+    ``band_of_ratio[(u << ratio_bits) // n]``, u = 0 band 0. (Compiled: coverage cannot see it.)
+    """
+    n_coef = 0
+    n_runs = 0
+    first = 0
+    for s in range(lengths.size):
+        stop = first + lengths[s]
+        segment_start = n_coef
+        for k in range(3 * mask.shape[1]):
+            marker = k // 3
+            f = first
+            while f < stop:
+                if not mask[f, marker]:
+                    f += 1
+                    continue
+                start = f
+                while f < stop and mask[f, marker]:
+                    f += 1
+                n = f - start
+                run_start[n_runs] = n_coef
+                run_length[n_runs] = n
+                n_runs += 1
+                for u in range(n):
+                    col[n_coef] = k
+                    frame[n_coef] = start + u
+                    band[n_coef] = 0 if u == 0 else band_of_ratio[(u << ratio_bits) // n]
+                    n_coef += 1
+        counts[s] = n_coef - segment_start
+        first = stop
+    return n_runs

@@ -96,7 +96,8 @@ def squared_distances(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarr
         mask = valid_mask(reference)
     diff = np.subtract(decoded, reference, dtype=np.float64)
     with np.errstate(invalid="ignore"):  # missing samples are NaN, and are not selected
-        return np.einsum("fpc,fpc->fp", diff, diff)[mask]
+        diff *= diff
+        return (diff[..., 0] + diff[..., 1] + diff[..., 2])[mask]  # faster than a reduction over an axis of 3
 
 
 def error_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> tuple[float, float]:

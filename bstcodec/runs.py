@@ -20,7 +20,7 @@ import numpy as np
 
 from . import bases
 from .motion import XYZ
-from .tablemodel import band_of
+from .tablemodel import BAND_OF_RATIO, BAND_RESOLUTION_BITS
 
 
 @dataclass
@@ -48,32 +48,18 @@ class Layout:
 
 def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
     """The layout of the segments of ``lengths`` covering the (sum(lengths), Pm) validity ``mask``."""
-    cols, frames, bands, starts, sizes, counts = [], [], [], [], [], []
-    first, offset = 0, 0
-    for length in np.asarray(lengths, dtype=np.int64):
-        length = int(length)
-        valid = np.repeat(mask[first : first + length].T, XYZ, axis=0)  # D x L: column-major file order
-        begins = valid.copy()
-        begins[:, 1:] &= ~valid[:, :-1]
-        col, frame = np.nonzero(valid)
-        run = np.cumsum(begins[col, frame]) - 1  # run index of each coefficient
-        run_first = np.flatnonzero(begins[col, frame])
-        size = np.diff(np.r_[run_first, col.size]).astype(np.int64)
-        u = np.arange(col.size) - run_first[run]
-        cols.append(col)
-        frames.append(frame + first)
-        bands.append(band_of(u, size[run]))
-        starts.append(run_first + offset)
-        sizes.append(size)
-        counts.append(col.size)
-        first += length
-        offset += col.size
-    cat = _concat
-    return Layout(cat(cols), cat(frames), cat(bands), cat(starts), cat(sizes), np.array(counts, dtype=np.int64))
+    from .kernels import run_layout
 
-
-def _concat(parts: list[np.ndarray]) -> np.ndarray:
-    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    mask = np.ascontiguousarray(mask, dtype=np.bool_)
+    if int(lengths.sum()) != mask.shape[0] or (lengths < 0).any():
+        raise ValueError("the segment lengths do not cover the mask")
+    n_coef = XYZ * int(np.count_nonzero(mask))
+    col, frame, band, run_start, run_length = (np.empty(n_coef, dtype=np.int64) for _ in range(5))
+    counts = np.empty(len(lengths), dtype=np.int64)
+    coefficients = (col, frame, band, run_start, run_length, counts)
+    n_runs = run_layout(mask, lengths, BAND_OF_RATIO, BAND_RESOLUTION_BITS, *coefficients)
+    return Layout(col, frame, band, run_start[:n_runs].copy(), run_length[:n_runs].copy(), counts)
 
 
 def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:

@@ -49,13 +49,13 @@ class TableModel:
 
 
 #: 1 + magnitude_class(x) for x < 2**BAND_RESOLUTION_BITS (u < length, so (u << bits) // length is one of these).
-_BAND_OF_RATIO = 1 + magnitude_class(np.arange(1 << BAND_RESOLUTION_BITS))
+BAND_OF_RATIO = 1 + magnitude_class(np.arange(1 << BAND_RESOLUTION_BITS))
 
 
 def band_of(u: np.ndarray, length: np.ndarray | int) -> np.ndarray:
     """Band of DCT index ``u`` < ``length`` of a transform of ``length`` samples: 0 for u = 0, else by u / length."""
     u = np.asarray(u, dtype=np.int64)
-    out = _BAND_OF_RATIO[(u << BAND_RESOLUTION_BITS) // length]
+    out = BAND_OF_RATIO[(u << BAND_RESOLUTION_BITS) // length]
     out[u == 0] = 0
     return out
 
