@@ -124,34 +124,17 @@ def _window_hashes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
     A window is kept by the content of its first frame (1 in HASH_SAMPLING), so
     a window and its copy are kept or dropped together, and only kept windows
-    are hashed.
+    are hashed (:func:`bstcodec.kernels.window_hashes`).
     """
-    g = np.diff(points, axis=0)  # (F - 1, P, 3) velocities, NaN where a sample is missing
-    g *= 1.0 / HASH_GRID_MM
-    np.rint(g, out=g)
-    np.clip(g, -MAX_GRID_STEPS, MAX_GRID_STEPS, out=g)  # keeps the frame code exact (NaN stays NaN)
-    fast = np.abs(g) >= ACTIVE_STEPS
-    moving = fast[..., 0] | fast[..., 1] | fast[..., 2]  # (a reduction over an axis of 3 is slower)
-    code = g[..., 0] + FRAME_CODE_BASE * g[..., 1] + FRAME_CODE_BASE**2 * g[..., 2]  # an integer per frame
-    ok = ~np.isnan(code)
-    code = np.where(ok, code, 0.0).astype(np.int64)
-    n = code.shape[0] - HASH_WINDOW + 1
-    if n < 1:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty, empty
+    from .kernels import window_hashes
+
+    n = max(points.shape[0] - HASH_WINDOW, 0) * points.shape[1]
+    frame, marker, h = (np.empty(n, dtype=np.int64) for _ in range(3))
     weights = np.random.default_rng(_HASH_SEED).integers(1, 2**62, size=HASH_WINDOW + 1) | 1
-    picked = ((code[:n] * weights[0]) >> HASH_SAMPLING_SHIFT) & (HASH_SAMPLING - 1) == 0
-    broken = np.zeros((code.shape[0] + 1, code.shape[1]), dtype=np.int32)
-    np.cumsum(~ok, axis=0, dtype=np.int32, out=broken[1:])
-    start = np.flatnonzero(picked & (broken[HASH_WINDOW : HASH_WINDOW + n] == broken[:n]))  # flat (frame, marker)
-    flat_code, flat_moving, stride = code.ravel(), moving.ravel(), code.shape[1]
-    h = np.zeros(len(start), dtype=np.int64)
-    active = np.zeros(len(start), dtype=bool)
-    for k in range(HASH_WINDOW):  # wrapping int64 arithmetic: a polynomial hash of the window
-        h += flat_code[start + k * stride] * weights[k + 1]
-        active |= flat_moving[start + k * stride]
-    frame, marker = np.divmod(start[active], stride)
-    return frame, marker, h[active]
+    grid = (HASH_GRID_MM, float(MAX_GRID_STEPS), float(ACTIVE_STEPS), float(FRAME_CODE_BASE))
+    sampling = (HASH_SAMPLING, HASH_SAMPLING_SHIFT)
+    found = window_hashes(np.asarray(points, dtype=np.float64), weights, *grid, *sampling, frame, marker, h)
+    return frame[:found], marker[:found], h[:found]
 
 
 def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
@@ -186,39 +169,20 @@ def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
     return [(int(d), int(s), int(g) - n_frames) for d, s, g in zip(dst, src, lag, strict=True)]
 
 
-def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
-    """(start, length) of the runs of True in ``ok`` at least MIN_FRAMES long."""
-    edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
-    starts, stops = edges[::2], edges[1::2]
-    keep = stops - starts >= MIN_FRAMES
-    return [(int(a), int(b - a)) for a, b in zip(starts[keep], stops[keep], strict=True)]
-
-
 def _matches(points: np.ndarray, dst: int, src: int, lag: int) -> list[tuple[int, int, np.ndarray]]:
     """(start, count, offset integers) of the stretches where ``dst`` copies ``src`` at ``lag``."""
+    from .kernels import copy_stretches
+
     n_frames = points.shape[0]
     lo, hi = max(0, -lag), min(n_frames, n_frames - lag)
     if hi - lo < MIN_FRAMES:
         return []
     d = points[lo:hi, dst] - points[lo + lag : hi + lag, src]
-    finite = np.isfinite(d[:, 0] + d[:, 1] + d[:, 2])  # NaN (or an overflow) in any coordinate
-    if np.count_nonzero(finite) < MIN_FRAMES:
-        return []
-    guess = np.median(d[finite], axis=0)
-    out = []
-    for a, n in _runs(_squared_norms(d - guess) <= TOLERANCE_MM**2):  # NaN compares False
-        offset = np.rint(d[a : a + n].mean(axis=0) / OFFSET_STEP_MM)
-        if not (np.abs(offset) <= MAX_OFFSET).all():
-            continue
-        for b, m in _runs(_squared_norms(d[a : a + n] - offset * OFFSET_STEP_MM) <= TOLERANCE_MM**2):
-            out.append((lo + a + b, m, offset.astype(np.int64)))
-    return out
-
-
-def _squared_norms(e: np.ndarray) -> np.ndarray:
-    """Squared length of each row of the (n, 3) ``e``."""
-    e = e * e
-    return e[:, 0] + e[:, 1] + e[:, 2]
+    most = (hi - lo) // MIN_FRAMES + 1  # stretches are disjoint and at least MIN_FRAMES long
+    starts, counts = np.empty(most, dtype=np.int64), np.empty(most, dtype=np.int64)
+    offsets = np.empty((most, XYZ), dtype=np.int64)
+    found = copy_stretches(d, TOLERANCE_MM**2, MIN_FRAMES, OFFSET_STEP_MM, MAX_OFFSET, starts, counts, offsets)
+    return [(lo + int(starts[i]), int(counts[i]), offsets[i].copy()) for i in range(found)]
 
 
 def find(points: np.ndarray) -> Copies | None:

@@ -14,6 +14,9 @@
   order), which gives the words constriction's ``AnsCoder`` gives (tests/test_kernels.py).
 - :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
   :mod:`bstcodec.runs`), one pass over the mask.
+- :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
+  (:mod:`bstcodec.copies`): the hashed velocity windows that propose candidates, and
+  the check of one candidate, in one pass each.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 
@@ -232,3 +235,122 @@ def run_layout(  # pragma: no cover
         counts[s] = n_coef - segment_start
         first = stop
     return n_runs
+
+
+@numba.njit(cache=True, nogil=True)
+def _stretch_bounds(d, centre, tolerance2, min_frames, starts, lengths):  # pragma: no cover
+    """Runs of at least ``min_frames`` rows of (n, 3) ``d`` within sqrt(``tolerance2``) of ``centre``
+    (NaN rows never are); written to ``starts``/``lengths``, their number returned."""
+    found = 0
+    run = 0
+    for i in range(d.shape[0] + 1):
+        inside = False
+        if i < d.shape[0]:
+            e0, e1, e2 = d[i, 0] - centre[0], d[i, 1] - centre[1], d[i, 2] - centre[2]
+            inside = e0 * e0 + e1 * e1 + e2 * e2 <= tolerance2
+        if inside:
+            run += 1
+            continue
+        if run >= min_frames:
+            starts[found] = i - run
+            lengths[found] = run
+            found += 1
+        run = 0
+    return found
+
+
+@numba.njit(cache=True, nogil=True)
+def copy_stretches(d, tolerance2, min_frames, step, max_offset, starts, counts, offsets):  # pragma: no cover
+    """The stretches where (n, 3) differences ``d`` (destination - source, NaN where missing) are a constant.
+
+    The constant is first guessed as the median of the finite rows; each run of at least
+    ``min_frames`` rows near it gets the offset rint(mean / ``step``) (skipped beyond
+    ``max_offset``), and the runs of rows near offset * step inside it are the stretches: written to
+    ``starts``, ``counts``, ``offsets`` (rows of 3 integers), their number returned. (Compiled.)
+    """
+    n = d.shape[0]
+    finite = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        finite[i] = np.isfinite(d[i, 0] + d[i, 1] + d[i, 2])  # NaN (or an overflow) in any coordinate
+    if np.count_nonzero(finite) < min_frames:
+        return 0
+    guess = np.empty(3)
+    for c in range(3):
+        guess[c] = np.median(d[finite, c])
+    outer_starts = np.empty(n // min_frames + 1, dtype=np.int64)
+    outer_lengths = np.empty_like(outer_starts)
+    inner_starts = np.empty_like(outer_starts)
+    inner_lengths = np.empty_like(outer_starts)
+    n_outer = _stretch_bounds(d, guess, tolerance2, min_frames, outer_starts, outer_lengths)
+    found = 0
+    centre = np.empty(3)
+    offset = np.empty(3, dtype=np.int64)
+    for r in range(n_outer):
+        a, m = outer_starts[r], outer_lengths[r]
+        fits = True
+        for c in range(3):
+            value = np.rint(np.mean(d[a : a + m, c]) / step)
+            fits = fits and abs(value) <= max_offset
+            offset[c] = np.int64(value) if fits else 0
+            centre[c] = value * step
+        if not fits:
+            continue
+        n_inner = _stretch_bounds(d[a : a + m], centre, tolerance2, min_frames, inner_starts, inner_lengths)
+        for j in range(n_inner):
+            starts[found] = a + inner_starts[j]
+            counts[found] = inner_lengths[j]
+            offsets[found] = offset
+            found += 1
+    return found
+
+
+@numba.njit(cache=True, nogil=True)
+def window_hashes(  # pragma: no cover
+    points, weights, grid, max_steps, active_steps, base, sampling, shift, frame, marker, h
+):
+    """The sampled active windows of :func:`bstcodec.copies._window_hashes`; returns their number.
+
+    Velocities (frame differences of (F, P, 3) ``points``) are put on the ``grid``, clipped to
+    ``max_steps`` and coded as one integer per frame (x + base y + base^2 z; 0 and "broken" when a
+    coordinate is NaN); a window of ``len(weights) - 1`` frames starting at (f, p) is kept when its
+    first code's hash bits above ``shift`` are 0 modulo ``sampling``, none of its frames is broken and
+    one reaches ``active_steps``; its hash is the wrapping sum of code x weight. Written in (frame,
+    marker) order to ``frame``, ``marker``, ``h``. (Compiled: coverage cannot see it.)
+    """
+    n_frames, n_markers = points.shape[0] - 1, points.shape[1]
+    window = weights.size - 1
+    code = np.zeros((max(n_frames, 0), n_markers), dtype=np.int64)
+    ok = np.zeros((max(n_frames, 0), n_markers), dtype=np.bool_)
+    moving = np.zeros((max(n_frames, 0), n_markers), dtype=np.bool_)
+    scale = 1.0 / grid
+    for f in range(n_frames):
+        for p in range(n_markers):
+            x = np.rint((points[f + 1, p, 0] - points[f, p, 0]) * scale)
+            y = np.rint((points[f + 1, p, 1] - points[f, p, 1]) * scale)
+            z = np.rint((points[f + 1, p, 2] - points[f, p, 2]) * scale)
+            if np.isnan(x) or np.isnan(y) or np.isnan(z):
+                continue
+            x = min(max(x, -max_steps), max_steps)
+            y = min(max(y, -max_steps), max_steps)
+            z = min(max(z, -max_steps), max_steps)
+            ok[f, p] = True
+            code[f, p] = np.int64(x + base * y + base * base * z)
+            moving[f, p] = abs(x) >= active_steps or abs(y) >= active_steps or abs(z) >= active_steps
+    found = 0
+    for f in range(n_frames - window + 1):
+        for p in range(n_markers):
+            if ((code[f, p] * weights[0]) >> shift) & (sampling - 1) != 0:
+                continue
+            unbroken = True
+            active = False
+            value = np.int64(0)
+            for k in range(window):
+                unbroken = unbroken and ok[f + k, p]
+                active = active or moving[f + k, p]
+                value += code[f + k, p] * weights[k + 1]
+            if unbroken and active:
+                frame[found] = f
+                marker[found] = p
+                h[found] = value
+                found += 1
+    return found

@@ -13,7 +13,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bstcodec import entropy, kernels
+from bstcodec import copies, entropy, kernels
 from bstcodec.binary import ByteReader
 
 seeds = st.integers(0, 2**31 - 1)
@@ -180,3 +180,68 @@ def test_offset_costs_are_the_bincount_sums(seed, n, n_keys):
     for j, o in enumerate(offsets):
         t = np.clip(level + o, 0, entropy.N_TABLES - 1)
         assert np.array_equal(got[:, j], np.bincount(key, weights=count * cost[t, tok], minlength=n_keys))
+
+
+def _reference_window_hashes(points: np.ndarray):
+    """The windows of copies._window_hashes in plain numpy (the version the kernel replaced)."""
+    g = np.diff(points, axis=0) * (1.0 / copies.HASH_GRID_MM)
+    np.rint(g, out=g)
+    np.clip(g, -copies.MAX_GRID_STEPS, copies.MAX_GRID_STEPS, out=g)
+    moving = (np.abs(g) >= copies.ACTIVE_STEPS).any(axis=2)
+    code = g[..., 0] + copies.FRAME_CODE_BASE * g[..., 1] + copies.FRAME_CODE_BASE**2 * g[..., 2]
+    ok = ~np.isnan(code)
+    code = np.where(ok, code, 0.0).astype(np.int64)
+    n = code.shape[0] - copies.HASH_WINDOW + 1
+    weights = np.random.default_rng(copies._HASH_SEED).integers(1, 2**62, size=copies.HASH_WINDOW + 1) | 1
+    out = []
+    picked = ((code * weights[0]) >> copies.HASH_SAMPLING_SHIFT) & (copies.HASH_SAMPLING - 1) == 0  # wrapping
+    for f in range(max(n, 0)):
+        for p in range(code.shape[1]):
+            if not picked[f, p]:
+                continue
+            rows = slice(f, f + copies.HASH_WINDOW)
+            if ok[rows, p].all() and moving[rows, p].any():
+                out.append((f, p, int(np.sum(code[rows, p] * weights[1:]))))
+    return out
+
+
+@given(seed=seeds, n_frames=st.integers(1, 60), n_markers=st.integers(1, 4), missing=st.floats(0, 0.3))
+def test_window_hashes_are_the_numpy_windows(seed, n_frames, n_markers, missing):
+    """Sampled, unbroken, active windows and their wrapping hashes, as the numpy version finds them."""
+    rng = np.random.default_rng(seed)
+    points = np.cumsum(rng.normal(0, 3, (n_frames, n_markers, 3)), axis=0)
+    points[rng.random((n_frames, n_markers)) < missing] = np.nan
+    with np.errstate(invalid="ignore"):
+        frame, marker, h = copies._window_hashes(points)
+        want = _reference_window_hashes(points)
+    assert list(zip(frame.tolist(), marker.tolist(), h.tolist(), strict=True)) == want
+
+
+@given(seed=seeds, n=st.integers(1, 400), noise=st.sampled_from([0.0, 1e-4, 1e-2]))
+def test_copy_stretches_are_the_numpy_stretches(seed, n, noise):
+    """Runs near the median difference, re-centred on their rounded mean, as the numpy version cut them."""
+    rng = np.random.default_rng(seed)
+    d = np.repeat(rng.normal(0, 5, (4, 3)), -(-n // 4), axis=0)[:n] + rng.normal(0, noise, (n, 3))
+    d[rng.random(n) < 0.05] = np.nan
+    most = n // copies.MIN_FRAMES + 1
+    starts, counts, offsets = (np.empty(most, np.int64), np.empty(most, np.int64), np.empty((most, 3), np.int64))
+    args = (copies.TOLERANCE_MM**2, copies.MIN_FRAMES, copies.OFFSET_STEP_MM, copies.MAX_OFFSET)
+    found = kernels.copy_stretches(d, *args, starts, counts, offsets)
+    want = []
+    finite = np.isfinite(d).all(axis=1)
+    if finite.sum() >= copies.MIN_FRAMES:
+        near = np.zeros(n + 2, dtype=np.int8)
+        near[1:-1] = np.nan_to_num(((d - np.median(d[finite], axis=0)) ** 2).sum(axis=1), nan=np.inf) <= args[0]
+        edges = np.flatnonzero(np.diff(near))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            if b - a < copies.MIN_FRAMES:
+                continue
+            offset = np.rint(d[a:b].mean(axis=0) / copies.OFFSET_STEP_MM)
+            inner = np.zeros(b - a + 2, dtype=np.int8)
+            inner[1:-1] = ((d[a:b] - offset * copies.OFFSET_STEP_MM) ** 2).sum(axis=1) <= args[0]
+            cuts = np.flatnonzero(np.diff(inner))
+            for c, e in zip(cuts[::2], cuts[1::2], strict=True):
+                if e - c >= copies.MIN_FRAMES:
+                    want.append((a + c, e - c, offset.tolist()))
+    got = [(int(starts[i]), int(counts[i]), offsets[i].tolist()) for i in range(found)]
+    assert got == want
