@@ -17,6 +17,9 @@
 - :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
   (:mod:`bstcodec.copies`): the hashed velocity windows that propose candidates, and
   the check of one candidate, in one pass each.
+- :func:`householder_coordinates`: the shape basis quantised column after column
+  (:func:`bstcodec.quantisation.quantise_basis`), each column's reflection applied
+  to the columns still to quantise.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 
@@ -354,3 +357,58 @@ def window_hashes(  # pragma: no cover
                 h[found] = value
                 found += 1
     return found
+
+
+@numba.njit(cache=True, nogil=True)
+def householder_coordinates(vectors, steps, max_magnitude, coords):  # pragma: no cover
+    """Quantise the orthonormal (D, Ks) ``vectors`` as Householder coordinates; False if a step is too small.
+
+    Column j's coordinates (D - j integers, written one column after the other to ``coords``) are
+    sign(x) floor(|x| / steps[j] + 1/2) of x, the unit vector of the column's last D - j entries after
+    the reflections of columns 0..j-1 (e_1 if they are 0); all zero, the largest |x| becomes +-1.
+    Its reflection maps e_1 to the unit coordinates. (Compiled: coverage cannot see it.)
+    """
+    dim, ks = vectors.shape
+    rest = vectors.copy()  # column j holds vectors[:, j] after reflections 0..j-1
+    w = np.empty(dim)
+    pos = 0
+    for j in range(ks):
+        m = dim - j
+        norm = 0.0
+        for i in range(m):
+            norm += rest[j + i, j] * rest[j + i, j]
+        norm = np.sqrt(norm)
+        q = coords[pos : pos + m]
+        any_nonzero = False
+        largest = 0
+        for i in range(m):
+            x = rest[j + i, j] / norm if norm > 0 else (1.0 if i == 0 else 0.0)
+            scaled = abs(x) / steps[j] + 0.5
+            if not scaled <= max_magnitude:
+                return False
+            q[i] = np.int64(np.floor(scaled)) * (1 if x > 0 else (-1 if x < 0 else 0))
+            any_nonzero = any_nonzero or q[i] != 0
+            w[i] = x  # (the unit vector, until the reflection replaces it)
+            if abs(x) > abs(w[largest]):
+                largest = i
+        if not any_nonzero:
+            q[largest] = 1 if w[largest] >= 0 else -1
+        pos += m
+        length = 0.0
+        for i in range(m):
+            length += float(q[i]) * float(q[i])
+        length = np.sqrt(length)
+        w_norm = 0.0
+        for i in range(m):
+            w[i] = q[i] / length - (1.0 if i == 0 else 0.0)
+            w_norm += w[i] * w[i]
+        if w_norm == 0.0:
+            continue
+        scale = 2.0 / w_norm
+        for c in range(j + 1, ks):
+            dot = 0.0
+            for i in range(m):
+                dot += w[i] * rest[j + i, c]
+            for i in range(m):
+                rest[j + i, c] -= w[i] * scale * dot
+    return True

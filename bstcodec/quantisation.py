@@ -73,23 +73,13 @@ def quantise_basis(vectors: np.ndarray, steps: np.ndarray) -> tuple[list[np.ndar
         The integer coordinates of each column (D - j of them) and the decoded basis.
     """
     from .bases import householder_basis
+    from .kernels import householder_coordinates
 
     dim, ks = vectors.shape
-    rest = np.array(vectors, dtype=np.float64)  # column j holds vectors[:, j] after reflections 0..j-1
-    coords: list[np.ndarray] = []
-    for j in range(ks):
-        x = rest[j:, j]
-        norm = float(np.sqrt(x @ x))
-        x = x / norm if norm > 0 else np.eye(dim - j)[0]
-        qi = quantise(x, steps[j])
-        if not qi.any():
-            qi[int(np.argmax(np.abs(x)))] = 1 if x[int(np.argmax(np.abs(x)))] >= 0 else -1
-        coords.append(qi)
-        w = qi.astype(np.float64)  # (float: the integers' squares may overflow)
-        w /= np.sqrt(w @ w)  # the reflection mapping e_1 to w, on rows j..D-1
-        w[0] -= 1.0
-        w_norm = float(w @ w)
-        if w_norm > 0.0 and j + 1 < ks:
-            tail = rest[j:, j + 1 :]
-            tail -= np.outer(w * (2.0 / w_norm), w @ tail)
+    sizes = dim - np.arange(ks)
+    flat = np.empty(int(sizes.sum()), dtype=np.int64)
+    vectors = np.ascontiguousarray(vectors, dtype=np.float64)
+    if not householder_coordinates(vectors, np.asarray(steps, dtype=np.float64), float(MAX_MAGNITUDE), flat):
+        raise BudgetError("quantiser step too small for the data range (use a larger error budget)")
+    coords = np.split(flat, np.cumsum(sizes)[:-1]) if ks else []
     return coords, householder_basis(coords, dim)

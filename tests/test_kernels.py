@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from bstcodec import copies, entropy, kernels
 from bstcodec.binary import ByteReader
+from bstcodec.quantisation import quantise, quantise_basis
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -245,3 +246,35 @@ def test_copy_stretches_are_the_numpy_stretches(seed, n, noise):
                     want.append((a + c, e - c, offset.tolist()))
     got = [(int(starts[i]), int(counts[i]), offsets[i].tolist()) for i in range(found)]
     assert got == want
+
+
+def _reference_householder(vectors: np.ndarray, steps: np.ndarray) -> list[np.ndarray]:
+    """quantise_basis's coordinates in numpy: each column's reflection applied to the columns left."""
+    dim, ks = vectors.shape
+    rest, coords = vectors.copy(), []
+    for j in range(ks):
+        x = rest[j:, j]
+        norm = np.sqrt(x @ x)
+        x = x / norm if norm > 0 else np.eye(dim - j)[0]
+        q = quantise(x, steps[j])
+        if not q.any():
+            q[np.argmax(np.abs(x))] = 1 if x[np.argmax(np.abs(x))] >= 0 else -1
+        coords.append(q)
+        w = q / np.sqrt(float(q.astype(np.float64) @ q))
+        w[0] -= 1.0
+        if w @ w > 0:
+            rest[j:, j + 1 :] -= np.outer(w * (2.0 / (w @ w)), w @ rest[j:, j + 1 :])
+    return coords
+
+
+@given(seed=seeds, dim=st.integers(1, 40), share=st.floats(0.05, 1.0), log_step=st.floats(-14, 1))
+def test_householder_coordinates_are_the_numpy_ones(seed, dim, share, log_step):
+    """The same integer coordinates as the numpy loop, and a decoded basis that is orthonormal."""
+    rng = np.random.default_rng(seed)
+    ks = max(1, int(dim * share))
+    vectors = np.linalg.qr(rng.normal(size=(dim, dim)))[0][:, :ks]
+    steps = 2.0 ** (log_step + rng.uniform(-1, 1, ks))
+    coords, basis = quantise_basis(vectors, steps)
+    want = _reference_householder(vectors, steps)
+    assert all(np.array_equal(a, b) for a, b in zip(coords, want, strict=True))
+    assert np.allclose(basis.T @ basis, np.eye(ks), atol=1e-12)
