@@ -297,16 +297,13 @@ def coef_error(stage: Stage, step: float) -> float:
     The error of sign(c) floor(|c| / step + r) step is that of |c|: the
     magnitudes are taken once per stage, and no integers are formed.
     """
+    from .kernels import quantisation_error
+
     a, peak = stage.magnitudes
     rounding = stage.plan.rounding
     if peak / step + rounding > MAX_MAGNITUDE:
         raise BudgetError("quantiser step too small for the data range (use a larger error budget)")
-    err = a / step
-    err += rounding
-    np.floor(err, out=err)
-    err *= step
-    np.subtract(a, err, out=err)
-    return stage.outside + sum_of_squares(err)
+    return stage.outside + quantisation_error(a.ravel(), step, rounding)
 
 
 def sum_of_squares(a: np.ndarray) -> float:

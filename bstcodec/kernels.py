@@ -20,6 +20,8 @@
 - :func:`householder_coordinates`: the shape basis quantised column after column
   (:func:`bstcodec.quantisation.quantise_basis`), each column's reflection applied
   to the columns still to quantise.
+- :func:`quantisation_error`: the squared error of quantising magnitudes with one
+  step (the step search's inner loop, :func:`bstcodec.encoder.coef_error`).
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 
@@ -412,3 +414,14 @@ def householder_coordinates(vectors, steps, max_magnitude, coords):  # pragma: n
             for i in range(m):
                 rest[j + i, c] -= w[i] * scale * dot
     return True
+
+
+@numba.njit(cache=True, nogil=True)
+def quantisation_error(magnitudes, step, rounding):  # pragma: no cover
+    """Sum of (a - floor(a / step + rounding) step)^2 over the 1-D ``magnitudes`` (Compiled.)"""
+    total = 0.0
+    for i in range(magnitudes.size):
+        a = magnitudes[i]
+        e = a - np.floor(a / step + rounding) * step
+        total += e * e
+    return total

@@ -278,3 +278,11 @@ def test_householder_coordinates_are_the_numpy_ones(seed, dim, share, log_step):
     want = _reference_householder(vectors, steps)
     assert all(np.array_equal(a, b) for a, b in zip(coords, want, strict=True))
     assert np.allclose(basis.T @ basis, np.eye(ks), atol=1e-12)
+
+
+@given(seed=seeds, n=st.integers(0, 5000), step=st.floats(1e-3, 1e3), rounding=st.sampled_from([0.5, 0.3, 0.1]))
+def test_quantisation_error_is_the_quantiser_error(seed, n, step, rounding):
+    """The summed squared error of sign(c) floor(|c| / step + rounding) step, as quantise makes it."""
+    c = np.random.default_rng(seed).laplace(0, 10, n)
+    want = np.sum((c - quantise(c, step, rounding) * step) ** 2)
+    assert np.isclose(kernels.quantisation_error(np.abs(c), step, rounding), want, rtol=1e-12, atol=0)
