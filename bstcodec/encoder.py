@@ -267,21 +267,13 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     already ``stored`` for another group); the prefix with the largest total
     (removed error - RD_SLOPE * step² * bits) wins.
     """
+    from .kernels import component_gains
+
     d = full.shape[1]
     if d == 0:
         return 0
-    a = np.abs(full)
-    m = a / step
-    m += plan.rounding
-    np.floor(m, out=m)  # |quantised|, as floats
-    err = m * step
-    np.subtract(a, err, out=err)
-    gain = np.einsum("ij,ij->j", a, a) - np.einsum("ij,ij->j", err, err)
-    nonzero = np.flatnonzero(m > 0)  # most are zero: log2(m + 1) only where it is not
-    column = nonzero % d
-    n_nonzero = np.bincount(column, minlength=d)
-    bits = NONZERO_BITS * n_nonzero + ZERO_BITS * (full.shape[0] - n_nonzero)
-    bits += np.bincount(column, weights=np.log2(m.ravel()[nonzero] + 1.0), minlength=d)
+    gain, n_nonzero, log_bits = component_gains(np.ascontiguousarray(full), step, plan.rounding)
+    bits = NONZERO_BITS * n_nonzero + ZERO_BITS * (full.shape[0] - n_nonzero) + log_bits
     entries = d - np.arange(d)
     if stored:
         entry_range = np.sqrt(np.maximum(energy, 0.0)) / (plan.basis_factor * step * np.sqrt(entries))

@@ -22,6 +22,8 @@
   to the columns still to quantise.
 - :func:`quantisation_error`: the squared error of quantising magnitudes with one
   step (the step search's inner loop, :func:`bstcodec.encoder.coef_error`).
+- :func:`component_gains`: what each PCA component's coefficients remove and cost
+  (:func:`bstcodec.encoder.useful_components`), in one pass.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 
@@ -425,3 +427,23 @@ def quantisation_error(magnitudes, step, rounding):  # pragma: no cover
         e = a - np.floor(a / step + rounding) * step
         total += e * e
     return total
+
+
+@numba.njit(cache=True, nogil=True)
+def component_gains(full, step, rounding):  # pragma: no cover
+    """Per column of (F, K) ``full``: sum of c^2 - (|c| - m step)^2, number of non-zero m and sum of
+    log2(m + 1), where m = floor(|c| / step + rounding). (Compiled: coverage cannot see it.)"""
+    n, k = full.shape
+    energy, error = np.zeros(k), np.zeros(k)
+    nonzero, bits = np.zeros(k, dtype=np.int64), np.zeros(k)
+    for i in range(n):
+        for j in range(k):
+            a = abs(full[i, j])
+            m = np.floor(a / step + rounding)
+            e = a - m * step
+            energy[j] += a * a
+            error[j] += e * e
+            if m > 0:
+                nonzero[j] += 1
+                bits[j] += np.log2(m + 1.0)
+    return energy - error, nonzero, bits
