@@ -385,6 +385,7 @@ class SymbolReader:
         self._words = words.astype(np.uint32)  # native order, writable: what the kernel is compiled for
         self._state = kernels.initial_state(self._words)
         self._decode = kernels.decode_read
+        self._ok, self._bad_table = kernels.READ_OK, kernels.READ_BAD_TABLE
         n_raw = reader.varint("extra-bit byte count", reader.remaining())
         self._raw = np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8).copy()
         self._bits = np.array([0, n_raw * _BITS_PER_BYTE], dtype=np.int64)  # next bit, bits in the stream
@@ -394,16 +395,18 @@ class SymbolReader:
         if count == 0:
             return np.zeros(0, dtype=np.int64)
         charge(count, self._reader, what)
-        tables = np.asarray(tables)
-        lowest, highest = int(tables.min()), int(tables.max())
-        if lowest < 0 or highest >= N_TABLES:
-            raise self._reader.error(f"{what}: table index out of range")
-        if tables.size == 1 or lowest == highest:  # one run: nothing to reorder
-            tables = np.full(1, lowest, dtype=np.uint8)
-        else:
-            tables = np.ascontiguousarray(np.broadcast_to(tables, (count,)), dtype=np.uint8)
+        tables = np.ascontiguousarray(tables).ravel()
+        if tables.size not in (1, count) or tables.dtype.kind not in "iu":
+            raise ValueError(f"{what}: expected one table index, or one per value")
+        if tables.dtype != np.uint8:  # the kernel is fastest on bytes (and checks them again)
+            if tables.min() < 0 or tables.max() >= N_TABLES:
+                raise self._reader.error(f"{what}: table index out of range")
+            tables = tables.astype(np.uint8)
         values = np.zeros(count, dtype=np.int64)
-        if not self._decode(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values):
+        status = self._decode(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
+        if status == self._bad_table:
+            raise self._reader.error(f"{what}: table index out of range")
+        if status != self._ok:
             raise self._reader.error(f"{what}: extra bits run past the end of the block")
         return values
 

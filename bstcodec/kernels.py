@@ -28,7 +28,7 @@
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 
 Importing this module imports numba (a fraction of a second): the codec imports
-it only where a kernel runs. Compiled code is cached next to the module.
+it only where a kernel runs. Compiled code is cached next to the module (:func:`compiled`).
 """
 
 from __future__ import annotations
@@ -39,8 +39,22 @@ import numpy as np
 #: Probabilities are integers out of 2**PRECISION_BITS; the state is refilled below 2**WORD_BITS.
 PRECISION_BITS = 24
 WORD_BITS = 32
+#: What :func:`decode_read` returns.
+READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END = 0, 1, 2
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
 LOOKUP_BITS = 12
+
+
+def compiled(fn):
+    """``numba.njit`` with the on-disk cache, or without it where no cache folder is writable.
+
+    numba caches next to this module, else in its user cache folder; with neither
+    writable it refuses to cache, and each process compiles the loops again.
+    """
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return numba.njit(nogil=True)(fn)
 
 
 def initial_state(words: np.ndarray) -> np.ndarray:
@@ -54,17 +68,21 @@ def initial_state(words: np.ndarray) -> np.ndarray:
     return state
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def decode_read(words, state, raw, bits, count, tables, coding, values):  # pragma: no cover
     """Decode one read of ``count`` values into ``values`` (zeros on entry); spec §3.5.
 
     ``tables`` holds one table index per value, or one for all; ``coding`` is
     :func:`bstcodec.entropy.coding_tables`. ``state`` ([head, stack size]) and ``bits``
-    ([next bit, bits in ``raw``]) are advanced in place. Returns False if the extra bits
-    run past the end of ``raw``. (Compiled: coverage cannot see it.)
+    ([next bit, bits in ``raw``]) are advanced in place. Returns READ_OK, READ_BAD_TABLE (an
+    index outside the tables; nothing decoded) or READ_BITS_PAST_END (the extra bits run past
+    the end of ``raw``). (Compiled: coverage cannot see it.)
     """
     zero_freq, freq, cum, lookup, token_value, token_sign, token_bits = coding
     n_tables = zero_freq.shape[0]
+    for i in range(tables.size):
+        if tables[i] < 0 or tables[i] >= n_tables:
+            return READ_BAD_TABLE
     runs = np.zeros(n_tables, dtype=np.int64)
     order = np.empty(count, dtype=np.int64)
     if tables.size == 1:
@@ -132,7 +150,7 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
         width = token_bits[tok]
         if width:
             if pos + width > end:
-                return False
+                return READ_BITS_PAST_END
             extra = 0
             for _ in range(width):
                 extra = (extra << 1) | ((raw[pos >> 3] >> (7 - (pos & 7))) & 1)
@@ -140,10 +158,10 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
             value += token_sign[tok] * extra
         values[where[j]] = value
     bits[0] = pos
-    return True
+    return READ_OK
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def encode_runs(run_tables, run_starts, tokens, zero_freq, freq, cum):  # pragma: no cover
     """The rANS words of runs of tokens (spec §3.3, encoding; §3.5): run r codes ``tokens[run_starts[r]:
     run_starts[r + 1]]`` with table ``run_tables[r]``, its zero flags first, then its non-zero tokens.
@@ -187,7 +205,7 @@ def encode_runs(run_tables, run_starts, tokens, zero_freq, freq, cum):  # pragma
     return stack[:n_words].copy()
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def offset_costs(tok, count, level, key, n_keys, offsets, cost):  # pragma: no cover
     """(n_keys, len(offsets)) sums of ``count * cost[clip(level + offset), tok]`` per key.
 
@@ -204,7 +222,7 @@ def offset_costs(tok, count, level, key, n_keys, offsets, cost):  # pragma: no c
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def run_layout(  # pragma: no cover
     mask, lengths, band_of_ratio, ratio_bits, col, frame, band, run_start, run_length, counts
 ):
@@ -244,7 +262,7 @@ def run_layout(  # pragma: no cover
     return n_runs
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def _stretch_bounds(d, centre, tolerance2, min_frames, starts, lengths):  # pragma: no cover
     """Runs of at least ``min_frames`` rows of (n, 3) ``d`` within sqrt(``tolerance2``) of ``centre``
     (NaN rows never are); written to ``starts``/``lengths``, their number returned."""
@@ -266,7 +284,7 @@ def _stretch_bounds(d, centre, tolerance2, min_frames, starts, lengths):  # prag
     return found
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def copy_stretches(d, tolerance2, min_frames, step, max_offset, starts, counts, offsets):  # pragma: no cover
     """The stretches where (n, 3) differences ``d`` (destination - source, NaN where missing) are a constant.
 
@@ -311,7 +329,7 @@ def copy_stretches(d, tolerance2, min_frames, step, max_offset, starts, counts, 
     return found
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def window_hashes(  # pragma: no cover
     points, weights, grid, max_steps, active_steps, base, sampling, shift, frame, marker, h
 ):
@@ -363,7 +381,7 @@ def window_hashes(  # pragma: no cover
     return found
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def householder_coordinates(vectors, steps, max_magnitude, coords):  # pragma: no cover
     """Quantise the orthonormal (D, Ks) ``vectors`` as Householder coordinates; False if a step is too small.
 
@@ -418,7 +436,7 @@ def householder_coordinates(vectors, steps, max_magnitude, coords):  # pragma: n
     return True
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def quantisation_error(magnitudes, step, rounding):  # pragma: no cover
     """Sum of (a - floor(a / step + rounding) step)^2 over the 1-D ``magnitudes`` (Compiled.)"""
     total = 0.0
@@ -429,7 +447,7 @@ def quantisation_error(magnitudes, step, rounding):  # pragma: no cover
     return total
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def component_gains(full, step, rounding):  # pragma: no cover
     """Per column of (F, K) ``full``: sum of c^2 - (|c| - m step)^2, number of non-zero m and sum of
     log2(m + 1), where m = floor(|c| / step + rounding). (Compiled: coverage cannot see it.)"""

@@ -71,11 +71,12 @@ def group(b: np.ndarray, n: int) -> np.ndarray:
 
 
 def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> np.ndarray:
-    """(kt, Ks) table indices of one segment's coefficients (int16: P, B and G are a few hundred at most)."""
+    """(kt, Ks) table indices of one segment's coefficients (uint8, summed in int16: P, B and G are a few
+    hundred at most)."""
     b = bands(kt, length)
     rows = (model.b[b] + gains[group(b, model.n_g)]).astype(np.int16)
     t = model.p.astype(np.int16)[:, group(b, model.n_p)].T + rows[:, None]
-    return np.clip(t, 0, N_TABLES - 1, out=t)
+    return np.clip(t, 0, N_TABLES - 1, out=t).astype(np.uint8)
 
 
 def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:
@@ -84,7 +85,7 @@ def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np
     The formula of :func:`coef_tables`, per entry instead of per (row, column).
     """
     t = model.p[col, group(band, model.n_p)] + model.b[band] + gains[group(band, model.n_g)]
-    return np.clip(t, 0, N_TABLES - 1)
+    return np.clip(t, 0, N_TABLES - 1).astype(np.uint8)
 
 
 def fit(coefs: list, lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:

@@ -97,7 +97,8 @@ def _kernel_read(words, raw, count, tables):
     state, bits = kernels.initial_state(words), np.array([0, 8 * len(raw)], dtype=np.int64)
     values = np.zeros(count, dtype=np.int64)
     tables = np.ascontiguousarray(tables, dtype=np.uint8).ravel()
-    if not kernels.decode_read(words, state, raw, bits, count, tables, entropy.coding_tables(), values):
+    status = kernels.decode_read(words, state, raw, bits, count, tables, entropy.coding_tables(), values)
+    if status != kernels.READ_OK:
         return None
     return values, not state.any(), int(bits[0])
 
@@ -286,3 +287,23 @@ def test_quantisation_error_is_the_quantiser_error(seed, n, step, rounding):
     c = np.random.default_rng(seed).laplace(0, 10, n)
     want = np.sum((c - quantise(c, step, rounding) * step) ** 2)
     assert np.isclose(kernels.quantisation_error(np.abs(c), step, rounding), want, rtol=1e-12, atol=0)
+
+
+def test_kernels_compile_without_a_writable_cache(monkeypatch):
+    """Where numba finds no writable cache folder (it raises at decoration), the loops compile uncached."""
+    import numba
+
+    real = numba.njit
+
+    def no_cache(*args, **kwargs):
+        if kwargs.get("cache"):
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'f.py'")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(numba, "njit", no_cache)
+
+    @kernels.compiled
+    def twice(x):
+        return 2 * x
+
+    assert twice(21) == 42
