@@ -200,7 +200,8 @@ def cost_table() -> np.ndarray:
 
 @functools.cache
 def coding_tables() -> tuple[np.ndarray, ...]:
-    """What :func:`bstcodec.kernels.decode_read` decodes with.
+    """What the rANS kernels code with (:func:`bstcodec.kernels.decode_read`; the first three for
+    :func:`bstcodec.kernels.encode_runs`).
 
     The zero-flag frequencies (N_TABLES, 2), the non-zero token frequencies g
     (N_TABLES, N_TOKENS - 1) and their cumulative sums (N_TABLES, N_TOKENS), all

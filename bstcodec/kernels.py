@@ -1,17 +1,18 @@
 """The codec's compiled loops (numba), for the work that does not vectorise.
 
-- :func:`decode_read`: the rANS decoder of symbol blocks (spec §3.3-§3.5). The
-  encoder writes its streams with constriction's ``AnsCoder``; decoding a read
-  (a few hundred table runs of zero flags and tokens) through it costs one Python
-  round trip per run, more than the decoding itself. The kernel knows nothing of
-  the format beyond §3.3-§3.5: the caller passes the frequency tables
-  (:func:`bstcodec.entropy.coding_tables`) and checks the table indices; every
-  index it forms is in range by construction (x < 2**24 indexes the lookup, the
-  cumulative table ends at 2**24 > x, the stack pointer only falls while
-  positive, extra bits are bounds-checked), so hostile words cannot make it read
-  or write out of bounds.
+- :func:`decode_read`: the rANS decoder of symbol blocks (spec §3.3-§3.5), a whole
+  read (a few hundred table runs of zero flags, tokens and extra bits) per call:
+  through constriction's ``AnsCoder``, whose streams the format specifies, each
+  run cost one Python round trip, more than the decoding itself. The kernel
+  knows nothing of the format beyond §3.3-§3.5: the caller passes the frequency
+  tables (:func:`bstcodec.entropy.coding_tables`); every index it forms is in
+  range by construction (table indices are checked, x < 2**24 indexes the
+  lookup, the cumulative table ends at 2**24 > x, the stack pointer only falls
+  while positive, extra bits are checked against the stream's end), so hostile
+  words cannot make it read or write out of bounds.
 - :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
-  order), which gives the words constriction's ``AnsCoder`` gives (tests/test_kernels.py).
+  order), which writes the words constriction's ``AnsCoder`` writes
+  (tests/test_kernels.py checks both against it).
 - :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
   :mod:`bstcodec.runs`), one pass over the mask.
 - :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
