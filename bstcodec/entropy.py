@@ -385,8 +385,7 @@ class SymbolReader:
             raise reader.error("rANS stream ends in a zero word")
         self._words = words.astype(np.uint32)  # native order, writable: what the kernel is compiled for
         self._state = kernels.initial_state(self._words)
-        self._decode = kernels.decode_read
-        self._ok, self._bad_table = kernels.READ_OK, kernels.READ_BAD_TABLE
+        self._kernels = kernels  # imported here, not at module level: numba is imported only when decoding
         n_raw = reader.varint("extra-bit byte count", reader.remaining())
         self._raw = np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8).copy()
         self._bits = np.array([0, n_raw * _BITS_PER_BYTE], dtype=np.int64)  # next bit, bits in the stream
@@ -399,16 +398,15 @@ class SymbolReader:
         tables = np.ascontiguousarray(tables).ravel()
         if tables.size not in (1, count) or tables.dtype.kind not in "iu":
             raise ValueError(f"{what}: expected one table index, or one per value")
-        if tables.dtype != np.uint8:  # the kernel is fastest on bytes (and checks them again)
+        k = self._kernels
+        if tables.dtype != np.uint8:  # the kernel is fastest on bytes (it checks them again)
             if tables.min() < 0 or tables.max() >= N_TABLES:
-                raise self._reader.error(f"{what}: table index out of range")
+                raise self._reader.error(f"{what}: {k.READ_ERRORS[k.READ_BAD_TABLE]}")
             tables = tables.astype(np.uint8)
         values = np.zeros(count, dtype=np.int64)
-        status = self._decode(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
-        if status == self._bad_table:
-            raise self._reader.error(f"{what}: table index out of range")
-        if status != self._ok:
-            raise self._reader.error(f"{what}: extra bits run past the end of the block")
+        status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
+        if status != k.READ_OK:
+            raise self._reader.error(f"{what}: {k.READ_ERRORS[status]}")
         return values
 
     def finish(self, what: str = "symbol block") -> None:

@@ -42,6 +42,11 @@ PRECISION_BITS = 24
 WORD_BITS = 32
 #: What :func:`decode_read` returns.
 READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END = 0, 1, 2
+#: What a refused read says, by status.
+READ_ERRORS = {
+    READ_BAD_TABLE: "table index out of range",
+    READ_BITS_PAST_END: "extra bits run past the end of the block",
+}
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
 LOOKUP_BITS = 12
 
