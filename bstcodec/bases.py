@@ -26,9 +26,9 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
 
 
-def idct_in_place(c: np.ndarray) -> np.ndarray:
+def idct_in_place(c: np.ndarray, workers: int = 1) -> np.ndarray:
     """Apply Θ along the last axis of ``c`` (float64, C-contiguous, zero-padded to the length), in place."""
-    out = scipy.fft.idct(c, type=2, norm="ortho", axis=-1, overwrite_x=True)
+    out = scipy.fft.idct(c, type=2, norm="ortho", axis=-1, overwrite_x=True, workers=workers)
     if not np.shares_memory(out, c):  # pragma: no cover - pocketfft transforms contiguous rows in place
         c[...] = out
     return c
@@ -97,12 +97,13 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     if ((head == 0.0) & (norm > 0.0)).any():  # a reflection LAPACK's form (v[0] = 1) cannot hold
         return _reflect_columns(w, norm, dim)
     # LAPACK's H = I - tau v v^T with v = w / w[0] and tau = 2 w[0]^2 / |w|^2 is the same reflection.
-    a = np.zeros((dim, ks))
-    tau = np.zeros(ks)
-    rows = np.flatnonzero(norm > 0.0)
-    for j in rows:
-        a[j:, j] = w[j, : dim - j] / head[j]
-    tau[rows] = 2.0 * head[rows] ** 2 / norm[rows]
+    used = norm > 0.0
+    v = w / np.where(used, head, 1.0)[:, None]  # rows without a reflection are zero
+    # Column j of `a` holds v_j from row j down: row j of the transposed, flat at j * (D + 1).
+    shifted = np.zeros((ks, dim + 1))
+    shifted[:, :dim] = v
+    a = shifted.ravel()[: ks * dim].reshape(ks, dim).T.copy(order="F")
+    tau = np.where(used, 2.0 * head**2 / np.where(used, norm, 1.0), 0.0)
     q, _, info = scipy.linalg.lapack.dorgqr(a, tau)
     if info != 0:  # pragma: no cover - dorgqr only fails on bad arguments
         return _reflect_columns(w, norm, dim)

@@ -403,7 +403,7 @@ class SymbolReader:
             if tables.min() < 0 or tables.max() >= N_TABLES:
                 raise self._reader.error(f"{what}: {k.READ_ERRORS[k.READ_BAD_TABLE]}")
             tables = tables.astype(np.uint8)
-        values = np.zeros(count, dtype=np.int64)
+        values = np.empty(count, dtype=np.int64)  # the kernel writes every entry
         status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
         if status != k.READ_OK:
             raise self._reader.error(f"{what}: {k.READ_ERRORS[status]}")

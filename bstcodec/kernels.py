@@ -41,10 +41,13 @@ import numpy as np
 PRECISION_BITS = 24
 WORD_BITS = 32
 #: What :func:`decode_read` returns.
-READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END = 0, 1, 2
+READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG = 0, 1, 2, 3
+#: A read holds fewer values than this (its ranks are int32).
+MAX_READ = 1 << 31
 #: What a refused read says, by status.
 READ_ERRORS = {
     READ_BAD_TABLE: "table index out of range",
+    READ_TOO_LONG: f"a read of {MAX_READ} values or more",
     READ_BITS_PAST_END: "extra bits run past the end of the block",
 }
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
@@ -76,37 +79,35 @@ def initial_state(words: np.ndarray) -> np.ndarray:
 
 @compiled
 def decode_read(words, state, raw, bits, count, tables, coding, values):  # pragma: no cover
-    """Decode one read of ``count`` values into ``values`` (zeros on entry); spec §3.5.
+    """Decode one read of ``count`` values into ``values`` (every entry is written); spec §3.5.
 
     ``tables`` holds one table index per value, or one for all; ``coding`` is
     :func:`bstcodec.entropy.coding_tables`. ``state`` ([head, stack size]) and ``bits``
     ([next bit, bits in ``raw``]) are advanced in place. Returns READ_OK, READ_BAD_TABLE (an
-    index outside the tables; nothing decoded) or READ_BITS_PAST_END (the extra bits run past
-    the end of ``raw``). (Compiled: coverage cannot see it.)
+    index outside the tables; nothing decoded), READ_TOO_LONG (``count`` >= MAX_READ) or
+    READ_BITS_PAST_END (the extra bits run past the end of ``raw``).
+
+    The values are decoded in the format's order (by table, stable) without sorting them:
+    each table's run records, per value, 1 + its rank among the run's non-zero values (0 for
+    a zero); one last pass in value order takes the next entry of its table's run.
+    (Compiled: coverage cannot see it.)
     """
     zero_freq, freq, cum, lookup, token_value, token_sign, token_bits = coding
     n_tables = zero_freq.shape[0]
-    for i in range(tables.size):
-        if tables[i] < 0 or tables[i] >= n_tables:
-            return READ_BAD_TABLE
+    if count >= MAX_READ:
+        return READ_TOO_LONG
     runs = np.zeros(n_tables, dtype=np.int64)
-    order = np.empty(count, dtype=np.int64)
-    if tables.size == 1:
+    single = tables.size == 1
+    if single:
+        if tables[0] < 0 or tables[0] >= n_tables:
+            return READ_BAD_TABLE
         runs[tables[0]] = count
-        for i in range(count):
-            order[i] = i
     else:
-        for i in range(count):
-            runs[tables[i]] += 1
-        fill = np.zeros(n_tables, dtype=np.int64)
-        total = 0
-        for t in range(n_tables):
-            fill[t] = total
-            total += runs[t]
-        for i in range(count):  # step 1: a stable counting sort by table index
+        for i in range(count):  # step 1: the length of each table's run
             t = tables[i]
-            order[fill[t]] = i
-            fill[t] += 1
+            if t < 0 or t >= n_tables:
+                return READ_BAD_TABLE
+            runs[t] += 1
     mask = np.uint64((1 << PRECISION_BITS) - 1)
     shift = np.uint64(PRECISION_BITS)
     low = np.uint64(1 << WORD_BITS)
@@ -114,8 +115,8 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
     lookup_shift = np.uint64(PRECISION_BITS - LOOKUP_BITS)
     head = state[0]
     stack = np.int64(state[1])
-    where = np.empty(count, dtype=np.int64)  # positions of the non-zero values, in decoding order
-    tokens = np.empty(count, dtype=np.int64)
+    rank = np.empty(count, dtype=np.int32)  # decoding order: 1 + index among the non-zero values, or 0
+    tokens = np.empty(count, dtype=np.int32)  # the non-zero values' tokens, decoding order
     start = 0
     found = 0
     for t in range(n_tables):  # step 2: per run, its zero flags, then its non-zero tokens
@@ -126,12 +127,10 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
         first = found
         for j in range(start, start + runs[t]):
             x = head & mask
-            if x < f0:
-                head = (head >> shift) * f0 + x
-            else:
-                head = (head >> shift) * f1 + (x - f0)
-                where[found] = order[j]
-                found += 1
+            nonzero = x >= f0
+            head = (head >> shift) * (f1 if nonzero else f0) + (x - (f0 if nonzero else np.uint64(0)))
+            found += nonzero
+            rank[j] = found if nonzero else 0
             if head < low and stack > 0:
                 stack -= 1
                 head = (head << word_shift) | np.uint64(words[stack])
@@ -150,6 +149,8 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
     state[1] = np.uint64(stack)
     pos = bits[0]
     end = bits[1]
+    decoded = np.empty(found + 1, dtype=np.int64)  # 0, then the non-zero values in decoding order
+    decoded[0] = 0
     for j in range(found):  # step 3: the extra bits, most significant first (§3.4), in the same order
         tok = tokens[j]
         value = token_value[tok]
@@ -162,8 +163,21 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
                 extra = (extra << 1) | ((raw[pos >> 3] >> (7 - (pos & 7))) & 1)
                 pos += 1
             value += token_sign[tok] * extra
-        values[where[j]] = value
+        decoded[j + 1] = value
     bits[0] = pos
+    if single:
+        for i in range(count):
+            values[i] = decoded[rank[i]]
+    else:
+        next_of = np.zeros(n_tables, dtype=np.int64)  # where each table's run starts, then its cursor
+        total = 0
+        for t in range(n_tables):
+            next_of[t] = total
+            total += runs[t]
+        for i in range(count):  # step 4: value order; value i is the next of its table's run
+            t = tables[i]
+            values[i] = decoded[rank[next_of[t]]]
+            next_of[t] += 1
     return READ_OK
 
 

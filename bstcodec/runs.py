@@ -14,7 +14,7 @@ frame order, then the DCT index u = 0 .. n-1 of the run.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -44,6 +44,28 @@ class Layout:
     run_start: np.ndarray
     run_length: np.ndarray
     counts: np.ndarray
+    #: Built on first use by :meth:`by_length`.
+    length_groups: tuple[np.ndarray, list[tuple[int, int, int]]] | None = field(default=None, repr=False)
+
+    def by_length(self) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
+        """The runs grouped by length, for one transform per length over contiguous memory.
+
+        Returns ``order`` (the coefficients run by run, runs sorted by length, stable)
+        and, per length n, ``(n, first, stop)``: ``order[first:stop]`` holds the
+        coefficients of the runs of length n, one run after the other.
+        """
+        if self.length_groups is None:
+            runs = np.argsort(self.run_length, kind="stable")
+            lengths = self.run_length[runs]
+            ends = np.cumsum(lengths)
+            order = np.repeat(self.run_start[runs] - (ends - lengths), lengths) + np.arange(
+                int(ends[-1]) if len(ends) else 0
+            )
+            sizes, first = np.unique(lengths, return_index=True)
+            bounds = np.append(ends[first] - lengths[first], ends[-1] if len(ends) else 0)
+            groups = [(int(n), int(a), int(b)) for n, a, b in zip(sizes, bounds[:-1], bounds[1:], strict=True)]
+            self.length_groups = (order, groups)
+        return self.length_groups
 
 
 def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
@@ -64,11 +86,13 @@ def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
 
 def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:
     """DCT-II of every run of ``values`` (file order), or its inverse: runs of one length at a time."""
+    order, groups = lay.by_length()
+    grouped = np.asarray(values, dtype=np.float64)[order]
+    for n, first, stop in groups:
+        block = grouped[first:stop].reshape(-1, n)
+        grouped[first:stop] = (bases.idct(block, n, axis=1) if inverse else bases.dct(block, axis=1)).ravel()
     out = np.empty(len(values), dtype=np.float64)
-    for n in np.unique(lay.run_length):
-        idx = lay.run_start[lay.run_length == n][:, None] + np.arange(n)
-        block = values[idx]
-        out[idx] = bases.idct(block, int(n), axis=1) if inverse else bases.dct(block, axis=1)
+    out[order] = grouped
     return out
 
 

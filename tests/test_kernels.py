@@ -65,8 +65,6 @@ def test_constriction_models_have_the_specified_integer_frequencies():
         assert (_cumulative_of(nonzero_model(t), entropy.N_TOKENS - 1) == want).all()
 
 
-
-
 def _reference_read(words, raw, count, tables):
     """§3.5 with constriction's coder and a plain bit reader: the values, the coder empty after, bits used.
 
@@ -93,9 +91,24 @@ def _reference_read(words, raw, count, tables):
     return values, coder.is_empty(), pos
 
 
+#: A value no read decodes (below every token's range): what the kernel must overwrite.
+UNWRITTEN = -(1 << 62)
+
+
+def test_kernel_refuses_a_read_too_long_for_its_ranks():
+    """count >= MAX_READ is refused before anything is allocated."""
+    state, bits = kernels.initial_state(np.zeros(2, dtype=np.uint32)), np.zeros(2, dtype=np.int64)
+    tables, values = np.zeros(1, dtype=np.uint8), np.zeros(1, dtype=np.int64)
+    raw = np.zeros(0, dtype=np.uint8)
+    status = kernels.decode_read(
+        np.zeros(2, dtype=np.uint32), state, raw, bits, kernels.MAX_READ, tables, entropy.coding_tables(), values
+    )
+    assert status == kernels.READ_TOO_LONG
+
+
 def _kernel_read(words, raw, count, tables):
     state, bits = kernels.initial_state(words), np.array([0, 8 * len(raw)], dtype=np.int64)
-    values = np.zeros(count, dtype=np.int64)
+    values = np.full(count, UNWRITTEN, dtype=np.int64)  # the kernel must write every entry
     tables = np.ascontiguousarray(tables, dtype=np.uint8).ravel()
     status = kernels.decode_read(words, state, raw, bits, count, tables, entropy.coding_tables(), values)
     if status != kernels.READ_OK:
