@@ -19,6 +19,8 @@ ZSTD_MAX_RATIO = 1 << 16
 VARINT_MAX_BYTES = 9
 _VARINT_PAYLOAD_BITS = 7
 _VARINT_CONTINUE = 0x80
+#: The fixed-width little-endian fields.
+_U16, _U32, _I64, _F64 = (struct.Struct(f) for f in ("<H", "<I", "<q", "<d"))
 
 
 class ByteWriter:
@@ -109,24 +111,26 @@ class ByteReader:
         self._pos += n
         return view
 
-    def _unpack(self, fmt: str, what: str):
-        size = struct.calcsize(fmt)
-        return struct.unpack(fmt, self.take(size, what))[0]
+    def _unpack(self, fmt: struct.Struct, what: str):
+        return fmt.unpack(self.take(fmt.size, what))[0]
 
     def u8(self, what: str = "u8") -> int:
-        return self._unpack("<B", what)
+        if self._pos >= len(self._data):
+            raise self.error(f"{what} needs 1 bytes but only 0 remain")
+        self._pos += 1
+        return self._data[self._pos - 1]
 
     def u16(self, what: str = "u16") -> int:
-        return self._unpack("<H", what)
+        return self._unpack(_U16, what)
 
     def u32(self, what: str = "u32") -> int:
-        return self._unpack("<I", what)
+        return self._unpack(_U32, what)
 
     def i64(self, what: str = "i64") -> int:
-        return self._unpack("<q", what)
+        return self._unpack(_I64, what)
 
     def f64(self, what: str = "f64") -> float:
-        return self._unpack("<d", what)
+        return self._unpack(_F64, what)
 
     def finite(self, what: str, *, positive: bool = False) -> float:
         """Read an f64 that must be finite (and > 0 when ``positive``)."""
@@ -137,17 +141,24 @@ class ByteReader:
 
     def varint(self, what: str = "varint", limit: int | None = None) -> int:
         """Read an unsigned LEB128 integer, optionally no larger than ``limit``."""
-        start = self.offset
-        value = 0
-        for i in range(VARINT_MAX_BYTES):
-            byte = self.u8(what)
-            value |= (byte & 0x7F) << (_VARINT_PAYLOAD_BITS * i)
+        start, data, pos = self.offset, self._data, self._pos
+        end = min(len(data), pos + VARINT_MAX_BYTES)
+        value = shift = 0
+        while pos < end:
+            byte = data[pos]
+            pos += 1
+            value |= (byte & 0x7F) << shift
             if not byte & _VARINT_CONTINUE:
-                if i and byte == 0:
+                if shift and byte == 0:
                     raise FormatError(f"{what}: non-minimal varint", offset=start, chunk=self.chunk)
                 break
+            shift += _VARINT_PAYLOAD_BITS
         else:
+            if end == len(data) and pos - self._pos < VARINT_MAX_BYTES:
+                self._pos = pos
+                raise self.error(f"{what} needs 1 bytes but only 0 remain")
             raise FormatError(f"{what}: varint longer than {VARINT_MAX_BYTES} bytes", offset=start, chunk=self.chunk)
+        self._pos = pos
         if limit is not None and value > limit:
             raise FormatError(f"{what} is {value}, above the limit {limit}", offset=start, chunk=self.chunk)
         return value
