@@ -137,6 +137,22 @@ class Stage:
         return a, float(a.max(initial=0.0))
 
 
+def _on_basis(
+    full: np.ndarray, vectors: np.ndarray, basis: np.ndarray, offset: np.ndarray, lengths: np.ndarray
+) -> np.ndarray:
+    """The transform of ``(x - mean + offset) @ basis`` from ``full``, the transform of ``(x - mean) @ vectors``.
+
+    The DCT acts on time and the basis on coordinates, so they commute: with the
+    orthonormal ``vectors`` V, ``(x - mean) @ basis`` is ``(x - mean) @ V @ (Vᵀ basis)``.
+    The constant ``offset @ basis`` adds ``sqrt(L)`` times itself to each segment's
+    first (DC) coefficient. One D x Ks product instead of a projection and a transform.
+    """
+    coefs = full @ (vectors.T @ basis)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    coefs[starts] += np.sqrt(lengths.astype(np.float64))[:, None] * (offset @ basis)[None, :]
+    return coefs
+
+
 def prepare(
     analysis: model.Analysis,
     plan: Plan,
@@ -150,8 +166,9 @@ def prepare(
     The mean step is ``mean_factor * reference_step / sqrt(F)`` (an error δ in the
     mean costs F δ², like a DC coefficient error δ sqrt(F)), but no coarser than
     what keeps its error within MEAN_ERROR_SHARE of ``target_all``. ``full`` (the
-    coefficients on the exact PCA basis, transform layout) lets the
-    rate–distortion pruning choose Ks without another transform.
+    coefficients of the exactly centred data on the exact PCA basis, transform
+    layout) lets the rate–distortion pruning choose Ks, and gives the
+    coefficients on the quantised basis, without another transform (:func:`_on_basis`).
     """
     f, d = analysis.n_frames, analysis.dim
     lengths = model.segment_lengths(f, plan.segment)
@@ -169,24 +186,27 @@ def prepare(
     if plan.shape == SHAPE_IDENTITY:
         ks, basis = d, None
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
-        w = xc
+        coefs = model.transform(xc, lengths)
     elif plan.groups is not None:
         shape, basis = _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q)
         ks = basis.shape[1]
-        w = xc @ basis
+        coefs = model.transform(xc @ basis, lengths)
     else:
         energy, vectors = analysis.pca
         if plan.paper or plan.components is not None:
             ks = min(plan.ks if plan.paper else plan.components, d)
+            full = None
         else:
             if full is None:
-                full = model.transform(xc @ vectors, lengths)
+                full = model.transform((analysis.x - analysis.mean) @ vectors, lengths)
             ks = useful_components(full, energy, reference_step, plan)
         exps = basis_exponents(energy[:ks], reference_step, plan.basis_factor, d)
         coords, basis = quantise_basis(vectors[:, :ks], np.ldexp(reference_step, exps))
         shape = Shape(SHAPE_STORED, mean_step, mean_q, reference_step, exps, coords)
-        w = xc @ basis
-    coefs = model.transform(w, lengths)
+        if full is None:
+            coefs = model.transform(xc @ basis, lengths)
+        else:  # xc is x - mean shifted by the mean's quantisation error
+            coefs = _on_basis(full, vectors, basis, analysis.mean - mean_q * mean_step, lengths)
     if plan.kt is not None:
         keep = np.concatenate([np.arange(n) < plan.kt for n in lengths])
         coefs[~keep] = 0.0

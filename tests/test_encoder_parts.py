@@ -171,6 +171,23 @@ def test_useful_components_matches_the_dense_formula(seed, step):
     assert encoder.useful_components(full, energy, step, plan) == (best + 1 if benefit[best] > 0 else 0)
 
 
+@given(seed=seeds, segment=st.integers(1, 80))
+def test_coefficients_from_the_exact_basis_transform_are_the_direct_transform(seed, segment):
+    """prepare's shortcut: the quantised basis's coefficients from the exact basis's, DC shift included."""
+    rng = np.random.default_rng(seed)
+    frames, dim = int(rng.integers(1, 200)), int(rng.integers(1, 12))
+    x = rng.normal(size=(frames, dim)) * rng.uniform(0.1, 100, size=dim) + rng.uniform(-1e3, 1e3, size=dim)
+    mean = x.mean(axis=0)
+    vectors = np.linalg.qr(rng.normal(size=(dim, dim)))[0]
+    basis = np.linalg.qr(vectors[:, : int(rng.integers(0, dim + 1))] + 1e-3 * rng.normal(size=(dim, 1)))[0]
+    offset = rng.normal(size=dim)
+    lengths = model.segment_lengths(frames, segment)
+    full = model.transform((x - mean) @ vectors, lengths)
+    direct = model.transform((x - mean + offset) @ basis, lengths)
+    shortcut = encoder._on_basis(full, vectors, basis, offset, lengths)
+    np.testing.assert_allclose(shortcut, direct, rtol=0, atol=1e-9 * max(1.0, np.abs(direct).max(initial=0)))
+
+
 @given(values=st.lists(st.integers(-(2**31) + 1, 2**31 - 1), max_size=200))
 def test_tokenize_lookup_matches_the_class_rule(values):
     q = np.array(values + [0, 1, -1, entropy.TOKEN_LOOKUP - 1, 1 - entropy.TOKEN_LOOKUP], dtype=np.int64)
