@@ -27,6 +27,8 @@
   (:func:`bstcodec.encoder.useful_components`), in one pass.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
+- :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
+  with their counts, by a radix sort.
 
 Importing this module imports numba (a fraction of a second): the codec imports
 it only where a kernel runs. Compiled code is cached next to the module (:func:`compiled`).
@@ -52,6 +54,8 @@ READ_ERRORS = {
 }
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
 LOOKUP_BITS = 12
+#: :func:`unique_counts` sorts by digits of this many bits.
+RADIX_BITS = 11
 
 
 def compiled(fn):
@@ -485,3 +489,41 @@ def component_gains(full, step, rounding):  # pragma: no cover
                 nonzero[j] += 1
                 bits[j] += np.log2(m + 1.0)
     return energy - error, nonzero, bits
+
+
+@compiled
+def unique_counts(codes, bits):  # pragma: no cover
+    """The distinct values of the non-negative ``codes`` (all below 2**bits), ascending, and their counts.
+
+    ``np.unique(codes, return_counts=True)`` by a least-significant-digit radix sort (RADIX_BITS per
+    pass) instead of a comparison sort: linear in the codes. (Compiled: coverage cannot see it.)
+    """
+    n = codes.size
+    a = codes.copy()
+    b = np.empty_like(a)
+    digits = 1 << RADIX_BITS
+    mask = digits - 1
+    shift = 0
+    while shift < bits:
+        start = np.zeros(digits + 1, dtype=np.int64)
+        for i in range(n):
+            start[((a[i] >> shift) & mask) + 1] += 1
+        for d in range(digits):
+            start[d + 1] += start[d]
+        for i in range(n):  # stable: equal digits keep the previous passes' order
+            d = (a[i] >> shift) & mask
+            b[start[d]] = a[i]
+            start[d] += 1
+        a, b = b, a
+        shift += RADIX_BITS
+    values = np.empty(n, dtype=np.int64)
+    counts = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if m > 0 and a[i] == values[m - 1]:
+            counts[m - 1] += 1
+        else:
+            values[m] = a[i]
+            counts[m] = 1
+            m += 1
+    return values[:m].copy(), counts[:m].copy()

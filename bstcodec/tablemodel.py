@@ -32,10 +32,6 @@ GAIN_OFFSETS = np.arange(-8, 9)
 LEVEL_OFFSETS = np.arange(-4, 5)
 #: Coordinate-descent rounds over (G, B, P).
 FIT_ROUNDS = 2
-#: (cell, token) pairs are counted with a histogram when its size is at most
-#: COUNTING_SPACE_PER_CODE per coefficient plus COUNTING_SPACE, else by sorting.
-COUNTING_SPACE_PER_CODE = 4
-COUNTING_SPACE = 1 << 20
 
 
 @dataclass
@@ -148,14 +144,10 @@ def _cell_tokens(coefs, lengths, ks):
             codes.append(cell * N_TOKENS + tokens_of(values))
     if not codes:
         return None
-    codes = np.concatenate(codes)
+    from .kernels import unique_counts
+
     space = len(coefs) * ks * N_BANDS * N_TOKENS
-    if space <= COUNTING_SPACE_PER_CODE * codes.size + COUNTING_SPACE:  # counting beats sorting
-        hist = np.bincount(codes, minlength=space)
-        unique = np.flatnonzero(hist > 0)
-        count = hist[unique]
-    else:
-        unique, count = np.unique(codes, return_counts=True)
+    unique, count = unique_counts(np.concatenate(codes).astype(np.int64), max(space - 1, 0).bit_length())
     tok = unique % N_TOKENS
     cell = unique // N_TOKENS
     band = cell % N_BANDS

@@ -320,3 +320,16 @@ def test_kernels_compile_without_a_writable_cache(monkeypatch):
         return 2 * x
 
     assert twice(21) == 42
+
+
+@given(seed=seeds, n=st.integers(0, 3000), bits=st.integers(0, 40))
+def test_unique_counts_is_numpy_unique(seed, n, bits):
+    """Radix-sorted distinct codes and counts, as np.unique gives them, for any width."""
+    rng = np.random.default_rng(seed)
+    high = 1 << bits
+    pool = rng.integers(0, high, size=max(1, n // 4)) if n else np.zeros(0, dtype=np.int64)
+    codes = rng.choice(pool, size=n).astype(np.int64) if n else np.zeros(0, dtype=np.int64)
+    values, counts = kernels.unique_counts(codes, bits)
+    expected_values, expected_counts = np.unique(codes, return_counts=True)
+    np.testing.assert_array_equal(values, expected_values)
+    np.testing.assert_array_equal(counts, expected_counts)
