@@ -137,20 +137,24 @@ class Stage:
         return a, float(a.max(initial=0.0))
 
 
-def _on_basis(
-    full: np.ndarray, vectors: np.ndarray, basis: np.ndarray, offset: np.ndarray, lengths: np.ndarray
-) -> np.ndarray:
-    """The transform of ``(x - mean + offset) @ basis`` from ``full``, the transform of ``(x - mean) @ vectors``.
+def _shift_dc(coefs: np.ndarray, shift: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``coefs`` (transform layout) of data plus the constant row ``shift``, in place.
+
+    The orthonormal DCT of a constant c over L frames is sqrt(L) c in its first (DC) row.
+    """
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    coefs[starts] += np.sqrt(lengths.astype(np.float64))[:, None] * shift[None, :]
+    return coefs
+
+
+def _on_basis(coefs: np.ndarray, vectors: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """The transform of ``w @ basis`` from ``coefs``, the transform of ``w @ vectors``.
 
     The DCT acts on time and the basis on coordinates, so they commute: with the
-    orthonormal ``vectors`` V, ``(x - mean) @ basis`` is ``(x - mean) @ V @ (Vᵀ basis)``.
-    The constant ``offset @ basis`` adds ``sqrt(L)`` times itself to each segment's
-    first (DC) coefficient. One D x Ks product instead of a projection and a transform.
+    orthonormal ``vectors`` V, ``w @ basis`` is ``w @ V @ (Vᵀ basis)``. One product of
+    the small matrices, one F x Ks product: no projection of the data and no transform.
     """
-    coefs = full @ (vectors.T @ basis)
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-    coefs[starts] += np.sqrt(lengths.astype(np.float64))[:, None] * (offset @ basis)[None, :]
-    return coefs
+    return coefs @ (vectors.T @ basis)
 
 
 def prepare(
@@ -188,9 +192,8 @@ def prepare(
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
         coefs = model.transform(xc, lengths)
     elif plan.groups is not None:
-        shape, basis = _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q)
+        shape, basis, coefs = _grouped_basis(analysis, plan, lengths, reference_step, mean_step, mean_q)
         ks = basis.shape[1]
-        coefs = model.transform(xc @ basis, lengths)
     else:
         energy, vectors = analysis.pca
         if plan.paper or plan.components is not None:
@@ -206,7 +209,7 @@ def prepare(
         if full is None:
             coefs = model.transform(xc @ basis, lengths)
         else:  # xc is x - mean shifted by the mean's quantisation error
-            coefs = _on_basis(full, vectors, basis, analysis.mean - mean_q * mean_step, lengths)
+            coefs = _shift_dc(_on_basis(full, vectors, basis), (analysis.mean - mean_q * mean_step) @ basis, lengths)
     if plan.kt is not None:
         keep = np.concatenate([np.arange(n) < plan.kt for n in lengths])
         coefs[~keep] = 0.0
@@ -222,29 +225,38 @@ def prepare(
     return Stage(analysis, plan, lengths, shape, ks, reference_step, coefs, max(outside, 0.0))
 
 
-def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_q) -> tuple[Shape, np.ndarray]:
-    """A PCA basis per marker group (or per set of groups sharing one), pruned and quantised; the D x Ks basis.
+def _grouped_basis(analysis, plan, lengths, reference_step, mean_step, mean_q) -> tuple[Shape, np.ndarray, np.ndarray]:
+    """A PCA basis per marker group (or per set of groups sharing one), pruned and quantised;
+    the D x Ks basis and the coefficients on it (transform layout).
 
-    A shared basis is pruned on the coefficients of all its groups.
+    A shared basis is pruned on the coefficients of all its groups. The coefficients come
+    from the cached transforms on the exact bases (:meth:`model.Analysis.grouped_coefs`),
+    shifted by the mean's quantisation error.
     """
     bounds = XYZ * np.cumsum([0, *plan.groups])
     n = len(plan.groups)
     owner = np.arange(n) - np.asarray(plan.sources or [0] * n, dtype=np.int64)
+    offset = analysis.mean - mean_q * mean_step
+    pcas = analysis.grouped_pca(plan.groups, plan.sources)
+    exact = analysis.grouped_coefs(plan.groups, plan.sources, lengths)
+    # Group g's coefficients on its owner's exact basis, of the data centred on the quantised mean.
+    own = [_shift_dc(exact[g].copy(), offset[bounds[g] : bounds[g + 1]] @ pcas[g][1], lengths) for g in range(n)]
     exps, coords, blocks, columns = [], [], {}, np.zeros(n, dtype=np.int64)
-    for g, (energy, vectors) in enumerate(analysis.grouped_pca(plan.groups, plan.sources)):
+    for g, (energy, vectors) in enumerate(pcas):
         if owner[g] != g:
             continue
         users = np.flatnonzero(owner == g)
-        own = [model.transform(xc[:, bounds[u] : bounds[u + 1]] @ vectors, lengths) for u in users]
-        k = useful_components(np.concatenate(own), energy, reference_step, plan)
+        k = useful_components(np.concatenate([own[u] for u in users]), energy, reference_step, plan)
         e = basis_exponents(energy[:k], reference_step, plan.basis_factor, int(bounds[g + 1] - bounds[g]))
         c, blocks[g] = quantise_basis(vectors[:, :k], np.ldexp(reference_step, e))
         exps.append(e)
         coords += c
         columns[g] = k
-        for u, full in zip(users[1:], own[1:], strict=True):  # the basis is paid for: each user keeps what it needs
-            columns[u] = useful_components(full[:, :k], energy[:k], reference_step, plan, stored=False)
-    basis = block_diagonal([blocks[int(o)][:, : columns[g]] for g, o in enumerate(owner)])
+        for u in users[1:]:  # the basis is paid for: each user keeps what it needs
+            columns[u] = useful_components(own[u][:, :k], energy[:k], reference_step, plan, stored=False)
+    chosen = [blocks[int(o)][:, : columns[g]] for g, o in enumerate(owner)]
+    basis = block_diagonal(chosen)
+    coefs = np.concatenate([_on_basis(own[g], pcas[g][1], b) for g, b in enumerate(chosen)], axis=1)
     shape = Shape(
         SHAPE_SHARED if plan.sources else SHAPE_GROUPED,
         mean_step,
@@ -256,7 +268,7 @@ def _grouped_basis(analysis, plan, xc, lengths, reference_step, mean_step, mean_
         columns,
         np.array(plan.sources or [], dtype=np.int64),
     )
-    return shape, basis
+    return shape, basis, coefs
 
 
 def drop_unseen(

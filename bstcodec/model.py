@@ -96,6 +96,25 @@ class Analysis:
             cache[key] = [pcas[int(o)] for o in owner]
         return cache[key]
 
+    def grouped_coefs(
+        self, groups: tuple[int, ...], sources: tuple[int, ...] | None, lengths: np.ndarray
+    ) -> list[np.ndarray]:
+        """Per group, the transform (segments of ``lengths``) of its centred data on its exact basis.
+
+        Group g's entry is ``transform((x - mean)[:, group g] @ vectors_g)``, with the
+        basis of :meth:`grouped_pca` (cached per grouping and segmentation).
+        """
+        cache = self.__dict__.setdefault("_grouped_coefs", {})
+        key = (groups, sources, tuple(int(n) for n in lengths))
+        if key not in cache:
+            bounds = XYZ * np.cumsum([0, *groups])
+            centred = self.x - self.mean
+            cache[key] = [
+                transform(centred[:, bounds[g] : bounds[g + 1]] @ vectors, lengths)
+                for g, (_, vectors) in enumerate(self.grouped_pca(groups, sources))
+            ]
+        return cache[key]
+
     def with_model(self, mean: np.ndarray, pca: tuple[np.ndarray, np.ndarray]) -> Analysis:
         """This block of a longer recording, with the recording's mean and PCA."""
         block = Analysis(self.x, self.valid, self.modelled)

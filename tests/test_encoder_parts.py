@@ -184,7 +184,7 @@ def test_coefficients_from_the_exact_basis_transform_are_the_direct_transform(se
     lengths = model.segment_lengths(frames, segment)
     full = model.transform((x - mean) @ vectors, lengths)
     direct = model.transform((x - mean + offset) @ basis, lengths)
-    shortcut = encoder._on_basis(full, vectors, basis, offset, lengths)
+    shortcut = encoder._shift_dc(encoder._on_basis(full, vectors, basis), offset @ basis, lengths)
     np.testing.assert_allclose(shortcut, direct, rtol=0, atol=1e-9 * max(1.0, np.abs(direct).max(initial=0)))
 
 
