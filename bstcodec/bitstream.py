@@ -211,6 +211,9 @@ class Coded:
     chunk_cache: list[tuple[str, bytes]] | None = field(default=None, repr=False, compare=False)
     #: Mask-adaptive runs: the layout of all segments (built once, by the encoder or on first use).
     layout_cache: runs.Layout | None = field(default=None, repr=False, compare=False)
+    #: Set by an encoder: the payloads its candidates share (one mask, one label list), by chunk
+    #: type, filled on first write (:func:`core_chunks`).
+    shared_chunks: dict[str, bytes] | None = field(default=None, repr=False, compare=False)
 
     def runs_layout(self) -> runs.Layout:
         """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.runs`)."""
@@ -255,11 +258,16 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
     """
     if coded.chunk_cache is not None:
         return coded.chunk_cache
+    shared = {} if coded.shared_chunks is None else coded.shared_chunks
+    if LABELS not in shared:
+        shared[LABELS] = _labels_payload(coded.labels)
+    if MASK not in shared:
+        shared[MASK] = _mask_payload(coded.mask)
     chunks = [
         (container.HEAD, _head_payload(coded.header)),
-        (LABELS, _labels_payload(coded.labels)),
+        (LABELS, shared[LABELS]),
         (MODEL, _model_payload(coded)),
-        (MASK, _mask_payload(coded.mask)),
+        (MASK, shared[MASK]),
         (SHAPE, _shape_payload(coded)),
     ]
     if coded.coef_payloads is not None:

@@ -373,6 +373,7 @@ def finish(
         segments=[Segment(int(n), g, q) for n, g, q in zip(stage.lengths, gains, blocks, strict=True)],
         flags=(FLAG_PAPER if plan.paper else 0) | (FLAG_RUNS if lay is not None else 0),
         layout_cache=lay,
+        shared_chunks=stage.analysis.shared_chunks(labels),
     )
 
 

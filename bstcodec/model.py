@@ -115,6 +115,12 @@ class Analysis:
             ]
         return cache[key]
 
+    def shared_chunks(self, labels: list[str]) -> dict[str, bytes]:
+        """Where the encoder keeps the chunks every candidate coded from this analysis with
+        ``labels`` shares (the mask is this analysis's): one dict per label list."""
+        cache = self.__dict__.setdefault("_shared_chunks", {})
+        return cache.setdefault(tuple(labels), {})
+
     def with_model(self, mean: np.ndarray, pca: tuple[np.ndarray, np.ndarray]) -> Analysis:
         """This block of a longer recording, with the recording's mean and PCA."""
         block = Analysis(self.x, self.valid, self.modelled)
