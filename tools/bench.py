@@ -669,14 +669,21 @@ def speed_recording(folder: Path) -> bstcodec.Motion:
     return bstcodec.Motion(points=points, labels=first.labels, rate=first.rate, units=first.units)
 
 
-def median_time(fn: Callable[[], object], reps: int) -> tuple[float, object]:
-    """Median wall time (s) of ``reps`` calls of ``fn``, and its last result."""
-    times, out = [], None
-    for _ in range(reps):
-        start = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), out
+def median_times(calls: dict[str, tuple[Callable[[], object], int]]) -> dict[str, float]:
+    """Median wall time (s) of each of ``calls`` (name: (function, repetitions)), run in turn.
+
+    One round calls each function once (while it has repetitions left), so that a
+    machine's slow and fast spells (a shared VM's can double a memory-bound call)
+    fall alike on the codecs a ratio compares.
+    """
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for i in range(max(reps for _, reps in calls.values())):
+        for name, (fn, reps) in calls.items():
+            if i < reps:
+                start = time.perf_counter()
+                fn()
+                times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(t) for name, t in times.items()}
 
 
 def page_faults(fn: Callable[[], object], reps: int) -> float:
@@ -699,17 +706,30 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
     log(f"speed: {motion.n_frames} x {motion.n_markers}, {rec.mask.mean():.2%} valid; bstcodec x {reps} ...")
     # The pieces repeat one another: a default encode would store them as copies (COPY), which
     # recordings rarely allow. The model is timed without copy search, plus the search alone.
-    model_s, data = median_time(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), reps)
-    search_s, _ = median_time(lambda: bstcodec.copies.find(motion.points), reps)
+    data = bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False)
+    decoded = bstcodec.decode(data)
+    sz3, sz3_calls = sz3_calls_of(rec, sz3_reps)
+    times = median_times(
+        {
+            "model": (lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), reps),
+            "search": (lambda: bstcodec.copies.find(motion.points), reps),
+            "decode": (lambda: bstcodec.decode(data), reps),
+            **sz3_calls,
+        }
+    )
+    model_s, search_s, decode_s = times["model"], times["search"], times["decode"]
+    sz3_encode_s, sz3_decode_s = times["sz3_encode"], times["sz3_decode"]
     encode_s = model_s + search_s
-    decode_s, decoded = median_time(lambda: bstcodec.decode(data), reps)
     faults = {
         "encode": page_faults(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), 1),
         "decode": page_faults(lambda: bstcodec.decode(data), reps),
     }
-    sz3, sz3_encode_s, sz3_decode_s = time_sz3(rec, sz3_reps)
     segments = bstcodec.bitstream.read(data).coded.segments
-    prep_s, _ = median_time(lambda: peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask)), sz3_reps)
+
+    def prep() -> np.ndarray:
+        return peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask))
+
+    prep_s = median_times({"prep": (prep, sz3_reps)})["prep"]
     return {
         "recording": f"{' + '.join(SPEED_SOURCES)} (every 2nd copy reversed), first {SPEED_FRAMES} frames",
         "frames": motion.n_frames,
@@ -743,39 +763,45 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
     }
 
 
-def time_sz3(rec: Recording, reps: int) -> tuple[Result, float, float]:
-    """SZ3 at the bound meeting SPEED_TARGET_MM on ``rec``, and its compress and decompress times (s).
-
-    Timed on the prepared 1-D float32 layout (gap filling and layout excluded).
-    """
+def sz3_calls_of(rec: Recording, reps: int) -> tuple[Result, dict[str, tuple[Callable[[], object], int]]]:
+    """SZ3 at the bound meeting SPEED_TARGET_MM on ``rec``, and its compress and decompress calls
+    for :func:`median_times` (on the prepared 1-D float32 layout: gap filling and layout excluded)."""
     variant = peers.sz3_variant(rec.filled, peers.LAYOUT_1D, SPEED_SZ3_ALGORITHM)
     sz3 = run_variant(rec, SPEED_TARGET_MM, "sz3", variant)
     algorithm = peers.SZ3_ALGORITHMS[SPEED_SZ3_ALGORITHM]
     layout = peers.LAYOUT_1D.forward(rec.filled)
-    encode_s, stream = median_time(lambda: peers.sz3_compress(layout, sz3.knob, algorithm), reps)
-    decode_s, _ = median_time(lambda: peers.sz3_decompress(stream, layout.shape), reps)
-    return sz3, encode_s, decode_s
+    stream = peers.sz3_compress(layout, sz3.knob, algorithm)
+    return sz3, {
+        "sz3_encode": (lambda: peers.sz3_compress(layout, sz3.knob, algorithm), reps),
+        "sz3_decode": (lambda: peers.sz3_decompress(stream, layout.shape), reps),
+    }
 
 
 def speed_of_recording(path: Path, reps: int, sz3_reps: int) -> dict:
     """bstcodec (default encode at SPEED_TARGET_MM, copy search included) and SZ3 times on one shared recording."""
     rec = load(path)
     log(f"speed: {path.name} ...")
-    encode_s, data = median_time(lambda: bstcodec.encode(rec.motion, rmse=SPEED_TARGET_MM), reps)
-    decode_s, _ = median_time(lambda: bstcodec.decode(data), reps)
-    sz3, sz3_encode_s, sz3_decode_s = time_sz3(rec, sz3_reps)
+    data = bstcodec.encode(rec.motion, rmse=SPEED_TARGET_MM)
+    sz3, sz3_calls = sz3_calls_of(rec, sz3_reps)
+    times = median_times(
+        {
+            "encode": (lambda: bstcodec.encode(rec.motion, rmse=SPEED_TARGET_MM), reps),
+            "decode": (lambda: bstcodec.decode(data), reps),
+            **sz3_calls,
+        }
+    )
     return {
         "name": rec.name,
         "frames": rec.motion.n_frames,
         "markers": rec.motion.n_markers,
         "bst_bytes": len(data),
-        "bst_encode_s": encode_s,
-        "bst_decode_s": decode_s,
+        "bst_encode_s": times["encode"],
+        "bst_decode_s": times["decode"],
         "sz3_bytes": sz3.nbytes,
-        "sz3_encode_s": sz3_encode_s,
-        "sz3_decode_s": sz3_decode_s,
-        "encode_over_sz3": encode_s / sz3_encode_s,
-        "decode_over_sz3": decode_s / sz3_decode_s,
+        "sz3_encode_s": times["sz3_encode"],
+        "sz3_decode_s": times["sz3_decode"],
+        "encode_over_sz3": times["encode"] / times["sz3_encode"],
+        "decode_over_sz3": times["decode"] / times["sz3_decode"],
     }
 
 
@@ -831,7 +857,7 @@ def render_speed(s: dict) -> str:
             "",
             f"Recording: {s['recording']}: {s['frames']} x {s['markers']}, {s['valid_fraction']:.2%} valid.",
             f"Median of {s['reps']} runs (bstcodec) and {s['sz3_reps']} runs (SZ3), same process, "
-            "file reading excluded;",
+            "the calls in turn, file reading excluded;",
             f"SZ3 times are the compress/decompress calls on the prepared 1-D float32 array "
             f"(gap filling + layout: {s['sz3_fill_and_layout_s'] * 1e3:.2f} ms more).",
             "",
