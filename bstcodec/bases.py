@@ -26,9 +26,9 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
 
 
-def idct_in_place(c: np.ndarray, workers: int = 1) -> np.ndarray:
+def idct_in_place(c: np.ndarray) -> np.ndarray:
     """Apply Θ along the last axis of ``c`` (float64, C-contiguous, zero-padded to the length), in place."""
-    out = scipy.fft.idct(c, type=2, norm="ortho", axis=-1, overwrite_x=True, workers=workers)
+    out = scipy.fft.idct(c, type=2, norm="ortho", axis=-1, overwrite_x=True)
     if not np.shares_memory(out, c):  # pragma: no cover - pocketfft transforms contiguous rows in place
         c[...] = out
     return c
