@@ -8,7 +8,7 @@ limit before anything is allocated. The byte layout is ``spec/bst-format.md``.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 
 import numpy as np
 import zstandard
@@ -214,6 +214,9 @@ class Coded:
     #: Set by an encoder: the payloads its candidates share (one mask, one label list), by chunk
     #: type, filled on first write (:func:`core_chunks`).
     shared_chunks: dict[str, bytes] | None = field(default=None, repr=False, compare=False)
+    #: Set by an encoder: the decoder's reconstruction of the modelled markers
+    #: (:func:`bstcodec.model.synthesize_modelled`, all segments), computed once and not changed.
+    synthesis: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def runs_layout(self) -> runs.Layout:
         """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.runs`)."""
@@ -236,6 +239,23 @@ class Coded:
     def segment_starts(self) -> np.ndarray:
         lengths = self.segment_lengths
         return np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+
+
+def same_values(a: object, b: object) -> bool:
+    """Whether two values built or parsed by this module hold the same numbers.
+
+    Dataclasses compare field by field (the fields marked ``compare=False``, caches, are
+    skipped), arrays by shape and value, lists item by item, numbers and strings with ``==``.
+    """
+    if is_dataclass(a) or is_dataclass(b):
+        return type(a) is type(b) and all(
+            same_values(getattr(a, f.name), getattr(b, f.name)) for f in fields(a) if f.compare
+        )
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    if isinstance(a, list) or isinstance(b, list):
+        return type(a) is type(b) and len(a) == len(b) and all(map(same_values, a, b))
+    return bool(a == b)
 
 
 # =========================================================================== writing

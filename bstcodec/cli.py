@@ -52,9 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     enc = sub.add_parser("encode", parents=[common], help="compress a recording into .bst")
     enc.add_argument("input", help="input recording (.c3d, .trc, .npz, ...), or - for standard input")
-    enc.add_argument(
-        "output", nargs="*", help="output .bst (default: input with .bst), or -; with --out, more inputs"
-    )
+    enc.add_argument("output", nargs="*", help="output .bst (default: input with .bst), or -; with --out, more inputs")
     budget = enc.add_mutually_exclusive_group()
     budget.add_argument("--rmse", help="3D RMSE budget: 2mm, 0.2cm, 0.002m (bare number: mm; default 1mm)")
     budget.add_argument("--bytes", help="file size budget: 20000, 20k, 1.5M")
@@ -73,11 +71,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="do not store repeated stretches of trajectories as copies (COPY)",
     )
     enc.add_argument("--rate", type=float, help="frame rate (Hz) for inputs that store none (.npy)")
-    enc.add_argument("--analogs", choices=("lossless", "lossy", "drop"), default="lossless",
-                     help="analog channels: lossless (default), lossy (with --analog-error) or drop")
+    enc.add_argument(
+        "--analogs",
+        choices=("lossless", "lossy", "drop"),
+        default="lossless",
+        help="analog channels: lossless (default), lossy (with --analog-error) or drop",
+    )
     enc.add_argument("--analog-error", type=float, help="largest error per analog sample, in the channel's units")
-    enc.add_argument("--drop-analogs", action="store_const", const="drop", dest="analogs",
-                     help="do not store analog channels (same as --analogs drop)")
+    enc.add_argument(
+        "--drop-analogs",
+        action="store_const",
+        const="drop",
+        dest="analogs",
+        help="do not store analog channels (same as --analogs drop)",
+    )
     enc.add_argument("-f", "--force", action="store_true", help="overwrite the output")
     _batch_options(enc, ".bst")
     enc.set_defaults(func=cmd_encode)

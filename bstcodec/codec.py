@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from . import bitstream, container, copies, entropy, exact, extras, model, stream
-from .bitstream import Header
+from .bitstream import Coded, Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .channels import same_bits
 from .errors import BudgetError, FormatError, InputError, UsageError
@@ -175,7 +175,7 @@ def encode(
         if achieved > target_rmse:
             raise BudgetError(f"internal check failed: achieved RMSE {achieved:.6g} mm exceeds {target_rmse:g} mm")
     else:
-        decoded = decode(data)
+        decoded = _decode_own(data, coded)
         achieved, worst = error_3d(motion.points, decoded.points, valid)
         _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless)
     stats.rmse_mm, stats.max_error_mm = achieved, worst
@@ -208,7 +208,8 @@ def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
     if found is None:
         return result.coded, chunks, valid
     for attempt in range(COPY_RESOLVES + 1):
-        achieved, _ = error_3d(motion.points, decode(bitstream.write(result.coded, chunks)).points, valid)
+        decoded = _decode_own(bitstream.write(result.coded, chunks), result.coded)
+        achieved, _ = error_3d(motion.points, decoded.points, valid)
         if achieved <= target_rmse:
             return result.coded, chunks, valid
         if attempt < COPY_RESOLVES:  # tighter than the model's own error now, so that the solution must change
@@ -247,7 +248,7 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
             coded = solver.solve_rmse(rmse).coded
         except BudgetError:
             continue
-        decoded = decode(bitstream.write(coded, extra)).points
+        decoded = _decode_own(bitstream.write(coded, extra), coded).points
         if bound is None:
             payload = exact.lossless_payload(motion.points, decoded, valid, factor, kind, q)
         else:
@@ -346,19 +347,35 @@ def decode(data: bytes, *, frames: slice | None = None) -> Motion:
     """
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise UsageError("decode expects bytes")
+    return _decode(bytes(data), frames)
+
+
+def _decode_own(data: bytes, coded: Coded) -> Motion:
+    """:func:`decode` of the bytes an encoder wrote from ``coded``.
+
+    When the file parses to the same values as ``coded``, the points are synthesised from
+    ``coded``, whose reconstruction the encoder has already computed (``Coded.synthesis``):
+    the same computation on the same values.
+    """
+    return _decode(data, None, coded)
+
+
+def _decode(data: bytes, frames: slice | None, own: Coded | None = None) -> Motion:
     # Hostile steps overflow to inf/NaN, which the finiteness checks refuse: no warnings on the way.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"), entropy.symbol_budget(len(data)):
-        return _decode(bytes(data), frames)
+        return _decode_parsed(data, frames, own)
 
 
-def _decode(data: bytes, frames: slice | None) -> Motion:
-    parsed = bitstream.read(bytes(data), frames=frames)
+def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Motion:
+    parsed = bitstream.read(data, frames=frames)
     types = {c.type for c in parsed.chunks}
     if copies.COPY in types and exact.EXACT in types:
         raise FormatError("a file cannot hold both COPY and EXAC")
     if frames is not None and types & {copies.COPY, exact.EXACT}:  # they index the whole recording: decode it all
         parsed = bitstream.read(bytes(data))
     coded = parsed.coded
+    if own is not None and own.synthesis is not None and bitstream.same_values(coded, own):
+        coded = own
     repeated = copies.of_file(parsed)
     points = model.synthesize(coded, parsed.segments)
     if repeated is not None:

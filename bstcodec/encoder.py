@@ -384,5 +384,7 @@ def _truncate_rows(q: np.ndarray) -> np.ndarray:
 
 
 def reconstruct(coded: Coded) -> np.ndarray:
-    """The decoder's (F, 3Pm) reconstruction of the modelled markers."""
-    return model.synthesize_modelled(coded)
+    """The decoder's (F, 3Pm) reconstruction of the modelled markers (kept in ``coded.synthesis``; read-only)."""
+    if coded.synthesis is None:
+        coded.synthesis = model.synthesize_modelled(coded)
+    return coded.synthesis

@@ -324,12 +324,13 @@ def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
     n_frames, n_markers = f1 - f0, coded.header.n_markers
     if not coded.n_modelled:
         return np.full((n_frames, n_markers, XYZ), np.nan)
-    x = synthesize_modelled(coded, segments)
+    kept = coded.synthesis is not None and segments == range(len(coded.segments))
+    x = coded.synthesis if kept else synthesize_modelled(coded, segments)
     if not np.isfinite(x).all():
         raise FormatError("the reconstruction is not finite (corrupt steps or coefficients)")
     x = x.reshape(n_frames, coded.n_modelled, XYZ)
     if coded.n_modelled == n_markers:  # modelled markers are all markers, in order
-        out = x
+        out = x.copy() if kept else x  # the kept synthesis is not changed
     else:
         out = np.full((n_frames, n_markers, XYZ), np.nan)
         out[:, coded.modelled] = x

@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import budget, encoder, entropy, info, model, runs
+from bstcodec import bitstream, budget, codec, encoder, entropy, info, model, runs
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
 from bstcodec.encoder import Plan, coef_error, prepare, sum_of_squares
 from bstcodec.quantisation import quantise
+from bstcodec.units import mm_per_unit
 from tools.make_vectors import subject_motion
+
+from .strategies import motions
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -346,3 +351,27 @@ def test_a_subject_absent_for_whole_segments_costs_no_coefficients():
     present = [s.q for s in coded.segments[4:]]
     assert all(not q[:, k0:].any() for q in absent) and any(q[:, k0:].any() for q in present)
     assert bstcodec.rmse_3d(pts, bstcodec.decode(data).points) <= 0.5
+
+
+@given(motion=motions(max_frames=600, max_markers=20), rmse=st.sampled_from([0.5, 2.0]))
+def test_the_encoders_own_decode_reuses_its_synthesis_only_for_the_same_values(motion, rmse):
+    """What the encoder writes parses to the values it holds, so that its check decodes without
+    synthesising again; a file that parses to other values is synthesised from the file."""
+    header = Header(
+        n_frames=motion.n_frames,
+        n_markers=motion.n_markers,
+        rate=motion.rate,
+        units=motion.units,
+        mm_per_unit=mm_per_unit(motion.units),
+    )
+    solver = budget.Solver(model.analyse(motion.points), header, motion.labels, budget.ModelChoice())
+    coded = solver.solve_rmse(rmse).coded
+    data = bitstream.write(coded)
+    parsed = bitstream.read(data).coded
+    assert coded.synthesis is not None or coded.dim == 0
+    assert bitstream.same_values(parsed, coded)
+    expected = bstcodec.decode(data).points
+    np.testing.assert_array_equal(codec._decode_own(data, coded).points, expected)
+    other = dataclasses.replace(coded, coef_step=coded.coef_step * 2, chunk_cache=None)
+    assert not bitstream.same_values(parsed, other)
+    np.testing.assert_array_equal(codec._decode_own(data, other).points, expected)
