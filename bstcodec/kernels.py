@@ -54,8 +54,10 @@ READ_ERRORS = {
 }
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
 LOOKUP_BITS = 12
-#: :func:`unique_counts` sorts by digits of this many bits.
+#: :func:`unique_counts` sorts by digits of this many bits, or counts directly in a table of
+#: 2**bits entries when that is at most DIRECT_COUNT_SPACE_PER_CODE entries per code.
 RADIX_BITS = 11
+DIRECT_COUNT_SPACE_PER_CODE = 2
 
 
 def compiled(fn):
@@ -496,9 +498,23 @@ def unique_counts(codes, bits):  # pragma: no cover
     """The distinct values of the non-negative ``codes`` (all below 2**bits), ascending, and their counts.
 
     ``np.unique(codes, return_counts=True)`` by a least-significant-digit radix sort (RADIX_BITS per
-    pass) instead of a comparison sort: linear in the codes. (Compiled: coverage cannot see it.)
+    pass) instead of a comparison sort: linear in the codes; or, when the code space is small
+    (DIRECT_COUNT_SPACE_PER_CODE), by counting each code in a table of the whole space, in one
+    pass. (Compiled: coverage cannot see it.)
     """
     n = codes.size
+    if bits < WORD_BITS and (1 << bits) <= DIRECT_COUNT_SPACE_PER_CODE * n:
+        table = np.zeros(1 << bits, dtype=np.int64)
+        inside = True
+        for i in range(n):
+            c = codes[i]
+            if c < 0 or c >= table.size:  # not the codes promised: sort them instead
+                inside = False
+                break
+            table[c] += 1
+        if inside:
+            found = np.flatnonzero(table)
+            return found.astype(np.int64), table[found]
     a = codes.copy()
     b = np.empty_like(a)
     digits = 1 << RADIX_BITS
