@@ -69,10 +69,10 @@ def group(b: np.ndarray, n: int) -> np.ndarray:
 def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> np.ndarray:
     """(kt, Ks) table indices of one segment's coefficients (uint8, summed in int16: P, B and G are a few
     hundred at most)."""
-    b = bands(kt, length)
-    rows = (model.b[b] + gains[group(b, model.n_g)]).astype(np.int16)
-    t = model.p.astype(np.int16)[:, group(b, model.n_p)].T + rows[:, None]
-    return np.clip(t, 0, N_TABLES - 1, out=t).astype(np.uint8)
+    every = np.arange(N_BANDS)  # the tables of a row depend on its band only: one row per band, then gathered
+    rows = (model.b + gains[group(every, model.n_g)]).astype(np.int16)
+    per_band = model.p.astype(np.int16)[:, group(every, model.n_p)].T + rows[:, None]
+    return np.clip(per_band, 0, N_TABLES - 1, out=per_band).astype(np.uint8)[bands(kt, length)]
 
 
 def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:

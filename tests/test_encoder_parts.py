@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, budget, codec, encoder, entropy, info, model, runs
+from bstcodec import bitstream, budget, codec, encoder, entropy, info, model, runs, tablemodel
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
 from bstcodec.encoder import Plan, coef_error, prepare, sum_of_squares
 from bstcodec.quantisation import quantise
@@ -375,3 +375,20 @@ def test_the_encoders_own_decode_reuses_its_synthesis_only_for_the_same_values(m
     other = dataclasses.replace(coded, coef_step=coded.coef_step * 2, chunk_cache=None)
     assert not bitstream.same_values(parsed, other)
     np.testing.assert_array_equal(codec._decode_own(data, other).points, expected)
+
+
+@given(seed=seeds, ks=st.integers(1, 40), kt=st.integers(0, 600), extra=st.integers(0, 600))
+def test_segment_tables_are_the_per_entry_formula(seed, ks, kt, extra):
+    """coef_tables (one row per band, gathered) gives every (row, component) the table entry_tables gives it."""
+    rng = np.random.default_rng(seed)
+    n_p, n_g = int(rng.integers(1, tablemodel.N_BANDS + 1)), int(rng.integers(1, tablemodel.N_BANDS + 1))
+    p = rng.integers(-20, entropy.N_TABLES + 20, size=(ks, n_p))
+    b = rng.integers(-20, 40, size=tablemodel.N_BANDS)
+    gains = rng.integers(-30, 30, size=n_g)
+    tables = tablemodel.TableModel(n_p, n_g, p, b)
+    length = max(kt + extra, 1)
+    got = tablemodel.coef_tables(tables, gains, kt, length)
+    u, k = np.divmod(np.arange(kt * ks), ks)
+    expected = tablemodel.entry_tables(tables, gains, k, tablemodel.band_of(u, length))
+    assert got.dtype == np.uint8 and got.shape == (kt, ks)
+    np.testing.assert_array_equal(got.ravel(), expected)
