@@ -299,13 +299,15 @@ class SymbolWriter:
             return
         if tables.min() < 0 or tables.max() >= N_TABLES:
             raise ValueError("table index out of range")
-        small = tables.astype(np.uint8)
-        if small.size == 1 or small.min() == small.max():  # one run: nothing to reorder
+        if tables.size == 1 or tables.min() == tables.max():  # one run: nothing to reorder
             sorted_values = values
+            counts = np.zeros(N_TABLES, dtype=np.int64)
+            counts[tables[0]] = values.size
         else:
-            sorted_values = values[np.argsort(small, kind="stable")]  # radix sort: tables < 256
+            from .kernels import group_by_table
+
+            sorted_values, counts = group_by_table(values, tables.astype(np.uint8), N_TABLES)
         tokens = tokens_of(sorted_values)
-        counts = np.bincount(small, minlength=N_TABLES)
         used = np.flatnonzero(counts)
         self._run_tables.append(used)
         self._run_sizes.append(counts[used])

@@ -13,6 +13,8 @@
 - :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
   order), which writes the words constriction's ``AnsCoder`` writes
   (tests/test_kernels.py checks both against it).
+- :func:`group_by_table`: a group's values in the format's order (by table, stable)
+  and each table's count, by a counting sort (:class:`bstcodec.entropy.SymbolWriter`).
 - :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
   :mod:`bstcodec.runs`), one pass over the mask.
 - :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
@@ -229,6 +231,28 @@ def encode_runs(run_tables, run_starts, tokens, zero_freq, freq, cum):  # pragma
     while n_words > 0 and stack[n_words - 1] == 0:
         n_words -= 1
     return stack[:n_words].copy()
+
+
+@compiled
+def group_by_table(values, tables, n_tables):  # pragma: no cover
+    """``values`` stably sorted by ``tables`` (each in [0, n_tables), checked by the caller), and the
+    number of values of each table: ``values[np.argsort(tables, kind="stable")]`` and
+    ``np.bincount(tables, minlength=n_tables)`` by one counting sort. (Compiled: coverage cannot see it.)
+    """
+    counts = np.zeros(n_tables, dtype=np.int64)
+    for i in range(values.size):
+        counts[tables[i]] += 1
+    cursor = np.empty(n_tables, dtype=np.int64)
+    total = 0
+    for t in range(n_tables):
+        cursor[t] = total
+        total += counts[t]
+    grouped = np.empty_like(values)
+    for i in range(values.size):
+        t = tables[i]
+        grouped[cursor[t]] = values[i]
+        cursor[t] += 1
+    return grouped, counts
 
 
 @compiled

@@ -333,3 +333,14 @@ def test_unique_counts_is_numpy_unique(seed, n, bits):
     expected_values, expected_counts = np.unique(codes, return_counts=True)
     np.testing.assert_array_equal(values, expected_values)
     np.testing.assert_array_equal(counts, expected_counts)
+
+
+@given(seed=seeds, n=st.integers(0, 3000), n_tables=st.integers(1, 96))
+def test_group_by_table_is_a_stable_sort_and_a_count(seed, n, n_tables):
+    """The values in the format's order (by table, stable) and the count per table, as numpy gives them."""
+    rng = np.random.default_rng(seed)
+    tables = rng.integers(0, n_tables, size=n).astype(np.uint8)
+    values = rng.integers(-1000, 1000, size=n)
+    grouped, counts = kernels.group_by_table(values, tables, n_tables)
+    np.testing.assert_array_equal(grouped, values[np.argsort(tables, kind="stable")])
+    np.testing.assert_array_equal(counts, np.bincount(tables, minlength=n_tables))
