@@ -143,7 +143,9 @@ def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
     frame, marker, h = _window_hashes(points)
     if len(h) < 2:
         return []
-    order = np.argsort(h)  # not stable: every pair inside a bucket is formed, whatever their order
+    from .kernels import radix_order, unique_counts
+
+    order = radix_order(h.view(np.uint64))  # equal hashes together (every pair inside a bucket is formed)
     h, frame, marker = h[order], frame[order], marker[order]
     first = np.r_[True, h[1:] != h[:-1]]
     bucket = np.cumsum(first) - 1
@@ -162,7 +164,8 @@ def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
         keys.append((dst * n_markers + src) * (2 * n_frames) + lag + n_frames)
     if not keys:
         return []
-    values, votes = np.unique(np.concatenate(keys), return_counts=True)
+    space = n_markers * n_markers * 2 * n_frames
+    values, votes = unique_counts(np.concatenate(keys), max(space - 1, 0).bit_length())
     values = values[np.argsort(-votes, kind="stable")][: np.count_nonzero(votes >= MIN_VOTES)]
     pair, lag = np.divmod(values, 2 * n_frames)
     dst, src = np.divmod(pair, n_markers)

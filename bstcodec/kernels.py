@@ -30,7 +30,8 @@
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 - :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
-  with their counts, by a radix sort.
+  with their counts, by a radix sort; :func:`radix_order`: the order that sorts 64-bit
+  keys (the copy search's window hashes), likewise.
 
 Importing this module imports numba (a fraction of a second): the codec imports
 it only where a kernel runs. Compiled code is cached next to the module (:func:`compiled`).
@@ -56,6 +57,8 @@ READ_ERRORS = {
 }
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
 LOOKUP_BITS = 12
+#: :func:`radix_order` sorts 64-bit keys by digits of this many bits.
+ORDER_RADIX_BITS = 16
 #: :func:`unique_counts` sorts by digits of this many bits, or counts directly in a table of
 #: 2**bits entries when that is at most DIRECT_COUNT_SPACE_PER_CODE entries per code.
 RADIX_BITS = 11
@@ -567,3 +570,28 @@ def unique_counts(codes, bits):  # pragma: no cover
             counts[m] = 1
             m += 1
     return values[:m].copy(), counts[:m].copy()
+
+
+@compiled
+def radix_order(keys):  # pragma: no cover
+    """The stable order that sorts the unsigned 64-bit ``keys``: ``np.argsort(keys, kind="stable")`` by a
+    least-significant-digit radix sort (ORDER_RADIX_BITS per pass). (Compiled: coverage cannot see it.)
+    """
+    n = keys.size
+    order = np.arange(n)
+    spare = np.empty(n, dtype=np.int64)
+    digits = 1 << ORDER_RADIX_BITS
+    mask = np.uint64(digits - 1)
+    for shift in range(0, 64, ORDER_RADIX_BITS):
+        start = np.zeros(digits + 1, dtype=np.int64)
+        for i in range(n):
+            start[np.int64((keys[i] >> np.uint64(shift)) & mask) + 1] += 1
+        for d in range(digits):
+            start[d + 1] += start[d]
+        for i in range(n):  # stable: equal digits keep the previous passes' order
+            j = order[i]
+            d = np.int64((keys[j] >> np.uint64(shift)) & mask)
+            spare[start[d]] = j
+            start[d] += 1
+        order, spare = spare, order
+    return order

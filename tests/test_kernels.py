@@ -344,3 +344,15 @@ def test_group_by_table_is_a_stable_sort_and_a_count(seed, n, n_tables):
     grouped, counts = kernels.group_by_table(values, tables, n_tables)
     np.testing.assert_array_equal(grouped, values[np.argsort(tables, kind="stable")])
     np.testing.assert_array_equal(counts, np.bincount(tables, minlength=n_tables))
+
+
+@given(seed=seeds, n=st.integers(0, 3000), bits=st.sampled_from([1, 8, 17, 40, 64]))
+def test_radix_order_is_a_stable_argsort(seed, n, bits):
+    """The order that sorts unsigned 64-bit keys, ties in their first order, as numpy's stable argsort gives it."""
+    rng = np.random.default_rng(seed)
+    keys = (
+        rng.integers(0, 2**bits, size=n, dtype=np.uint64, endpoint=False)
+        if bits < 64
+        else rng.integers(0, 2**64 - 1, size=n, dtype=np.uint64, endpoint=True)
+    )
+    np.testing.assert_array_equal(kernels.radix_order(keys), np.argsort(keys, kind="stable"))
