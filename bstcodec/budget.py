@@ -152,10 +152,9 @@ class EnergyHistogram:
             self.energy = np.zeros(1)
             self._level = np.ones(1)
             return
-        bins = np.floor(np.log2(e) * HIST_BINS_PER_OCTAVE).astype(np.int64)
-        bins -= bins.min()
-        count = np.bincount(bins).astype(np.float64)
-        energy = np.bincount(bins, weights=e)
+        from .kernels import log_bins
+
+        count, energy = log_bins(np.log2(e), e, HIST_BINS_PER_OCTAVE)
         used = count > 0
         self._level = energy[used] / count[used]
         self.count = count[used] * stride * weight

@@ -29,6 +29,8 @@
   (:func:`bstcodec.encoder.useful_components`), in one pass.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
+- :func:`log_bins`: the counts and energies of the budget solver's log-energy histograms
+  (:class:`bstcodec.budget.EnergyHistogram`), in two passes.
 - :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
   with their counts, by a radix sort; :func:`radix_order`: the order that sorts 64-bit
   keys (the copy search's window hashes), likewise.
@@ -518,6 +520,26 @@ def component_gains(full, step, rounding):  # pragma: no cover
                 nonzero[j] += 1
                 bits[j] += np.log2(m + 1.0)
     return energy - error, nonzero, bits
+
+
+@compiled
+def log_bins(log2_e, e, per_octave):  # pragma: no cover
+    """Count and sum of the positive ``e`` in each bin floor(``log2_e`` x ``per_octave``), from the lowest
+    bin to the highest: ``np.bincount`` of the bins less their minimum, without and with ``e`` as weights
+    (the same sums, in the same order). (Compiled: coverage cannot see it.)
+    """
+    lowest = highest = np.int64(np.floor(log2_e[0] * per_octave))
+    for i in range(e.size):
+        b = np.int64(np.floor(log2_e[i] * per_octave))
+        lowest = min(lowest, b)
+        highest = max(highest, b)
+    count = np.zeros(highest - lowest + 1)
+    energy = np.zeros(highest - lowest + 1)
+    for i in range(e.size):
+        b = np.int64(np.floor(log2_e[i] * per_octave)) - lowest
+        count[b] += 1.0
+        energy[b] += e[i]
+    return count, energy
 
 
 @compiled

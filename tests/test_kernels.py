@@ -356,3 +356,15 @@ def test_radix_order_is_a_stable_argsort(seed, n, bits):
         else rng.integers(0, 2**64 - 1, size=n, dtype=np.uint64, endpoint=True)
     )
     np.testing.assert_array_equal(kernels.radix_order(keys), np.argsort(keys, kind="stable"))
+
+
+@given(seed=seeds, n=st.integers(1, 3000), spread=st.floats(0.0, 60.0))
+def test_log_bins_are_numpys_bincounts(seed, n, spread):
+    """Counts and energy sums per log-energy bin, bit for bit as np.bincount gives them."""
+    rng = np.random.default_rng(seed)
+    e = np.exp2(rng.uniform(-spread, spread, size=n))
+    bins = np.floor(np.log2(e) * 8).astype(np.int64)
+    bins -= bins.min()
+    count, energy = kernels.log_bins(np.log2(e), e, 8)
+    np.testing.assert_array_equal(count, np.bincount(bins).astype(np.float64))
+    np.testing.assert_array_equal(energy, np.bincount(bins, weights=e))
