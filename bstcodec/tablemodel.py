@@ -141,13 +141,16 @@ def _cell_tokens(coefs, lengths, ks):
     for s, (q, length) in enumerate(zip(coefs, lengths, strict=True)):
         values, cell = _segment_cells(q, int(length), s, ks)
         if values.size:
-            codes.append(cell * N_TOKENS + tokens_of(values))
+            code = tokens_of(values)
+            code += cell * N_TOKENS
+            codes.append(code)
     if not codes:
         return None
     from .kernels import unique_counts
 
     space = len(coefs) * ks * N_BANDS * N_TOKENS
-    unique, count = unique_counts(np.concatenate(codes).astype(np.int64), max(space - 1, 0).bit_length())
+    joined = codes[0] if len(codes) == 1 else np.concatenate(codes)
+    unique, count = unique_counts(joined.astype(np.int64, copy=False), max(space - 1, 0).bit_length())
     tok = unique % N_TOKENS
     cell = unique // N_TOKENS
     band = cell % N_BANDS
