@@ -294,19 +294,24 @@ class SymbolWriter:
     def add(self, values: np.ndarray, tables: np.ndarray | int) -> None:
         """Append a group: ``values[i]`` is coded with ``tables[i]`` (or one table for all)."""
         values = np.asarray(values, dtype=np.int64).ravel()
-        tables = np.broadcast_to(np.asarray(tables, dtype=np.int64).ravel(), values.shape)
+        tables = np.asarray(tables).ravel()
+        if tables.dtype != np.uint8:  # the coefficients' tables come as bytes: checked without a copy
+            tables = tables.astype(np.int64)
+        if tables.size not in (1, values.size):
+            raise ValueError("expected one table index, or one per value")
         if values.size == 0:
             return
-        if tables.min() < 0 or tables.max() >= N_TABLES:
+        lowest, highest = int(tables.min()), int(tables.max())
+        if lowest < 0 or highest >= N_TABLES:
             raise ValueError("table index out of range")
-        if tables.size == 1 or tables.min() == tables.max():  # one run: nothing to reorder
+        if lowest == highest:  # one run: nothing to reorder
             sorted_values = values
             counts = np.zeros(N_TABLES, dtype=np.int64)
-            counts[tables[0]] = values.size
+            counts[lowest] = values.size
         else:
             from .kernels import group_by_table
 
-            sorted_values, counts = group_by_table(values, tables.astype(np.uint8), N_TABLES)
+            sorted_values, counts = group_by_table(values, tables.astype(np.uint8, copy=False), N_TABLES)
         tokens = tokens_of(sorted_values)
         used = np.flatnonzero(counts)
         self._run_tables.append(used)
