@@ -29,6 +29,8 @@
   (:func:`bstcodec.encoder.useful_components`), in one pass.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
+- :func:`point_distances`: the squared 3D distance of every (frame, marker) sample of two
+  recordings, whatever their memory layouts (:func:`bstcodec.motion.squared_distances`).
 - :func:`log_bins`: the counts and energies of the budget solver's log-energy histograms
   (:class:`bstcodec.budget.EnergyHistogram`), in two passes.
 - :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
@@ -520,6 +522,21 @@ def component_gains(full, step, rounding):  # pragma: no cover
                 nonzero[j] += 1
                 bits[j] += np.log2(m + 1.0)
     return energy - error, nonzero, bits
+
+
+@compiled
+def point_distances(reference, decoded, out):  # pragma: no cover
+    """``out[f, p]`` = (dx² + dy²) + dz² of ``decoded[f, p] - reference[f, p]`` (F, P, 3), the sums in
+    numpy's order; one pass, where numpy's elementwise operations on arrays of different layouts
+    (a C3D reader's frames-contiguous points, a decoder's markers-contiguous ones) stride badly.
+    (Compiled: coverage cannot see it.)
+    """
+    for f in range(reference.shape[0]):
+        for p in range(reference.shape[1]):
+            dx = np.float64(decoded[f, p, 0]) - np.float64(reference[f, p, 0])
+            dy = np.float64(decoded[f, p, 1]) - np.float64(reference[f, p, 1])
+            dz = np.float64(decoded[f, p, 2]) - np.float64(reference[f, p, 2])
+            out[f, p] = (dx * dx + dy * dy) + dz * dz
 
 
 @compiled

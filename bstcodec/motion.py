@@ -91,13 +91,18 @@ def _all_xyz(flags: np.ndarray) -> np.ndarray:
 
 
 def squared_distances(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """Squared Euclidean distance of each valid (frame, marker) sample of ``reference``."""
+    """Squared Euclidean distance of each valid (frame, marker) sample of ``reference`` (F, P, 3)."""
+    from .kernels import point_distances
+
+    reference = np.asarray(reference)
+    if reference.ndim != 3 or reference.shape[2] != XYZ:
+        raise ValueError(f"expected (frames, markers, 3) points, got shape {reference.shape}")
+    decoded = np.broadcast_to(np.asarray(decoded), reference.shape)
     if mask is None:
         mask = valid_mask(reference)
-    diff = np.subtract(decoded, reference, dtype=np.float64)
-    with np.errstate(invalid="ignore"):  # missing samples are NaN, and are not selected
-        diff *= diff
-        return (diff[..., 0] + diff[..., 1] + diff[..., 2])[mask]  # faster than a reduction over an axis of 3
+    out = np.empty(reference.shape[:2])
+    point_distances(reference, decoded, out)  # missing samples give NaN, and are not selected
+    return out[mask]
 
 
 def error_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> tuple[float, float]:

@@ -368,3 +368,30 @@ def test_log_bins_are_numpys_bincounts(seed, n, spread):
     count, energy = kernels.log_bins(np.log2(e), e, 8)
     np.testing.assert_array_equal(count, np.bincount(bins).astype(np.float64))
     np.testing.assert_array_equal(energy, np.bincount(bins, weights=e))
+
+
+@given(
+    seed=seeds,
+    frames=st.integers(0, 60),
+    markers=st.integers(1, 9),
+    layout=st.sampled_from(["C", "F", "frames-last"]),
+    single=st.booleans(),
+)
+def test_squared_distances_are_numpys_bit_for_bit(seed, frames, markers, layout, single):
+    """Squared 3D distances of any layout and precision, as numpy's elementwise formula gives them."""
+    from bstcodec.motion import squared_distances, valid_mask
+
+    rng = np.random.default_rng(seed)
+    reference = rng.normal(0, 1000, size=(frames, markers, 3)).astype(np.float32 if single else np.float64)
+    reference[rng.random((frames, markers)) < 0.2] = np.nan
+    if layout == "F":
+        reference = np.asfortranarray(reference)
+    elif layout == "frames-last":  # a C3D reader's (4, P, F) buffer seen as (F, P, 3)
+        reference = np.ascontiguousarray(reference.transpose(2, 1, 0)).transpose(2, 1, 0)
+    decoded = reference + rng.normal(0, 2, size=reference.shape)
+    mask = valid_mask(reference)
+    diff = np.subtract(decoded, reference, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        diff *= diff
+        expected = (diff[..., 0] + diff[..., 1] + diff[..., 2])[mask]
+    np.testing.assert_array_equal(squared_distances(reference, decoded, mask), expected)
