@@ -849,7 +849,7 @@ def render_speed(s: dict) -> str:
             str(s["sz3_bytes"]),
             _g(s["sz3_rmse_mm"]),
         ],
-        ["ratio bstcodec / SZ3", f"{s['encode_over_sz3']:.0f}x", f"{s['decode_over_sz3']:.1f}x", "", ""],
+        ["ratio bstcodec / SZ3", f"{s['encode_over_sz3']:.1f}x", f"{s['decode_over_sz3']:.1f}x", "", ""],
     ]
     return "\n".join(
         [
