@@ -38,10 +38,13 @@ def sizes(path: Path, rmse: float) -> tuple[int, int, float]:
     ours = len(bitstream.coef_payload(coded.tables, t_gain, 0, coded.segments))
     ints = np.concatenate([s.q.ravel() for s in coded.segments]).astype("<i4")
     plain = len(zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(ints.tobytes()))
-    ideal = sum(
-        entropy.cost_bits(s.q, tablemodel.coef_tables(coded.tables, s.gains, s.q.shape[0], s.length))
-        for s in coded.segments
-    ) / 8
+    ideal = (
+        sum(
+            entropy.cost_bits(s.q, tablemodel.coef_tables(coded.tables, s.gains, s.q.shape[0], s.length))
+            for s in coded.segments
+        )
+        / 8
+    )
     return ours, plain, ideal
 
 

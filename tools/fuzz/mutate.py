@@ -35,6 +35,7 @@ from bstcodec.binary import ByteWriter
 from bstcodec.entropy import MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter
 
 #: Integers that sit on the edges of the format's limits (§4-§12 of the spec).
+# fmt: off
 INTERESTING_INTS: tuple[int, ...] = (
     0, 1, 2, 3, 4, 7, 8, 15, 16, 17, 28, 29, 30, 31, 47, 48, 60, 61, 63, 64, 95, 96, 127, 128,
     255, 256, 384, 385, 1000, 1023, 1024, 4096, 4097, 4098, 65535, 65536, 1 << 20, 1 << 24,
@@ -44,7 +45,8 @@ INTERESTING_INTS: tuple[int, ...] = (
 CHUNK_TYPES: tuple[str, ...] = (
     "HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "COPY", "PARM", "ANLG", "PMET", "EXAC", "stat", "BEND", "Xtra",
     "xtra",
-)  # fmt: skip
+)
+# fmt: on
 #: Largest number of edits one mutant receives.
 MAX_EDITS = 8
 #: Longest byte string a single edit inserts.
