@@ -219,8 +219,8 @@ class Solver:
 
     @cached_property
     def _projected(self) -> np.ndarray:
-        """The centred data on the exact PCA basis (:func:`model.on_axes`)."""
-        return model.on_axes(self._centred, self.analysis.pca[1])
+        """The centred data on the exact PCA basis."""
+        return self._centred @ self.analysis.pca[1]
 
     def full_coefs(self, shape: int, length: int) -> np.ndarray:
         """Coefficients on the exact basis (PCA or identity) for segments of ``length``."""

@@ -201,13 +201,13 @@ def prepare(
             full = None
         else:
             if full is None:
-                full = model.transform(model.on_axes(analysis.x - analysis.mean, vectors), lengths)
+                full = model.transform((analysis.x - analysis.mean) @ vectors, lengths)
             ks = useful_components(full, energy, reference_step, plan)
         exps = basis_exponents(energy[:ks], reference_step, plan.basis_factor, d)
         coords, basis = quantise_basis(vectors[:, :ks], np.ldexp(reference_step, exps))
         shape = Shape(SHAPE_STORED, mean_step, mean_q, reference_step, exps, coords)
         if full is None:
-            coefs = model.transform(model.on_axes(xc, basis), lengths)
+            coefs = model.transform(xc @ basis, lengths)
         else:  # xc is x - mean shifted by the mean's quantisation error
             coefs = _shift_dc(_on_basis(full, vectors, basis), (analysis.mean - mean_q * mean_step) @ basis, lengths)
     if plan.kt is not None:

@@ -110,7 +110,7 @@ class Analysis:
             bounds = XYZ * np.cumsum([0, *groups])
             centred = self.x - self.mean
             cache[key] = [
-                transform(on_axes(centred[:, bounds[g] : bounds[g + 1]], vectors), lengths)
+                transform(centred[:, bounds[g] : bounds[g + 1]] @ vectors, lengths)
                 for g, (_, vectors) in enumerate(self.grouped_pca(groups, sources))
             ]
         return cache[key]
@@ -239,12 +239,6 @@ def equal_runs(lengths: np.ndarray) -> list[tuple[int, int, int, int]]:
         seg += n
         frame += n * length
     return runs
-
-
-def on_axes(w: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """``w @ vectors`` (F x K), frames contiguous in each column, the layout :func:`transform` reads
-    fastest: the product is formed transposed."""
-    return (vectors.T @ w.T).T
 
 
 def transform(w: np.ndarray, lengths: np.ndarray) -> np.ndarray:
