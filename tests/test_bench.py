@@ -55,3 +55,31 @@ def test_readme_results_are_the_bench_reports():
     assert readme_results.render(readme) == readme
     for name in readme_results.BLOCKS:
         assert f"<!-- bench:{name} -->" in readme
+
+
+def test_ab_speed_compares_this_tree_with_a_revision(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``tools/ab_speed.py`` against this checkout's HEAD: one line per recording; the same bytes when the
+    package is as committed."""
+    import shutil
+    import subprocess
+
+    root = BENCH.parents[1]
+
+    def git(*args: str) -> int:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True).returncode
+
+    if shutil.which("git") is None or git("rev-parse", "HEAD"):
+        pytest.skip("not a git checkout")
+    spec = importlib.util.spec_from_file_location("ab_speed", root / "tools" / "ab_speed.py")
+    ab_speed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ab_speed)
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    shutil.copy(SMALL_SAMPLE, folder / SMALL_SAMPLE.name)
+    assert ab_speed.main([str(folder), "--base", "HEAD", "--what", "decode", "--rounds", "1"]) == 0
+    out = capsys.readouterr().out
+    (line,) = [row for row in out.splitlines() if row.startswith(f"{SMALL_SAMPLE.stem} ")]
+    assert " base " in line and " this " in line and " paired " in line
+    if not git("diff", "--quiet", "HEAD", "--", "bstcodec"):  # the package as committed: the same encoder
+        assert line.endswith("same bytes")
+    assert "geometric mean of the paired ratios" in out
