@@ -541,9 +541,9 @@ def point_distances(reference, decoded, out):  # pragma: no cover
 
 @compiled
 def log_bins(log2_e, e, per_octave):  # pragma: no cover
-    """Count and sum of the positive ``e`` in each bin floor(``log2_e`` x ``per_octave``), from the lowest
-    bin to the highest: ``np.bincount`` of the bins less their minimum, without and with ``e`` as weights
-    (the same sums, in the same order). (Compiled: coverage cannot see it.)
+    """Count and sum of the positive ``e`` (at least one) in each bin floor(``log2_e`` x ``per_octave``),
+    from the lowest bin to the highest: ``np.bincount`` of the bins less their minimum, without and with
+    ``e`` as weights (the same sums, in the same order). (Compiled: coverage cannot see it.)
     """
     lowest = highest = np.int64(np.floor(log2_e[0] * per_octave))
     for i in range(e.size):
