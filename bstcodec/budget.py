@@ -200,17 +200,13 @@ class Solver:
         self.labels = labels
         self.choice = choice
         a = analysis
-        spread = float(np.sqrt(np.mean((a.x - a.mean) ** 2) * 3)) if a.x.size else 0.0
+        spread = float(np.sqrt(np.mean(a.centred**2) * 3)) if a.x.size else 0.0
         self.min_rmse = max(spread, 1.0) * MIN_RELATIVE_RMSE
         self._full: dict[tuple[int, int], np.ndarray] = {}
         self._hist: dict[tuple[int, int], EnergyHistogram] = {}
         self._columns: dict[int, np.ndarray] = {}
 
     # ------------------------------------------------------------------ shared precomputation
-
-    @cached_property
-    def _centred(self) -> np.ndarray:
-        return self.analysis.x - self.analysis.mean
 
     @cached_property
     def _valid_share(self) -> float:
@@ -220,13 +216,13 @@ class Solver:
     @cached_property
     def _projected(self) -> np.ndarray:
         """The centred data on the exact PCA basis."""
-        return self._centred @ self.analysis.pca[1]
+        return self.analysis.centred @ self.analysis.pca[1]
 
     def full_coefs(self, shape: int, length: int) -> np.ndarray:
         """Coefficients on the exact basis (PCA or identity) for segments of ``length``."""
         key = (shape, length)
         if key not in self._full:
-            w = self._projected if shape == SHAPE_STORED else self._centred
+            w = self._projected if shape == SHAPE_STORED else self.analysis.centred
             self._full[key] = model.transform(w, model.segment_lengths(self.analysis.n_frames, length))
         return self._full[key]
 
@@ -239,7 +235,7 @@ class Solver:
         """
         key = (shape, length)
         if key not in self._hist:
-            w = self._projected if shape == SHAPE_STORED else self._centred
+            w = self._projected if shape == SHAPE_STORED else self.analysis.centred
             stride = max(1, w.size // HIST_SAMPLES)
             if key in self._full or stride == 1:
                 self._hist[key] = EnergyHistogram(self.full_coefs(shape, length))
@@ -510,7 +506,7 @@ class Solver:
         """
         budget_bytes = size - overhead
         a = self.analysis
-        coarsest = max(float(np.sqrt(np.sum(self._centred**2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
+        coarsest = max(float(np.sqrt(np.sum(a.centred**2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
         loose = self.solve_rmse(coarsest)
         if loose.size > budget_bytes:
             smallest = loose.size + overhead

@@ -201,7 +201,7 @@ def prepare(
             full = None
         else:
             if full is None:
-                full = model.transform((analysis.x - analysis.mean) @ vectors, lengths)
+                full = model.transform(analysis.centred @ vectors, lengths)
             ks = useful_components(full, energy, reference_step, plan)
         exps = basis_exponents(energy[:ks], reference_step, plan.basis_factor, d)
         coords, basis = quantise_basis(vectors[:, :ks], np.ldexp(reference_step, exps))

@@ -63,9 +63,14 @@ class Analysis:
         return self.x.mean(axis=0) if self.n_frames else np.zeros(self.dim)
 
     @cached_property
+    def centred(self) -> np.ndarray:
+        """``x - mean`` (read-only: the PCA, the solver and the grouped bases share it)."""
+        return self.x - self.mean
+
+    @cached_property
     def pca(self) -> tuple[np.ndarray, np.ndarray]:
         """(energy, basis) of the centred data, see :func:`bases.pca`."""
-        return bases.pca(self.x - self.mean)
+        return bases.pca(self.centred)
 
     def runs_layout(self, lengths: np.ndarray) -> runs.Layout:
         """The mask-adaptive runs of segments of ``lengths`` (cached per segmentation)."""
@@ -88,7 +93,7 @@ class Analysis:
         key = (groups, sources)
         if key not in cache:
             bounds = XYZ * np.cumsum([0, *groups])
-            centred = self.x - self.mean
+            centred = self.centred
             owner = np.arange(len(groups)) - np.asarray(sources or [0] * len(groups), dtype=np.int64)
             scatter = [centred[:, a:b].T @ centred[:, a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
             users = {int(o): np.flatnonzero(owner == o) for o in set(owner)}
@@ -108,7 +113,7 @@ class Analysis:
         key = (groups, sources, tuple(int(n) for n in lengths))
         if key not in cache:
             bounds = XYZ * np.cumsum([0, *groups])
-            centred = self.x - self.mean
+            centred = self.centred
             cache[key] = [
                 transform(centred[:, bounds[g] : bounds[g + 1]] @ vectors, lengths)
                 for g, (_, vectors) in enumerate(self.grouped_pca(groups, sources))

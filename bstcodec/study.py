@@ -185,7 +185,7 @@ def prepare(points: np.ndarray) -> Prepared:
         raise InputError("no marker has a valid sample")
     if a.n_frames < MIN_FRAMES:
         raise InputError(f"the study needs at least {MIN_FRAMES} frames, the recording has {a.n_frames}")
-    xc = a.x - a.mean
+    xc = a.centred
     energy, vectors = a.pca  # the codec's shape PCA: eigh of the D x D scatter matrix
     s = np.sqrt(energy)
     rank = int(np.count_nonzero(s > RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
