@@ -11,6 +11,10 @@ import numpy as np
 import scipy.fft
 import scipy.linalg.lapack
 
+#: What a transform costs per sample, in multiply-adds of a matrix product (how
+#: :func:`bstcodec.threads.run_parts` weighs work): about 6 ns against 0.05 ns on a 2-core AMD EPYC.
+DCT_WORK_PER_SAMPLE = 100
+
 
 def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
     """Apply Θᵀ (orthonormal DCT-II, eq. 10) along ``axis``."""
@@ -26,10 +30,10 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
 
 
-def idct_in_place(c: np.ndarray) -> np.ndarray:
-    """Apply Θ along the last axis of ``c`` (float64, C-contiguous, zero-padded to the length), in place."""
-    out = scipy.fft.idct(c, type=2, norm="ortho", axis=-1, overwrite_x=True)
-    if not np.shares_memory(out, c):  # pragma: no cover - pocketfft transforms contiguous rows in place
+def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Apply Θ along ``axis`` of ``c`` (float64, zero-padded to the length), in place."""
+    out = scipy.fft.idct(c, type=2, norm="ortho", axis=axis, overwrite_x=True)
+    if not np.shares_memory(out, c):  # pragma: no cover - pocketfft transforms float64 views in place
         c[...] = out
     return c
 

@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from . import allocator, bitstream
+from . import allocator, bitstream, threads
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
 from .codec import DEFAULT_RMSE_MM, _choice
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
@@ -541,9 +541,11 @@ def _say(line: str) -> None:
 
 
 def _start_worker() -> None:
-    """Worker initializer: Ctrl-C is for the parent, which stops the batch between files; memory is kept."""
+    """Worker initializer: Ctrl-C is for the parent, which stops the batch between files; memory is kept;
+    one thread per worker (the workers share the cores)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     allocator.keep_freed_memory()
+    threads.set_threads(1)
 
 
 def _outcome(future: concurrent.futures.Future, src: str, dst: str) -> FileResult:

@@ -13,13 +13,13 @@ from dataclasses import dataclass, field, fields, is_dataclass
 import numpy as np
 import zstandard
 
-from . import container, runs
+from . import container, entropy, runs, threads
 from .bases import block_diagonal, householder_basis
 from .binary import ByteReader, ByteWriter, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
 from .errors import FormatError, UsageError
 from .motion import XYZ
-from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables
+from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables, segment_tables
 
 FORMAT_MAJOR = 3
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged.
@@ -67,6 +67,11 @@ BASIS_WORK_PER_BYTE = 1 << 12
 BASIS_WORK_ALLOWANCE = 1 << 28
 #: Segments per COEF chunk written by this encoder (readers accept any split).
 SEGMENTS_PER_CHUNK = 4096
+#: Coefficient bytes per segment from which a reader decodes them in another thread, while it reads
+#: the mask and shape: the decoding kernel (which releases the GIL) then outweighs the Python work
+#: around it, which contends for the GIL with the reader's. 8 KiB take about a millisecond; a
+#: 1092-frame file of 23 segments, 750 bytes each, decoded 25 % slower in the background.
+BACKGROUND_SEGMENT_BYTES = 8192
 
 STATS_MODELS = ("auto", "paper")
 STATS_RULES = ("", "alpha", "search", "fixed")
@@ -217,6 +222,14 @@ class Coded:
     #: Set by an encoder: the decoder's reconstruction of the modelled markers
     #: (:func:`bstcodec.model.synthesize_modelled`, all segments), computed once and not changed.
     synthesis: np.ndarray | None = field(default=None, repr=False, compare=False)
+    #: The shape basis (:meth:`Shape.basis`), built once, by the reader or on first use.
+    basis_cache: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def shape_basis(self) -> np.ndarray:
+        """The D x Ks shape basis (:meth:`Shape.basis`), built once."""
+        if self.basis_cache is None:
+            self.basis_cache = self.shape.basis(self.dim)
+        return self.basis_cache
 
     def runs_layout(self) -> runs.Layout:
         """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.runs`)."""
@@ -554,19 +567,36 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     labels = _read_labels(by_type[LABELS][0], header.n_markers)
     mdl = _read_model(by_type[MODEL][0], header)
     n_modelled = len(mdl["modelled"])
-    mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
-    shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
-    if header.format_major < FORMAT_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
-        raise FormatError(f"a {header.format_major}.x file cannot hold shared basis groups or COPY (added in 3.0)")
-    if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
-        raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
-    layout = runs.layout(mask, mdl["lengths"]) if mdl["flags"] & FLAG_RUNS else None
-    mdl["cells"] = run_cells(layout) if layout is not None else None
     lengths = mdl["lengths"]
     wanted = range(len(lengths)) if frames is None else segment_range(lengths, frames)[0]
     segments: list[Segment | None] = [None] * len(lengths)
-    for chunk in by_type.get(COEFFICIENTS, []):
-        _read_coef(chunk, mdl, segments, wanted)
+    coef_chunks = by_type.get(COEFFICIENTS, [])
+    # Without mask-adaptive runs the coefficients need only MODL: another thread decodes them while
+    # the mask and shape are read. Errors keep the file's order: the mask's and shape's first.
+    background = None
+    coef_bytes = sum(len(c.payload) for c in coef_chunks)
+    if not mdl["flags"] & FLAG_RUNS and coef_bytes >= BACKGROUND_SEGMENT_BYTES * max(len(wanted), 1):
+        share = entropy.BudgetShare()
+        background = threads.Background(share.run, _read_coef_chunks, coef_chunks, mdl, segments, wanted)
+    try:
+        mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
+        shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
+        if header.format_major < FORMAT_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
+            raise FormatError(f"a {header.format_major}.x file cannot hold shared basis groups or COPY (added in 3.0)")
+        if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
+            raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
+        # The basis the synthesis needs, built meanwhile.
+        basis = shape.basis(XYZ * n_modelled) if background and shape.kind != SHAPE_IDENTITY else None
+    finally:
+        if background is not None:
+            background.wait()
+    layout = runs.layout(mask, lengths) if mdl["flags"] & FLAG_RUNS else None
+    mdl["cells"] = run_cells(layout) if layout is not None else None
+    if background is None:
+        _read_coef_chunks(coef_chunks, mdl, segments, wanted)
+    else:
+        background.result()
+        share.settle(_reader(coef_chunks[0]), "coefficients")
     missing = [i for i, s in enumerate(segments) if s is None]
     if missing:
         raise FormatError(f"no COEF data for segment {missing[0]} (of {len(lengths)})")
@@ -584,6 +614,7 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
         flags=mdl["flags"],
         layout_cache=layout,
         stats=stats,
+        basis_cache=basis,
     )
     unknown = [c.type for c in chunks if c.type not in known]
     return ParsedFile(coded, chunks, unknown, wanted, mdl["t_gain"])
@@ -601,9 +632,7 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
         "cells": run_cells(coded.runs_layout()) if coded.flags & FLAG_RUNS else None,
     }
     fresh: list[Segment | None] = [None] * len(coded.segments)
-    for chunk in parsed.chunks:
-        if chunk.type == COEFFICIENTS:
-            _read_coef(chunk, mdl, fresh, wanted)
+    _read_coef_chunks([c for c in parsed.chunks if c.type == COEFFICIENTS], mdl, fresh, wanted)
     for i in wanted:
         coded.segments[i] = fresh[i]
     for i in range(len(coded.segments)):
@@ -805,56 +834,59 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
         shape.group_source = source
 
 
+def _read_coef_chunks(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range) -> None:
+    for chunk in chunks:
+        _read_coef(chunk, mdl, segments, wanted)
+
+
 def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> None:
     r = _reader(chunk)
     lengths = mdl["lengths"]
     first = r.varint("first segment", len(lengths))
     count = r.varint("segment count", len(lengths) - first)
+    blocks: list[tuple[int, ByteReader]] = []
     for s in range(first, first + count):
         if segments[s] is not None:
             raise r.error(f"segment {s} appears twice")
         size = r.varint("segment size", r.remaining())
         block = ByteReader(r.take(size, "segment"), r.offset - size, chunk.type)
-        length = int(lengths[s])
-        if s not in wanted:
-            segments[s] = Segment(length, None, None)
-        elif mdl["flags"] & FLAG_RUNS:
-            segments[s] = _read_run_segment(block, mdl, s, length)
-        else:
-            segments[s] = _read_segment(block, mdl, length)
+        if s in wanted:
+            blocks.append((s, block))
+        segments[s] = Segment(int(lengths[s]), None, None)
     r.expect_end("COEF chunk")
+    if blocks:
+        _read_segments(blocks, mdl, segments)
 
 
-def _read_segment(r: ByteReader, mdl: dict, length: int) -> Segment:
+def _read_segments(blocks: list[tuple[int, ByteReader]], mdl: dict, segments: list) -> None:
+    """The segments of ``blocks`` ((index, bytes) each), side by side: each of their symbol groups
+    (Kt, gains, coefficients) in one read of every block (§9)."""
+    index = np.array([s for s, _ in blocks], dtype=np.int64)
+    lengths = mdl["lengths"][index]
     tables: TableModel = mdl["tables"]
-    ks = mdl["ks"]
-    s = SymbolReader(r)
-    kt = int(s.read(1, FIXED_TABLE, "segment header")[0])
-    if not 0 <= kt <= length:
-        raise r.error(f"Kt = {kt} out of range for a {length}-frame segment")
-    gains = _read_gains(r, s, mdl)
-    q = s.read(kt * ks, coef_tables(tables, gains, kt, length).ravel(), "coefficients").reshape(kt, ks)
-    s.finish("segment symbols")
-    r.expect_end("segment")
-    return Segment(length, gains, q)
-
-
-def _read_run_segment(r: ByteReader, mdl: dict, index: int, length: int) -> Segment:
-    """Segment ``index`` with mask-adaptive runs: gains, then one coefficient per valid coordinate (§9)."""
-    s = SymbolReader(r)
-    gains = _read_gains(r, s, mdl)
-    col, band = mdl["cells"][index]
-    q = s.read(len(col), entry_tables(mdl["tables"], gains, col, band), "coefficients")
-    s.finish("segment symbols")
-    r.expect_end("segment")
-    return Segment(length, gains, q)
-
-
-def _read_gains(r: ByteReader, s: SymbolReader, mdl: dict) -> np.ndarray:
-    gains = s.read(mdl["tables"].n_g, mdl["t_gain"], "segment gains")
-    if np.abs(gains).max(initial=0) > 4 * N_TABLES:
-        raise r.error("segment gain out of range")
-    return gains
+    readers = [b for _, b in blocks]
+    sym = SymbolReader(readers)
+    runs = mdl["flags"] & FLAG_RUNS
+    if not runs:
+        kt = sym.read_each(np.ones(len(blocks)), FIXED_TABLE, "segment header")
+        for i in np.flatnonzero((kt < 0) | (kt > lengths))[:1]:
+            raise readers[i].error(f"Kt = {kt[i]} out of range for a {lengths[i]}-frame segment")
+    gains = sym.read_each(np.full(len(blocks), tables.n_g), mdl["t_gain"], "segment gains").reshape(-1, tables.n_g)
+    for i in np.flatnonzero(np.abs(gains).max(axis=1, initial=0) > 4 * N_TABLES)[:1]:
+        raise readers[i].error("segment gain out of range")
+    if runs:
+        cells = [mdl["cells"][s] for s in index]
+        counts = np.array([len(col) for col, _ in cells], dtype=np.int64)
+        col, band = np.concatenate([c for c, _ in cells]), np.concatenate([b for _, b in cells])
+        coef = entry_tables(tables, gains, col, band, np.repeat(np.arange(len(blocks)), counts))
+    else:
+        counts = kt * mdl["ks"]
+        coef = segment_tables(tables, gains, kt, lengths)
+    q = np.split(sym.read_each(counts, coef, "coefficients"), np.cumsum(counts)[:-1])
+    sym.finish("segment symbols")
+    for i, (s, block) in enumerate(blocks):
+        block.expect_end("segment")
+        segments[s] = Segment(int(lengths[i]), gains[i], q[i] if runs else q[i].reshape(kt[i], mdl["ks"]))
 
 
 def _read_stats(chunk: container.Chunk) -> Stats:

@@ -375,54 +375,144 @@ def charge(count: int, reader: ByteReader, what: str) -> None:
     left[0] -= count
 
 
-class SymbolReader:
-    """Reads a symbol block written by :class:`SymbolWriter`.
+class BudgetShare:
+    """A copy of the current symbol budget, for reads in another thread (:class:`bstcodec.threads.Background`).
 
-    Call :meth:`read` for each group in the order they were written, then
-    :meth:`finish`, which checks that the block was consumed exactly.
+    Those reads spend the copy (:meth:`run`), so what they refuse does not depend on the other
+    thread's progress; back on the owning thread, :meth:`settle` charges what they spent.
     """
 
-    def __init__(self, reader: ByteReader):
+    def __init__(self) -> None:
+        left = _budget.get()
+        self._start = None if left is None else left[0]
+        self._left = None if left is None else [left[0]]
+
+    def run(self, fn, *args):
+        """``fn(*args)`` with this share as the budget."""
+        token = _budget.set(self._left)
+        try:
+            return fn(*args)
+        finally:
+            _budget.reset(token)
+
+    def settle(self, reader: ByteReader, what: str) -> None:
+        """Charge what the share's reads spent to the current budget (or refuse the file)."""
+        if self._left is not None:
+            charge(self._start - self._left[0], reader, what)
+
+
+class SymbolReader:
+    """Reads symbol blocks written by :class:`SymbolWriter`: one, or several side by side.
+
+    Call :meth:`read` (one block) or :meth:`read_each` (a group in every block, in one kernel
+    call: a file's segments) for each group in the order they were written, then :meth:`finish`,
+    which checks that every block was consumed exactly.
+    """
+
+    def __init__(self, reader: ByteReader | list[ByteReader]):
         from . import kernels
 
-        self._reader = reader
-        n_words = reader.varint("rANS word count", reader.remaining() // _WORD_BYTES)
-        words = np.frombuffer(bytes(reader.take(n_words * _WORD_BYTES, "rANS words")), dtype="<u4")
-        if n_words and words[-1] == 0:
-            raise reader.error("rANS stream ends in a zero word")
-        self._words = words.astype(np.uint32)  # native order, writable: what the kernel is compiled for
-        self._state = kernels.initial_state(self._words)
         self._kernels = kernels  # imported here, not at module level: numba is imported only when decoding
-        n_raw = reader.varint("extra-bit byte count", reader.remaining())
-        self._raw = np.frombuffer(bytes(reader.take(n_raw, "extra bits")), dtype=np.uint8).copy()
-        self._bits = np.array([0, n_raw * _BITS_PER_BYTE], dtype=np.int64)  # next bit, bits in the stream
+        self._readers = [reader] if isinstance(reader, ByteReader) else list(reader)
+        words, raws = [], []
+        for r in self._readers:
+            n_words = r.varint("rANS word count", r.remaining() // _WORD_BYTES)
+            w = np.frombuffer(r.take(n_words * _WORD_BYTES, "rANS words"), dtype="<u4")
+            if n_words and w[-1] == 0:
+                raise r.error("rANS stream ends in a zero word")
+            words.append(w)
+            raws.append(np.frombuffer(r.take(r.varint("extra-bit byte count", r.remaining()), "extra bits"), np.uint8))
+        # Copies in native order, writable, one block after the other: what the kernels are compiled for.
+        self._words = np.concatenate(words).astype(np.uint32) if len(words) != 1 else words[0].astype(np.uint32)
+        self._raw = np.concatenate(raws) if len(raws) != 1 else raws[0].copy()
+        self._word_start = _starts([len(w) for w in words])  # where each block's words and bytes start
+        self._raw_start = _starts([len(r) for r in raws])
+        # Per block [head, stack size] and [next bit, bits in the block]: one row, or one per block.
+        if len(words) == 1:
+            self._state = kernels.initial_state(self._words)
+            self._bits = np.array([0, _BITS_PER_BYTE * len(self._raw)], dtype=np.int64)
+        else:
+            self._state = np.stack([kernels.initial_state(w) for w in words]).reshape(-1, 2)
+            self._bits = np.stack([np.zeros(len(raws), dtype=np.int64), _BITS_PER_BYTE * np.diff(self._raw_start)], 1)
 
     def read(self, count: int, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
-        """Decode ``count`` integers coded with ``tables`` (one per value, or one for all)."""
+        """Decode ``count`` integers coded with ``tables`` (one per value, or one for all) from the one block."""
         if count == 0:
             return np.zeros(0, dtype=np.int64)
-        charge(count, self._reader, what)
-        tables = np.ascontiguousarray(tables).ravel()
-        if tables.size not in (1, count) or tables.dtype.kind not in "iu":
+        if len(self._readers) != 1:
+            raise ValueError(f"{what}: read() decodes one block; read_each() several")
+        charge(count, self._readers[0], what)
+        tables = self._table_bytes(tables, what)
+        if tables.size not in (1, count):
             raise ValueError(f"{what}: expected one table index, or one per value")
-        k = self._kernels
-        if tables.dtype != np.uint8:  # the kernel is fastest on bytes (it checks them again)
-            if tables.min() < 0 or tables.max() >= N_TABLES:
-                raise self._reader.error(f"{what}: {k.READ_ERRORS[k.READ_BAD_TABLE]}")
-            tables = tables.astype(np.uint8)
         values = np.empty(count, dtype=np.int64)  # the kernel writes every entry
+        k = self._kernels
         status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
         if status != k.READ_OK:
-            raise self._reader.error(f"{what}: {k.READ_ERRORS[status]}")
+            raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
         return values
 
+    def read_each(self, counts: np.ndarray, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
+        """Decode ``counts[b]`` integers from each block b, one block after the other.
+
+        ``tables`` holds one table index per value, or one for all. Returns the values of
+        every block, concatenated.
+        """
+        counts = np.asarray(counts, dtype=np.int64)
+        if counts.shape != (len(self._readers),) or (counts < 0).any():
+            raise ValueError(f"{what}: expected one count per block")
+        if len(counts) == 1:  # one block: the plain read, without the per-block bookkeeping
+            return self.read(int(counts[0]), tables, what)
+        total = int(counts.sum())
+        charge(total, self._readers[0], what)
+        tables = self._table_bytes(tables, what)
+        value_start = _starts(counts)
+        if tables.size == 1:
+            tables, table_start = np.repeat(tables, len(counts)), np.arange(len(counts) + 1)
+        elif tables.size == total:
+            table_start = value_start
+        else:
+            raise ValueError(f"{what}: expected one table index, or one per value")
+        values = np.empty(total, dtype=np.int64)
+        k = self._kernels
+        state, bits = self._state.reshape(-1, 2), self._bits.reshape(-1, 2)  # views: one row per block
+        status, block = k.decode_streams(
+            self._words, self._word_start, state, self._raw, self._raw_start, bits,
+            counts, tables, table_start, coding_tables(), values, value_start,
+        )  # fmt: skip
+        if status != k.READ_OK:
+            raise self._readers[block].error(f"{what}: {k.READ_ERRORS[status]}")
+        return values
+
+    def _table_bytes(self, tables: np.ndarray | int, what: str) -> np.ndarray:
+        """``tables`` as contiguous uint8, what the kernels are fastest on (they check them again)."""
+        tables = np.ascontiguousarray(tables).ravel()
+        if tables.dtype.kind not in "iu":
+            raise ValueError(f"{what}: table indices must be integers")
+        if tables.dtype != np.uint8:
+            if tables.size and (tables.min() < 0 or tables.max() >= N_TABLES):
+                k = self._kernels
+                raise self._readers[0].error(f"{what}: {k.READ_ERRORS[k.READ_BAD_TABLE]}")
+            tables = tables.astype(np.uint8)
+        return tables
+
     def finish(self, what: str = "symbol block") -> None:
-        """Check that every word and every extra bit was used."""
-        if self._state.any():  # head 0 and the stack empty
-            raise self._reader.error(f"{what}: rANS stream not exhausted (corrupt data)")
-        bitpos, n_bits = (int(b) for b in self._bits)
-        used_bytes = -(-bitpos // _BITS_PER_BYTE)
-        partial = bitpos % _BITS_PER_BYTE
-        padding = int(self._raw[used_bytes - 1]) & ((1 << (_BITS_PER_BYTE - partial)) - 1) if partial else 0
-        if used_bytes * _BITS_PER_BYTE != n_bits or padding:
-            raise self._reader.error(f"{what}: extra-bit stream has unused or non-zero padding bits")
+        """Check that every word and every extra bit of every block was used."""
+        states, bits = self._state.reshape(-1, 2).tolist(), self._bits.reshape(-1, 2).tolist()
+        for b, ((head, stack), (bitpos, n_bits)) in enumerate(zip(states, bits, strict=True)):
+            if head or stack:  # head 0 and the stack empty
+                raise self._readers[b].error(f"{what}: rANS stream not exhausted (corrupt data)")
+            used_bytes = -(-bitpos // _BITS_PER_BYTE)
+            partial = bitpos % _BITS_PER_BYTE
+            last = int(self._raw[self._raw_start[b] + used_bytes - 1]) if partial else 0
+            if used_bytes * _BITS_PER_BYTE != n_bits or last & ((1 << (_BITS_PER_BYTE - partial)) - 1):
+                raise self._readers[b].error(f"{what}: extra-bit stream has unused or non-zero padding bits")
+
+
+def _starts(sizes) -> np.ndarray:
+    """Where each of consecutive pieces of ``sizes`` starts, and the end (int64)."""
+    if len(sizes) == 1:  # one block: the common case, without the cumulative sum
+        return np.array([0, sizes[0]], dtype=np.int64)
+    out = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=out[1:])
+    return out

@@ -10,6 +10,8 @@
   lookup, the cumulative table ends at 2**24 > x, the stack pointer only falls
   while positive, extra bits are checked against the stream's end), so hostile
   words cannot make it read or write out of bounds.
+- :func:`decode_streams`: :func:`decode_read` in each of several streams (a file's
+  segments), in one call.
 - :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
   order), which writes the words constriction's ``AnsCoder`` writes
   (tests/test_kernels.py checks both against it).
@@ -83,13 +85,10 @@ def compiled(fn):
 
 def initial_state(words: np.ndarray) -> np.ndarray:
     """[head, stack size] of a stream of 32-bit ``words`` (spec §3.3, step 1)."""
-    state = np.zeros(2, dtype=np.uint64)
-    if len(words) == 1:
-        state[0] = words[0]
-    elif len(words) >= 2:
-        state[0] = (np.uint64(words[-1]) << np.uint64(WORD_BITS)) | np.uint64(words[-2])
-        state[1] = len(words) - 2
-    return state
+    n = len(words)
+    if n >= 2:
+        return np.array([(int(words[-1]) << WORD_BITS) | int(words[-2]), n - 2], dtype=np.uint64)
+    return np.array([int(words[0]) if n else 0, 0], dtype=np.uint64)
 
 
 @compiled
@@ -194,6 +193,33 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
             values[i] = decoded[rank[next_of[t]]]
             next_of[t] += 1
     return READ_OK
+
+
+@compiled
+def decode_streams(
+    words, word_start, state, raw, raw_start, bits, counts, tables, table_start, coding, values, value_start
+):  # pragma: no cover
+    """:func:`decode_read` in each of several streams, one after the other.
+
+    Stream s reads ``counts[s]`` values, coded with ``tables[table_start[s]:table_start[s + 1]]``,
+    into ``values[value_start[s]:]``, from its words ``words[word_start[s]:word_start[s + 1]]``
+    and extra bits (``raw_start`` likewise), advancing row s of ``state`` and ``bits``.
+    Returns the status of the first refused read and its stream (READ_OK and -1 when none).
+    """
+    for s in range(counts.size):
+        status = decode_read(
+            words[word_start[s] : word_start[s + 1]],
+            state[s],
+            raw[raw_start[s] : raw_start[s + 1]],
+            bits[s],
+            counts[s],
+            tables[table_start[s] : table_start[s + 1]],
+            coding,
+            values[value_start[s] : value_start[s] + counts[s]],
+        )
+        if status != READ_OK:
+            return status, s
+    return READ_OK, -1
 
 
 @compiled

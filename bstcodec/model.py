@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import bases, runs
+from . import bases, runs, threads
 from .bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
 from .errors import FormatError
 from .motion import XYZ, valid_mask
@@ -275,22 +275,25 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     identity = coded.shape.kind == SHAPE_IDENTITY
     ks, mean = coded.ks, coded.shape.mean()
     # Θ (q Δ) Bᵀ + mean = [Θ q, 1] [Δ Bᵀ; mean]: the step and the mean are folded into the (small) basis.
-    scaled = None if identity else np.vstack([coded.coef_step * coded.shape.basis(coded.dim)[:, :ks].T, mean])
+    scaled = None if identity else np.vstack([coded.coef_step * coded.shape_basis()[:, :ks].T, mean])
     parts = []
     for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
-        # Component, segment, time: each inverse DCT is a contiguous row, zero-padded to the length.
-        stack = np.zeros((ks + 1, n, length))
+        # Segment, time, component: each segment's coefficients fill its first rows, zero-padded to the
+        # length; the last column, of ones, carries the mean through the product.
+        stack = np.zeros((n, length, ks + 1))
         for i in range(n):
             q = chosen[first + i].q
-            stack[:ks, i, : q.shape[0]] = q.T
-        bases.idct_in_place(stack[:ks])
-        w = stack.reshape(ks + 1, n * length)
+            stack[i, : q.shape[0], :ks] = q
+        w = stack.reshape(n * length, ks + 1)
+        work = n * length * ks * bases.DCT_WORK_PER_SAMPLE
+        threads.run_parts(lambda a, b, st=stack: bases.idct_in_place(st[:, :, a:b], axis=1), ks, work)
         if identity:
-            x = np.multiply(w[:ks].T, coded.coef_step, order="C")
+            x = np.multiply(w[:, :ks], coded.coef_step)
             x += mean
         else:
-            w[ks] = 1.0
-            x = w.T @ scaled
+            w[:, ks] = 1.0
+            x = np.empty((n * length, coded.dim))
+            threads.run_parts(lambda a, b, w=w, x=x: np.matmul(w[a:b], scaled, out=x[a:b]), len(w), w.size * coded.dim)
         parts.append(x)
     if not parts:
         return np.zeros((0, coded.dim))

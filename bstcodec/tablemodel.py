@@ -56,31 +56,44 @@ def band_of(u: np.ndarray, length: np.ndarray | int) -> np.ndarray:
     return out
 
 
-def bands(kt: int, length: int) -> np.ndarray:
-    """Band of each DCT row u < kt of a segment of ``length`` frames."""
-    return band_of(np.arange(kt, dtype=np.int64), length)
-
-
 def group(b: np.ndarray, n: int) -> np.ndarray:
     """Band group of bands ``b`` when N_BANDS bands are merged into ``n`` groups."""
     return (b * n) // N_BANDS
 
 
 def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> np.ndarray:
-    """(kt, Ks) table indices of one segment's coefficients (uint8, summed in int16: P, B and G are a few
-    hundred at most)."""
-    every = np.arange(N_BANDS)  # the tables of a row depend on its band only: one row per band, then gathered
-    rows = (model.b + gains[group(every, model.n_g)]).astype(np.int16)
-    per_band = model.p.astype(np.int16)[:, group(every, model.n_p)].T + rows[:, None]
-    return np.clip(per_band, 0, N_TABLES - 1, out=per_band).astype(np.uint8)[bands(kt, length)]
+    """(kt, Ks) table indices of one segment's coefficients (uint8)."""
+    return segment_tables(model, np.asarray(gains)[None], np.array([kt]), np.array([length]))
 
 
-def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:
-    """Table of each coefficient of one segment given its component ``col`` and ``band`` (mask-adaptive runs).
+def segment_tables(model: TableModel, gains: np.ndarray, kt: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Table indices of the coefficients of several segments, one after the other ((sum of kt) x Ks, uint8).
 
-    The formula of :func:`coef_tables`, per entry instead of per (row, column).
+    Segment s has gains ``gains[s]``, ``kt[s]`` rows and ``lengths[s]`` frames. The tables of a
+    row depend on its segment and band only: one row per (segment, band), then gathered. (Summed
+    in int16: P, B and G are a few hundred at most.)
     """
-    t = model.p[col, group(band, model.n_p)] + model.b[band] + gains[group(band, model.n_g)]
+    every = np.arange(N_BANDS)
+    levels = model.p.astype(np.int16)[:, group(every, model.n_p)].T  # band x component
+    loudness = model.b[None, :] + np.asarray(gains)[:, group(every, model.n_g)]  # segment x band
+    per_band = levels[None, :, :] + loudness.astype(np.int16)[:, :, None]
+    per_band = np.clip(per_band, 0, N_TABLES - 1, out=per_band).astype(np.uint8)
+    kt = np.asarray(kt, dtype=np.int64)
+    segment = np.repeat(np.arange(len(kt)), kt)
+    row = np.arange(len(segment)) - np.repeat(np.cumsum(kt) - kt, kt)
+    return per_band[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]
+
+
+def entry_tables(
+    model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray, segment: np.ndarray | int = 0
+) -> np.ndarray:
+    """Table of each coefficient given its component ``col``, ``band`` and ``segment`` (mask-adaptive runs).
+
+    The formula of :func:`segment_tables`, per entry instead of per (row, column); ``gains`` is
+    one segment's, or one row per segment.
+    """
+    gain = np.atleast_2d(gains)[segment, group(band, model.n_g)]
+    t = model.p[col, group(band, model.n_p)] + model.b[band] + gain
     return np.clip(t, 0, N_TABLES - 1).astype(np.uint8)
 
 
@@ -167,7 +180,7 @@ def _segment_cells(q, length: int, s: int, ks: int) -> tuple[np.ndarray, np.ndar
     if isinstance(q, tuple):
         values, comp, band = q
         return values, (s * ks + comp) * N_BANDS + band
-    cell = (s * ks + np.arange(ks))[None, :] * N_BANDS + bands(q.shape[0], length)[:, None]
+    cell = (s * ks + np.arange(ks))[None, :] * N_BANDS + band_of(np.arange(q.shape[0]), length)[:, None]
     return q.ravel(), cell.ravel()
 
 

@@ -377,18 +377,23 @@ def test_the_encoders_own_decode_reuses_its_synthesis_only_for_the_same_values(m
     np.testing.assert_array_equal(codec._decode_own(data, other).points, expected)
 
 
-@given(seed=seeds, ks=st.integers(1, 40), kt=st.integers(0, 600), extra=st.integers(0, 600))
-def test_segment_tables_are_the_per_entry_formula(seed, ks, kt, extra):
-    """coef_tables (one row per band, gathered) gives every (row, component) the table entry_tables gives it."""
+@given(seed=seeds, ks=st.integers(1, 40), n_seg=st.integers(1, 4), kt=st.integers(0, 600), extra=st.integers(0, 600))
+def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
+    """segment_tables (one row per segment and band, gathered) gives every (segment, row, component)
+    the table entry_tables gives it; coef_tables is its one-segment case."""
     rng = np.random.default_rng(seed)
     n_p, n_g = int(rng.integers(1, tablemodel.N_BANDS + 1)), int(rng.integers(1, tablemodel.N_BANDS + 1))
     p = rng.integers(-20, entropy.N_TABLES + 20, size=(ks, n_p))
     b = rng.integers(-20, 40, size=tablemodel.N_BANDS)
-    gains = rng.integers(-30, 30, size=n_g)
+    gains = rng.integers(-30, 30, size=(n_seg, n_g))
     tables = tablemodel.TableModel(n_p, n_g, p, b)
-    length = max(kt + extra, 1)
-    got = tablemodel.coef_tables(tables, gains, kt, length)
-    u, k = np.divmod(np.arange(kt * ks), ks)
-    expected = tablemodel.entry_tables(tables, gains, k, tablemodel.band_of(u, length))
-    assert got.dtype == np.uint8 and got.shape == (kt, ks)
+    kts = rng.integers(0, kt + 1, n_seg)
+    lengths = np.maximum(kts + rng.integers(0, extra + 1, n_seg), 1)
+    got = tablemodel.segment_tables(tables, gains, kts, lengths)
+    seg = np.repeat(np.arange(n_seg), kts * ks)
+    u, k = np.divmod(np.arange(len(seg)) - np.repeat(np.cumsum(kts * ks) - kts * ks, kts * ks), ks)
+    expected = tablemodel.entry_tables(tables, gains, k, tablemodel.band_of(u, lengths[seg]), seg)
+    assert got.dtype == np.uint8 and got.shape == (kts.sum(), ks)
     np.testing.assert_array_equal(got.ravel(), expected)
+    one = tablemodel.coef_tables(tables, gains[-1], int(kts[-1]), int(lengths[-1]))
+    np.testing.assert_array_equal(one, got[len(got) - kts[-1] :])

@@ -10,9 +10,11 @@ import functools
 
 import constriction
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+import bstcodec
 from bstcodec import copies, entropy, kernels
 from bstcodec.binary import ByteReader
 from bstcodec.quantisation import quantise, quantise_basis
@@ -151,6 +153,45 @@ def test_symbol_reader_returns_what_the_writer_wrote(seed, count, scale):
         assert np.array_equal(reader.read(count, tables), values)
         assert np.array_equal(reader.read(count, entropy.FIXED_TABLE), values[::-1])
         reader.finish()
+
+
+@given(seed=seeds, n_blocks=st.integers(1, 6), corrupt=st.booleans())
+def test_blocks_read_side_by_side_as_each_alone(seed, n_blocks, corrupt):
+    """read_each over several blocks returns each block's values, read alone; a block that is not
+    consumed exactly is refused at its own offset."""
+    rng = np.random.default_rng(seed)
+    blocks, groups = [], []
+    for _ in range(n_blocks):
+        n = [1, int(rng.integers(0, 4)), int(rng.integers(0, 300))]
+        vals = [np.round(rng.laplace(0.0, float(rng.uniform(0.1, 100)), k)).astype(np.int64) for k in n]
+        tabs = [entropy.FIXED_TABLE, 40, rng.integers(0, entropy.N_TABLES, n[2])]
+        writer = entropy.SymbolWriter()
+        for v, t in zip(vals, tabs, strict=True):
+            writer.add(v, t)
+        blocks.append(writer.getvalue())
+        groups.append((n, vals, tabs))
+    if corrupt:  # one more group written than is read: its block ends unused
+        writer = entropy.SymbolWriter()
+        for v, t in zip(groups[-1][1], groups[-1][2], strict=True):
+            writer.add(v, t)
+        writer.add(np.arange(1, 9), entropy.FIXED_TABLE)
+        blocks[-1] = writer.getvalue()
+    data = b"".join(blocks)
+    offsets = np.cumsum([0] + [len(b) for b in blocks])
+    readers = [ByteReader(data[a:b], int(a)) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    with entropy.symbol_budget(len(data) + (1 << 20)):
+        reader = entropy.SymbolReader(readers)
+        for g in range(3):
+            counts = np.array([n[g] for n, _, _ in groups])
+            tables = groups[0][2][g] if g < 2 else np.concatenate([tabs[2] for _, _, tabs in groups])
+            got = reader.read_each(counts, tables)
+            assert np.array_equal(got, np.concatenate([vals[g] for _, vals, _ in groups]))
+        if not corrupt:
+            reader.finish()
+            return
+        with pytest.raises(bstcodec.FormatError) as err:
+            reader.finish()
+        assert err.value.offset == int(offsets[-1])  # the end of the last block's reader
 
 
 def test_lookup_finds_every_token_boundary():

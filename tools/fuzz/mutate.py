@@ -31,7 +31,7 @@ import numpy as np
 
 import bstcodec
 from bstcodec import bitstream, container
-from bstcodec.binary import ByteWriter
+from bstcodec.binary import ByteReader, ByteWriter
 from bstcodec.entropy import MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter
 
 #: Integers that sit on the edges of the format's limits (§4-§12 of the spec).
@@ -135,20 +135,31 @@ class SeedChunk:
 
 
 class _RecordingReader(SymbolReader):
-    """A :class:`SymbolReader` that logs where its block lies and every read."""
+    """A :class:`SymbolReader` that logs where its blocks lie and every read of each."""
 
     log: list[tuple[int, int, list[tuple[np.ndarray, np.ndarray]]]] = []
 
     def __init__(self, reader) -> None:
-        start = reader.offset
+        readers = [reader] if isinstance(reader, ByteReader) else list(reader)
+        starts = [r.offset for r in readers]
         super().__init__(reader)
-        self._groups: list[tuple[np.ndarray, np.ndarray]] = []
-        _RecordingReader.log.append((start, reader.offset, self._groups))
+        self._groups: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in readers]
+        for r, start, groups in zip(readers, starts, self._groups, strict=True):
+            _RecordingReader.log.append((start, r.offset, groups))
 
     def read(self, count, tables, what="symbols"):
         values = super().read(count, tables, what)
-        full = np.broadcast_to(np.asarray(tables, dtype=np.int64), (count,)).copy()
-        self._groups.append((values.copy(), full))
+        full = np.broadcast_to(np.asarray(tables, dtype=np.int64).ravel(), (count,)).copy()
+        self._groups[0].append((values.copy(), full))
+        return values
+
+    def read_each(self, counts, tables, what="symbols"):
+        values = super().read_each(counts, tables, what)
+        if len(self._groups) > 1:  # (one block: read_each is read, logged there)
+            full = np.broadcast_to(np.asarray(tables, dtype=np.int64).ravel(), values.shape)
+            bounds = np.cumsum(np.asarray(counts, dtype=np.int64))[:-1]
+            for groups, v, t in zip(self._groups, np.split(values, bounds), np.split(full, bounds), strict=True):
+                groups.append((v.copy(), t.copy()))
         return values
 
 

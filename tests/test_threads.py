@@ -1,0 +1,139 @@
+"""The codec's threads (bstcodec.threads): the same results with one thread as with several."""
+
+from __future__ import annotations
+
+import contextvars
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import bstcodec
+from bstcodec import bitstream, container, entropy, model, threads
+from bstcodec.binary import ByteReader
+
+_probe: contextvars.ContextVar[str] = contextvars.ContextVar("probe", default="unset")
+
+
+@pytest.fixture
+def n_threads():
+    """Set the thread count for one test; the default afterwards."""
+    yield threads.set_threads
+    threads.set_threads(None)
+
+
+def _long_segment_file() -> bytes:
+    """3000 frames x 40 markers in one segment: a synthesis large enough to split, coefficients
+    decoded in the background (more than BACKGROUND_SEGMENT_BYTES)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(3000)[:, None, None] / 100.0
+    pts = rng.normal(0, 300, (1, 40, 3)) + 60 * np.sin(2 * np.pi * rng.uniform(0.2, 3, (1, 40, 3)) * t)
+    pts += rng.normal(0, 1.0, pts.shape)
+    pts[100:140, 5] = np.nan
+    motion = bstcodec.Motion(pts, [f"m{i}" for i in range(40)], 100.0)
+    return bstcodec.encode(motion, rmse=0.5, segment=3000)
+
+
+LONG = _long_segment_file()
+LONG_CHUNKS = list(container.iter_chunks(LONG))
+
+
+def test_the_long_file_takes_the_threaded_paths():
+    """The fixture exercises what it is for: a split synthesis and a background decode."""
+    coded = bitstream.read(LONG).coded
+    coef = sum(len(c.payload) for c in LONG_CHUNKS if c.type == bitstream.COEFFICIENTS)
+    assert len(coded.segments) == 1 and coef >= bitstream.BACKGROUND_SEGMENT_BYTES
+    rows, ks = coded.header.n_frames, coded.ks
+    assert threads.parts(rows, rows * (ks + 1) * coded.dim) == min(threads.MAX_THREADS, threads.thread_count())
+
+
+@pytest.mark.parametrize("count", [1, 2, 3])
+def test_decoded_points_do_not_depend_on_the_threads(n_threads, count):
+    coded = bitstream.read(LONG).coded
+    n_threads(1)
+    one, synthesis = bstcodec.decode(LONG).points, model.synthesize_modelled(coded)
+    n_threads(count)
+    np.testing.assert_array_equal(bstcodec.decode(LONG).points, one)
+    np.testing.assert_array_equal(model.synthesize_modelled(coded), synthesis)
+
+
+def _outcome(data: bytes) -> tuple[str, int | None] | np.ndarray:
+    try:
+        return bstcodec.decode(data).points
+    except bstcodec.FormatError as exc:
+        return str(exc), exc.offset
+
+
+@settings(max_examples=30)
+@given(kind=st.sampled_from(["MASK", "SHAP", "COEF"]), data=st.data())
+def test_refusals_do_not_depend_on_the_threads(kind, data):
+    """A damaged mask, shape or coefficient chunk (valid CRC): the same error, at the same offset,
+    or the same points, whether the coefficients are decoded in the background or not."""
+    index = next(i for i, c in enumerate(LONG_CHUNKS) if c.type == kind)
+    payload = bytearray(LONG_CHUNKS[index].payload)
+    pos = data.draw(st.integers(0, len(payload) - 1))
+    payload[pos] ^= 1 << data.draw(st.integers(0, 7))
+    parts = [(c.type, bytes(payload) if i == index else c.payload) for i, c in enumerate(LONG_CHUNKS[:-1])]
+    damaged = container.assemble(parts)
+    try:
+        threads.set_threads(1)
+        alone = _outcome(damaged)
+        threads.set_threads(2)
+        both = _outcome(damaged)
+    finally:
+        threads.set_threads(None)
+    if isinstance(alone, np.ndarray):
+        np.testing.assert_array_equal(both, alone)
+    else:
+        assert both == alone
+
+
+def test_run_parts_covers_every_item_once(n_threads):
+    n_threads(2)
+    seen = np.zeros(1001, dtype=np.int64)
+
+    def mark(a: int, b: int) -> None:
+        seen[a:b] += 1
+
+    threads.run_parts(mark, len(seen), 10 * threads.MIN_WORK_PER_PART)
+    assert (seen == 1).all()
+    assert threads.parts(len(seen), threads.MIN_WORK_PER_PART) == 1  # too little work to split
+
+
+@pytest.mark.parametrize("count", [1, 2])
+def test_background_keeps_the_context_and_the_error(n_threads, count):
+    n_threads(count)
+    token = _probe.set("caller")
+    try:
+        assert threads.Background(_probe.get).result() == "caller"
+        job = threads.Background(int, "not a number")
+        job.wait()
+        with pytest.raises(ValueError):
+            job.result()
+    finally:
+        _probe.reset(token)
+
+
+def test_thread_count_settings(n_threads, monkeypatch):
+    monkeypatch.setenv(threads.THREADS_ENV, "1")
+    assert threads.thread_count() == 1
+    n_threads(3)
+    assert threads.thread_count() == 3
+    with pytest.raises(ValueError):
+        threads.set_threads(0)
+
+
+def test_a_budget_share_is_charged_back():
+    """Reads in a share spend a copy of the budget, not the caller's; settling charges them to the
+    caller's budget, and refuses what exceeds it."""
+    where = ByteReader(b"")
+    with entropy.symbol_budget(0):
+        total = entropy.SYMBOLS_ALLOWANCE
+        share = entropy.BudgetShare()
+        share.run(entropy.charge, total - 100, where, "coefficients")  # the share alone: within the budget
+        entropy.charge(200, where, "mask")  # the caller's reads do not see the share's spending
+        with pytest.raises(bstcodec.FormatError, match="exceed"):
+            share.settle(where, "coefficients")
+        with pytest.raises(bstcodec.FormatError, match="exceed"):
+            entropy.BudgetShare().run(entropy.charge, total, where, "coefficients")
