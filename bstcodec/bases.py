@@ -7,9 +7,13 @@ scipy's orthonormal DCT-II, which is exactly eq. 10.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import scipy.fft
 import scipy.linalg.lapack
+
+from . import threads
 
 #: What a transform costs per sample, in multiply-adds of a matrix product (how
 #: :func:`bstcodec.threads.run_parts` weighs work): about 6 ns against 0.05 ns on a 2-core AMD EPYC.
@@ -23,19 +27,44 @@ def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
 
 def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     """Apply Θ to the first ``c.shape[axis]`` DCT coefficients, giving ``n`` samples."""
+    shape = list(c.shape)
+    shape[axis] = n
     if c.shape[axis] == 0:
-        shape = list(c.shape)
-        shape[axis] = n
         return np.zeros(shape)
-    return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
+    return _in_parts(lambda v: scipy.fft.idct(v, type=2, n=n, norm="ortho", axis=axis), c, tuple(shape), axis)
 
 
 def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
     """Apply Θ along ``axis`` of ``c`` (float64, zero-padded to the length), in place."""
-    out = scipy.fft.idct(c, type=2, norm="ortho", axis=axis, overwrite_x=True)
-    if not np.shares_memory(out, c):  # pragma: no cover - pocketfft transforms float64 views in place
-        c[...] = out
+
+    def transform(v: np.ndarray) -> np.ndarray:
+        out = scipy.fft.idct(v, type=2, norm="ortho", axis=axis, overwrite_x=True)
+        if not np.shares_memory(out, v):  # pragma: no cover - pocketfft transforms float64 views in place
+            v[...] = out
+        return v
+
+    _in_parts(transform, c, c.shape, axis, out=c)
     return c
+
+
+def _in_parts(
+    fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, shape: tuple, axis: int, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``fn`` (transforms along ``axis``) of ``x``, in the parts of :func:`bstcodec.threads.run_parts`:
+    ``x`` split along its last other axis; the result of shape ``shape`` (``out`` if given)."""
+    other = x.ndim - 1 if axis % x.ndim != x.ndim - 1 else x.ndim - 2
+    if other < 0 or threads.parts(x.shape[other], x.size * DCT_WORK_PER_SAMPLE) == 1:
+        return fn(x)
+    result = np.empty(shape) if out is None else out
+
+    def part(a: int, b: int) -> None:
+        index = (slice(None),) * other + (slice(a, b),)
+        piece = fn(x[index])
+        if not np.shares_memory(piece, result):  # (transformed in place already)
+            result[index] = piece
+
+    threads.run_parts(part, x.shape[other], x.size * DCT_WORK_PER_SAMPLE)
+    return result
 
 
 def dct_matrix(n: int, k: int | None = None) -> np.ndarray:

@@ -422,18 +422,19 @@ class SymbolReader:
                 raise r.error("rANS stream ends in a zero word")
             words.append(w)
             raws.append(np.frombuffer(r.take(r.varint("extra-bit byte count", r.remaining()), "extra bits"), np.uint8))
-        # Copies in native order, writable, one block after the other: what the kernels are compiled for.
-        self._words = np.concatenate(words).astype(np.uint32) if len(words) != 1 else words[0].astype(np.uint32)
-        self._raw = np.concatenate(raws) if len(raws) != 1 else raws[0].copy()
-        self._word_start = _starts([len(w) for w in words])  # where each block's words and bytes start
-        self._raw_start = _starts([len(r) for r in raws])
-        # Per block [head, stack size] and [next bit, bits in the block]: one row, or one per block.
+        # Copies in native order, writable, one block after the other: what the kernels are compiled
+        # for; per block [head, stack size] and [next bit, bits in the block] (one block: one row).
         if len(words) == 1:
+            self._words, self._raw = words[0].astype(np.uint32), raws[0].copy()
             self._state = kernels.initial_state(self._words)
             self._bits = np.array([0, _BITS_PER_BYTE * len(self._raw)], dtype=np.int64)
-        else:
-            self._state = np.stack([kernels.initial_state(w) for w in words]).reshape(-1, 2)
-            self._bits = np.stack([np.zeros(len(raws), dtype=np.int64), _BITS_PER_BYTE * np.diff(self._raw_start)], 1)
+            return
+        self._words = np.concatenate(words).astype(np.uint32) if words else np.zeros(0, dtype=np.uint32)
+        self._raw = np.concatenate(raws) if raws else np.zeros(0, dtype=np.uint8)
+        self._word_start = _starts([len(w) for w in words])  # where each block's words and bytes start
+        self._raw_start = _starts([len(r) for r in raws])
+        self._state = np.stack([kernels.initial_state(w) for w in words]).reshape(-1, 2)
+        self._bits = np.stack([np.zeros(len(raws), dtype=np.int64), _BITS_PER_BYTE * np.diff(self._raw_start)], 1)
 
     def read(self, count: int, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
         """Decode ``count`` integers coded with ``tables`` (one per value, or one for all) from the one block."""
@@ -486,6 +487,8 @@ class SymbolReader:
 
     def _table_bytes(self, tables: np.ndarray | int, what: str) -> np.ndarray:
         """``tables`` as contiguous uint8, what the kernels are fastest on (they check them again)."""
+        if isinstance(tables, int) and 0 <= tables < N_TABLES:  # one table for all: the common case
+            return np.full(1, tables, dtype=np.uint8)
         tables = np.ascontiguousarray(tables).ravel()
         if tables.dtype.kind not in "iu":
             raise ValueError(f"{what}: table indices must be integers")
@@ -504,15 +507,14 @@ class SymbolReader:
                 raise self._readers[b].error(f"{what}: rANS stream not exhausted (corrupt data)")
             used_bytes = -(-bitpos // _BITS_PER_BYTE)
             partial = bitpos % _BITS_PER_BYTE
-            last = int(self._raw[self._raw_start[b] + used_bytes - 1]) if partial else 0
+            first = self._raw_start[b] if len(states) > 1 else 0
+            last = int(self._raw[first + used_bytes - 1]) if partial else 0
             if used_bytes * _BITS_PER_BYTE != n_bits or last & ((1 << (_BITS_PER_BYTE - partial)) - 1):
                 raise self._readers[b].error(f"{what}: extra-bit stream has unused or non-zero padding bits")
 
 
 def _starts(sizes) -> np.ndarray:
     """Where each of consecutive pieces of ``sizes`` starts, and the end (int64)."""
-    if len(sizes) == 1:  # one block: the common case, without the cumulative sum
-        return np.array([0, sizes[0]], dtype=np.int64)
     out = np.zeros(len(sizes) + 1, dtype=np.int64)
     np.cumsum(sizes, out=out[1:])
     return out

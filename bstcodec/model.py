@@ -285,15 +285,13 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
             q = chosen[first + i].q
             stack[i, : q.shape[0], :ks] = q
         w = stack.reshape(n * length, ks + 1)
-        work = n * length * ks * bases.DCT_WORK_PER_SAMPLE
-        threads.run_parts(lambda a, b, st=stack: bases.idct_in_place(st[:, :, a:b], axis=1), ks, work)
+        bases.idct_in_place(stack[:, :, :ks], axis=1)
         if identity:
             x = np.multiply(w[:, :ks], coded.coef_step)
             x += mean
         else:
             w[:, ks] = 1.0
-            x = np.empty((n * length, coded.dim))
-            threads.run_parts(lambda a, b, w=w, x=x: np.matmul(w[a:b], scaled, out=x[a:b]), len(w), w.size * coded.dim)
+            x = threads.matmul(w, scaled)
         parts.append(x)
     if not parts:
         return np.zeros((0, coded.dim))

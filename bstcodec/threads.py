@@ -22,10 +22,14 @@ import os
 from collections.abc import Callable, Iterator
 from typing import TypeVar
 
+import numpy as np
+
 F = TypeVar("F", bound=Callable)
 
-#: Most threads the codec uses by default (when the machine has that many cores).
+#: Most threads the codec uses by default (when the machine has that many cores), and the most
+#: parts a computation is split into, whatever the threads.
 MAX_THREADS = 2
+MAX_PARTS = MAX_THREADS
 #: Work (multiply-adds) a part must have, about half a millisecond: handing a part to a thread
 #: costs tens of microseconds.
 MIN_WORK_PER_PART = 10_000_000
@@ -96,27 +100,39 @@ def _pool(workers: int, purpose: str) -> concurrent.futures.ThreadPoolExecutor:
 
 
 def parts(n_items: int, work: int) -> int:
-    """How many parts to split ``n_items`` items holding ``work`` multiply-adds into."""
-    if work < 2 * MIN_WORK_PER_PART or n_items < 2:
-        return 1
-    return max(1, min(thread_count(), n_items, work // MIN_WORK_PER_PART))
+    """How many parts :func:`run_parts` splits ``n_items`` items holding ``work`` multiply-adds into.
+
+    It depends on the work only, never on the threads: a product or a transform computed in parts
+    can differ in its last bits from the same computation in one call (OpenBLAS picks its kernels
+    by size), and the codec's output must not depend on the machine.
+    """
+    return max(1, min(MAX_PARTS, n_items, work // MIN_WORK_PER_PART))
 
 
 def run_parts(fn: Callable[[int, int], None], n_items: int, work: int) -> None:
-    """Call ``fn(start, stop)`` on consecutive ranges covering 0 .. n_items, in parallel threads.
+    """Call ``fn(start, stop)`` on the :func:`parts` consecutive ranges covering 0 .. n_items, on
+    up to :func:`thread_count` threads (one: one after the other, on the calling thread).
 
-    ``fn`` must release the GIL to gain anything (numpy products and scipy
-    transforms do) and write only its own range of the output.
+    ``fn`` must write only its own range of the output, and release the GIL to gain anything
+    (numpy products and scipy transforms do).
     """
     n = parts(n_items, work)
     bounds = [n_items * i // n for i in range(n + 1)]
-    if n == 1:
-        fn(0, n_items)
-        return
-    others = [_pool(n - 1, "parts").submit(fn, a, b) for a, b in zip(bounds[1:-1], bounds[2:], strict=True)]
-    fn(bounds[0], bounds[1])
+    ranges = list(zip(bounds[:-1], bounds[1:], strict=True))
+    workers = min(thread_count(), n) - 1
+    others = [_pool(workers, "parts").submit(fn, a, b) for a, b in ranges[1:]] if workers else []
+    for a, b in ranges if not workers else ranges[:1]:
+        fn(a, b)
     for f in others:
         f.result()
+
+
+def matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``a @ b`` (2-D), its rows computed in :func:`run_parts`' parts."""
+    if out is None:
+        out = np.empty((a.shape[0], b.shape[1]), dtype=np.result_type(a, b))
+    run_parts(lambda i, j: np.matmul(a[i:j], b, out=out[i:j]), a.shape[0], a.size * b.shape[1])
+    return out
 
 
 class Background:

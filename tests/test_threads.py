@@ -23,19 +23,19 @@ def n_threads():
     threads.set_threads(None)
 
 
-def _long_segment_file() -> bytes:
-    """3000 frames x 40 markers in one segment: a synthesis large enough to split, coefficients
-    decoded in the background (more than BACKGROUND_SEGMENT_BYTES)."""
+def _long_motion() -> bstcodec.Motion:
+    """3000 frames x 40 markers: products and transforms large enough to split."""
     rng = np.random.default_rng(3)
     t = np.arange(3000)[:, None, None] / 100.0
     pts = rng.normal(0, 300, (1, 40, 3)) + 60 * np.sin(2 * np.pi * rng.uniform(0.2, 3, (1, 40, 3)) * t)
     pts += rng.normal(0, 1.0, pts.shape)
     pts[100:140, 5] = np.nan
-    motion = bstcodec.Motion(pts, [f"m{i}" for i in range(40)], 100.0)
-    return bstcodec.encode(motion, rmse=0.5, segment=3000)
+    return bstcodec.Motion(pts, [f"m{i}" for i in range(40)], 100.0)
 
 
-LONG = _long_segment_file()
+MOTION = _long_motion()
+#: In one segment: coefficients decoded in the background (more than BACKGROUND_SEGMENT_BYTES).
+LONG = bstcodec.encode(MOTION, rmse=0.5, segment=3000)
 LONG_CHUNKS = list(container.iter_chunks(LONG))
 
 
@@ -56,6 +56,15 @@ def test_decoded_points_do_not_depend_on_the_threads(n_threads, count):
     n_threads(count)
     np.testing.assert_array_equal(bstcodec.decode(LONG).points, one)
     np.testing.assert_array_equal(model.synthesize_modelled(coded), synthesis)
+
+
+@pytest.mark.parametrize("options", [{"rmse": 0.5, "segment": 3000}, {"rmse": 1.0}, {"bytes": 20000}])
+def test_encoded_bytes_do_not_depend_on_the_threads(n_threads, options):
+    """The same file on a machine of one core and one of many (the parts depend on the work only)."""
+    n_threads(1)
+    one = bstcodec.encode(MOTION, **options)
+    n_threads(2)
+    assert bstcodec.encode(MOTION, **options) == one
 
 
 def _outcome(data: bytes) -> tuple[str, int | None] | np.ndarray:
