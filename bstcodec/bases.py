@@ -20,6 +20,11 @@ from . import threads
 DCT_WORK_PER_SAMPLE = 100
 
 
+def _split(x: np.ndarray) -> bool:
+    """Whether the transforms of ``x`` are worth splitting in parts (:func:`_in_parts`)."""
+    return threads.parts(x.size, x.size * DCT_WORK_PER_SAMPLE) > 1
+
+
 def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
     """Apply Θᵀ (orthonormal DCT-II, eq. 10) along ``axis``."""
     return scipy.fft.dct(x, type=2, norm="ortho", axis=axis)
@@ -31,6 +36,8 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     shape[axis] = n
     if c.shape[axis] == 0:
         return np.zeros(shape)
+    if not _split(c):  # (most calls: the runs of one length of mask-adaptive runs)
+        return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
     return _in_parts(lambda v: scipy.fft.idct(v, type=2, n=n, norm="ortho", axis=axis), c, tuple(shape), axis)
 
 

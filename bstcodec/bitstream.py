@@ -877,8 +877,7 @@ def _read_segments(blocks: list[tuple[int, ByteReader]], mdl: dict, segments: li
     if runs:
         cells = [mdl["cells"][s] for s in index]
         counts = np.array([len(col) for col, _ in cells], dtype=np.int64)
-        col, band = np.concatenate([c for c, _ in cells]), np.concatenate([b for _, b in cells])
-        coef = entry_tables(tables, gains, col, band, np.repeat(np.arange(len(blocks)), counts))
+        coef = np.concatenate([entry_tables(tables, g, col, band) for g, (col, band) in zip(gains, cells, strict=True)])
     else:
         counts = kt * mdl["ks"]
         coef = segment_tables(tables, gains, kt, lengths)

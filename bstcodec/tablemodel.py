@@ -84,16 +84,12 @@ def segment_tables(model: TableModel, gains: np.ndarray, kt: np.ndarray, lengths
     return per_band[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]
 
 
-def entry_tables(
-    model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray, segment: np.ndarray | int = 0
-) -> np.ndarray:
-    """Table of each coefficient given its component ``col``, ``band`` and ``segment`` (mask-adaptive runs).
+def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """Table of each coefficient of one segment given its component ``col`` and ``band`` (mask-adaptive runs).
 
-    The formula of :func:`segment_tables`, per entry instead of per (row, column); ``gains`` is
-    one segment's, or one row per segment.
+    The formula of :func:`segment_tables`, per entry instead of per (row, column).
     """
-    gain = np.atleast_2d(gains)[segment, group(band, model.n_g)]
-    t = model.p[col, group(band, model.n_p)] + model.b[band] + gain
+    t = model.p[col, group(band, model.n_p)] + model.b[band] + gains[group(band, model.n_g)]
     return np.clip(t, 0, N_TABLES - 1).astype(np.uint8)
 
 

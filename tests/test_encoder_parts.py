@@ -392,7 +392,10 @@ def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
     got = tablemodel.segment_tables(tables, gains, kts, lengths)
     seg = np.repeat(np.arange(n_seg), kts * ks)
     u, k = np.divmod(np.arange(len(seg)) - np.repeat(np.cumsum(kts * ks) - kts * ks, kts * ks), ks)
-    expected = tablemodel.entry_tables(tables, gains, k, tablemodel.band_of(u, lengths[seg]), seg)
+    band = tablemodel.band_of(u, lengths[seg])
+    expected = np.concatenate(
+        [tablemodel.entry_tables(tables, gains[i], k[seg == i], band[seg == i]) for i in range(n_seg)]
+    )
     assert got.dtype == np.uint8 and got.shape == (kts.sum(), ks)
     np.testing.assert_array_equal(got.ravel(), expected)
     one = tablemodel.coef_tables(tables, gains[-1], int(kts[-1]), int(lengths[-1]))

@@ -53,6 +53,7 @@ import peers  # noqa: E402
 import bstcodec  # noqa: E402
 import bstcodec.allocator  # noqa: E402
 import bstcodec.extras  # noqa: E402
+import bstcodec.threads  # noqa: E402
 from bstcodec.samples import SMALL_SAMPLE  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -714,10 +715,14 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
             "model": (lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), reps),
             "search": (lambda: bstcodec.copies.find(motion.points), reps),
             "decode": (lambda: bstcodec.decode(data), reps),
+            "model_1": (one_thread(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False)), reps),
+            "search_1": (one_thread(lambda: bstcodec.copies.find(motion.points)), reps),
+            "decode_1": (one_thread(lambda: bstcodec.decode(data)), reps),
             **sz3_calls,
         }
     )
     model_s, search_s, decode_s = times["model"], times["search"], times["decode"]
+    encode_1_s, decode_1_s = times["model_1"] + times["search_1"], times["decode_1"]
     sz3_encode_s, sz3_decode_s = times["sz3_encode"], times["sz3_decode"]
     encode_s = model_s + search_s
     faults = {
@@ -756,6 +761,9 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "sz3_fill_and_layout_s": prep_s,
         "encode_over_sz3": encode_s / sz3_encode_s,
         "decode_over_sz3": decode_s / sz3_decode_s,
+        "threads": bstcodec.threads.thread_count(),
+        "bst_encode_one_thread_s": encode_1_s,
+        "bst_decode_one_thread_s": decode_1_s,
         "freed_memory_kept": kept,
         "page_faults_per_call": faults,
         "recordings": [speed_of_recording(path, reps, sz3_reps) for path in find_recordings([folder])],
@@ -827,6 +835,19 @@ def profile_speed(folder: Path) -> str:
     return out.getvalue()
 
 
+def one_thread(fn: Callable[[], object]) -> Callable[[], object]:
+    """``fn`` run with the codec on one thread (``bstcodec.threads.set_threads(1)``)."""
+
+    def call() -> object:
+        bstcodec.threads.set_threads(1)
+        try:
+            return fn()
+        finally:
+            bstcodec.threads.set_threads(None)
+
+    return call
+
+
 #: How the speed report names the allocator setting (:mod:`bstcodec.allocator`).
 ALLOCATOR_NOTE = {True: "kept for reuse (as `bstc` does)", False: "returned to the system (glibc's default)"}
 
@@ -850,6 +871,20 @@ def render_speed(s: dict) -> str:
             _g(s["sz3_rmse_mm"]),
         ],
         ["ratio bstcodec / SZ3", f"{s['encode_over_sz3']:.1f}x", f"{s['decode_over_sz3']:.1f}x", "", ""],
+        [
+            "bstcodec on one thread (`BSTC_THREADS=1`)",
+            f"{s['bst_encode_one_thread_s'] * 1e3:.1f}",
+            f"{s['bst_decode_one_thread_s'] * 1e3:.2f}",
+            "",
+            "",
+        ],
+        [
+            "ratio, one thread / SZ3",
+            f"{s['bst_encode_one_thread_s'] / s['sz3_encode_s']:.1f}x",
+            f"{s['bst_decode_one_thread_s'] / s['sz3_decode_s']:.1f}x",
+            "",
+            "",
+        ],
     ]
     return "\n".join(
         [
@@ -860,6 +895,8 @@ def render_speed(s: dict) -> str:
             "the calls in turn, file reading excluded;",
             f"SZ3 times are the compress/decompress calls on the prepared 1-D float32 array "
             f"(gap filling + layout: {s['sz3_fill_and_layout_s'] * 1e3:.2f} ms more).",
+            f"bstcodec uses up to {s['threads']} threads (`bstcodec.threads`; the shared recordings below too), "
+            "SZ3 one.",
             "",
             *_table(["", "encode ms", "decode ms", "bytes", "3D RMSE mm"], rows),
             "",
