@@ -20,9 +20,13 @@ from . import threads
 DCT_WORK_PER_SAMPLE = 100
 
 
-def _split(x: np.ndarray) -> bool:
-    """Whether the transforms of ``x`` are worth splitting in parts (:func:`_in_parts`)."""
-    return threads.parts(x.size, x.size * DCT_WORK_PER_SAMPLE) > 1
+def _split_axis(x: np.ndarray, axis: int) -> int | None:
+    """The axis along which :func:`_in_parts` splits the transforms of ``x`` along ``axis`` (the last
+    other one), or None when they are one part (:func:`bstcodec.threads.parts`)."""
+    other = x.ndim - 1 if axis % x.ndim != x.ndim - 1 else x.ndim - 2
+    if other < 0 or threads.parts(x.shape[other], x.size * DCT_WORK_PER_SAMPLE) == 1:
+        return None
+    return other
 
 
 def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -36,9 +40,10 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     shape[axis] = n
     if c.shape[axis] == 0:
         return np.zeros(shape)
-    if not _split(c):  # (most calls: the runs of one length of mask-adaptive runs)
+    other = _split_axis(c, axis)
+    if other is None:  # (most calls: the runs of one length of mask-adaptive runs)
         return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
-    return _in_parts(lambda v: scipy.fft.idct(v, type=2, n=n, norm="ortho", axis=axis), c, tuple(shape), axis)
+    return _in_parts(lambda v: scipy.fft.idct(v, type=2, n=n, norm="ortho", axis=axis), c, np.empty(shape), other)
 
 
 def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -50,28 +55,24 @@ def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
             v[...] = out
         return v
 
-    _in_parts(transform, c, c.shape, axis, out=c)
-    return c
+    other = _split_axis(c, axis)
+    if other is None:
+        return transform(c)
+    return _in_parts(transform, c, c, other)
 
 
-def _in_parts(
-    fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, shape: tuple, axis: int, out: np.ndarray | None = None
-) -> np.ndarray:
-    """``fn`` (transforms along ``axis``) of ``x``, in the parts of :func:`bstcodec.threads.run_parts`:
-    ``x`` split along its last other axis; the result of shape ``shape`` (``out`` if given)."""
-    other = x.ndim - 1 if axis % x.ndim != x.ndim - 1 else x.ndim - 2
-    if other < 0 or threads.parts(x.shape[other], x.size * DCT_WORK_PER_SAMPLE) == 1:
-        return fn(x)
-    result = np.empty(shape) if out is None else out
+def _in_parts(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, out: np.ndarray, other: int) -> np.ndarray:
+    """``fn`` (transforms) of ``x`` into ``out``, in the parts of :func:`bstcodec.threads.run_parts`,
+    ``x`` split along axis ``other``."""
 
     def part(a: int, b: int) -> None:
         index = (slice(None),) * other + (slice(a, b),)
         piece = fn(x[index])
-        if not np.shares_memory(piece, result):  # (transformed in place already)
-            result[index] = piece
+        if not np.shares_memory(piece, out):  # (transformed in place already)
+            out[index] = piece
 
     threads.run_parts(part, x.shape[other], x.size * DCT_WORK_PER_SAMPLE)
-    return result
+    return out
 
 
 def dct_matrix(n: int, k: int | None = None) -> np.ndarray:

@@ -79,6 +79,8 @@ def segment_tables(model: TableModel, gains: np.ndarray, kt: np.ndarray, lengths
     per_band = levels[None, :, :] + loudness.astype(np.int16)[:, :, None]
     per_band = np.clip(per_band, 0, N_TABLES - 1, out=per_band).astype(np.uint8)
     kt = np.asarray(kt, dtype=np.int64)
+    if len(kt) == 1:  # one segment (most files, and coef_tables): its rows' bands directly
+        return per_band[0, band_of(np.arange(kt[0]), int(np.asarray(lengths)[0]))]
     segment = np.repeat(np.arange(len(kt)), kt)
     row = np.arange(len(segment)) - np.repeat(np.cumsum(kt) - kt, kt)
     return per_band[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]

@@ -99,6 +99,11 @@ def _pool(workers: int, purpose: str) -> concurrent.futures.ThreadPoolExecutor:
     return concurrent.futures.ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"bstcodec-{purpose}")
 
 
+# A forked child has none of its parent's threads: its pools must be new ones, or their work would never run.
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_pool.cache_clear)
+
+
 def parts(n_items: int, work: int) -> int:
     """How many parts :func:`run_parts` splits ``n_items`` items holding ``work`` multiply-adds into.
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextvars
+import multiprocessing
 
 import numpy as np
 import pytest
@@ -146,3 +147,25 @@ def test_a_budget_share_is_charged_back():
             share.settle(where, "coefficients")
         with pytest.raises(bstcodec.FormatError, match="exceed"):
             entropy.BudgetShare().run(entropy.charge, total, where, "coefficients")
+
+
+def _decode_in_child(queue) -> None:
+    queue.put(bstcodec.decode(LONG).points.shape)
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="no fork on this system")
+def test_a_forked_child_decodes_with_its_own_threads(n_threads):
+    """After the parent's pools have run, a forked child (multiprocessing's default on Linux) gets
+    new ones: its decode finishes instead of waiting for threads it does not have."""
+    n_threads(2)
+    bstcodec.decode(LONG)  # the parent's pools now hold threads
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    child = context.Process(target=_decode_in_child, args=(queue,))
+    child.start()
+    child.join(timeout=60)
+    alive = child.is_alive()
+    if alive:
+        child.kill()
+    assert not alive and child.exitcode == 0
+    assert queue.get(timeout=5) == (MOTION.n_frames, MOTION.n_markers, 3)
