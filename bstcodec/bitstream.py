@@ -586,7 +586,7 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
         if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
             raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
         # The basis the synthesis needs, built meanwhile.
-        basis = shape.basis(XYZ * n_modelled) if background and shape.kind != SHAPE_IDENTITY else None
+        basis = shape.basis(XYZ * n_modelled) if background is not None and shape.kind != SHAPE_IDENTITY else None
     finally:
         if background is not None:
             background.wait()
@@ -866,15 +866,15 @@ def _read_segments(blocks: list[tuple[int, ByteReader]], mdl: dict, segments: li
     tables: TableModel = mdl["tables"]
     readers = [b for _, b in blocks]
     sym = SymbolReader(readers)
-    runs = mdl["flags"] & FLAG_RUNS
-    if not runs:
-        kt = sym.read_each(np.ones(len(blocks)), FIXED_TABLE, "segment header")
+    adaptive = mdl["flags"] & FLAG_RUNS
+    if not adaptive:
+        kt = sym.read_each(np.ones(len(blocks), dtype=np.int64), FIXED_TABLE, "segment header")
         for i in np.flatnonzero((kt < 0) | (kt > lengths))[:1]:
             raise readers[i].error(f"Kt = {kt[i]} out of range for a {lengths[i]}-frame segment")
     gains = sym.read_each(np.full(len(blocks), tables.n_g), mdl["t_gain"], "segment gains").reshape(-1, tables.n_g)
     for i in np.flatnonzero(np.abs(gains).max(axis=1, initial=0) > 4 * N_TABLES)[:1]:
         raise readers[i].error("segment gain out of range")
-    if runs:
+    if adaptive:
         cells = [mdl["cells"][s] for s in index]
         counts = np.array([len(col) for col, _ in cells], dtype=np.int64)
         coef = np.concatenate([entry_tables(tables, g, col, band) for g, (col, band) in zip(gains, cells, strict=True)])
@@ -885,7 +885,7 @@ def _read_segments(blocks: list[tuple[int, ByteReader]], mdl: dict, segments: li
     sym.finish("segment symbols")
     for i, (s, block) in enumerate(blocks):
         block.expect_end("segment")
-        segments[s] = Segment(int(lengths[i]), gains[i], q[i] if runs else q[i].reshape(kt[i], mdl["ks"]))
+        segments[s] = Segment(int(lengths[i]), gains[i], q[i] if adaptive else q[i].reshape(kt[i], mdl["ks"]))
 
 
 def _read_stats(chunk: container.Chunk) -> Stats:

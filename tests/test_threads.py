@@ -46,7 +46,7 @@ def test_the_long_file_takes_the_threaded_paths():
     coef = sum(len(c.payload) for c in LONG_CHUNKS if c.type == bitstream.COEFFICIENTS)
     assert len(coded.segments) == 1 and coef >= bitstream.BACKGROUND_SEGMENT_BYTES
     rows, ks = coded.header.n_frames, coded.ks
-    assert threads.parts(rows, rows * (ks + 1) * coded.dim) == min(threads.MAX_THREADS, threads.thread_count())
+    assert threads.parts(rows, rows * (ks + 1) * coded.dim) == threads.MAX_PARTS
 
 
 @pytest.mark.parametrize("count", [1, 2, 3])
