@@ -14,7 +14,6 @@ Batch workers, one process per file, use one thread each.
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import contextvars
 import functools
@@ -94,9 +93,14 @@ def thread_count() -> int:
 
 
 @functools.cache
-def _pool(workers: int, purpose: str) -> concurrent.futures.ThreadPoolExecutor:
-    """The threads of one purpose (parts, background): one never waits on the other's queue."""
-    return concurrent.futures.ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"bstcodec-{purpose}")
+def _pool(workers: int, purpose: str):
+    """The threads of one purpose (parts, background): one never waits on the other's queue.
+
+    (concurrent.futures is imported here, on first use: ``bstc --help`` does not pay for it.)
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"bstcodec-{purpose}")
 
 
 # A forked child has none of its parent's threads: its pools must be new ones, or their work would never run.
@@ -163,7 +167,7 @@ class Background:
     def wait(self) -> None:
         """Wait until ``fn`` has finished (raising nothing)."""
         if self._future is not None:
-            concurrent.futures.wait([self._future])
+            self._future.exception()  # waits; the exception, if any, is raised by result()
 
     def result(self) -> object:
         """What ``fn`` returned; raises what it raised."""
