@@ -429,8 +429,8 @@ class SymbolReader:
             self._state = kernels.initial_state(self._words)
             self._bits = np.array([0, _BITS_PER_BYTE * len(self._raw)], dtype=np.int64)
             return
-        self._words = np.concatenate(words).astype(np.uint32) if words else np.zeros(0, dtype=np.uint32)
-        self._raw = np.concatenate(raws) if raws else np.zeros(0, dtype=np.uint8)
+        self._words = np.concatenate(words).astype(np.uint32)
+        self._raw = np.concatenate(raws)
         self._word_start = _starts([len(w) for w in words])  # where each block's words and bytes start
         self._raw_start = _starts([len(r) for r in raws])
         self._state = np.stack([kernels.initial_state(w) for w in words]).reshape(-1, 2)
