@@ -3,6 +3,10 @@
 The DCT basis (paper eq. 10) is never stored: a decoder rebuilds it from the
 segment length. ``dct``/``idct`` apply Θᵀ and Θ along the first axis with
 scipy's orthonormal DCT-II, which is exactly eq. 10.
+
+scipy is imported where it is first used, not with this module: importing
+``scipy.fft`` takes about a third of a second, which commands that transform
+nothing (``bstc --help``) need not pay.
 """
 
 from __future__ import annotations
@@ -10,8 +14,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-import scipy.fft
-import scipy.linalg.lapack
 
 from . import threads
 
@@ -31,11 +33,15 @@ def _split_axis(x: np.ndarray, axis: int) -> int | None:
 
 def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
     """Apply Θᵀ (orthonormal DCT-II, eq. 10) along ``axis``."""
+    import scipy.fft
+
     return scipy.fft.dct(x, type=2, norm="ortho", axis=axis)
 
 
 def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     """Apply Θ to the first ``c.shape[axis]`` DCT coefficients, giving ``n`` samples."""
+    import scipy.fft
+
     shape = list(c.shape)
     shape[axis] = n
     if c.shape[axis] == 0:
@@ -48,6 +54,7 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
 
 def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
     """Apply Θ along ``axis`` of ``c`` (float64, zero-padded to the length), in place."""
+    import scipy.fft
 
     def transform(v: np.ndarray) -> np.ndarray:
         out = scipy.fft.idct(v, type=2, norm="ortho", axis=axis, overwrite_x=True)
@@ -124,6 +131,8 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     ``I - tau v v^T`` form), or right to left in numpy when a reflection has
     no such form (its first entry is 0).
     """
+    import scipy.linalg.lapack
+
     ks = len(coords)
     if ks == 0:
         return np.eye(dim, 0)

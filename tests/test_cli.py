@@ -125,6 +125,23 @@ def test_help_and_version():
     assert bstcodec.__version__ in run("--version").stdout.decode()
 
 
+def test_help_imports_neither_scipy_nor_numba():
+    """``bstc --help`` starts without the heavy imports (scipy.fft alone takes about a third of a
+    second): they happen where a transform or a kernel first runs."""
+    script = (
+        "import sys\n"
+        "from bstcodec import cli\n"
+        "try:\n"
+        "    cli.main(['--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'numba', 'h5py', 'ezc3d'}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert proc.stdout.decode().splitlines()[-1] == "[]"
+
+
 def test_copies_in_info_and_no_copies_option(tmp_path):
     """A recording with a repeated marker: info reports the copy (and no missing samples); --no-copies has none."""
     rng = np.random.default_rng(0)
