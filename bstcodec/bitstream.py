@@ -576,8 +576,7 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     background = None
     coef_bytes = sum(len(c.payload) for c in coef_chunks)
     if not mdl["flags"] & FLAG_RUNS and coef_bytes >= BACKGROUND_SEGMENT_BYTES * max(len(wanted), 1):
-        share = entropy.BudgetShare()
-        background = threads.Background(share.run, _read_coef_chunks, coef_chunks, mdl, segments, wanted)
+        background, share = _coef_in_background(coef_chunks, mdl, segments, wanted)
     try:
         mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
         shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
@@ -836,10 +835,35 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
 
 def _read_coef_chunks(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range) -> None:
     for chunk in chunks:
-        _read_coef(chunk, mdl, segments, wanted)
+        pending = _read_coef(chunk, mdl, segments, wanted)
+        if pending is not None:
+            pending.read(segments)
 
 
-def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> None:
+def _coef_in_background(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range):
+    """Decode the coefficients of ``chunks`` in another thread (:class:`bstcodec.threads.Background`).
+
+    The first chunk's Python work (its segments' Kt, gains and tables) is done here, so that the
+    other thread runs mostly the kernel, which releases the GIL, while this one reads the mask and
+    shape. Errors are kept for ``result()`` either way: the mask's and shape's come first.
+    Returns the background work and the budget share its reads spend.
+    """
+    share = entropy.BudgetShare()
+    try:
+        first = share.run(_read_coef, chunks[0], mdl, segments, wanted)
+    except FormatError as exc:
+        return threads.Background.failed(exc), share
+
+    def rest() -> None:
+        if first is not None:
+            first.read(segments)
+        _read_coef_chunks(chunks[1:], mdl, segments, wanted)
+
+    return threads.Background(share.run, rest), share
+
+
+def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> PendingSegments | None:
+    """Parse a COEF chunk and read its wanted segments' heads; their coefficients are left to read."""
     r = _reader(chunk)
     lengths = mdl["lengths"]
     first = r.varint("first segment", len(lengths))
@@ -854,13 +878,37 @@ def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range)
             blocks.append((s, block))
         segments[s] = Segment(int(lengths[s]), None, None)
     r.expect_end("COEF chunk")
-    if blocks:
-        _read_segments(blocks, mdl, segments)
+    return _read_heads(blocks, mdl) if blocks else None
 
 
-def _read_segments(blocks: list[tuple[int, ByteReader]], mdl: dict, segments: list) -> None:
-    """The segments of ``blocks`` ((index, bytes) each), side by side: each of their symbol groups
-    (Kt, gains, coefficients) in one read of every block (§9)."""
+@dataclass
+class PendingSegments:
+    """Segments whose Kt and gains are read, side by side (:func:`_read_heads`): their
+    coefficients are one read of every block, left to :meth:`read`."""
+
+    symbols: SymbolReader
+    blocks: list[tuple[int, ByteReader]]
+    lengths: np.ndarray
+    gains: np.ndarray
+    counts: np.ndarray
+    tables: np.ndarray
+    #: Kt of each segment (its coefficients are Kt x Ks); None with mask-adaptive runs (file order).
+    rows: np.ndarray | None
+    ks: int
+
+    def read(self, segments: list) -> None:
+        """Decode the coefficients and set ``segments[s]`` of each block."""
+        q = np.split(self.symbols.read_each(self.counts, self.tables, "coefficients"), np.cumsum(self.counts)[:-1])
+        self.symbols.finish("segment symbols")
+        for i, (s, block) in enumerate(self.blocks):
+            block.expect_end("segment")
+            values = q[i] if self.rows is None else q[i].reshape(self.rows[i], self.ks)
+            segments[s] = Segment(int(self.lengths[i]), self.gains[i], values)
+
+
+def _read_heads(blocks: list[tuple[int, ByteReader]], mdl: dict) -> PendingSegments:
+    """The segments of ``blocks`` ((index, bytes) each), side by side: their Kt and gains in one
+    read of every block each, and the tables of their coefficients (§9)."""
     index = np.array([s for s, _ in blocks], dtype=np.int64)
     lengths = mdl["lengths"][index]
     tables: TableModel = mdl["tables"]
@@ -878,14 +926,9 @@ def _read_segments(blocks: list[tuple[int, ByteReader]], mdl: dict, segments: li
         cells = [mdl["cells"][s] for s in index]
         counts = np.array([len(col) for col, _ in cells], dtype=np.int64)
         coef = np.concatenate([entry_tables(tables, g, col, band) for g, (col, band) in zip(gains, cells, strict=True)])
-    else:
-        counts = kt * mdl["ks"]
-        coef = segment_tables(tables, gains, kt, lengths)
-    q = np.split(sym.read_each(counts, coef, "coefficients"), np.cumsum(counts)[:-1])
-    sym.finish("segment symbols")
-    for i, (s, block) in enumerate(blocks):
-        block.expect_end("segment")
-        segments[s] = Segment(int(lengths[i]), gains[i], q[i] if adaptive else q[i].reshape(kt[i], mdl["ks"]))
+        return PendingSegments(sym, blocks, lengths, gains, counts, coef, None, mdl["ks"])
+    coef = segment_tables(tables, gains, kt, lengths)
+    return PendingSegments(sym, blocks, lengths, gains, kt * mdl["ks"], coef, kt, mdl["ks"])
 
 
 def _read_stats(chunk: container.Chunk) -> Stats:

@@ -164,6 +164,13 @@ class Background:
         except Exception as exc:  # noqa: BLE001 - kept for result(), as a thread would keep it
             self._error = exc
 
+    @classmethod
+    def failed(cls, error: Exception) -> Background:
+        """Work that has already failed with ``error`` (raised by :meth:`result`)."""
+        done = cls.__new__(cls)
+        done._future, done._value, done._error = None, None, error
+        return done
+
     def wait(self) -> None:
         """Wait until ``fn`` has finished (raising nothing)."""
         if self._future is not None:

@@ -25,11 +25,12 @@ def n_threads():
 
 
 def _long_motion() -> bstcodec.Motion:
-    """3000 frames x 40 markers: products and transforms large enough to split."""
+    """3000 frames x 40 markers mixing 60 random walks: a PCA basis of about 60 components, so
+    that products and transforms are large enough to split (and no mask-adaptive runs)."""
     rng = np.random.default_rng(3)
-    t = np.arange(3000)[:, None, None] / 100.0
-    pts = rng.normal(0, 300, (1, 40, 3)) + 60 * np.sin(2 * np.pi * rng.uniform(0.2, 3, (1, 40, 3)) * t)
-    pts += rng.normal(0, 1.0, pts.shape)
+    walks = np.cumsum(rng.normal(0, 1.0, (3000, 60)), axis=0)
+    pts = (walks @ rng.normal(0, 1.0, (60, 120))).reshape(3000, 40, 3) + rng.normal(0, 300, (1, 40, 3))
+    pts += rng.normal(0, 0.3, pts.shape)
     pts[100:140, 5] = np.nan
     return bstcodec.Motion(pts, [f"m{i}" for i in range(40)], 100.0)
 
@@ -45,6 +46,7 @@ def test_the_long_file_takes_the_threaded_paths():
     coded = bitstream.read(LONG).coded
     coef = sum(len(c.payload) for c in LONG_CHUNKS if c.type == bitstream.COEFFICIENTS)
     assert len(coded.segments) == 1 and coef >= bitstream.BACKGROUND_SEGMENT_BYTES
+    assert coded.shape.kind != bitstream.SHAPE_IDENTITY and not coded.flags & bitstream.FLAG_RUNS
     rows, ks = coded.header.n_frames, coded.ks
     assert threads.parts(rows, rows * (ks + 1) * coded.dim) == threads.MAX_PARTS
 
@@ -97,6 +99,24 @@ def test_refusals_do_not_depend_on_the_threads(kind, data):
         np.testing.assert_array_equal(both, alone)
     else:
         assert both == alone
+
+
+@pytest.mark.parametrize("mask_too", [False, True])
+def test_a_coefficient_head_error_comes_after_the_mask_error(n_threads, mask_too):
+    """The COEF chunk's segment heads are read before the mask (on the calling thread, while the
+    coefficients go to the background): an error there still comes after the mask's, as in the file."""
+    chunks = {c.type: c.payload for c in LONG_CHUNKS[:-1]}
+    chunks[bitstream.COEFFICIENTS] = b"\x7f" + chunks[bitstream.COEFFICIENTS][1:]  # first segment 127 of 1
+    if mask_too:
+        chunks[bitstream.MASK] = b""
+    damaged = container.assemble(list(chunks.items()))
+    outcomes = []
+    for count in (1, 2):
+        n_threads(count)
+        outcomes.append(_outcome(damaged))
+    assert outcomes[0] == outcomes[1]
+    message = outcomes[0][0]
+    assert ("MASK" in message) == mask_too and ("first segment" in message) != mask_too, message
 
 
 def test_run_parts_covers_every_item_once(n_threads):
