@@ -44,6 +44,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import scipy.fft
 import zstandard
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -710,6 +711,7 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
     data = bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False)
     decoded = bstcodec.decode(data)
     sz3, sz3_calls = sz3_calls_of(rec, sz3_reps)
+    steps = synthesis_calls(data, reps)
     times = median_times(
         {
             "model": (lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), reps),
@@ -719,6 +721,7 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
             "search_1": (one_thread(lambda: bstcodec.copies.find(motion.points)), reps),
             "decode_1": (one_thread(lambda: bstcodec.decode(data)), reps),
             **sz3_calls,
+            **steps,
         }
     )
     model_s, search_s, decode_s = times["model"], times["search"], times["decode"]
@@ -729,7 +732,8 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "encode": page_faults(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), 1),
         "decode": page_faults(lambda: bstcodec.decode(data), reps),
     }
-    segments = bstcodec.bitstream.read(data).coded.segments
+    coded = bstcodec.bitstream.read(data).coded
+    segments = coded.segments
 
     def prep() -> np.ndarray:
         return peers.LAYOUT_1D.forward(peers.fill_missing(motion.points, rec.mask))
@@ -745,6 +749,7 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "sz3_reps": sz3_reps,
         "bst_bytes": len(data),
         "bst_coefficients": int(sum(s.q.size for s in segments)),
+        "bst_ks": int(coded.ks),
         "bst_nonzero": int(sum(np.count_nonzero(s.q) for s in segments)),
         "bst_rmse_mm": rec.error(decoded.points),
         "bst_encode_s": encode_s,
@@ -764,10 +769,34 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "threads": bstcodec.threads.thread_count(),
         "bst_encode_one_thread_s": encode_1_s,
         "bst_decode_one_thread_s": decode_1_s,
+        "synthesis_calls_s": {name: times[name] for name in steps},
         "freed_memory_kept": kept,
         "page_faults_per_call": faults,
         "recordings": [speed_of_recording(path, reps, sz3_reps) for path in find_recordings([folder])],
         "machine": machine(),
+    }
+
+
+def synthesis_calls(data: bytes, reps: int) -> dict[str, tuple[Callable[[], object], int]]:
+    """The synthesis' two library calls alone, for :func:`median_times`, on one thread and on arrays
+    of the shapes of the one segment of ``data``: ``idct``, scipy's inverse DCT of Ks x F
+    coefficients, and ``product``, numpy's F x (Ks + 1) by (Ks + 1) x D product (the mean rides on
+    the last row). What they take is a floor for a decoder of this file that synthesises with them.
+    """
+    coded = bstcodec.bitstream.read(data).coded
+    (segment,) = coded.segments
+    ks, frames = coded.ks, segment.length
+    coefs = np.zeros((ks, frames))
+    coefs[:, : segment.q.shape[0]] = segment.q.T
+    weights, basis = np.ones((frames, ks + 1)), np.ones((ks + 1, coded.dim))
+
+    def product() -> np.ndarray:
+        with bstcodec.threads.single_threaded():
+            return np.matmul(weights, basis)
+
+    return {
+        "idct": (lambda: scipy.fft.idct(coefs, type=2, norm="ortho", axis=1), reps),
+        "product": (product, reps),
     }
 
 
@@ -902,6 +931,7 @@ def render_speed(s: dict) -> str:
             "",
             f"The `.bst` file codes {s['bst_coefficients']:,} coefficients, {s['bst_nonzero']:,} of them non-zero.",
             "",
+            *_synthesis_floor(s),
             "The recording's pieces repeat one another, which a default encode stores as copies (`COPY`, "
             f"{s['bst_bytes_with_copies']} bytes); real recordings rarely allow that, so the encode is timed "
             f"without copy search ({s['bst_model_encode_s'] * 1e3:.1f} ms) plus the copy search alone "
@@ -917,6 +947,19 @@ def render_speed(s: dict) -> str:
             "",
         ]
     )
+
+
+def _synthesis_floor(s: dict) -> list[str]:
+    """Markdown lines: the synthesis' library calls alone, against SZ3's decode."""
+    call, sz3 = s["synthesis_calls_s"], s["sz3_decode_s"]
+    ks, frames, dim = s["bst_ks"], s["frames"], 3 * s["markers"]
+    return [
+        f"The decode's synthesis makes two library calls; alone, on one thread, in the same rotation, they take "
+        f"{call['idct'] * 1e3:.2f} ms (scipy's inverse DCT of {ks} x {frames} coefficients) and "
+        f"{call['product'] * 1e3:.2f} ms (numpy's {frames} x {ks + 1} by {ks + 1} x {dim} product): "
+        f"together {(call['idct'] + call['product']) / sz3:.1f}x SZ3's whole decode.",
+        "",
+    ]
 
 
 def _recording_speeds(recordings: list[dict]) -> list[str]:
