@@ -37,8 +37,7 @@ CODING_ZSTD = 1
 ORDERS = (0, 1, 2)
 #: A float32 channel is tried as a dictionary when it has at most this share of distinct values.
 DICTIONARY_SHARE = 0.5
-_WRAP = 1 << 32
-_HALF = 1 << 31
+_LOW_32 = (1 << 32) - 1
 #: Lattice integers stay well inside 32 bits so that order-2 residuals never wrap.
 LATTICE_LIMIT = 1 << 29
 _F32_SIGN = 0x80000000
@@ -52,6 +51,8 @@ MAX_CHANNELS = 1 << 16
 MAX_SAMPLES = (1 << 31) - 1
 _ZSTD_LEVEL = 19
 _I32 = np.dtype("<i4")
+#: A channel's header in a block (§12): u8 mode, f64 scale, f64 gen, i64 offset, packed.
+_HEADER = np.dtype([("mode", "u1"), ("scale", "<f8"), ("gen", "<f8"), ("offset", "<i8")])
 _F64 = np.dtype("<f8")
 
 
@@ -81,12 +82,43 @@ def ordered_to_float32(o: np.ndarray) -> np.ndarray:
 
 def values(ch: Channel) -> np.ndarray:
     """The float64 samples a channel reproduces."""
-    if ch.mode == MODE_RAW:
-        return ch.raw
-    if ch.mode == MODE_LATTICE:
-        return ((ch.ints - ch.offset).astype(np.float64) * ch.scale) * ch.gen
-    ordered = ch.dictionary[ch.ints] if ch.mode == MODE_DICTIONARY else ch.ints
-    return (ordered_to_float32(ordered).astype(np.float64) * ch.scale) * ch.gen
+    n = len(ch.raw) if ch.mode == MODE_RAW else len(ch.ints)
+    return block_values([ch], n)[0]
+
+
+def block_values(chans: list[Channel], n_samples: int) -> np.ndarray:
+    """The float64 samples of channels of ``n_samples`` each (C x N), every mode's channels at once.
+
+    Sample i of a channel is (§12) ``((r[i] - offset) * scale) * gen`` (lattice) or
+    ``(float64(float32(o[i])) * scale) * gen`` (float32; o the dictionary entry r[i] indexes for
+    a dictionary), the same operations whether a channel is alone or among others.
+    """
+    out = np.empty((len(chans), n_samples), dtype=np.float64)
+    modes = np.array([ch.mode for ch in chans], dtype=np.int64)
+    for mode in MODES:
+        rows = np.flatnonzero(modes == mode)
+        if not rows.size:
+            continue
+        chosen = [chans[i] for i in rows]
+        every = rows.size == len(chans)  # (usually: a recording's analogs share one storage)
+        if mode == MODE_RAW:
+            out[rows] = np.stack([ch.raw for ch in chosen])
+            continue
+        ints = np.stack([ch.dictionary[ch.ints] if mode == MODE_DICTIONARY else ch.ints for ch in chosen])
+        ints = ints.astype(np.int64, copy=False)
+        scale = np.array([ch.scale for ch in chosen], dtype=np.float64)[:, None]
+        gen = np.array([ch.gen for ch in chosen], dtype=np.float64)[:, None]
+        if mode == MODE_LATTICE:
+            ints -= np.array([ch.offset for ch in chosen], dtype=np.int64)[:, None]
+            samples = ints.astype(np.float64)
+        else:
+            samples = ordered_to_float32(ints).astype(np.float64)
+        samples *= scale
+        samples *= gen
+        if every:
+            return samples
+        out[rows] = samples
+    return out
 
 
 def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -154,8 +186,9 @@ def quantised_channel(v: np.ndarray, bound: float) -> Channel:
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
-    """x modulo 2**32, as a signed 32-bit value."""
-    return ((x + _HALF) % _WRAP) - _HALF
+    """x modulo 2**32, as a signed 32-bit value (int64): ``((x + 2**31) mod 2**32) - 2**31``, from
+    the low 32 bits read as two's complement (no division)."""
+    return (np.asarray(x, dtype=np.int64) & _LOW_32).astype(np.uint32).view(np.int32).astype(np.int64)
 
 
 def residuals(r: np.ndarray, order: int) -> np.ndarray:
@@ -167,11 +200,18 @@ def residuals(r: np.ndarray, order: int) -> np.ndarray:
 
 
 def integrate(e: np.ndarray, order: int) -> np.ndarray:
-    """Inverse of :func:`residuals`."""
+    """Inverse of :func:`residuals`, along the last axis (each row of a 2-D ``e`` is a channel).
+
+    The running sums are taken modulo 2**32 in uint32, where they wrap by definition, which is
+    ``wrap`` of the int64 sums; the result is read back as signed.
+    """
     r = np.asarray(e, dtype=np.int64)
+    if not order:
+        return r
+    low = r.astype(np.uint32)  # r modulo 2**32
     for _ in range(order):
-        r = _wrap(np.cumsum(r))
-    return r
+        low = np.cumsum(low, axis=-1, dtype=np.uint32)
+    return low.view(np.int32).astype(np.int64)
 
 
 def _shuffle(data: np.ndarray) -> bytes:
@@ -264,14 +304,7 @@ def read_block(
         raise r.error(f"{n_ch} channels, expected {expected_channels}")
     if expected_samples is not None and n_samples != expected_samples:
         raise r.error(f"{n_samples} samples per channel, expected {expected_samples}")
-    channels = []
-    for _ in range(n_ch):
-        mode = r.u8("channel mode")
-        if mode not in MODES:
-            raise r.error(f"unknown channel mode {mode}")
-        channels.append(
-            Channel(mode, r.finite("channel scale"), r.finite("channel gen scale"), r.i64("channel offset"))
-        )
+    channels = _read_headers(r, n_ch)
     s = SymbolReader(r)
     orders = s.read(n_ch, FIXED_TABLE, "prediction orders")
     codings = s.read(n_ch, FIXED_TABLE, "channel codings")
@@ -292,23 +325,59 @@ def read_block(
     if any(bool(d) != bool(n) for d, n in zip(is_dict, dict_sizes, strict=True)):
         raise r.error("dictionary size given for a channel that is not a dictionary (or missing)")
     dict_tables = s.read(sum(is_dict), FIXED_TABLE, "dictionary tables")
-    dt = iter(dict_tables)
-    for ch, size in zip(channels, dict_sizes, strict=True):
-        if ch.mode == MODE_DICTIONARY:
-            ch.dictionary = integrate(s.read(int(size), int(next(dt)), "dictionary"), 1)
-    for ch, order, coding, t in zip(channels, orders, codings, tables, strict=True):
-        if ch.mode != MODE_RAW and coding == CODING_TOKENS:
-            ch.ints = integrate(s.read(n_samples, int(t), "channel residuals"), int(order))
+    modes = np.array([ch.mode for ch in channels], dtype=np.int64)
+    dicts = np.flatnonzero(modes == MODE_DICTIONARY)
+    coded = np.flatnonzero((modes != MODE_RAW) & (codings == CODING_TOKENS))
+    # The dictionaries, then the token-coded channels' residuals: consecutive reads, one kernel call.
+    counts = np.concatenate([dict_sizes[dicts], np.full(len(coded), n_samples)]).astype(np.int64)
+    read = s.read_many(counts, np.concatenate([dict_tables, tables[coded]]), "dictionaries and channel residuals")
+    dict_total = int(dict_sizes[dicts].sum())
+    if len(dicts):
+        deltas = np.split(read[:dict_total], np.cumsum(dict_sizes[dicts])[:-1])
+        for i, d in zip(dicts, deltas, strict=True):
+            channels[i].dictionary = integrate(d, 1)
+    residuals = read[dict_total:].reshape(len(coded), n_samples)
     s.finish("channel symbols")
-    for ch, order, coding in zip(channels, orders, codings, strict=True):
-        if ch.mode == MODE_RAW:
-            ch.raw = _read_zstd(r, _F64, n_samples)
-        elif coding == CODING_ZSTD:
-            ch.ints = integrate(_read_zstd(r, _I32, n_samples).astype(np.int64), int(order))
-        if ch.mode == MODE_DICTIONARY and ch.ints.size and (ch.ints.min() < 0 or ch.ints.max() >= len(ch.dictionary)):
-            raise r.error("dictionary index out of range")
+    zstd_coded = np.flatnonzero((modes != MODE_RAW) & (codings == CODING_ZSTD))
+    zstd_rows = np.empty((len(zstd_coded), n_samples), dtype=np.int64)
+    row = iter(zstd_rows)
+    for i in range(n_ch):
+        if modes[i] == MODE_RAW:
+            channels[i].raw = _read_zstd(r, _F64, n_samples)
+        elif codings[i] == CODING_ZSTD:
+            next(row)[:] = _read_zstd(r, _I32, n_samples)
     r.expect_end("channel block")
+    for index, rows in ((coded, residuals), (zstd_coded, zstd_rows)):
+        for order in ORDERS:  # every channel of one prediction order integrated at once
+            picked = np.flatnonzero(orders[index] == order)
+            chosen = rows if len(picked) == len(index) else rows[picked]
+            for i, ints in zip(index[picked], integrate(chosen, order), strict=True):
+                channels[i].ints = ints
+    for i in dicts:
+        ch = channels[i]
+        if ch.ints.size and (ch.ints.min() < 0 or ch.ints.max() >= len(ch.dictionary)):
+            raise r.error("dictionary index out of range")
     return channels
+
+
+def _read_headers(r: ByteReader, n_ch: int) -> list[Channel]:
+    """The channels' headers (mode, scale, gen, offset): one array read when they are all well
+    formed, else one by one, which raises at the first bad field as the format's order has it."""
+    size = n_ch * _HEADER.itemsize
+    if size <= r.remaining():
+        start = r.offset
+        head = np.frombuffer(r.take(size, "channel headers"), dtype=_HEADER)
+        if np.isin(head["mode"], MODES).all() and np.isfinite(head["scale"]).all() and np.isfinite(head["gen"]).all():
+            return [Channel(int(m), float(sc), float(g), int(o)) for m, sc, g, o in head.tolist()]
+        r = ByteReader(head.tobytes(), start, r.chunk)  # the same bytes, to say which field is bad
+    return [_read_header(r) for _ in range(n_ch)]
+
+
+def _read_header(r: ByteReader) -> Channel:
+    mode = r.u8("channel mode")
+    if mode not in MODES:
+        raise r.error(f"unknown channel mode {mode}")
+    return Channel(mode, r.finite("channel scale"), r.finite("channel gen scale"), r.i64("channel offset"))
 
 
 def _read_zstd(r: ByteReader, dtype: np.dtype, n: int) -> np.ndarray:

@@ -453,6 +453,27 @@ class SymbolReader:
             raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
         return values
 
+    def read_many(self, counts: np.ndarray, tables: np.ndarray, what: str = "symbols") -> np.ndarray:
+        """Decode consecutive reads from the one block in one kernel call, the same as one
+        :meth:`read` each: read j has ``counts[j]`` values, all coded with table ``tables[j]``.
+        Returns their values, concatenated."""
+        counts = np.asarray(counts, dtype=np.int64)
+        if len(self._readers) != 1:
+            raise ValueError(f"{what}: read_many() decodes one block; read_each() several")
+        if counts.ndim != 1 or np.shape(tables) != counts.shape or (counts < 0).any():
+            raise ValueError(f"{what}: expected one count and one table index per read")
+        charge(int(counts.sum()), self._readers[0], what)
+        tables = self._table_bytes(np.asarray(tables), what)
+        value_start = _starts(counts)
+        values = np.empty(int(value_start[-1]), dtype=np.int64)
+        k = self._kernels
+        status, _ = k.decode_reads(
+            self._words, self._state, self._raw, self._bits, counts, tables, coding_tables(), values, value_start
+        )
+        if status != k.READ_OK:
+            raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
+        return values
+
     def read_each(self, counts: np.ndarray, tables: np.ndarray | int, what: str = "symbols") -> np.ndarray:
         """Decode ``counts[b]`` integers from each block b, one block after the other.
 

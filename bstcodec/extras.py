@@ -313,10 +313,11 @@ def analogs_payload(extras: Extras) -> bytes:
 
 
 def read_analogs(payload: bytes, offset: int, file_size: int) -> np.ndarray:
-    chans = channels.read_block(ByteReader(payload, offset, ANALOGS), file_size=file_size)
+    r = ByteReader(payload, offset, ANALOGS)
+    chans = channels.read_block(r, file_size=file_size)
     if not chans:
         return np.zeros((0, 0))
-    return np.vstack([channels.values(ch) for ch in chans])
+    return channels.block_values(chans, len(chans[0].raw if chans[0].mode == channels.MODE_RAW else chans[0].ints))
 
 
 def point_meta_payload(extras: Extras) -> bytes:
@@ -363,4 +364,4 @@ def _read_columns(r: ByteReader, n_frames: int, n_markers: int, file_size: int) 
     chans = channels.read_block(block, n_markers, n_frames, file_size)
     if not chans:
         return np.zeros((n_frames, 0))
-    return np.column_stack([channels.values(ch) for ch in chans])
+    return channels.block_values(chans, n_frames).T

@@ -11,7 +11,8 @@
   while positive, extra bits are checked against the stream's end), so hostile
   words cannot make it read or write out of bounds.
 - :func:`decode_streams`: :func:`decode_read` in each of several streams (a file's
-  segments), in one call.
+  segments), in one call; :func:`decode_reads`: several consecutive reads of one
+  stream (a channel block's channels), in one call.
 - :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
   order), which writes the words constriction's ``AnsCoder`` writes
   (tests/test_kernels.py checks both against it).
@@ -193,6 +194,24 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
             values[i] = decoded[rank[next_of[t]]]
             next_of[t] += 1
     return READ_OK
+
+
+@compiled
+def decode_reads(words, state, raw, bits, counts, tables, coding, values, value_start):  # pragma: no cover
+    """:func:`decode_read` of consecutive reads of one stream, one after the other.
+
+    Read j decodes ``counts[j]`` values, all coded with table ``tables[j]``, into
+    ``values[value_start[j]:]``, advancing ``state`` and ``bits``. Returns the status of the
+    first refused read and its index (READ_OK and -1 when none).
+    """
+    for j in range(counts.size):
+        status = decode_read(
+            words, state, raw, bits, counts[j], tables[j : j + 1], coding,
+            values[value_start[j] : value_start[j] + counts[j]],
+        )  # fmt: skip
+        if status != READ_OK:
+            return status, j
+    return READ_OK, -1
 
 
 @compiled

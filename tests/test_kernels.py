@@ -194,6 +194,32 @@ def test_blocks_read_side_by_side_as_each_alone(seed, n_blocks, corrupt):
         assert err.value.offset == int(offsets[-1])  # the end of the last block's reader
 
 
+@given(seed=seeds, n_reads=st.integers(0, 8), bad=st.booleans())
+def test_consecutive_reads_in_one_call_as_one_by_one(seed, n_reads, bad):
+    """read_many (one kernel call) returns what read() of each group in turn returns, and leaves the
+    block where they would; a table index out of range is refused."""
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(0, 200, n_reads)
+    tables = rng.integers(0, entropy.N_TABLES, n_reads)
+    writer = entropy.SymbolWriter()
+    groups = []
+    for n, t in zip(counts, tables, strict=True):
+        groups.append(np.round(rng.laplace(0.0, float(rng.uniform(0.1, 300)), n)).astype(np.int64))
+        writer.add(groups[-1], int(t))
+    writer.add(np.arange(5), entropy.FIXED_TABLE)
+    data = writer.getvalue()
+    with entropy.symbol_budget(len(data) + (1 << 20)):
+        reader = entropy.SymbolReader(ByteReader(data))
+        if bad and n_reads:
+            with pytest.raises(bstcodec.FormatError, match="table index out of range"):
+                reader.read_many(counts, np.where(np.arange(n_reads) == n_reads - 1, entropy.N_TABLES, tables))
+            return
+        got = reader.read_many(counts, tables)
+        assert np.array_equal(got, np.concatenate([np.zeros(0, np.int64), *groups]))
+        assert np.array_equal(reader.read(5, entropy.FIXED_TABLE), np.arange(5))
+        reader.finish()
+
+
 def test_lookup_finds_every_token_boundary():
     """The first token of each lookup bucket is the one whose cumulative range holds the bucket's start."""
     _, freq, cum, lookup = entropy.coding_tables()[:4]

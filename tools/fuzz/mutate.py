@@ -153,6 +153,13 @@ class _RecordingReader(SymbolReader):
         self._groups[0].append((values.copy(), full))
         return values
 
+    def read_many(self, counts, tables, what="symbols"):
+        values = super().read_many(counts, tables, what)
+        bounds = np.cumsum(np.asarray(counts, dtype=np.int64))[:-1]
+        for v, t, n in zip(np.split(values, bounds), np.asarray(tables, dtype=np.int64), counts, strict=True):
+            self._groups[0].append((v.copy(), np.full(int(n), t, dtype=np.int64)))
+        return values
+
     def read_each(self, counts, tables, what="symbols"):
         values = super().read_each(counts, tables, what)
         if len(self._groups) > 1:  # (one block: read_each is read, logged there)

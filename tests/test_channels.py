@@ -1,0 +1,77 @@
+"""Channel blocks (spec §12) read as a whole: the same channels, and the same refusals, as one by one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import bstcodec
+from bstcodec import channels, entropy
+from bstcodec.binary import ByteReader
+
+#: A header's fields start this many bytes into it: mode, scale, gen, offset (u8, f64, f64, i64).
+SCALE_AT, GEN_AT, OFFSET_AT, HEADER_SIZE = 1, 9, 17, 25
+N = 64
+
+
+def _block(seed: int, n_channels: int) -> tuple[bytes, np.ndarray]:
+    """A channel block of every mode, and its channels' samples."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for c in range(n_channels):
+        kind = c % 4
+        if kind == 0:
+            rows.append(rng.integers(-3000, 3000, N) * 0.5)
+        elif kind == 1:
+            rows.append(np.float32(rng.normal(0, 10, N)).astype(np.float64))
+        elif kind == 2:
+            rows.append(rng.standard_cauchy(N))
+        else:
+            rows.append(np.float32(rng.choice(rng.normal(0, 5, 3), N)).astype(np.float64))
+    data = np.array(rows).reshape(n_channels, N)
+    chans = [channels.fit_channel(row, [(0.5, 1.0, 0)]) for row in data]
+    return channels.write_block(chans, N), data
+
+
+def _read(block: bytes, base: int = 1000) -> list[channels.Channel]:
+    with entropy.symbol_budget(len(block)):
+        return channels.read_block(ByteReader(block, base, "ANLG"))
+
+
+@given(seed=st.integers(0, 2**32 - 1), n_channels=st.integers(0, 9))
+def test_a_block_reads_back_bit_for_bit(seed, n_channels):
+    block, data = _block(seed, n_channels)
+    chans = _read(block)
+    assert len(chans) == n_channels
+    got = channels.block_values(chans, N)
+    assert got.shape == data.shape and np.array_equal(got.view(np.uint64), data.view(np.uint64))
+    for ch, row in zip(chans, data, strict=True):  # one channel alone: the same samples
+        assert np.array_equal(channels.values(ch).view(np.uint64), row.view(np.uint64))
+
+
+@pytest.mark.parametrize(
+    ("channel", "field", "raw", "message"),
+    [
+        (1, 0, b"\x07", "unknown channel mode 7"),
+        (2, SCALE_AT, np.float64(np.inf).tobytes(), "channel scale must be finite"),
+        (3, GEN_AT, np.float64(np.nan).tobytes(), "channel gen scale must be finite"),
+    ],
+)
+def test_a_bad_header_is_refused_at_its_field(channel, field, raw, message):
+    """The headers are read as one array when they are well formed; a bad one is still refused
+    where the format's order puts it (the first bad field of the first bad channel)."""
+    block, _ = _block(0, 5)
+    start = 2  # the two varints (5 channels, 64 samples) take a byte each
+    at = start + channel * HEADER_SIZE + field
+    broken = block[:at] + raw + block[at + len(raw) :]
+    with pytest.raises(bstcodec.FormatError, match=message) as err:
+        _read(broken)
+    assert err.value.offset == 1000 + at + len(raw)  # just past the field, as a one-by-one read reports
+
+
+def test_truncated_headers_are_refused():
+    block, _ = _block(0, 5)
+    with pytest.raises(bstcodec.FormatError, match="needs"):
+        _read(block[: 2 + 3 * HEADER_SIZE + 4])
