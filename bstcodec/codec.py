@@ -75,6 +75,10 @@ def check_motion(motion: Motion) -> None:
     for label in motion.labels:
         if len(label.encode("utf-8")) > bitstream.MAX_LABEL_BYTES:
             raise InputError(f"label longer than {bitstream.MAX_LABEL_BYTES} bytes: {label[:40]!r}...")
+    if motion.extras is not None and not isinstance(motion.extras, extras.Extras):
+        raise InputError(
+            f"the recording's extras must be a bstcodec.extras.Extras or None, not {type(motion.extras).__name__}"
+        )
     mm_per_unit(motion.units)
 
 
@@ -290,7 +294,7 @@ def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> li
     if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
         raise UsageError(f"the analog error bound must be positive and finite, got {analog_error}")
     ex = motion.extras
-    if not isinstance(ex, extras.Extras):
+    if ex is None:
         return []
     extras.check(ex, motion.n_frames, motion.n_markers)
     if ex.residuals is not None and (np.asarray(ex.residuals)[valid_mask(motion.points)] < 0).any():

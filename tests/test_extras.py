@@ -315,6 +315,14 @@ def test_bad_analog_options_are_usage_errors(options):
         bstcodec.encode(_recording(), rmse=POINT_RMSE, **options)
 
 
+def test_extras_of_another_type_are_refused_not_dropped():
+    """What the codec cannot store is refused: it does not encode the points alone."""
+    motion = _recording()
+    motion.extras = {"analogs": motion.extras.analogs}
+    with pytest.raises(bstcodec.InputError, match="Extras or None"):
+        bstcodec.encode(motion, rmse=POINT_RMSE)
+
+
 def test_bad_analog_error_is_refused_without_extras():
     motion = _recording()
     motion.extras = None

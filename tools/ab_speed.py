@@ -3,6 +3,7 @@
     python tools/ab_speed.py --base 94fea37                    # encode, the shared recordings
     python tools/ab_speed.py --base 94fea37 --what decode --rounds 15
     python tools/ab_speed.py --base HEAD~3 path/to/folder      # other recordings
+    python tools/ab_speed.py --base HEAD~1 --what decode --extras  # with the analogs, parameters...
 
 The base revision's ``bstcodec/`` (``git archive``) is imported as the package
 ``bstcodec_base`` beside this checkout's ``bstcodec`` (the package imports itself
@@ -10,7 +11,8 @@ relatively), and each recording -- the 5000-frame speed recording of
 ``tools/bench.py --speed`` (encoded without copy search, as that tool times it) and
 then every C3D file of the folder -- is encoded at 2 mm or decoded by both trees
 in turn, ``--rounds`` times, so that a slow spell of the machine falls on both.
-Points only: the C3D extras cost both trees the same. Prints, per recording, each
+Points only, unless ``--extras`` keeps what a C3D holds besides (analogs, parameters,
+residuals, camera masks) in every encode and decode. Prints, per recording, each
 tree's median time, the median of the paired ratios (this tree / base) and whether
 both trees wrote the same bytes; then the geometric mean of the paired ratios.
 Machines are noisy: this is a tool, not a test of speed.
@@ -30,6 +32,7 @@ import tarfile
 import tempfile
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,32 +67,45 @@ def load_bench():
     return module
 
 
-def recordings(folder: Path, speed: bool) -> list[tuple[str, object, bool]]:
-    """(name, Motion, copy search) of the speed recording (when asked and its sources are in
-    ``folder``) and the folder's C3D files."""
+def recordings(folder: Path, speed: bool, extras: bool = False) -> list[tuple[str, Callable, bool]]:
+    """(name, load, copy search) of the speed recording (when asked and its sources are in
+    ``folder``) and the folder's C3D files (points only, unless ``extras``). ``load(tree)`` gives
+    the Motion as ``tree`` reads it: with extras, each tree needs its own (its Extras type)."""
     import bstcodec
 
     out = []
     bench = load_bench()
     if speed and all((folder / name).is_file() for name in bench.SPEED_SOURCES):
-        out.append(("speed recording (5000 frames, no copy search)", bench.speed_recording(folder), False))
+        motion = bench.speed_recording(folder)
+        out.append(("speed recording (5000 frames, no copy search)", lambda tree, m=motion: m, False))
     for path in sorted(folder.glob("*.c3d")):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            motion = bstcodec.read(path)
-        motion.extras = None
-        out.append((path.stem, motion, True))
+        if extras:
+            out.append((path.stem, lambda tree, p=path: _read(tree, p), True))
+        else:
+            motion = _read(bstcodec, path)
+            motion.extras = None
+            out.append((path.stem, lambda tree, m=motion: m, True))
     return out
 
 
-def compare(base, motion, find_copies: bool, what: str, rounds: int) -> tuple[float, float, float, bool]:
+def _read(tree, path: Path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return tree.read(path)
+
+
+def compare(base, load: Callable, find_copies: bool, what: str, rounds: int) -> tuple[float, float, float, bool]:
     """(base median s, this tree's median s, median paired ratio, same bytes) of one recording."""
     import bstcodec
 
     trees = (base, bstcodec)
-    data = [tree.encode(motion, rmse=RMSE_MM, find_copies=find_copies) for tree in trees]
+    motions = [load(tree) for tree in trees]
+    data = [tree.encode(m, rmse=RMSE_MM, find_copies=find_copies) for tree, m in zip(trees, motions, strict=True)]
     if what == "encode":
-        calls = [lambda tree=tree: tree.encode(motion, rmse=RMSE_MM, find_copies=find_copies) for tree in trees]
+        calls = [
+            lambda tree=tree, m=m: tree.encode(m, rmse=RMSE_MM, find_copies=find_copies)
+            for tree, m in zip(trees, motions, strict=True)
+        ]
     else:
         calls = [lambda tree=tree: tree.decode(data[1]) for tree in trees]
     for call in calls:  # compiled loops loaded, caches warm
@@ -111,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--what", choices=("encode", "decode"), default="encode")
     parser.add_argument("--rounds", type=int, default=7, help="timed calls per tree and recording")
     parser.add_argument("--no-speed-recording", action="store_true", help="only the folder's files")
+    parser.add_argument("--extras", action="store_true", help="keep the C3D files' analogs, parameters and the rest")
     args = parser.parse_args(argv)
     import bstcodec.allocator
 
@@ -119,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         base = import_base(args.base, Path(tmp))
         print(f"{args.what}, this tree / {args.base}, {args.rounds} rounds in turn, rmse {RMSE_MM:g} mm")
         logs = []
-        for name, motion, copies in recordings(args.folder, not args.no_speed_recording):
-            old, new, ratio, same = compare(base, motion, copies, args.what, args.rounds)
+        for name, load, copies in recordings(args.folder, not args.no_speed_recording, args.extras):
+            old, new, ratio, same = compare(base, load, copies, args.what, args.rounds)
             logs.append(math.log(ratio))
             print(
                 f"{name:48s} base {old * 1e3:8.1f} ms  this {new * 1e3:8.1f} ms  paired {ratio:.3f}  "
