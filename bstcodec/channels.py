@@ -68,6 +68,10 @@ class Channel:
     dictionary: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     raw: np.ndarray | None = None  # mode 2
 
+    @property
+    def n_samples(self) -> int:
+        return len(self.raw) if self.mode == MODE_RAW else len(self.ints)
+
 
 def float32_to_ordered(f: np.ndarray) -> np.ndarray:
     """Order-preserving int64 of float32 bit patterns (-0.0 maps to -1, +0.0 to 0)."""
@@ -82,8 +86,7 @@ def ordered_to_float32(o: np.ndarray) -> np.ndarray:
 
 def values(ch: Channel) -> np.ndarray:
     """The float64 samples a channel reproduces."""
-    n = len(ch.raw) if ch.mode == MODE_RAW else len(ch.ints)
-    return block_values([ch], n)[0]
+    return block_values([ch], ch.n_samples)[0]
 
 
 def block_values(chans: list[Channel], n_samples: int) -> np.ndarray:

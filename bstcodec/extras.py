@@ -313,11 +313,10 @@ def analogs_payload(extras: Extras) -> bytes:
 
 
 def read_analogs(payload: bytes, offset: int, file_size: int) -> np.ndarray:
-    r = ByteReader(payload, offset, ANALOGS)
-    chans = channels.read_block(r, file_size=file_size)
+    chans = channels.read_block(ByteReader(payload, offset, ANALOGS), file_size=file_size)
     if not chans:
         return np.zeros((0, 0))
-    return channels.block_values(chans, len(chans[0].raw if chans[0].mode == channels.MODE_RAW else chans[0].ints))
+    return channels.block_values(chans, chans[0].n_samples)
 
 
 def point_meta_payload(extras: Extras) -> bytes:
@@ -364,4 +363,4 @@ def _read_columns(r: ByteReader, n_frames: int, n_markers: int, file_size: int) 
     chans = channels.read_block(block, n_markers, n_frames, file_size)
     if not chans:
         return np.zeros((n_frames, 0))
-    return channels.block_values(chans, n_frames).T
+    return np.ascontiguousarray(channels.block_values(chans, n_frames).T)  # frames x markers, C order as before
