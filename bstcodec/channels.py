@@ -19,6 +19,7 @@ shuffled and zstd-compressed, whichever is smaller for the channel.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import zstandard
@@ -67,6 +68,8 @@ class Channel:
     ints: np.ndarray | None = None  # lattice integers, ordered float32s, or dictionary indices
     dictionary: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     raw: np.ndarray | None = None  # mode 2
+    #: The cheapest coding of ``ints`` (:func:`_best_coding`), found once.
+    plan: Coding | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_samples(self) -> int:
@@ -166,7 +169,7 @@ def _float32(v: np.ndarray, scale: float, gen: float) -> Channel | None:
     unique, index = np.unique(ch.ints, return_inverse=True)
     if len(unique) <= DICTIONARY_SHARE * len(v):
         as_dict = Channel(MODE_DICTIONARY, scale, gen, 0, index.astype(np.int64), unique)
-        if _best_coding(as_dict)[3] + _dictionary_bits(unique) < _best_coding(ch)[3]:
+        if _best_coding(as_dict).size + _dictionary_bits(unique) < _best_coding(ch).size:
             return as_dict
     return ch
 
@@ -232,8 +235,23 @@ def _zstd(blob: bytes) -> bytes:
     return zstandard.ZstdCompressor(level=_ZSTD_LEVEL).compress(blob)
 
 
-def _best_coding(ch: Channel) -> tuple[int, int, np.ndarray, float, int]:
-    """(order, coding, residuals, bytes, table) of the cheapest way to code ``ch.ints``."""
+class Coding(NamedTuple):
+    """How a channel's integers are coded: prediction order, tokens or zstd, the residuals, the
+    bytes they take, the token table, and for zstd the compressed frame."""
+
+    order: int
+    coding: int
+    residuals: np.ndarray
+    size: float
+    table: int
+    frame: bytes | None = None
+
+
+def _best_coding(ch: Channel) -> Coding:
+    """The cheapest way to code ``ch.ints`` (every order, tokens and zstd), kept on the channel:
+    a channel compared as a dictionary is coded later, and zstd at level 19 is slow."""
+    if ch.plan is not None:
+        return ch.plan
     best = None
     for order in ORDERS:
         e = residuals(ch.ints, order)
@@ -241,13 +259,14 @@ def _best_coding(ch: Channel) -> tuple[int, int, np.ndarray, float, int]:
             continue
         t = best_table(e)
         size = cost_bits(e, t) / 8
-        if best is None or size < best[3]:
-            best = (order, CODING_TOKENS, e, size, t)
+        if best is None or size < best.size:
+            best = Coding(order, CODING_TOKENS, e, size, t)
     for order in ORDERS:
         e = residuals(ch.ints, order).astype(_I32)
-        size = len(_zstd(_shuffle(e)))
-        if best is None or size < best[3]:
-            best = (order, CODING_ZSTD, e.astype(np.int64), size, FIXED_TABLE)
+        frame = _zstd(_shuffle(e))
+        if best is None or len(frame) < best.size:
+            best = Coding(order, CODING_ZSTD, e.astype(np.int64), len(frame), FIXED_TABLE, frame)
+    ch.plan = best
     return best
 
 
@@ -269,23 +288,23 @@ def write_block(channels: list[Channel], n_samples: int) -> bytes:
         w.i64(ch.offset)
         plans.append(None if ch.mode == MODE_RAW else _best_coding(ch))
     s = SymbolWriter()
-    s.add([p[0] if p else 0 for p in plans], FIXED_TABLE)
-    s.add([p[1] if p else CODING_ZSTD for p in plans], FIXED_TABLE)
-    s.add([p[4] if p else FIXED_TABLE for p in plans], FIXED_TABLE)
+    s.add([p.order if p else 0 for p in plans], FIXED_TABLE)
+    s.add([p.coding if p else CODING_ZSTD for p in plans], FIXED_TABLE)
+    s.add([p.table if p else FIXED_TABLE for p in plans], FIXED_TABLE)
     s.add([len(ch.dictionary) for ch in channels], FIXED_TABLE)
     dict_deltas = [np.diff(ch.dictionary, prepend=0) for ch in channels if ch.mode == MODE_DICTIONARY]
     s.add([best_table(d) for d in dict_deltas], FIXED_TABLE)
     for d in dict_deltas:
         s.add(d, best_table(d))
     for p in plans:
-        if p and p[1] == CODING_TOKENS:
-            s.add(p[2], p[4])
+        if p and p.coding == CODING_TOKENS:
+            s.add(p.residuals, p.table)
     w.raw(s.getvalue())
     for ch, p in zip(channels, plans, strict=True):
         if p is None:
             blob = _zstd(_shuffle(ch.raw.astype(_F64)))
-        elif p[1] == CODING_ZSTD:
-            blob = _zstd(_shuffle(p[2].astype(_I32)))
+        elif p.coding == CODING_ZSTD:
+            blob = p.frame  # the frame the comparison compressed
         else:
             continue
         w.varint(len(blob))

@@ -75,3 +75,18 @@ def test_truncated_headers_are_refused():
     block, _ = _block(0, 5)
     with pytest.raises(bstcodec.FormatError, match="needs"):
         _read(block[: 2 + 3 * HEADER_SIZE + 4])
+
+
+def test_each_zstd_trial_is_compressed_once(monkeypatch):
+    """A channel's three zstd trials (one per prediction order) are the only compressions: the
+    block reuses the chosen frame, and a plan found while fitting is kept for writing."""
+    calls = []
+    compress = channels._zstd
+    monkeypatch.setattr(channels, "_zstd", lambda blob: calls.append(len(blob)) or compress(blob))
+    repeated = np.tile(np.random.default_rng(0).integers(-30000, 30000, 97), 40)  # zstd finds the repeats
+    ch = channels.fit_channel(repeated * 0.5, [(0.5, 1.0, 0)])
+    block = channels.write_block([ch], len(repeated))
+    assert len(calls) == len(channels.ORDERS)
+    assert ch.mode == channels.MODE_LATTICE and ch.plan.coding == channels.CODING_ZSTD
+    got = channels.block_values(_read(block), len(repeated))[0]
+    assert np.array_equal(got, repeated * 0.5)
