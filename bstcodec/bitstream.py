@@ -840,7 +840,9 @@ def _read_coef_chunks(chunks: list[container.Chunk], mdl: dict, segments: list, 
             pending.read(segments)
 
 
-def _coef_in_background(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range):
+def _coef_in_background(
+    chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range
+) -> tuple[threads.Background, entropy.BudgetShare]:
     """Decode the coefficients of ``chunks`` in another thread (:class:`bstcodec.threads.Background`).
 
     The first chunk's Python work (its segments' Kt, gains and tables) is done here, so that the

@@ -343,12 +343,12 @@ def read_block(
         or dict_sizes.max() > n_samples
     ):
         raise r.error("bad channel order, coding, table or dictionary size")
-    is_dict = [ch.mode == MODE_DICTIONARY for ch in channels]
-    if any(bool(d) != bool(n) for d, n in zip(is_dict, dict_sizes, strict=True)):
-        raise r.error("dictionary size given for a channel that is not a dictionary (or missing)")
-    dict_tables = s.read(sum(is_dict), FIXED_TABLE, "dictionary tables")
     modes = np.array([ch.mode for ch in channels], dtype=np.int64)
-    dicts = np.flatnonzero(modes == MODE_DICTIONARY)
+    is_dict = modes == MODE_DICTIONARY
+    if (is_dict != (dict_sizes > 0)).any():
+        raise r.error("dictionary size given for a channel that is not a dictionary (or missing)")
+    dict_tables = s.read(int(is_dict.sum()), FIXED_TABLE, "dictionary tables")
+    dicts = np.flatnonzero(is_dict)
     coded = np.flatnonzero((modes != MODE_RAW) & (codings == CODING_TOKENS))
     # The dictionaries, then the token-coded channels' residuals: consecutive reads, one kernel call.
     counts = np.concatenate([dict_sizes[dicts], np.full(len(coded), n_samples)]).astype(np.int64)
