@@ -38,6 +38,11 @@ def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
     return scipy.fft.dct(x, type=2, norm="ortho", axis=axis)
 
 
+def dct_in_place(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Apply Θᵀ along ``axis`` of ``x`` (float64), in place."""
+    return _in_place("dct", x, axis)
+
+
 def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     """Apply Θ to the first ``c.shape[axis]`` DCT coefficients, giving ``n`` samples."""
     import scipy.fft
@@ -54,18 +59,26 @@ def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
 
 def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
     """Apply Θ along ``axis`` of ``c`` (float64, zero-padded to the length), in place."""
+    return _in_place("idct", c, axis)
+
+
+def _in_place(name: str, x: np.ndarray, axis: int) -> np.ndarray:
+    """scipy.fft's orthonormal type-2 ``name`` ("dct" or "idct") along ``axis`` of ``x``, in place,
+    in the parts of :func:`_in_parts` when there is work enough to split."""
     import scipy.fft
 
+    fn = getattr(scipy.fft, name)
+
     def transform(v: np.ndarray) -> np.ndarray:
-        out = scipy.fft.idct(v, type=2, norm="ortho", axis=axis, overwrite_x=True)
+        out = fn(v, type=2, norm="ortho", axis=axis, overwrite_x=True)
         if not np.shares_memory(out, v):  # pragma: no cover - pocketfft transforms float64 views in place
             v[...] = out
         return v
 
-    other = _split_axis(c, axis)
+    other = _split_axis(x, axis)
     if other is None:
-        return transform(c)
-    return _in_parts(transform, c, c, other)
+        return transform(x)
+    return _in_parts(transform, x, x, other)
 
 
 def _in_parts(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, out: np.ndarray, other: int) -> np.ndarray:

@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import bitstream, model
+from . import bitstream, model, threads
 from .bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
 from .encoder import Plan, coef_error, finish, prepare, reconstruct, sum_of_squares
 from .errors import BudgetError, UsageError
@@ -216,7 +216,7 @@ class Solver:
     @cached_property
     def _projected(self) -> np.ndarray:
         """The centred data on the exact PCA basis."""
-        return self.analysis.centred @ self.analysis.pca[1]
+        return threads.matmul(self.analysis.centred, self.analysis.pca[1])
 
     def full_coefs(self, shape: int, length: int) -> np.ndarray:
         """Coefficients on the exact basis (PCA or identity) for segments of ``length``."""

@@ -18,7 +18,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import model, runs, tablemodel
+from . import model, runs, tablemodel, threads
 from .bases import block_diagonal
 from .bitstream import (
     FLAG_PAPER,
@@ -154,7 +154,7 @@ def _on_basis(coefs: np.ndarray, vectors: np.ndarray, basis: np.ndarray) -> np.n
     orthonormal ``vectors`` V, ``w @ basis`` is ``w @ V @ (Vᵀ basis)``. One product of
     the small matrices, one F x Ks product: no projection of the data and no transform.
     """
-    return coefs @ (vectors.T @ basis)
+    return threads.matmul(coefs, vectors.T @ basis)
 
 
 def prepare(

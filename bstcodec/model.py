@@ -247,17 +247,16 @@ def equal_runs(lengths: np.ndarray) -> list[tuple[int, int, int, int]]:
 
 
 def transform(w: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """DCT-II of each segment of ``w`` (F x K) along time.
+    """DCT-II of each segment of ``w`` (F x K) along time; ``lengths`` sum to F.
 
-    Returns an F x K array in the same layout: the rows of segment s hold its
+    Returns a new F x K array in the same layout: the rows of segment s hold its
     DCT coefficients u = 0 .. L_s - 1.
     """
-    out = np.zeros(w.shape, dtype=np.float64)
+    out = np.array(w, dtype=np.float64, order="C")  # transformed in place, a run of equal segments at a time
     if w.shape[1] == 0:
         return out
     for _, n, length, frame in equal_runs(lengths):
-        block = w[frame : frame + n * length].reshape(n, length, w.shape[1])
-        out[frame : frame + n * length] = bases.dct(block, axis=1).reshape(n * length, w.shape[1])
+        bases.dct_in_place(out[frame : frame + n * length].reshape(n, length, w.shape[1]), axis=1)
     return out
 
 

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, container, entropy, model, threads
+from bstcodec import bases, bitstream, container, entropy, model, threads
 from bstcodec.binary import ByteReader
 
 _probe: contextvars.ContextVar[str] = contextvars.ContextVar("probe", default="unset")
@@ -49,6 +49,9 @@ def test_the_long_file_takes_the_threaded_paths():
     assert coded.shape.kind != bitstream.SHAPE_IDENTITY and not coded.flags & bitstream.FLAG_RUNS
     rows, ks = coded.header.n_frames, coded.ks
     assert threads.parts(rows, rows * (ks + 1) * coded.dim) == threads.MAX_PARTS
+    # The encoder's transform of the centred data and its projection on the PCA basis are split too.
+    assert threads.parts(coded.dim, rows * coded.dim * bases.DCT_WORK_PER_SAMPLE) > 1
+    assert threads.parts(rows, rows * coded.dim * coded.dim) > 1
 
 
 @pytest.mark.parametrize("count", [1, 2, 3])
