@@ -181,6 +181,15 @@ class ByteReader:
             raise self.error(f"{self.remaining()} unexpected bytes at the end of the {what}")
 
 
+#: The zstd level of every frame this encoder writes (a reader accepts any level).
+ZSTD_LEVEL = 19
+
+
+def compress(blob: bytes, level: int = ZSTD_LEVEL) -> bytes:
+    """One zstd frame of ``blob`` (what :func:`decompress_exact` reads)."""
+    return zstandard.ZstdCompressor(level=level).compress(blob)
+
+
 def decompress_exact(
     blob: bytes, size: int, what: str, *, offset: int | None = None, chunk: str | None = None
 ) -> bytes:

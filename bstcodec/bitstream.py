@@ -11,11 +11,10 @@ import struct
 from dataclasses import dataclass, field, fields, is_dataclass
 
 import numpy as np
-import zstandard
 
 from . import container, entropy, runs, threads
 from .bases import block_diagonal, householder_basis
-from .binary import ByteReader, ByteWriter, decompress_exact
+from .binary import ByteReader, ByteWriter, compress, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
 from .errors import FormatError, UsageError
 from .motion import XYZ
@@ -336,7 +335,7 @@ def _labels_payload(labels: list[str]) -> bytes:
     blob = raw.getvalue()
     w = ByteWriter()
     w.varint(len(blob))
-    w.raw(zstandard.ZstdCompressor(level=19).compress(blob))
+    w.raw(compress(blob))
     return w.getvalue()
 
 

@@ -22,9 +22,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-import zstandard
 
-from .binary import ByteReader, ByteWriter, decompress_exact
+from .binary import ByteReader, ByteWriter, compress, decompress_exact
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, charge, cost_bits
 
 MODE_LATTICE = 0
@@ -50,7 +49,9 @@ BOUND_RETRIES = 8
 #: Largest channel count and samples per channel a block may declare.
 MAX_CHANNELS = 1 << 16
 MAX_SAMPLES = (1 << 31) - 1
-_ZSTD_LEVEL = 19
+#: zstd trials: each order's residuals are compressed at this fast level first, and the smallest
+#: at ``binary.ZSTD_LEVEL`` (about half an analog encode's time, for 0.1 % of its bytes).
+ZSTD_PROBE_LEVEL = 1
 _I32 = np.dtype("<i4")
 #: A channel's header in a block (§12): u8 mode, f64 scale, f64 gen, i64 offset, packed.
 _HEADER = np.dtype([("mode", "u1"), ("scale", "<f8"), ("gen", "<f8"), ("offset", "<i8")])
@@ -231,10 +232,6 @@ def _unshuffle(blob: bytes, dtype: np.dtype, n: int) -> np.ndarray:
     return planes.T.copy().view(dtype).ravel()
 
 
-def _zstd(blob: bytes) -> bytes:
-    return zstandard.ZstdCompressor(level=_ZSTD_LEVEL).compress(blob)
-
-
 class Coding(NamedTuple):
     """How a channel's integers are coded: prediction order, tokens or zstd, the residuals, the
     bytes they take, the token table, and for zstd the compressed frame."""
@@ -248,24 +245,25 @@ class Coding(NamedTuple):
 
 
 def _best_coding(ch: Channel) -> Coding:
-    """The cheapest way to code ``ch.ints`` (every order, tokens and zstd), kept on the channel:
-    a channel compared as a dictionary is coded later, and zstd at level 19 is slow."""
+    """The cheapest way to code ``ch.ints`` (tokens at every order; zstd at the order a fast probe
+    finds best), kept on the channel: a channel compared as a dictionary is coded later."""
     if ch.plan is not None:
         return ch.plan
+    trials = [(order, residuals(ch.ints, order)) for order in ORDERS]
     best = None
-    for order in ORDERS:
-        e = residuals(ch.ints, order)
+    for order, e in trials:
         if np.abs(e).max(initial=0) > MAX_MAGNITUDE:
             continue
         t = best_table(e)
         size = cost_bits(e, t) / 8
         if best is None or size < best.size:
             best = Coding(order, CODING_TOKENS, e, size, t)
-    for order in ORDERS:
-        e = residuals(ch.ints, order).astype(_I32)
-        frame = _zstd(_shuffle(e))
-        if best is None or len(frame) < best.size:
-            best = Coding(order, CODING_ZSTD, e.astype(np.int64), len(frame), FIXED_TABLE, frame)
+    shuffled = [_shuffle(e.astype(_I32)) for _, e in trials]
+    pick = min(range(len(trials)), key=lambda i: len(compress(shuffled[i], ZSTD_PROBE_LEVEL)))
+    frame = compress(shuffled[pick])
+    if best is None or len(frame) < best.size:
+        order, e = trials[pick]
+        best = Coding(order, CODING_ZSTD, e, len(frame), FIXED_TABLE, frame)
     ch.plan = best
     return best
 
@@ -302,7 +300,7 @@ def write_block(channels: list[Channel], n_samples: int) -> bytes:
     w.raw(s.getvalue())
     for ch, p in zip(channels, plans, strict=True):
         if p is None:
-            blob = _zstd(_shuffle(ch.raw.astype(_F64)))
+            blob = compress(_shuffle(ch.raw.astype(_F64)))
         elif p.coding == CODING_ZSTD:
             blob = p.frame  # the frame the comparison compressed
         else:

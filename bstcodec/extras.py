@@ -14,10 +14,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import zstandard
 
 from . import channels
-from .binary import ByteReader, ByteWriter, decompress_exact
+from .binary import ByteReader, ByteWriter, compress, decompress_exact
 
 PARAMETERS = "PARM"
 ANALOGS = "ANLG"
@@ -41,7 +40,6 @@ MAX_NAME_BYTES = 1 << 12
 MAX_DIMENSIONS = 7
 #: Camera-mask bits per sample (ezc3d: 7 cameras).
 CAMERA_BITS = 7
-_ZSTD_LEVEL = 19
 #: PMET holds residual channels then camera-mask channels.
 PMET_RESIDUALS, PMET_CAMERAS = 0, 1
 
@@ -258,7 +256,7 @@ def parameters_payload(parameters: dict) -> bytes:
     blob = w.getvalue()
     out = ByteWriter()
     out.varint(len(blob))
-    out.raw(zstandard.ZstdCompressor(level=_ZSTD_LEVEL).compress(blob))
+    out.raw(compress(blob))
     return out.getvalue()
 
 

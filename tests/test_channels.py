@@ -78,15 +78,16 @@ def test_truncated_headers_are_refused():
 
 
 def test_each_zstd_trial_is_compressed_once(monkeypatch):
-    """A channel's three zstd trials (one per prediction order) are the only compressions: the
-    block reuses the chosen frame, and a plan found while fitting is kept for writing."""
+    """A channel's zstd trials are the only compressions: one fast probe per prediction order and
+    the probe's best at the archival level. The block reuses that frame, and a plan found while
+    fitting is kept for writing."""
     calls = []
-    compress = channels._zstd
-    monkeypatch.setattr(channels, "_zstd", lambda blob: calls.append(len(blob)) or compress(blob))
+    compress = channels.compress
+    monkeypatch.setattr(channels, "compress", lambda blob, *level: calls.append(level) or compress(blob, *level))
     repeated = np.tile(np.random.default_rng(0).integers(-30000, 30000, 97), 40)  # zstd finds the repeats
     ch = channels.fit_channel(repeated * 0.5, [(0.5, 1.0, 0)])
     block = channels.write_block([ch], len(repeated))
-    assert len(calls) == len(channels.ORDERS)
+    assert calls == [(channels.ZSTD_PROBE_LEVEL,)] * len(channels.ORDERS) + [()]
     assert ch.mode == channels.MODE_LATTICE and ch.plan.coding == channels.CODING_ZSTD
     got = channels.block_values(_read(block), len(repeated))[0]
     assert np.array_equal(got, repeated * 0.5)
