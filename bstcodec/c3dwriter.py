@@ -568,8 +568,6 @@ def _stored_floats(v: np.ndarray, ch: channels.Channel, scale: float, offset: in
             return (ch.ints - offset).astype(_F4) + np.float32(offset)
     if ch.mode == channels.MODE_FLOAT32:
         return _with_offset(channels.ordered_to_float32(ch.ints), offset)
-    if ch.mode == channels.MODE_DICTIONARY:
-        return _with_offset(channels.ordered_to_float32(ch.dictionary[ch.ints]), offset)
     return _with_offset(_direct_float32(v, scale, gen), offset)
 
 

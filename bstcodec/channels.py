@@ -135,8 +135,23 @@ def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     )
 
 
+def coded_channel(v: np.ndarray, candidates: list[tuple[float, float, int]]) -> Channel:
+    """The channel the encoder writes for ``v``: :func:`fit_channel`'s representation, or for a
+    float32 channel with few distinct values its dictionary form when that codes smaller."""
+    ch = fit_channel(v, candidates)
+    if ch.mode != MODE_FLOAT32:
+        return ch
+    unique, index = np.unique(ch.ints, return_inverse=True)
+    if len(unique) <= DICTIONARY_SHARE * len(v):
+        as_dict = Channel(MODE_DICTIONARY, ch.scale, ch.gen, 0, index.astype(np.int64), unique)
+        if _best_coding(as_dict).size + _dictionary_bits(unique) < _best_coding(ch).size:
+            return as_dict
+    return ch
+
+
 def fit_channel(v: np.ndarray, candidates: list[tuple[float, float, int]]) -> Channel:
-    """The first exact representation of ``v`` among lattice and float32 candidates, else raw.
+    """The first exact representation of ``v`` among lattice and float32 candidates, else raw
+    (what a C3D writer needs; :func:`coded_channel` also weighs a dictionary).
 
     ``candidates`` are (scale, gen, offset) triples to try, e.g. the C3D
     parameters of the channel, then (1, 1, 0).
@@ -165,14 +180,7 @@ def _float32(v: np.ndarray, scale: float, gen: float) -> Channel | None:
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         f = ((v / gen) / scale).astype(np.float32)
     ch = Channel(MODE_FLOAT32, scale, gen, 0, float32_to_ordered(f))
-    if not same_bits(values(ch), v):
-        return None
-    unique, index = np.unique(ch.ints, return_inverse=True)
-    if len(unique) <= DICTIONARY_SHARE * len(v):
-        as_dict = Channel(MODE_DICTIONARY, scale, gen, 0, index.astype(np.int64), unique)
-        if _best_coding(as_dict).size + _dictionary_bits(unique) < _best_coding(ch).size:
-            return as_dict
-    return ch
+    return ch if same_bits(values(ch), v) else None
 
 
 def quantised_channel(v: np.ndarray, bound: float) -> Channel:

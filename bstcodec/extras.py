@@ -101,8 +101,8 @@ class Extras:
         name -> {"type", "description", "is_locked", "value"}}, in file order.
     analogs
         (channels, samples) float64 analog values as ezc3d reads them, or None.
-    analog_channels
-        How each analog channel is coded (set by the encoder or decoder).
+    analog_error
+        Largest error each analog sample may have in its unit (lossy analogs), or None: lossless.
     residuals
         (F, P) point residuals, or None.
     camera_masks
@@ -303,7 +303,7 @@ def analog_channels(extras: Extras) -> list[channels.Channel]:
     data = extras.analogs
     if extras.analog_error is not None:
         return [channels.quantised_channel(row, extras.analog_error) for row in data]
-    return [channels.fit_channel(row, cand) for row, cand in zip(data, extras.analog_candidates(), strict=True)]
+    return [channels.coded_channel(row, cand) for row, cand in zip(data, extras.analog_candidates(), strict=True)]
 
 
 def analogs_payload(extras: Extras) -> bytes:
@@ -325,7 +325,7 @@ def point_meta_payload(extras: Extras) -> bytes:
     blocks = []
     if extras.residuals is not None:
         res = extras.residuals
-        blocks.append(channels.write_block([channels.fit_channel(c, [(1.0, 1.0, 0)]) for c in res.T], res.shape[0]))
+        blocks.append(channels.write_block([channels.coded_channel(c, [(1.0, 1.0, 0)]) for c in res.T], res.shape[0]))
     if extras.camera_masks is not None:
         cams = extras.camera_masks.astype(np.int64)
         lattice = [channels.Channel(channels.MODE_LATTICE, ints=col) for col in cams.T]

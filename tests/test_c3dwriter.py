@@ -287,6 +287,21 @@ def _analog_parameters(scale: list[float], offset: list[int], gen: float = 1.0, 
     )
 
 
+def test_writing_analogs_codes_nothing(tmp_path, monkeypatch):
+    """A writer only needs each channel's exact representation: a float32 channel with few distinct
+    values (which the encoder weighs as a dictionary, with zstd trials) costs it no coding."""
+
+    def refuse(*_):
+        raise AssertionError("the C3D writer coded a channel")
+
+    monkeypatch.setattr(bstcodec.channels, "_best_coding", refuse)
+    analogs = np.tile(np.float32([0.1, -2.5, 7.25]).astype(np.float64), (2, 40))  # float32, 3 values
+    parameters = {"POINT": _point_group(-1.0), "ANALOG": _analog_parameters([1.0, 1.0], [0, 0], rate=300.0)}
+    out = tmp_path / "few.c3d"
+    c3dwriter.write(out, parameters=parameters, points=np.ones((40, 1, 3)), analogs=analogs, rate=100.0)
+    np.testing.assert_array_equal(bits(ezc3d.c3d(str(out))["data"]["analogs"][0]), bits(analogs))
+
+
 @pytest.mark.parametrize("point_scale", [0.25, -0.25], ids=["integer", "float"])
 def test_analog_scale_offset_and_gen_scale(tmp_path, point_scale):
     scale = [float(np.float32(-0.86)), float(np.float32(1.5e-3))]
