@@ -99,9 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     _batch_options(dec, ".c3d")
     dec.set_defaults(func=cmd_decode)
 
-    info = sub.add_parser("info", parents=[common], help="describe a .bst file")
-    info.add_argument("input", help=".bst file, or -")
-    info.add_argument("--json", action="store_true", help="machine-readable output")
+    info = sub.add_parser("info", parents=[common], help="describe .bst files")
+    info.add_argument("inputs", nargs="+", help=".bst files, or -")
+    info.add_argument(
+        "--json", action="store_true", help="machine-readable output (for several files, a list with their names)"
+    )
     info.set_defaults(func=cmd_info)
 
     ver = sub.add_parser("verify", parents=[common], help="check every CRC and decode (exit 0 only if sound)")
@@ -356,12 +358,30 @@ def cmd_decode(args) -> int:
 
 
 def cmd_info(args) -> int:
+    """Describe each input; a file that fails is reported on stderr and the others still described."""
     from . import fileio
+    from .errors import BstError as _BstError
     from .info import render, summary
 
-    info = summary(fileio.read_input_bytes(args.input))
-    print(json.dumps(info, indent=2, sort_keys=True) if args.json else render(info, args.input))
-    return EXIT_OK
+    if len(args.inputs) == 1:  # one file: its description, or its error as any command's
+        info = summary(fileio.read_input_bytes(args.inputs[0]))
+        print(json.dumps(info, indent=2, sort_keys=True) if args.json else render(info, args.inputs[0]))
+        return EXIT_OK
+    status, described = EXIT_OK, []
+    for path in args.inputs:
+        try:
+            info = summary(fileio.read_input_bytes(path))
+        except _BstError as exc:
+            print(f"{path}: FAILED: {exc}", file=sys.stderr)
+            status = max(status, exc.exit_code)
+            continue
+        if args.json:
+            described.append({"file": path, **info})
+        else:
+            print(render(info, path) + "\n")
+    if args.json:
+        print(json.dumps(described, indent=2, sort_keys=True))
+    return status
 
 
 def cmd_verify(args) -> int:

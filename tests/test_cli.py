@@ -51,6 +51,23 @@ def test_encode_decode_info_verify(tmp_path, small_sample):
     assert proc.returncode == 0 and "OK" in proc.stdout.decode()
 
 
+def test_info_of_several_files_goes_past_a_bad_one(tmp_path, small_sample):
+    """Like ``xz -l``: every file described, a bad one reported on stderr, the exit status its error's."""
+    one, two = tmp_path / "one.bst", tmp_path / "two.bst"
+    assert run("encode", str(small_sample), str(one), "--rmse", "1mm").returncode == 0
+    assert run("encode", str(small_sample), str(two), "--rmse", "2mm").returncode == 0
+    (tmp_path / "bad.bst").write_bytes(b"not a bst file")
+    proc = run("info", "one.bst", "bad.bst", "two.bst", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr.decode()
+    out = proc.stdout.decode()
+    assert "one.bst" in out and "two.bst" in out and "bad.bst" not in out
+    assert one_line_error(proc).startswith("bad.bst: FAILED:")
+    proc = run("info", "one.bst", "two.bst", "--json", cwd=tmp_path)
+    described = json.loads(proc.stdout)
+    assert proc.returncode == 0 and [d["file"] for d in described] == ["one.bst", "two.bst"]
+    assert described[0]["rmse_mm"] <= 1.0 < described[1]["rmse_mm"] <= 2.0
+
+
 def test_default_output_name_and_quiet(tmp_path, small_sample):
     src = tmp_path / "walk.c3d"
     src.write_bytes(small_sample.read_bytes())
