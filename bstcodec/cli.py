@@ -12,6 +12,7 @@ import json
 import sys
 import traceback
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 from .allocator import keep_freed_memory
@@ -358,48 +359,51 @@ def cmd_decode(args) -> int:
 
 
 def cmd_info(args) -> int:
-    """Describe each input; a file that fails is reported on stderr and the others still described."""
     from . import fileio
-    from .errors import BstError as _BstError
     from .info import render, summary
 
     if len(args.inputs) == 1:  # one file: its description, or its error as any command's
         info = summary(fileio.read_input_bytes(args.inputs[0]))
         print(json.dumps(info, indent=2, sort_keys=True) if args.json else render(info, args.inputs[0]))
         return EXIT_OK
-    status, described = EXIT_OK, []
-    for path in args.inputs:
-        try:
-            info = summary(fileio.read_input_bytes(path))
-        except _BstError as exc:
-            print(f"{path}: FAILED: {exc}", file=sys.stderr)
-            status = max(status, exc.exit_code)
-            continue
+    described = []
+
+    def describe(path: str, data: bytes) -> None:
+        info = summary(data)
         if args.json:
             described.append({"file": path, **info})
         else:
             print(render(info, path) + "\n")
+
+    status = _for_each_file(args.inputs, describe)
     if args.json:
         print(json.dumps(described, indent=2, sort_keys=True))
     return status
 
 
 def cmd_verify(args) -> int:
-    from . import fileio
     from .codec import decode
-    from .errors import BstError as _BstError
 
-    status = EXIT_OK
-    for path in args.inputs:
-        try:
-            data = fileio.read_input_bytes(path)
-            motion = decode(data)
-        except _BstError as exc:
-            print(f"{path}: FAILED: {exc}", file=sys.stderr)
-            status = max(status, exc.exit_code)
-            continue
+    def check(path: str, data: bytes) -> None:
+        motion = decode(data)
         if not args.quiet:
             print(f"{path}: OK ({len(data)} bytes, {motion.n_frames} frames x {motion.n_markers} markers)")
+
+    return _for_each_file(args.inputs, check)
+
+
+def _for_each_file(paths: list[str], fn: Callable[[str, bytes], None]) -> int:
+    """``fn(path, data)`` for each file in turn, going past one that fails: it is reported on
+    stderr (as ``xz -l`` and ``zstd -t`` do). Returns the worst failure's exit status (0: none)."""
+    from . import fileio
+
+    status = EXIT_OK
+    for path in paths:
+        try:
+            fn(path, fileio.read_input_bytes(path))
+        except BstError as exc:
+            print(f"{path}: FAILED: {exc}", file=sys.stderr)
+            status = max(status, exc.exit_code)
     return status
 
 
