@@ -18,7 +18,7 @@ from .binary import ByteReader, ByteWriter, compress, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
 from .errors import FormatError, UsageError
 from .motion import XYZ
-from .tablemodel import N_BANDS, P_START, TableModel, coef_tables, entry_tables, segment_tables
+from .tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
 
 FORMAT_MAJOR = 3
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged.
@@ -891,15 +891,25 @@ class PendingSegments:
     blocks: list[tuple[int, ByteReader]]
     lengths: np.ndarray
     gains: np.ndarray
-    counts: np.ndarray
-    tables: np.ndarray
     #: Kt of each segment (its coefficients are Kt x Ks); None with mask-adaptive runs (file order).
     rows: np.ndarray | None
     ks: int
+    #: The number of coefficients of each segment and their tables: per segment the table of each
+    #: (band, component) and where each DCT band's rows start (``band_rows``, as
+    #: :meth:`SymbolReader.read_bands` takes them), or with mask-adaptive runs one per coefficient.
+    counts: np.ndarray
+    tables: np.ndarray
+    band_rows: np.ndarray | None = None
 
     def read(self, segments: list) -> None:
         """Decode the coefficients and set ``segments[s]`` of each block."""
-        q = np.split(self.symbols.read_each(self.counts, self.tables, "coefficients"), np.cumsum(self.counts)[:-1])
+        if self.band_rows is None:
+            values = self.symbols.read_each(self.counts, self.tables, "coefficients")
+        elif self.counts.any():
+            values = self.symbols.read_bands(self.band_rows, self.tables, "coefficients")
+        else:
+            values = np.zeros(0, dtype=np.int64)
+        q = np.split(values, np.cumsum(self.counts)[:-1])
         self.symbols.finish("segment symbols")
         for i, (s, block) in enumerate(self.blocks):
             block.expect_end("segment")
@@ -927,9 +937,9 @@ def _read_heads(blocks: list[tuple[int, ByteReader]], mdl: dict) -> PendingSegme
         cells = [mdl["cells"][s] for s in index]
         counts = np.array([len(col) for col, _ in cells], dtype=np.int64)
         coef = np.concatenate([entry_tables(tables, g, col, band) for g, (col, band) in zip(gains, cells, strict=True)])
-        return PendingSegments(sym, blocks, lengths, gains, counts, coef, None, mdl["ks"])
-    coef = segment_tables(tables, gains, kt, lengths)
-    return PendingSegments(sym, blocks, lengths, gains, kt * mdl["ks"], coef, kt, mdl["ks"])
+        return PendingSegments(sym, blocks, lengths, gains, None, mdl["ks"], counts, coef)
+    coef = band_tables(tables, gains)
+    return PendingSegments(sym, blocks, lengths, gains, kt, mdl["ks"], kt * mdl["ks"], coef, band_rows(kt, lengths))
 
 
 def _read_stats(chunk: container.Chunk) -> Stats:

@@ -405,8 +405,8 @@ class SymbolReader:
     """Reads symbol blocks written by :class:`SymbolWriter`: one, or several side by side.
 
     Call :meth:`read` (one block) or :meth:`read_each` (a group in every block, in one kernel
-    call: a file's segments) for each group in the order they were written, then :meth:`finish`,
-    which checks that every block was consumed exactly.
+    call: a file's segments; :meth:`read_bands` for their coefficients) for each group in the
+    order they were written, then :meth:`finish`, which checks that every block was consumed exactly.
     """
 
     def __init__(self, reader: ByteReader | list[ByteReader]):
@@ -451,6 +451,38 @@ class SymbolReader:
         status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
         if status != k.READ_OK:
             raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
+        return values
+
+    def read_bands(self, rows: np.ndarray, tables: np.ndarray, what: str = "symbols") -> np.ndarray:
+        """Decode rows of ``tables.shape[-1]`` integers from each block, one block after the other.
+
+        Block b's rows ``rows[b, i]`` .. ``rows[b, i + 1] - 1`` (band i; ``rows[b, 0]`` is 0)
+        code column k with table ``tables[b, i, k]``: a segment's coefficients, whose tables
+        depend on the DCT band and the component only (:func:`bstcodec.kernels.decode_bands`).
+        Returns the values of every block, row after row, concatenated.
+        """
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        tables = np.ascontiguousarray(tables, dtype=np.uint8)
+        n = len(self._readers)
+        if tables.ndim != 3 or tables.shape[0] != n or rows.shape != (n, tables.shape[1] + 1):
+            raise ValueError(f"{what}: expected per block a table per (band, column) and one more row than bands")
+        counts = rows[:, -1] * tables.shape[2]
+        total = int(counts.sum())
+        charge(total, self._readers[0], what)
+        values = np.empty(total, dtype=np.int64)  # the kernel writes every entry
+        k = self._kernels
+        block = 0
+        if n == 1:  # one block: without the per-block bookkeeping
+            state, bits = self._state, self._bits
+            status = k.decode_bands(self._words, state, self._raw, bits, rows[0], tables[0], coding_tables(), values)
+        else:
+            state, bits = self._state.reshape(-1, 2), self._bits.reshape(-1, 2)  # views: one row per block
+            status, block = k.decode_band_streams(
+                self._words, self._word_start, state, self._raw, self._raw_start, bits,
+                rows, tables, coding_tables(), values, _starts(counts),
+            )  # fmt: skip
+        if status != k.READ_OK:
+            raise self._readers[block].error(f"{what}: {k.READ_ERRORS[status]}")
         return values
 
     def read_many(self, counts: np.ndarray, tables: np.ndarray, what: str = "symbols") -> np.ndarray:

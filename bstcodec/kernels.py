@@ -10,9 +10,14 @@
   lookup, the cumulative table ends at 2**24 > x, the stack pointer only falls
   while positive, extra bits are checked against the stream's end), so hostile
   words cannot make it read or write out of bounds.
-- :func:`decode_streams`: :func:`decode_read` in each of several streams (a file's
-  segments), in one call; :func:`decode_reads`: several consecutive reads of one
-  stream (a channel block's channels), in one call.
+- :func:`decode_bands`: the same decoder for values in rows whose tables change by
+  band only (a segment's coefficients, §9), which visits each (table, band) column's
+  rows and keeps only the non-zero values' positions: no per-value work on the zeros,
+  most of a long segment's coefficients.
+- :func:`decode_streams` and :func:`decode_band_streams`: :func:`decode_read` or
+  :func:`decode_bands` in each of several streams (a file's segments), in one call;
+  :func:`decode_reads`: several consecutive reads of one stream (a channel block's
+  channels), in one call.
 - :func:`encode_runs`: its inverse, the rANS encoder (pushing in reverse decoding
   order), which writes the words constriction's ``AnsCoder`` writes
   (tests/test_kernels.py checks both against it).
@@ -53,7 +58,7 @@ import numpy as np
 PRECISION_BITS = 24
 WORD_BITS = 32
 #: What :func:`decode_read` returns.
-READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG = 0, 1, 2, 3
+READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG, READ_BAD_LAYOUT = 0, 1, 2, 3, 4
 #: A read holds fewer values than this (its ranks are int32).
 MAX_READ = 1 << 31
 #: What a refused read says, by status.
@@ -61,7 +66,11 @@ READ_ERRORS = {
     READ_BAD_TABLE: "table index out of range",
     READ_TOO_LONG: f"a read of {MAX_READ} values or more",
     READ_BITS_PAST_END: "extra bits run past the end of the block",
+    READ_BAD_LAYOUT: "band rows not from 0 upwards, or tables or values that do not fit them (the caller's error)",
 }
+#: :func:`decode_bands` visits the rows of each band when its bands have this many rows on average,
+#: else decodes as :func:`decode_read` with a table per value (listing the columns costs more than it saves).
+BANDED_MIN_ROWS = 8
 #: The symbol lookup has one entry per 2**(PRECISION_BITS - LOOKUP_BITS) cumulative-frequency values.
 LOOKUP_BITS = 12
 #: :func:`radix_order` sorts 64-bit keys by digits of this many bits.
@@ -90,6 +99,50 @@ def initial_state(words: np.ndarray) -> np.ndarray:
     if n >= 2:
         return np.array([(int(words[-1]) << WORD_BITS) | int(words[-2]), n - 2], dtype=np.uint64)
     return np.array([int(words[0]) if n else 0, 0], dtype=np.uint64)
+
+
+@compiled
+def _run_tokens(words, head, stack, freq, cum, lookup, t, tokens, first, stop):  # pragma: no cover
+    """Decode the tokens ``tokens[first:stop]`` of one run of table ``t``; returns the state (head, stack size)."""
+    mask = np.uint64((1 << PRECISION_BITS) - 1)
+    shift = np.uint64(PRECISION_BITS)
+    low = np.uint64(1 << WORD_BITS)
+    word_shift = np.uint64(WORD_BITS)
+    lookup_shift = np.uint64(PRECISION_BITS - LOOKUP_BITS)
+    for j in range(first, stop):
+        x = head & mask
+        s = np.int64(lookup[t, x >> lookup_shift])
+        while cum[t, s + 1] <= x:
+            s += 1
+        head = (head >> shift) * freq[t, s] + (x - cum[t, s])
+        tokens[j] = s + 1
+        if head < low and stack > 0:
+            stack -= 1
+            head = (head << word_shift) | np.uint64(words[stack])
+    return head, stack
+
+
+@compiled
+def _token_values(tokens, n, raw, bits, token_value, token_sign, token_bits, decoded):  # pragma: no cover
+    """The values of the first ``n`` ``tokens`` into ``decoded[1:]``, their extra bits read most
+    significant first (§3.4); advances ``bits``. False if the bits run past the end of ``raw``."""
+    pos = bits[0]
+    end = bits[1]
+    for j in range(n):
+        tok = tokens[j]
+        value = token_value[tok]
+        width = token_bits[tok]
+        if width:
+            if pos + width > end:
+                return False
+            extra = 0
+            for _ in range(width):
+                extra = (extra << 1) | ((raw[pos >> 3] >> (7 - (pos & 7))) & 1)
+                pos += 1
+            value += token_sign[tok] * extra
+        decoded[j + 1] = value
+    bits[0] = pos
+    return True
 
 
 @compiled
@@ -127,7 +180,6 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
     shift = np.uint64(PRECISION_BITS)
     low = np.uint64(1 << WORD_BITS)
     word_shift = np.uint64(WORD_BITS)
-    lookup_shift = np.uint64(PRECISION_BITS - LOOKUP_BITS)
     head = state[0]
     stack = np.int64(state[1])
     rank = np.empty(count, dtype=np.int32)  # decoding order: 1 + index among the non-zero values, or 0
@@ -149,37 +201,14 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
             if head < low and stack > 0:
                 stack -= 1
                 head = (head << word_shift) | np.uint64(words[stack])
-        for j in range(first, found):
-            x = head & mask
-            s = np.int64(lookup[t, x >> lookup_shift])
-            while cum[t, s + 1] <= x:
-                s += 1
-            head = (head >> shift) * freq[t, s] + (x - cum[t, s])
-            tokens[j] = s + 1
-            if head < low and stack > 0:
-                stack -= 1
-                head = (head << word_shift) | np.uint64(words[stack])
+        head, stack = _run_tokens(words, head, stack, freq, cum, lookup, t, tokens, first, found)
         start += runs[t]
     state[0] = head
     state[1] = np.uint64(stack)
-    pos = bits[0]
-    end = bits[1]
     decoded = np.empty(found + 1, dtype=np.int64)  # 0, then the non-zero values in decoding order
     decoded[0] = 0
-    for j in range(found):  # step 3: the extra bits, most significant first (§3.4), in the same order
-        tok = tokens[j]
-        value = token_value[tok]
-        width = token_bits[tok]
-        if width:
-            if pos + width > end:
-                return READ_BITS_PAST_END
-            extra = 0
-            for _ in range(width):
-                extra = (extra << 1) | ((raw[pos >> 3] >> (7 - (pos & 7))) & 1)
-                pos += 1
-            value += token_sign[tok] * extra
-        decoded[j + 1] = value
-    bits[0] = pos
+    if not _token_values(tokens, found, raw, bits, token_value, token_sign, token_bits, decoded):  # step 3
+        return READ_BITS_PAST_END
     if single:
         for i in range(count):
             values[i] = decoded[rank[i]]
@@ -193,6 +222,111 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
             t = tables[i]
             values[i] = decoded[rank[next_of[t]]]
             next_of[t] += 1
+    return READ_OK
+
+
+@compiled
+def decode_bands(words, state, raw, bits, rows, tables, coding, values):  # pragma: no cover
+    """:func:`decode_read` of values in rows whose tables change by band only: a segment's coefficients (§9).
+
+    Value (r, k) is ``values[r * width + k]`` (``width = tables.shape[1]``); the rows
+    ``rows[b]`` .. ``rows[b + 1] - 1`` (band b) code column k with table ``tables[b, k]``.
+    Returns what :func:`decode_read` returns, or READ_BAD_LAYOUT (``rows`` not from 0
+    upwards, or ``values`` shorter than they say: nothing decoded).
+
+    The same order, without per-value work on the zeros: the columns of each (table,
+    band with rows) are listed by a counting sort; each table's run visits, band after
+    band, the rows of its columns; only the non-zero values' positions are kept, and
+    the zeros are one fill. Faster than :func:`decode_read` on the long, mostly zero
+    reads of coefficients; slower on short or dense ones. (Compiled: coverage cannot see it.)
+    """
+    zero_freq, freq, cum, lookup, token_value, token_sign, token_bits = coding
+    n_tables = zero_freq.shape[0]
+    n_bands, width = tables.shape
+    if rows.size != n_bands + 1 or rows[0] != 0:
+        return READ_BAD_LAYOUT
+    for b in range(n_bands):
+        if rows[b + 1] < rows[b]:
+            return READ_BAD_LAYOUT
+    count = rows[n_bands] * width
+    if count >= MAX_READ:
+        return READ_TOO_LONG
+    if values.size < count:
+        return READ_BAD_LAYOUT
+    used = np.empty(n_bands, dtype=np.int64)  # step 1: the bands with rows, and the tables they use
+    n_used = 0
+    for b in range(n_bands):
+        if rows[b + 1] > rows[b]:
+            used[n_used] = b
+            n_used += 1
+    if count < BANDED_MIN_ROWS * n_used * width:  # short bands: the general read, one table per value
+        per_value = np.empty(count, dtype=np.uint8)
+        for b in range(n_bands):
+            for r in range(rows[b], rows[b + 1]):
+                per_value[r * width : (r + 1) * width] = tables[b]
+        return decode_read(words, state, raw, bits, count, per_value, coding, values)
+    t_low, t_high = n_tables, -1
+    for u in range(n_used):
+        for k in range(width):
+            t = np.int64(tables[used[u], k])
+            if t >= n_tables:
+                return READ_BAD_TABLE
+            t_low = min(t_low, t)
+            t_high = max(t_high, t)
+    n_keys = max(t_high - t_low + 1, 0) * n_used  # the columns of each (table, used band): a counting sort
+    start = np.zeros(n_keys + 1, dtype=np.int64)
+    for u in range(n_used):
+        for k in range(width):
+            start[(tables[used[u], k] - t_low) * n_used + u + 1] += 1
+    for key in range(n_keys):
+        start[key + 1] += start[key]
+    columns = np.empty(start[n_keys], dtype=np.int64)
+    cursor = start[:n_keys].copy()
+    for u in range(n_used):
+        for k in range(width):
+            key = (tables[used[u], k] - t_low) * n_used + u
+            columns[cursor[key]] = k
+            cursor[key] += 1
+    mask = np.uint64((1 << PRECISION_BITS) - 1)
+    shift = np.uint64(PRECISION_BITS)
+    low = np.uint64(1 << WORD_BITS)
+    word_shift = np.uint64(WORD_BITS)
+    head = state[0]
+    stack = np.int64(state[1])
+    where = np.empty(count, dtype=np.int64)  # decoding order: the positions of the non-zero values
+    tokens = np.empty(count, dtype=np.int32)  # and their tokens
+    found = 0
+    for t in range(t_low, t_high + 1):  # step 2: per table's run, its zero flags, then its non-zero tokens
+        keys = (t - t_low) * n_used
+        if start[keys] == start[keys + n_used]:
+            continue
+        f0 = zero_freq[t, 0]
+        f1 = zero_freq[t, 1]
+        first = found
+        for u in range(n_used):  # the run: band after band, the rows of the band's columns
+            e0, e1 = start[keys + u], start[keys + u + 1]
+            b = used[u]
+            for r in range(rows[b] if e1 > e0 else 0, rows[b + 1] if e1 > e0 else 0):
+                offset = r * width
+                for i in range(e0, e1):
+                    x = head & mask
+                    nonzero = x >= f0
+                    head = (head >> shift) * (f1 if nonzero else f0) + (x - (f0 if nonzero else np.uint64(0)))
+                    where[found] = offset + columns[i]
+                    found += nonzero
+                    if head < low and stack > 0:
+                        stack -= 1
+                        head = (head << word_shift) | np.uint64(words[stack])
+        head, stack = _run_tokens(words, head, stack, freq, cum, lookup, t, tokens, first, found)
+    state[0] = head
+    state[1] = np.uint64(stack)
+    decoded = np.empty(found + 1, dtype=np.int64)  # 0, then the non-zero values in decoding order
+    decoded[0] = 0
+    if not _token_values(tokens, found, raw, bits, token_value, token_sign, token_bits, decoded):  # step 3
+        return READ_BITS_PAST_END
+    values[:count] = 0
+    for j in range(found):
+        values[where[j]] = decoded[j + 1]
     return READ_OK
 
 
@@ -235,6 +369,33 @@ def decode_streams(
             tables[table_start[s] : table_start[s + 1]],
             coding,
             values[value_start[s] : value_start[s] + counts[s]],
+        )
+        if status != READ_OK:
+            return status, s
+    return READ_OK, -1
+
+
+@compiled
+def decode_band_streams(
+    words, word_start, state, raw, raw_start, bits, rows, tables, coding, values, value_start
+):  # pragma: no cover
+    """:func:`decode_bands` in each of several streams of the same bands and width (a file's segments).
+
+    Stream s reads the rows ``rows[s]`` (bands + 1) coded with ``tables[s]`` (bands x width)
+    into ``values[value_start[s]:]``, from its words and extra bits as in :func:`decode_streams`.
+    Returns the status of the first refused read and its stream (READ_OK and -1 when none).
+    """
+    width = tables.shape[2]
+    for s in range(rows.shape[0]):
+        status = decode_bands(
+            words[word_start[s] : word_start[s + 1]],
+            state[s],
+            raw[raw_start[s] : raw_start[s + 1]],
+            bits[s],
+            rows[s],
+            tables[s],
+            coding,
+            values[value_start[s] : value_start[s] + rows[s, rows.shape[1] - 1] * width],
         )
         if status != READ_OK:
             return status, s

@@ -46,6 +46,8 @@ class TableModel:
 
 #: 1 + magnitude_class(x) for x < 2**BAND_RESOLUTION_BITS (u < length, so (u << bits) // length is one of these).
 BAND_OF_RATIO = 1 + magnitude_class(np.arange(1 << BAND_RESOLUTION_BITS))
+#: The first of those ratios in each band 1 .. N_BANDS - 1, and 2**BAND_RESOLUTION_BITS for the end.
+_FIRST_RATIO = np.append(np.searchsorted(BAND_OF_RATIO, np.arange(1, N_BANDS)), 1 << BAND_RESOLUTION_BITS)
 
 
 def band_of(u: np.ndarray, length: np.ndarray | int) -> np.ndarray:
@@ -66,24 +68,47 @@ def coef_tables(model: TableModel, gains: np.ndarray, kt: int, length: int) -> n
     return segment_tables(model, np.asarray(gains)[None], np.array([kt]), np.array([length]))
 
 
+def band_tables(model: TableModel, gains: np.ndarray) -> np.ndarray:
+    """(segments x N_BANDS x Ks) table indices: the table of every (segment, band, component), uint8.
+
+    Segment s has gains ``gains[s]``; the tables of a row depend on its segment and band only.
+    """
+    every = np.arange(N_BANDS)
+    levels = model.p[:, group(every, model.n_p)].T + model.b[:, None]  # band x component
+    per_band = levels[None, :, :] + np.asarray(gains)[:, group(every, model.n_g), None]
+    return np.clip(per_band, 0, N_TABLES - 1).astype(np.uint8)
+
+
+def band_rows(kt: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Where each band's rows start among the first ``kt[s]`` DCT rows of segment s
+    (``lengths[s]`` frames), then ``kt[s]``: (segments x N_BANDS + 1), int64.
+
+    Bands grow with the row: band b > 0 starts at the first row u >= 1 whose
+    ``(u << BAND_RESOLUTION_BITS) // length`` reaches the band's first ratio, i.e. at
+    ``ceil(ratio * length / 2**BAND_RESOLUTION_BITS)``.
+    """
+    kt = np.asarray(kt, dtype=np.int64)[:, None]
+    lengths = np.asarray(lengths, dtype=np.int64)[:, None]
+    out = np.zeros((len(kt), N_BANDS + 1), dtype=np.int64)
+    out[:, 1:] = np.minimum(np.maximum(-((-_FIRST_RATIO * lengths) >> BAND_RESOLUTION_BITS), 1), kt)
+    return out
+
+
 def segment_tables(model: TableModel, gains: np.ndarray, kt: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Table indices of the coefficients of several segments, one after the other ((sum of kt) x Ks, uint8).
 
-    Segment s has gains ``gains[s]``, ``kt[s]`` rows and ``lengths[s]`` frames. The tables of a
-    row depend on its segment and band only: one row per (segment, band), then gathered. (Summed
-    in int16: P, B and G are a few hundred at most.)
+    Segment s has gains ``gains[s]``, ``kt[s]`` rows and ``lengths[s]`` frames: its rows take
+    their (segment, band) row of :func:`band_tables`.
     """
-    every = np.arange(N_BANDS)
-    levels = model.p.astype(np.int16)[:, group(every, model.n_p)].T  # band x component
-    loudness = model.b[None, :] + np.asarray(gains)[:, group(every, model.n_g)]  # segment x band
-    per_band = levels[None, :, :] + loudness.astype(np.int16)[:, :, None]
-    per_band = np.clip(per_band, 0, N_TABLES - 1, out=per_band).astype(np.uint8)
+    segment, row = _segment_rows(kt)
+    return band_tables(model, gains)[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]
+
+
+def _segment_rows(kt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The segment and the row of each of the rows of segments of ``kt`` rows, one after the other."""
     kt = np.asarray(kt, dtype=np.int64)
-    if len(kt) == 1:  # one segment (most files, and coef_tables): its rows' bands directly
-        return per_band[0, band_of(np.arange(kt[0]), int(np.asarray(lengths)[0]))]
     segment = np.repeat(np.arange(len(kt)), kt)
-    row = np.arange(len(segment)) - np.repeat(np.cumsum(kt) - kt, kt)
-    return per_band[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]
+    return segment, np.arange(len(segment)) - np.repeat(np.cumsum(kt) - kt, kt)
 
 
 def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:

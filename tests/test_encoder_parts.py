@@ -380,7 +380,8 @@ def test_the_encoders_own_decode_reuses_its_synthesis_only_for_the_same_values(m
 @given(seed=seeds, ks=st.integers(1, 40), n_seg=st.integers(1, 4), kt=st.integers(0, 600), extra=st.integers(0, 600))
 def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
     """segment_tables (one row per segment and band, gathered) gives every (segment, row, component)
-    the table entry_tables gives it; coef_tables is its one-segment case."""
+    the table entry_tables gives it; coef_tables is its one-segment case; band_tables repeated
+    over the band_rows of each band is the same."""
     rng = np.random.default_rng(seed)
     n_p, n_g = int(rng.integers(1, tablemodel.N_BANDS + 1)), int(rng.integers(1, tablemodel.N_BANDS + 1))
     p = rng.integers(-20, entropy.N_TABLES + 20, size=(ks, n_p))
@@ -400,3 +401,6 @@ def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
     np.testing.assert_array_equal(got.ravel(), expected)
     one = tablemodel.coef_tables(tables, gains[-1], int(kts[-1]), int(lengths[-1]))
     np.testing.assert_array_equal(one, got[len(got) - kts[-1] :])
+    rows, per_band = tablemodel.band_rows(kts, lengths), tablemodel.band_tables(tables, gains)
+    banded = [np.repeat(per_band[i], np.diff(rows[i]), axis=0) for i in range(n_seg)]  # the layout decode_bands reads
+    np.testing.assert_array_equal(np.concatenate(banded), got)

@@ -138,6 +138,90 @@ def test_kernel_decodes_any_stream_as_the_reference_does(seed, count, n_words, n
         assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
 
 
+def _band_layout(rng, n_bands: int, width: int, long_bands: bool):
+    """Random band rows (from 0, some bands empty; long bands: decoded band by band) and tables
+    for them (now and then one out of range)."""
+    low, high = (kernels.BANDED_MIN_ROWS, 3 * kernels.BANDED_MIN_ROWS) if long_bands else (1, kernels.BANDED_MIN_ROWS)
+    sizes = rng.integers(low, high, n_bands)
+    sizes[rng.random(n_bands) < 0.3] = 0
+    rows = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    tables = rng.integers(0, entropy.N_TABLES, (n_bands, width))
+    if rng.random() < 0.1:
+        tables[rng.integers(n_bands), rng.integers(max(width, 1)) if width else 0 :] = entropy.N_TABLES
+    return rows, tables.astype(np.uint8)
+
+
+@given(
+    seed=seeds,
+    n_bands=st.integers(1, 12),
+    width=st.integers(0, 40),
+    n_words=st.integers(1, 300),
+    n_raw=st.integers(0, 200),
+    long_bands=st.booleans(),
+)
+def test_banded_read_is_the_read_with_a_table_per_value(seed, n_bands, width, n_words, n_raw, long_bands):
+    """decode_bands (by band, or by value when the bands are short) decodes arbitrary (hostile)
+    words and extra bits as decode_read does with each value's table: the same values, state,
+    bits used and refusals."""
+    rng = np.random.default_rng(seed)
+    words = rng.integers(0, 2**32, n_words, dtype=np.uint64).astype(np.uint32)
+    words[-1] |= 1
+    raw = rng.integers(0, 256, n_raw).astype(np.uint8)
+    rows, tables = _band_layout(rng, n_bands, width, long_bands)
+    count = int(rows[-1]) * width
+    per_value = np.repeat(tables, np.diff(rows), axis=0).ravel()
+    out = []
+    for decode, layout in ((kernels.decode_bands, (rows, tables)), (kernels.decode_read, (count, per_value))):
+        state, bits = kernels.initial_state(words), np.array([0, 8 * len(raw)], dtype=np.int64)
+        values = np.full(count, UNWRITTEN, dtype=np.int64)
+        status = decode(words, state, raw, bits, *layout, entropy.coding_tables(), values)
+        out.append((status, values if status == kernels.READ_OK else None, state, bits))
+    (status, values, state, bits), (want_status, want, want_state, want_bits) = out
+    assert status == want_status
+    if status == kernels.READ_OK:
+        assert np.array_equal(values, want) and np.array_equal(state, want_state) and np.array_equal(bits, want_bits)
+
+
+def test_banded_read_refuses_a_layout_that_does_not_fit():
+    """Band rows that do not start at 0 or fall, or values too short for them: refused, nothing written."""
+    words, raw = np.array([5, 1], dtype=np.uint32), np.zeros(0, dtype=np.uint8)
+    tables = np.zeros((2, 3), dtype=np.uint8)
+    for rows, n_values in (([1, 2, 3], 9), ([0, 2, 1], 9), ([0, 1, 2], 5), ([0, 1], 9)):
+        state, bits = kernels.initial_state(words), np.zeros(2, dtype=np.int64)
+        values = np.full(n_values, UNWRITTEN, dtype=np.int64)
+        rows = np.array(rows, dtype=np.int64)
+        status = kernels.decode_bands(words, state, raw, bits, rows, tables, entropy.coding_tables(), values)
+        assert status == kernels.READ_BAD_LAYOUT and (values == UNWRITTEN).all()
+        assert np.array_equal(state, kernels.initial_state(words))
+
+
+@given(seed=seeds, n_blocks=st.integers(1, 5), width=st.integers(1, 30), long_bands=st.booleans())
+def test_blocks_read_by_bands_as_with_a_table_per_value(seed, n_blocks, width, long_bands):
+    """SymbolReader.read_bands over one or several blocks returns what the writer wrote with each
+    value's table, as read_each does; a layout of the wrong shape is a ValueError."""
+    rng = np.random.default_rng(seed)
+    layouts = [_band_layout(rng, 6, width, long_bands) for _ in range(n_blocks)]
+    layouts = [(rows, np.minimum(tables, entropy.N_TABLES - 1)) for rows, tables in layouts]
+    blocks, wanted = [], []
+    for rows, tables in layouts:
+        per_value = np.repeat(tables, np.diff(rows), axis=0).ravel()
+        values = np.round(rng.laplace(0.0, 2.0, per_value.size) * (rng.random(per_value.size) < 0.3)).astype(np.int64)
+        writer = entropy.SymbolWriter()
+        writer.add(values, per_value)
+        blocks.append(writer.getvalue())
+        wanted.append(values)
+    data = b"".join(blocks)
+    offsets = np.cumsum([0] + [len(b) for b in blocks])
+    readers = [ByteReader(data[a:b], int(a)) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    with entropy.symbol_budget(len(data) + (1 << 20)):
+        reader = entropy.SymbolReader(readers)
+        with pytest.raises(ValueError):
+            reader.read_bands(np.stack([r for r, _ in layouts])[:, 1:], np.stack([t for _, t in layouts]))
+        got = reader.read_bands(np.stack([r for r, _ in layouts]), np.stack([t for _, t in layouts]))
+        reader.finish()
+    assert np.array_equal(got, np.concatenate(wanted))
+
+
 @given(seed=seeds, count=st.integers(1, 5000), scale=st.floats(0.01, 1e4))
 def test_symbol_reader_returns_what_the_writer_wrote(seed, count, scale):
     """A symbol block written with constriction reads back exactly, in two reads, and ends empty."""
