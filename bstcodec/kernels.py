@@ -128,6 +128,10 @@ def _token_values(tokens, n, raw, bits, token_value, token_sign, token_bits, dec
     significant first (§3.4); advances ``bits``. False if the bits run past the end of ``raw``."""
     pos = bits[0]
     end = bits[1]
+    # The bits not yet used of the bytes read so far: the low `held` bits of `window`.
+    held = (8 - (pos & 7)) & 7
+    window = np.uint64(raw[pos >> 3] & (0xFF >> (pos & 7))) if held else np.uint64(0)
+    next_byte = (pos + 7) >> 3
     for j in range(n):
         tok = tokens[j]
         value = token_value[tok]
@@ -135,11 +139,13 @@ def _token_values(tokens, n, raw, bits, token_value, token_sign, token_bits, dec
         if width:
             if pos + width > end:
                 return False
-            extra = 0
-            for _ in range(width):
-                extra = (extra << 1) | ((raw[pos >> 3] >> (7 - (pos & 7))) & 1)
-                pos += 1
-            value += token_sign[tok] * extra
+            while held < width:  # then fewer than width + 8 bits are held (width <= 29: they fit in 64)
+                window = (window << np.uint64(8)) | np.uint64(raw[next_byte])
+                next_byte += 1
+                held += 8
+            held -= width
+            value += token_sign[tok] * np.int64((window >> np.uint64(held)) & np.uint64((1 << width) - 1))
+            pos += width
         decoded[j + 1] = value
     bits[0] = pos
     return True
