@@ -244,7 +244,9 @@ def decode_bands(words, state, raw, bits, rows, tables, coding, values):  # prag
     band with rows) are listed by a counting sort; each table's run visits, band after
     band, the rows of its columns; only the non-zero values' positions are kept, and
     the zeros are one fill. Faster than :func:`decode_read` on the long, mostly zero
-    reads of coefficients; slower on short or dense ones. (Compiled: coverage cannot see it.)
+    reads of coefficients; slower on short or dense ones. The zero-flag step is written out
+    here as in :func:`decode_read`: shared as a numba ``inline="always"`` function, both
+    kernels measured 1.1-1.6x slower. (Compiled: coverage cannot see it.)
     """
     zero_freq, freq, cum, lookup, token_value, token_sign, token_bits = coding
     n_tables = zero_freq.shape[0]

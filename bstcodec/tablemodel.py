@@ -72,11 +72,13 @@ def band_tables(model: TableModel, gains: np.ndarray) -> np.ndarray:
     """(segments x N_BANDS x Ks) table indices: the table of every (segment, band, component), uint8.
 
     Segment s has gains ``gains[s]``; the tables of a row depend on its segment and band only.
+    (Summed in int16, a quarter of int64's memory: P, B and G are a few hundred at most.)
     """
     every = np.arange(N_BANDS)
-    levels = model.p[:, group(every, model.n_p)].T + model.b[:, None]  # band x component
-    per_band = levels[None, :, :] + np.asarray(gains)[:, group(every, model.n_g), None]
-    return np.clip(per_band, 0, N_TABLES - 1).astype(np.uint8)
+    levels = model.p.astype(np.int16)[:, group(every, model.n_p)].T  # band x component
+    loudness = model.b[None, :] + np.asarray(gains)[:, group(every, model.n_g)]  # segment x band
+    per_band = levels[None, :, :] + loudness.astype(np.int16)[:, :, None]
+    return np.clip(per_band, 0, N_TABLES - 1, out=per_band).astype(np.uint8)
 
 
 def band_rows(kt: np.ndarray, lengths: np.ndarray) -> np.ndarray:

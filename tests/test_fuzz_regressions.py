@@ -14,6 +14,7 @@ the fix lands: a strict xfail that starts passing fails the suite.
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import bstcodec
 from tools.fuzz import oracle
 
 HERE = Path(__file__).resolve().parent / "fuzz_regressions"
+VECTORS = Path(__file__).resolve().parents[1] / "spec" / "vectors"
 
 #: File -> why it currently fails (None: it passes today).
 XFAIL: dict[str, str] = {}
@@ -41,6 +43,15 @@ def _files() -> list:
         marks = [pytest.mark.xfail(strict=True, reason=XFAIL[path.name])] if path.name in XFAIL else []
         params.append(pytest.param(path, id=path.stem, marks=marks))
     return params
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_kernels() -> None:
+    """Decode the spec's vectors first: the time limit is the decode's, not numba's first compile
+    of the kernels (seconds, when this module runs alone after the kernels changed)."""
+    for path in sorted(VECTORS.glob("*.bst")):
+        with contextlib.suppress(bstcodec.BstError):  # vectors of refused files compile the kernels too
+            bstcodec.decode(path.read_bytes())
 
 
 def test_every_regression_file_is_listed():
