@@ -59,7 +59,7 @@ PRECISION_BITS = 24
 WORD_BITS = 32
 #: What :func:`decode_read` returns.
 READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG, READ_BAD_LAYOUT = 0, 1, 2, 3, 4
-#: A read holds fewer values than this (its ranks are int32).
+#: A read holds fewer values than this (its ranks and positions are int32).
 MAX_READ = 1 << 31
 #: What a refused read says, by status.
 READ_ERRORS = {
@@ -301,7 +301,7 @@ def decode_bands(words, state, raw, bits, rows, tables, coding, values):  # prag
     word_shift = np.uint64(WORD_BITS)
     head = state[0]
     stack = np.int64(state[1])
-    where = np.empty(count, dtype=np.int64)  # decoding order: the positions of the non-zero values
+    where = np.empty(count, dtype=np.int32)  # decoding order: the positions of the non-zero values
     tokens = np.empty(count, dtype=np.int32)  # and their tokens
     found = 0
     for t in range(t_low, t_high + 1):  # step 2: per table's run, its zero flags, then its non-zero tokens

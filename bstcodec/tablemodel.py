@@ -102,15 +102,13 @@ def segment_tables(model: TableModel, gains: np.ndarray, kt: np.ndarray, lengths
     Segment s has gains ``gains[s]``, ``kt[s]`` rows and ``lengths[s]`` frames: its rows take
     their (segment, band) row of :func:`band_tables`.
     """
-    segment, row = _segment_rows(kt)
-    return band_tables(model, gains)[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]
-
-
-def _segment_rows(kt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The segment and the row of each of the rows of segments of ``kt`` rows, one after the other."""
+    per_band = band_tables(model, gains)
     kt = np.asarray(kt, dtype=np.int64)
+    if len(kt) == 1:  # one segment (most files, and coef_tables): its rows' bands directly
+        return per_band[0, band_of(np.arange(kt[0]), int(np.asarray(lengths)[0]))]
     segment = np.repeat(np.arange(len(kt)), kt)
-    return segment, np.arange(len(segment)) - np.repeat(np.cumsum(kt) - kt, kt)
+    row = np.arange(len(segment)) - np.repeat(np.cumsum(kt) - kt, kt)
+    return per_band[segment, band_of(row, np.asarray(lengths, dtype=np.int64)[segment])]
 
 
 def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:
