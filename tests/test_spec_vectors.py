@@ -152,11 +152,42 @@ def test_token_tables_are_the_spec_tables():
 
 
 def test_encoder_is_deterministic():
-    """Same input and options give the same bytes (the vectors are reproducible)."""
+    """Same input and options give the same bytes: three encodes, on one thread and on two (the parts
+    a computation is split into depend on its size, never on the threads)."""
     from tools import make_vectors
 
     case = make_vectors.cases()[1]
-    assert bstcodec.encode(case["motion"], **case["options"]) == (VECTORS / "pca-segments.bst").read_bytes()
+    first = bstcodec.encode(case["motion"], **case["options"])
+    bstcodec.threads.set_threads(1)
+    try:
+        one_thread = bstcodec.encode(case["motion"], **case["options"])
+    finally:
+        bstcodec.threads.set_threads(None)
+    assert one_thread == first == bstcodec.encode(case["motion"], **case["options"])
+
+
+def test_encoder_reproduces_the_vector_up_to_float_rounding():
+    """The encoder writes the committed vector again, bit for bit where the float64 arithmetic is the
+    vector writer's. Elsewhere (another SIMD width of numpy's reductions, other BLAS kernels) the
+    last bits of the analysis differ, and so may the steps found (within the range that quantises to
+    the same coefficients) and the stored errors: the file must then keep the vector's layout, size
+    (to 2%) and budget."""
+    from tools import make_vectors
+
+    case = make_vectors.cases()[1]
+    data = bstcodec.encode(case["motion"], **case["options"])
+    vector = (VECTORS / "pca-segments.bst").read_bytes()
+    if data == vector:
+        return
+    chunks = {c.type: bytes(c.payload) for c in bstcodec.container.iter_chunks(data)}
+    wanted = {c.type: bytes(c.payload) for c in bstcodec.container.iter_chunks(vector)}
+    assert list(chunks) == list(wanted)
+    assert all(chunks[t] == wanted[t] for t in ("HEAD", "LABL", "MASK"))
+    got, want = bstcodec.bitstream.read(data).coded, bstcodec.bitstream.read(vector).coded
+    assert (got.ks, got.shape.kind, list(got.segment_lengths)) == (want.ks, want.shape.kind, list(want.segment_lengths))
+    assert abs(len(data) - len(vector)) <= 0.02 * len(vector)
+    rmse = bstcodec.error_of(case["motion"], bstcodec.decode(data))[0]
+    assert rmse <= case["options"]["rmse"]
 
 
 def _as_major(data: bytes, major: int) -> bytes:

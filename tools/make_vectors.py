@@ -10,7 +10,13 @@ produce (points in mm, ``null`` for missing samples; when the file holds them,
 points are the lossless reconstruction and must match bit for bit).
 ``manifest.json`` lists every vector, what it exercises, and for the invalid
 ones the refusal expected. The recordings are synthetic and seeded, so the
-files are reproducible.
+files are reproducible: bit for bit on a machine whose float64 arithmetic is the
+writer's. OpenBLAS picks its kernels by CPU, and they round differently (on one
+machine, ``OPENBLAS_CORETYPE=Sandybridge`` alone changes the bytes): on another CPU
+the analysis differs in its last bits, the steps found and the stored errors may
+move, and ``--check`` reports nearly every file (it did on an AVX2-only AMD EPYC,
+2026-12-23). The decoded values the JSON files hold are what a decoder must
+reproduce either way (tests/test_spec_vectors.py).
 """
 
 from __future__ import annotations
