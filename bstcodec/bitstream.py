@@ -8,7 +8,9 @@ limit before anything is allocated. The byte layout is ``spec/bst-format.md``.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, is_dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -19,6 +21,8 @@ from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_tab
 from .errors import FormatError, UsageError
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
+
+T = TypeVar("T")
 
 FORMAT_MAJOR = 3
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged.
@@ -66,10 +70,10 @@ BASIS_WORK_PER_BYTE = 1 << 12
 BASIS_WORK_ALLOWANCE = 1 << 28
 #: Segments per COEF chunk written by this encoder (readers accept any split).
 SEGMENTS_PER_CHUNK = 4096
-#: Coefficient bytes per segment from which a reader decodes them in another thread, while it reads
-#: the mask and shape: the decoding kernel (which releases the GIL) then outweighs the Python work
-#: around it, which contends for the GIL with the reader's. 8 KiB take about a millisecond; a
-#: 1092-frame file of 23 segments, 750 bytes each, decoded 25 % slower in the background.
+#: Coefficient bytes per segment from which a reader decodes them while another thread reads the
+#: mask and shape (:func:`_coef_beside`): the decoding kernel (which releases the GIL) then outweighs
+#: the Python work around it, which contends for the GIL. 8 KiB take about a millisecond; a 1092-frame
+#: file of 23 segments, 750 bytes each, decoded 25 % slower with the coefficients in another thread.
 BACKGROUND_SEGMENT_BYTES = 8192
 
 STATS_MODELS = ("auto", "paper")
@@ -570,31 +574,30 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     wanted = range(len(lengths)) if frames is None else segment_range(lengths, frames)[0]
     segments: list[Segment | None] = [None] * len(lengths)
     coef_chunks = by_type.get(COEFFICIENTS, [])
-    # Without mask-adaptive runs the coefficients need only MODL: another thread decodes them while
-    # the mask and shape are read. Errors keep the file's order: the mask's and shape's first.
-    background = None
+    # Without mask-adaptive runs the coefficients need only MODL: they are decoded while another
+    # thread reads the mask and shape (and builds the basis the synthesis needs).
     coef_bytes = sum(len(c.payload) for c in coef_chunks)
-    if not mdl["flags"] & FLAG_RUNS and coef_bytes >= BACKGROUND_SEGMENT_BYTES * max(len(wanted), 1):
-        background, share = _coef_in_background(coef_chunks, mdl, segments, wanted)
-    try:
+    beside = not mdl["flags"] & FLAG_RUNS and coef_bytes >= BACKGROUND_SEGMENT_BYTES * max(len(wanted), 1)
+    mdl["cells"] = None
+
+    def mask_and_shape() -> tuple[np.ndarray, Shape, np.ndarray | None]:
         mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
         shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
         if header.format_major < FORMAT_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
             raise FormatError(f"a {header.format_major}.x file cannot hold shared basis groups or COPY (added in 3.0)")
         if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
             raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
-        # The basis the synthesis needs, built meanwhile.
-        basis = shape.basis(XYZ * n_modelled) if background is not None and shape.kind != SHAPE_IDENTITY else None
-    finally:
-        if background is not None:
-            background.wait()
-    layout = runs.layout(mask, lengths) if mdl["flags"] & FLAG_RUNS else None
-    mdl["cells"] = run_cells(layout) if layout is not None else None
-    if background is None:
-        _read_coef_chunks(coef_chunks, mdl, segments, wanted)
+        basis = shape.basis(XYZ * n_modelled) if beside and shape.kind != SHAPE_IDENTITY else None
+        return mask, shape, basis
+
+    layout = None
+    if beside:
+        mask, shape, basis = _coef_beside(coef_chunks, mdl, segments, wanted, mask_and_shape)
     else:
-        background.result()
-        share.settle(_reader(coef_chunks[0]), "coefficients")
+        mask, shape, basis = mask_and_shape()
+        layout = runs.layout(mask, lengths) if mdl["flags"] & FLAG_RUNS else None
+        mdl["cells"] = run_cells(layout) if layout is not None else None
+        _read_coef_chunks(coef_chunks, mdl, segments, wanted)
     missing = [i for i, s in enumerate(segments) if s is None]
     if missing:
         raise FormatError(f"no COEF data for segment {missing[0]} (of {len(lengths)})")
@@ -839,28 +842,37 @@ def _read_coef_chunks(chunks: list[container.Chunk], mdl: dict, segments: list, 
             pending.read(segments)
 
 
-def _coef_in_background(
-    chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range
-) -> tuple[threads.Background, entropy.BudgetShare]:
-    """Decode the coefficients of ``chunks`` in another thread (:class:`bstcodec.threads.Background`).
+def _coef_beside(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range, side: Callable[[], T]) -> T:
+    """Decode the coefficients of ``chunks`` on this thread while another runs ``side`` (the mask and
+    shape reads, :class:`bstcodec.threads.Background`); returns what ``side`` returns.
 
-    The first chunk's Python work (its segments' Kt, gains and tables) is done here, so that the
-    other thread runs mostly the kernel, which releases the GIL, while this one reads the mask and
-    shape. Errors are kept for ``result()`` either way: the mask's and shape's come first.
-    Returns the background work and the budget share its reads spend.
+    The first chunk's Python work (its segments' Kt, gains and tables) is done before ``side``
+    starts: this thread then runs mostly the kernel, which releases the GIL, so that ``side``'s
+    Python runs meanwhile and the kernel starts without waiting for another thread to wake. The
+    reads here spend a share of the symbol budget, charged after ``side``'s reads
+    (:class:`bstcodec.entropy.BudgetShare`), and errors keep the file's order: ``side``'s first.
     """
     share = entropy.BudgetShare()
     try:
         first = share.run(_read_coef, chunks[0], mdl, segments, wanted)
-    except FormatError as exc:
-        return threads.Background.failed(exc), share
-
-    def rest() -> None:
+    except FormatError:
+        side()  # (its error, if any, first)
+        raise
+    job = threads.Background(side)
+    error = None
+    try:
         if first is not None:
-            first.read(segments)
-        _read_coef_chunks(chunks[1:], mdl, segments, wanted)
-
-    return threads.Background(share.run, rest), share
+            share.run(first.read, segments)
+        share.run(_read_coef_chunks, chunks[1:], mdl, segments, wanted)
+    except FormatError as exc:
+        error = exc
+    finally:
+        job.wait()
+    found = job.result()
+    if error is not None:
+        raise error
+    share.settle(_reader(chunks[0]), "coefficients")
+    return found
 
 
 def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> PendingSegments | None:
@@ -908,7 +920,7 @@ class PendingSegments:
         elif self.counts.any():
             values = self.symbols.read_bands(self.band_rows, self.tables, "coefficients")
         else:
-            values = np.zeros(0, dtype=np.int64)
+            values = np.zeros(0, dtype=np.int32)  # (as read_bands returns them)
         q = np.split(values, np.cumsum(self.counts)[:-1])
         self.symbols.finish("segment symbols")
         for i, (s, block) in enumerate(self.blocks):

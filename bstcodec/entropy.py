@@ -459,7 +459,9 @@ class SymbolReader:
         Block b's rows ``rows[b, i]`` .. ``rows[b, i + 1] - 1`` (band i; ``rows[b, 0]`` is 0)
         code column k with table ``tables[b, i, k]``: a segment's coefficients, whose tables
         depend on the DCT band and the component only (:func:`bstcodec.kernels.decode_bands`).
-        Returns the values of every block, row after row, concatenated.
+        Returns the values of every block, row after row, concatenated, as int32 (a value's
+        magnitude is at most MAX_MAGNITUDE < 2**31): half the memory traffic of int64 on the
+        millions of coefficients of a long segment.
         """
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         tables = np.ascontiguousarray(tables, dtype=np.uint8)
@@ -469,7 +471,7 @@ class SymbolReader:
         counts = rows[:, -1] * tables.shape[2]
         total = int(counts.sum())
         charge(total, self._readers[0], what)
-        values = np.empty(total, dtype=np.int64)  # the kernel writes every entry
+        values = np.empty(total, dtype=np.int32)  # the kernel writes every entry
         k = self._kernels
         block = 0
         if n == 1:  # one block: without the per-block bookkeeping

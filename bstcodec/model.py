@@ -7,6 +7,7 @@ Synthesis (decoder): rebuild the points from a :class:`~bstcodec.bitstream.Coded
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from . import bases, runs, threads
 from .bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
+from .entropy import MAX_MAGNITUDE
 from .errors import FormatError
 from .motion import XYZ, valid_mask
 
@@ -21,6 +23,9 @@ from .motion import XYZ, valid_mask
 #: and the columns filled at a time.
 SLOPE_SAMPLES = 2
 FILL_COLUMN_BATCH = 8
+#: A reconstruction bounded in magnitude below this is finite (far below the largest float64, 2**1024:
+#: rounding cannot cross it); above it, :func:`synthesize` checks it sample by sample.
+FINITE_BOUND = 2.0**1000
 
 
 @dataclass
@@ -235,13 +240,13 @@ def equal_runs(lengths: np.ndarray) -> list[tuple[int, int, int, int]]:
     -------
     list of (first_segment, n_segments, length, first_frame)
     """
-    runs = []
-    seg = frame = 0
-    boundaries = np.flatnonzero(np.diff(lengths)) + 1
-    for start, stop in zip(np.r_[0, boundaries], np.r_[boundaries, len(lengths)], strict=True):
-        n, length = int(stop - start), int(lengths[start])
-        runs.append((seg, n, length, frame))
-        seg += n
+    lengths = np.asarray(lengths)
+    # A handful of runs, of a few to thousands of segments: found by numpy, listed in Python.
+    bounds = [0, *(np.flatnonzero(lengths[1:] != lengths[:-1]) + 1).tolist(), len(lengths)] if len(lengths) else [0]
+    runs, frame = [], 0
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        n, length = stop - start, int(lengths[start])
+        runs.append((start, n, length, frame))
         frame += n * length
     return runs
 
@@ -278,18 +283,20 @@ def synthesize_modelled(coded: Coded, segments: range | None = None) -> np.ndarr
     parts = []
     for first, n, length, _ in equal_runs(np.array([s.length for s in chosen], dtype=np.int64)):
         # Segment, time, component: each segment's coefficients fill its first rows, zero-padded to the
-        # length; the last column, of ones, carries the mean through the product.
-        stack = np.zeros((n, length, ks + 1))
+        # length; the last column, of ones, carries the mean through the product. (Each entry written
+        # once: no zero fill of the whole stack first.)
+        stack = np.empty((n, length, ks + 1))
+        stack[:, :, ks] = 1.0
         for i in range(n):
             q = chosen[first + i].q
             stack[i, : q.shape[0], :ks] = q
+            stack[i, q.shape[0] :, :ks] = 0.0
         w = stack.reshape(n * length, ks + 1)
         bases.idct_in_place(stack[:, :, :ks], axis=1)
         if identity:
             x = np.multiply(w[:, :ks], coded.coef_step)
             x += mean
         else:
-            w[:, ks] = 1.0
             x = threads.matmul(w, scaled)
         parts.append(x)
     if not parts:
@@ -316,6 +323,20 @@ def _synthesize_runs(coded: Coded, segments: range) -> np.ndarray:
     return x
 
 
+def magnitude_bound(coded: Coded, longest: int) -> float:
+    """A bound on the magnitude of every coordinate :func:`synthesize_modelled` gives ``coded``
+    (segments or runs of at most ``longest`` frames); inf or NaN when the steps or basis are not finite.
+
+    A decoded coefficient is at most MAX_MAGNITUDE steps; the inverse DCT of length L multiplies the
+    largest by at most sqrt(2 L) (L coefficients, each |Θ_L[f][u]| <= sqrt(2 / L)); the product with
+    Δ Bᵀ by at most the largest row sum of |Δ B|; then the mean adds. Costs O(D Ks), not a pass
+    over the reconstruction.
+    """
+    rows = 1.0 if coded.shape.kind == SHAPE_IDENTITY else np.abs(coded.shape_basis()[:, : coded.ks]).sum(axis=1)
+    spread = abs(coded.coef_step) * float(np.max(rows, initial=0.0))
+    return math.sqrt(2 * longest) * MAX_MAGNITUDE * spread + float(np.abs(coded.shape.mean()).max(initial=0.0))
+
+
 def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
     """Reconstruct (F', P, 3) points in mm with NaN for missing samples.
 
@@ -331,7 +352,9 @@ def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
         return np.full((n_frames, n_markers, XYZ), np.nan)
     kept = coded.synthesis is not None and segments == range(len(coded.segments))
     x = coded.synthesis if kept else synthesize_modelled(coded, segments)
-    if not np.isfinite(x).all():
+    longest = max(s.length for s in coded.segments[segments.start : segments.stop])
+    surely_finite = magnitude_bound(coded, longest) < FINITE_BOUND  # (False when the bound is NaN)
+    if not surely_finite and not np.isfinite(x).all():
         raise FormatError("the reconstruction is not finite (corrupt steps or coefficients)")
     x = x.reshape(n_frames, coded.n_modelled, XYZ)
     if coded.n_modelled == n_markers:  # modelled markers are all markers, in order

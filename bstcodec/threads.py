@@ -8,7 +8,7 @@ matrices are small (3P x 3P), so BLAS runs one thread per call.
 The codec instead runs its own threads, up to :func:`thread_count`, which
 wait without spinning: the synthesis of a long segment (an inverse DCT and a
 product of F x Ks by Ks x 3P) in independent parts (:func:`run_parts`), and
-a file's coefficients decoded while the rest of it is read (:class:`Background`).
+a file's mask and shape read while its coefficients are decoded (:class:`Background`).
 Batch workers, one process per file, use one thread each.
 """
 

@@ -122,6 +122,23 @@ def test_a_coefficient_head_error_comes_after_the_mask_error(n_threads, mask_too
     assert ("MASK" in message) == mask_too and ("first segment" in message) != mask_too, message
 
 
+@pytest.mark.parametrize("count", [1, 2])
+def test_a_coefficient_error_comes_after_the_mask_error(n_threads, count):
+    """The coefficients are decoded on the calling thread while another reads the mask: when both
+    are damaged, the mask's error still comes first, as in the file."""
+    chunks = {c.type: c.payload for c in LONG_CHUNKS[:-1]}
+    coef = bytearray(chunks[bitstream.COEFFICIENTS])
+    coef[len(coef) // 3 : len(coef) // 2] = bytes(len(coef) // 2 - len(coef) // 3)  # words of the stream zeroed
+    chunks[bitstream.COEFFICIENTS] = bytes(coef)
+    n_threads(count)
+    coef_only = _outcome(container.assemble(list(chunks.items())))
+    chunks[bitstream.MASK] = b""
+    both = _outcome(container.assemble(list(chunks.items())))
+    # (refused by the coefficients' read itself, after the segment heads)
+    assert not isinstance(coef_only, np.ndarray) and "segment symbols" in coef_only[0], coef_only
+    assert "MASK" in both[0], both
+
+
 def test_run_parts_covers_every_item_once(n_threads):
     n_threads(2)
     seen = np.zeros(1001, dtype=np.int64)
