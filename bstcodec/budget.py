@@ -93,6 +93,10 @@ MIN_RELATIVE_RMSE = 1e-7
 #: and the number of coefficients it samples at most.
 HIST_BINS_PER_OCTAVE = 8
 HIST_SAMPLES = 1 << 16
+#: Values (frames x coordinates) from which the two shape kinds' segment lengths are ranked in two
+#: threads: below, the Python around the transforms contends for the GIL more than they gain (a
+#: 1092 x 117 recording encoded 1-4% slower, the 5000 x 117 speed recording 4% faster).
+PARALLEL_RANK_VALUES = 1 << 18
 #: Step guesses: the smallest, and the multiple of the largest level's step
 #: returned when the whole budget covers every coefficient.
 STEP_FLOOR = 1e-12
@@ -404,8 +408,18 @@ class Solver:
         lengths = [self.choice.segment] if self.choice.segment else [n for n in SEGMENT_LENGTHS if n < f] + [f]
         target_all = target / self._valid_share
         plans, proxies = [], []
+        # The two kinds' rankings are independent (transforms and histograms of their own columns):
+        # on a long recording the identity basis's runs in another thread meanwhile.
+        _ = self.analysis.centred  # (both use it: built before the other thread starts)
+        identity = None
+        if self.analysis.x.size >= PARALLEL_RANK_VALUES:
+            identity = threads.Background(self._rank_lengths, SHAPE_IDENTITY, lengths, target_all)
+        rankings = {SHAPE_STORED: self._rank_lengths(SHAPE_STORED, lengths, target_all)}
+        rankings[SHAPE_IDENTITY] = (
+            identity.result() if identity is not None else self._rank_lengths(SHAPE_IDENTITY, lengths, target_all)
+        )
         for shape in (SHAPE_STORED, SHAPE_IDENTITY):
-            ranked = self._rank_lengths(shape, lengths, target_all)
+            ranked = rankings[shape]
             best = ranked[0][0]
             close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
             kind = [(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close]

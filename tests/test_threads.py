@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bases, bitstream, container, entropy, model, threads
+from bstcodec import bases, bitstream, budget, container, entropy, model, threads
 from bstcodec.binary import ByteReader
 
 _probe: contextvars.ContextVar[str] = contextvars.ContextVar("probe", default="unset")
@@ -42,7 +42,7 @@ LONG_CHUNKS = list(container.iter_chunks(LONG))
 
 
 def test_the_long_file_takes_the_threaded_paths():
-    """The fixture exercises what it is for: a split synthesis and a background decode."""
+    """The fixture exercises what it is for: a split synthesis, a decode on two threads, a ranking on two."""
     coded = bitstream.read(LONG).coded
     coef = sum(len(c.payload) for c in LONG_CHUNKS if c.type == bitstream.COEFFICIENTS)
     assert len(coded.segments) == 1 and coef >= bitstream.BACKGROUND_SEGMENT_BYTES
@@ -52,6 +52,8 @@ def test_the_long_file_takes_the_threaded_paths():
     # The encoder's transform of the centred data and its projection on the PCA basis are split too.
     assert threads.parts(coded.dim, rows * coded.dim * bases.DCT_WORK_PER_SAMPLE) > 1
     assert threads.parts(rows, rows * coded.dim * coded.dim) > 1
+    # And the shape kinds' segment lengths are ranked in two threads.
+    assert MOTION.points.size >= budget.PARALLEL_RANK_VALUES
 
 
 @pytest.mark.parametrize("count", [1, 2, 3])
