@@ -318,7 +318,7 @@ def _synthesize_runs(coded: Coded, segments: range) -> np.ndarray:
     chosen = coded.segments[segments.start : segments.stop]
     q = np.concatenate([s.q for s in chosen]) if chosen else np.zeros(0)
     x = np.zeros((n_frames, coded.dim))
-    x[lay.frame, lay.col] = runs.transform(q * coded.coef_step, lay, inverse=True)
+    x.reshape(-1)[lay.positions(coded.dim)] = runs.transform(q * coded.coef_step, lay, inverse=True)
     x += coded.shape.mean()
     return x
 
@@ -362,7 +362,10 @@ def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:
     else:
         out = np.full((n_frames, n_markers, XYZ), np.nan)
         out[:, coded.modelled] = x
-    # The modelled markers' missing samples: usually a few rows of 3, cheaper by index than by mask.
+    # The modelled markers' missing samples: usually a few rows of 3, cheaper by index than by mask;
+    # one flat index of (frame, marker) rows is several times cheaper than a pair of indices.
     missing = np.flatnonzero(~coded.mask[f0:f1])
-    out[missing // coded.n_modelled, coded.modelled[missing % coded.n_modelled]] = np.nan
+    rows = missing // coded.n_modelled * n_markers + coded.modelled[missing % coded.n_modelled]
+    out = np.ascontiguousarray(out)  # (a no-op: the reshape below is then a view)
+    out.reshape(-1, XYZ)[rows] = np.nan
     return out

@@ -44,8 +44,16 @@ class Layout:
     run_start: np.ndarray
     run_length: np.ndarray
     counts: np.ndarray
-    #: Built on first use by :meth:`by_length`.
+    #: Built on first use by :meth:`by_length` and :meth:`positions`.
     length_groups: tuple[np.ndarray, list[tuple[int, int, int]]] | None = field(default=None, repr=False)
+    flat_positions: tuple[int, np.ndarray] | None = field(default=None, repr=False)
+
+    def positions(self, width: int) -> np.ndarray:
+        """Each coefficient's sample as a flat index into a C-ordered (frames x ``width``) array,
+        ``frame * width + col``: one flat index is several times cheaper than a (frame, col) pair."""
+        if self.flat_positions is None or self.flat_positions[0] != width:
+            self.flat_positions = (width, self.frame * width + self.col)
+        return self.flat_positions[1]
 
     def by_length(self) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
         """The runs grouped by length, for one transform per length over contiguous memory.
@@ -98,4 +106,4 @@ def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndar
 
 def gather(x: np.ndarray, lay: Layout) -> np.ndarray:
     """The samples of ``x`` (frames x D) at the layout's positions, in file order."""
-    return x[lay.frame, lay.col]
+    return np.ascontiguousarray(x).reshape(-1)[lay.positions(x.shape[1])]
