@@ -24,7 +24,8 @@
 - :func:`group_by_table`: a group's values in the format's order (by table, stable)
   and each table's count, by a counting sort (:class:`bstcodec.entropy.SymbolWriter`).
 - :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
-  :mod:`bstcodec.runs`), one pass over the mask.
+  :mod:`bstcodec.runs`), one pass over the mask; :func:`dct_runs`: the DCT of the short
+  runs, all lengths in one call.
 - :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
   (:mod:`bstcodec.copies`): the hashed velocity windows that propose candidates, and
   the check of one candidate, in one pass each.
@@ -491,6 +492,57 @@ def offset_costs(tok, count, level, key, n_keys, offsets, cost):  # pragma: no c
             t = min(max(level[i] + offsets[j], 0), n_tables - 1)
             row[j] += count[i] * cost[t, tok[i]]
     return out
+
+
+@compiled
+def dct_runs(x, lengths, firsts, stops, cosines, offsets, inverse):  # pragma: no cover
+    """The orthonormal DCT-II (eq. 10) of runs, or its inverse, in place, by direct sums.
+
+    ``x[firsts[g]:stops[g]]`` holds consecutive runs of ``lengths[g]`` values each;
+    ``cosines[offsets[n] + k]`` is cos(pi k / (2 n)) for k < 4 n, so that
+    Θ_n[f][u] = c_u cos(pi (2 f + 1) u / (2 n)) is c_u times the entry at (2 f + 1) u mod 4 n,
+    stepped through without a division. n^2 multiply-adds a run: for short runs, cheaper
+    than a library call per length. (Compiled: coverage cannot see it.)
+    """
+    longest = 0
+    for g in range(lengths.size):
+        longest = max(longest, lengths[g])
+    held = np.empty(longest)
+    for g in range(lengths.size):
+        n = lengths[g]
+        base = offsets[n]
+        period = 4 * n
+        first_weight = 1.0 / np.sqrt(n)
+        weight = np.sqrt(2.0 / n)
+        for start in range(firsts[g], stops[g], n):
+            for i in range(n):
+                held[i] = x[start + i]
+            if inverse:  # x[f] = c_0 q[0] + sum over u >= 1 of c_u q[u] Θ
+                for f in range(n):
+                    step = 2 * f + 1
+                    k = 0
+                    acc = 0.0
+                    for u in range(1, n):
+                        k += step
+                        if k >= period:
+                            k -= period
+                        acc += held[u] * cosines[base + k]
+                    x[start + f] = first_weight * held[0] + weight * acc
+            else:  # q[u] = c_u sum over f of x[f] Θ
+                total = 0.0
+                for f in range(n):
+                    total += held[f]
+                x[start] = first_weight * total
+                for u in range(1, n):
+                    step = 2 * u
+                    k = u
+                    acc = 0.0
+                    for f in range(n):
+                        acc += held[f] * cosines[base + k]
+                        k += step
+                        if k >= period:
+                            k -= period
+                    x[start + u] = weight * acc
 
 
 @compiled

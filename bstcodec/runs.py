@@ -14,6 +14,7 @@ frame order, then the DCT index u = 0 .. n-1 of the run.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -92,11 +93,34 @@ def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
     return Layout(col, frame, band, run_start[:n_runs].copy(), run_length[:n_runs].copy(), counts)
 
 
+#: Runs up to this length are transformed by direct sums (:func:`bstcodec.kernels.dct_runs`), all
+#: lengths in one call; longer ones by scipy's FFT-based DCT, one call per length.
+SHORT_RUN = 32
+
+
+@functools.cache
+def _cosines() -> tuple[np.ndarray, np.ndarray]:
+    """cos(pi k / (2 n)) for k < 4 n, n = 1 .. SHORT_RUN, one length after the other, and where
+    each length's entries start (:func:`bstcodec.kernels.dct_runs`)."""
+    sizes = 4 * np.arange(SHORT_RUN + 1)
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    n = np.repeat(np.arange(SHORT_RUN + 1), sizes)
+    k = np.arange(sizes.sum()) - np.repeat(offsets, sizes)
+    return np.cos(np.pi * k / (2 * np.maximum(n, 1))), offsets
+
+
 def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:
-    """DCT-II of every run of ``values`` (file order), or its inverse: runs of one length at a time."""
+    """DCT-II of every run of ``values`` (file order), or its inverse: the short runs in one call,
+    the others one length at a time."""
+    from .kernels import dct_runs
+
     order, groups = lay.by_length()
     grouped = np.asarray(values, dtype=np.float64)[order]
-    for n, first, stop in groups:
+    short = [g for g in groups if g[0] <= SHORT_RUN]
+    if short:
+        lengths, firsts, stops = (np.array(column, dtype=np.int64) for column in zip(*short, strict=True))
+        dct_runs(grouped, lengths, firsts, stops, *_cosines(), inverse)
+    for n, first, stop in groups[len(short) :]:
         block = grouped[first:stop].reshape(-1, n)
         grouped[first:stop] = (bases.idct(block, n, axis=1) if inverse else bases.dct(block, axis=1)).ravel()
     out = np.empty(len(values), dtype=np.float64)

@@ -11,6 +11,7 @@ import functools
 import constriction
 import numpy as np
 import pytest
+import scipy.fft
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -546,3 +547,24 @@ def test_squared_distances_are_numpys_bit_for_bit(seed, frames, markers, layout,
         diff *= diff
         expected = (diff[..., 0] + diff[..., 1] + diff[..., 2])[mask]
     np.testing.assert_array_equal(squared_distances(reference, decoded, mask), expected)
+
+
+@given(seed=seeds, lengths=st.lists(st.integers(1, 80), min_size=1, max_size=8), inverse=st.booleans())
+def test_short_run_transforms_are_scipys(seed, lengths, inverse):
+    """runs.transform's direct sums (runs up to SHORT_RUN, 32) and scipy's FFT-based DCT (longer runs),
+    both directions, on runs of mixed lengths: scipy's per run to float64 rounding, and each the
+    other's inverse."""
+    from bstcodec import runs
+
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(1, 4, size=len(lengths))
+    run_length = np.repeat(lengths, counts)
+    values = rng.normal(0, 100, size=int(run_length.sum()))
+    starts = np.concatenate([[0], np.cumsum(run_length)[:-1]])
+    lay = runs.Layout(*(np.zeros(0, dtype=np.int64),) * 3, starts, run_length, np.array([len(values)]))
+    got = runs.transform(values, lay, inverse=inverse)
+    fn = scipy.fft.idct if inverse else scipy.fft.dct
+    pieces = [fn(values[a : a + n], type=2, norm="ortho") for a, n in zip(starts, run_length, strict=True)]
+    want = np.concatenate(pieces)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, np.abs(values).max()))
+    np.testing.assert_allclose(runs.transform(got, lay, inverse=not inverse), values, rtol=0, atol=1e-9)
