@@ -4,6 +4,7 @@
     python tools/ab_speed.py --base 94fea37 --what decode --rounds 15
     python tools/ab_speed.py --base HEAD~3 path/to/folder      # other recordings
     python tools/ab_speed.py --base HEAD~1 --what decode --extras  # with the analogs, parameters...
+    python tools/ab_speed.py --base HEAD~1 --what decode --cold    # caches evicted before each call
 
 The base revision's ``bstcodec/`` (``git archive``) is imported as the package
 ``bstcodec_base`` beside this checkout's ``bstcodec`` (the package imports itself
@@ -15,6 +16,9 @@ Points only, unless ``--extras`` keeps what a C3D holds besides (analogs, parame
 residuals, camera masks) in every encode and decode. Prints, per recording, each
 tree's median time, the median of the paired ratios (this tree / base) and whether
 both trees wrote the same bytes; then the geometric mean of the paired ratios.
+``--cold`` reads EVICT_BYTES of other memory before each timed call, so that each
+starts with the caches of a call that follows other work (as in ``tools/bench.py
+--speed``'s rotation) rather than the warm caches of the same call just before.
 Machines are noisy: this is a tool, not a test of speed.
 """
 
@@ -35,12 +39,16 @@ import warnings
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FOLDER = ROOT.parent / "shared" / "data" / "mocap"
 #: The RMSE budget of every encode (mm), as ``bstc encode --rmse 2mm``.
 RMSE_MM = 2.0
 #: The name the base revision's package is imported under.
 BASE_PACKAGE = "bstcodec_base"
+#: --cold: memory read before each timed call (more than this machine's caches).
+EVICT_BYTES = 64 << 20
 
 
 def import_base(revision: str, folder: Path):
@@ -94,7 +102,9 @@ def _read(tree, path: Path):
         return tree.read(path)
 
 
-def compare(base, load: Callable, find_copies: bool, what: str, rounds: int) -> tuple[float, float, float, bool]:
+def compare(
+    base, load: Callable, find_copies: bool, what: str, rounds: int, cold: bool = False
+) -> tuple[float, float, float, bool]:
     """(base median s, this tree's median s, median paired ratio, same bytes) of one recording."""
     import bstcodec
 
@@ -111,8 +121,11 @@ def compare(base, load: Callable, find_copies: bool, what: str, rounds: int) -> 
     for call in calls:  # compiled loops loaded, caches warm
         call()
     times: list[list[float]] = [[], []]
+    other = np.ones(EVICT_BYTES // 8) if cold else None
     for _ in range(rounds):
         for i, call in enumerate(calls):
+            if other is not None:
+                other.sum()
             start = time.perf_counter()
             call()
             times[i].append(time.perf_counter() - start)
@@ -128,16 +141,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=7, help="timed calls per tree and recording")
     parser.add_argument("--no-speed-recording", action="store_true", help="only the folder's files")
     parser.add_argument("--extras", action="store_true", help="keep the C3D files' analogs, parameters and the rest")
+    parser.add_argument("--cold", action="store_true", help="evict the caches before each timed call")
     args = parser.parse_args(argv)
     import bstcodec.allocator
 
     bstcodec.allocator.keep_freed_memory()
     with tempfile.TemporaryDirectory() as tmp:
         base = import_base(args.base, Path(tmp))
-        print(f"{args.what}, this tree / {args.base}, {args.rounds} rounds in turn, rmse {RMSE_MM:g} mm")
+        cold = ", cold" if args.cold else ""
+        print(f"{args.what}, this tree / {args.base}, {args.rounds} rounds in turn{cold}, rmse {RMSE_MM:g} mm")
         logs = []
         for name, load, copies in recordings(args.folder, not args.no_speed_recording, args.extras):
-            old, new, ratio, same = compare(base, load, copies, args.what, args.rounds)
+            old, new, ratio, same = compare(base, load, copies, args.what, args.rounds, args.cold)
             logs.append(math.log(ratio))
             print(
                 f"{name:48s} base {old * 1e3:8.1f} ms  this {new * 1e3:8.1f} ms  paired {ratio:.3f}  "
