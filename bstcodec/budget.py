@@ -93,10 +93,11 @@ MIN_RELATIVE_RMSE = 1e-7
 #: and the number of coefficients it samples at most.
 HIST_BINS_PER_OCTAVE = 8
 HIST_SAMPLES = 1 << 16
-#: Values (frames x coordinates) from which the two shape kinds' segment lengths are ranked in two
-#: threads: below, the Python around the transforms contends for the GIL more than they gain (a
-#: 1092 x 117 recording encoded 1-4% slower, the 5000 x 117 speed recording 4% faster).
-PARALLEL_RANK_VALUES = 1 << 18
+#: Values (frames x coordinates) from which the encoder runs independent steps in two threads (the
+#: two shape kinds' rankings of segment lengths; a candidate's write beside its reconstruction):
+#: below, the Python around their compiled and library calls contends for the GIL more than they
+#: gain (1092 x 117 recordings encoded 1-6% slower, the 5000 x 117 speed recording 4-9% faster).
+PARALLEL_VALUES = 1 << 18
 #: Step guesses: the smallest, and the multiple of the largest level's step
 #: returned when the whole budget covers every coefficient.
 STEP_FLOOR = 1e-12
@@ -329,10 +330,16 @@ class Solver:
                 except BudgetError:
                     pass
             coded = finish(stage, step, self.header, self.labels)
+            # On a long recording the file is written (its size is needed when the error holds, as
+            # it mostly does) in another thread while this one reconstructs.
+            written = threads.Background(bitstream.write, coded) if a.x.size >= PARALLEL_VALUES else None
             recon = reconstruct(coded)
             err = a.squared_error(recon)
             if err <= target:
-                return Result(coded, len(bitstream.write(coded)), err, recon, plan)
+                size = len(written.result() if written is not None else bitstream.write(coded))
+                return Result(coded, size, err, recon, plan)
+            if written is not None:
+                written.wait()  # (not needed: the next candidate is another file)
             all_err = coef_error(stage, step)
             share = max(err / all_err * SHARE_MARGIN, share * SHARE_MARGIN) if all_err > 0 else share * 2
             guess = step
@@ -412,7 +419,7 @@ class Solver:
         # on a long recording the identity basis's runs in another thread meanwhile.
         _ = self.analysis.centred  # (both use it: built before the other thread starts)
         identity = None
-        if self.analysis.x.size >= PARALLEL_RANK_VALUES:
+        if self.analysis.x.size >= PARALLEL_VALUES:
             identity = threads.Background(self._rank_lengths, SHAPE_IDENTITY, lengths, target_all)
         rankings = {SHAPE_STORED: self._rank_lengths(SHAPE_STORED, lengths, target_all)}
         rankings[SHAPE_IDENTITY] = (

@@ -52,8 +52,8 @@ def test_the_long_file_takes_the_threaded_paths():
     # The encoder's transform of the centred data and its projection on the PCA basis are split too.
     assert threads.parts(coded.dim, rows * coded.dim * bases.DCT_WORK_PER_SAMPLE) > 1
     assert threads.parts(rows, rows * coded.dim * coded.dim) > 1
-    # And the shape kinds' segment lengths are ranked in two threads.
-    assert MOTION.points.size >= budget.PARALLEL_RANK_VALUES
+    # And the encoder's independent steps run in two threads.
+    assert MOTION.points.size >= budget.PARALLEL_VALUES
 
 
 @pytest.mark.parametrize("count", [1, 2, 3])
