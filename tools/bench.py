@@ -674,16 +674,18 @@ def speed_recording(folder: Path) -> bstcodec.Motion:
 def median_times(calls: dict[str, tuple[Callable[[], object], int]]) -> dict[str, float]:
     """Median wall time (s) of each of ``calls`` (name: (function, repetitions)), run in turn.
 
-    One round calls each function once (while it has repetitions left), so that a
-    machine's slow and fast spells (a shared VM's can double a memory-bound call)
-    fall alike on the codecs a ratio compares.
+    One round calls each function once, so that a machine's slow and fast spells (a
+    shared VM's can double a memory-bound call) fall alike on the codecs a ratio
+    compares. A function whose repetitions are done still runs, untimed, until the
+    last round: the others' last repetitions then follow the same calls as their
+    first.
     """
     times: dict[str, list[float]] = {name: [] for name in calls}
     for i in range(max(reps for _, reps in calls.values())):
         for name, (fn, reps) in calls.items():
+            start = time.perf_counter()
+            fn()
             if i < reps:
-                start = time.perf_counter()
-                fn()
                 times[name].append(time.perf_counter() - start)
     return {name: statistics.median(t) for name, t in times.items()}
 
@@ -921,7 +923,7 @@ def render_speed(s: dict) -> str:
             "",
             f"Recording: {s['recording']}: {s['frames']} x {s['markers']}, {s['valid_fraction']:.2%} valid.",
             f"Median of {s['reps']} runs (bstcodec) and {s['sz3_reps']} runs (SZ3), same process, "
-            "the calls in turn, file reading excluded;",
+            "the calls in turn (each in every round, untimed past its count), file reading excluded;",
             f"SZ3 times are the compress/decompress calls on the prepared 1-D float32 array "
             f"(gap filling + layout: {s['sz3_fill_and_layout_s'] * 1e3:.2f} ms more).",
             f"bstcodec uses up to {s['threads']} threads (`bstcodec.threads`; the shared recordings below too), "
