@@ -339,7 +339,7 @@ class Solver:
                 size = len(written.result() if written is not None else bitstream.write(coded))
                 return Result(coded, size, err, recon, plan)
             if written is not None:
-                written.wait()  # (not needed: the next candidate is another file)
+                written.wait()  # (its size is not needed; the thread is free for the next candidate)
             all_err = coef_error(stage, step)
             share = max(err / all_err * SHARE_MARGIN, share * SHARE_MARGIN) if all_err > 0 else share * 2
             guess = step
