@@ -332,9 +332,12 @@ def magnitude_bound(coded: Coded, longest: int) -> float:
     Δ Bᵀ by at most the largest row sum of |Δ B|; then the mean adds. Costs O(D Ks), not a pass
     over the reconstruction.
     """
-    rows = 1.0 if coded.shape.kind == SHAPE_IDENTITY else np.abs(coded.shape_basis()[:, : coded.ks]).sum(axis=1)
-    spread = abs(coded.coef_step) * float(np.max(rows, initial=0.0))
-    return math.sqrt(2 * longest) * MAX_MAGNITUDE * spread + float(np.abs(coded.shape.mean()).max(initial=0.0))
+    with np.errstate(over="ignore", invalid="ignore"):  # (a hostile step or basis: the bound is inf or NaN)
+        rows = 1.0 if coded.shape.kind == SHAPE_IDENTITY else np.abs(coded.shape_basis()[:, : coded.ks]).sum(axis=1)
+        mean = float(np.abs(coded.shape.mean()).max(initial=0.0))
+    # In Python floats, which overflow to inf silently.
+    spread = abs(float(coded.coef_step)) * float(np.max(rows, initial=0.0))
+    return math.sqrt(2 * longest) * MAX_MAGNITUDE * spread + mean
 
 
 def synthesize(coded: Coded, segments: range | None = None) -> np.ndarray:

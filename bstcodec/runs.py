@@ -120,7 +120,7 @@ def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndar
     if short:
         lengths, firsts, stops = (np.array(column, dtype=np.int64) for column in zip(*short, strict=True))
         dct_runs(grouped, lengths, firsts, stops, *_cosines(), inverse)
-    for n, first, stop in groups[len(short) :]:
+    for n, first, stop in groups[len(short) :]:  # (the groups ascend by length: the short ones come first)
         block = grouped[first:stop].reshape(-1, n)
         grouped[first:stop] = (bases.idct(block, n, axis=1) if inverse else bases.dct(block, axis=1)).ravel()
     out = np.empty(len(values), dtype=np.float64)

@@ -141,3 +141,23 @@ def test_error_names_chunk_and_offset():
         bstcodec.decode(bytes(data))
     assert info.value.chunk == CHUNKS[2].type
     assert info.value.offset == CHUNKS[2].offset - 8
+
+
+@pytest.mark.parametrize("name", ["pca-segments.bst", "identity-runs.bst", "paper-model.bst"])
+def test_the_magnitude_bound_holds_and_a_huge_step_is_refused(name):
+    """model.magnitude_bound bounds every reconstructed coordinate (so that skipping the
+    finiteness pass below FINITE_BOUND is safe); a step that makes the reconstruction overflow
+    lifts the bound above it, and the decoder refuses the file."""
+    from pathlib import Path
+
+    from bstcodec import bitstream, model
+
+    data = (Path(__file__).resolve().parents[1] / "spec" / "vectors" / name).read_bytes()
+    coded = bitstream.read(data).coded
+    longest = int(coded.segment_lengths.max())
+    bound = model.magnitude_bound(coded, longest)
+    assert np.abs(model.synthesize_modelled(coded)).max() <= bound < model.FINITE_BOUND
+    coded.coef_step, coded.chunk_cache, coded.synthesis = np.finfo(np.float64).max, None, None
+    assert model.magnitude_bound(coded, longest) >= model.FINITE_BOUND
+    with pytest.raises(bstcodec.FormatError, match="not finite"):
+        bstcodec.decode(bitstream.write(coded))

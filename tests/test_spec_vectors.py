@@ -168,8 +168,8 @@ def test_encoder_is_deterministic():
 
 def test_encoder_reproduces_the_vector_up_to_float_rounding():
     """The encoder writes the committed vector again, bit for bit where the float64 arithmetic is the
-    vector writer's. Elsewhere (another SIMD width of numpy's reductions, other BLAS kernels) the
-    last bits of the analysis differ, and so may the steps found (within the range that quantises to
+    vector writer's. Elsewhere (other BLAS kernels: OpenBLAS picks them by CPU) the last bits of
+    the analysis differ, and so may the steps found (within the range that quantises to
     the same coefficients) and the stored errors: the file must then keep the vector's layout, size
     (to 2%) and budget."""
     from tools import make_vectors
