@@ -6,11 +6,15 @@ scipy's orthonormal DCT-II, which is exactly eq. 10.
 
 scipy is imported where it is first used, not with this module: importing
 ``scipy.fft`` takes about a third of a second, which commands that transform
-nothing (``bstc --help``) need not pay.
+nothing (``bstc --help``) need not pay. The transforms call the pocketfft
+module behind ``scipy.fft`` directly when it gives scipy.fft's results
+(:func:`_pocketfft`), to save scipy.fft's dispatch on each of the many short
+transforms of a gappy recording.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -31,54 +35,98 @@ def _split_axis(x: np.ndarray, axis: int) -> int | None:
     return other
 
 
-def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Apply Θᵀ (orthonormal DCT-II, eq. 10) along ``axis``."""
+#: pocketfft's arguments for scipy.fft's ``type=2, norm="ortho"``: the transform types of the
+#: DCT-II and its inverse (a DCT-III), and the normalisation (1: divide by sqrt(2 n)).
+POCKETFFT_DCT_II, POCKETFFT_DCT_III, POCKETFFT_ORTHO = 2, 3, 1
+
+
+@functools.cache
+def _pocketfft() -> Callable | None:
+    """The DCT of the pocketfft that ``scipy.fft`` calls, called directly: scipy.fft's dispatch costs
+    about 20 us a call, as much as the transform of a marker's run (a gappy recording has a hundred
+    run lengths). None, and scipy.fft is used, when this scipy has no such module or it does not
+    give scipy.fft's results bit for bit on a probe."""
     import scipy.fft
 
-    return scipy.fft.dct(x, type=2, norm="ortho", axis=axis)
+    try:
+        from scipy.fft._pocketfft import pypocketfft
+
+        probe = np.cos(np.arange(14.0)).reshape(2, 7)
+        same = all(
+            np.array_equal(
+                pypocketfft.dct(probe, kind, (1,), POCKETFFT_ORTHO, None, 1, None),
+                public(probe, type=2, norm="ortho", axis=1),
+            )
+            for kind, public in ((POCKETFFT_DCT_II, scipy.fft.dct), (POCKETFFT_DCT_III, scipy.fft.idct))
+        )
+    except Exception:  # noqa: BLE001 - any failure of a private module: scipy.fft's public functions instead
+        return None
+    return pypocketfft.dct if same else None
+
+
+def _transform(x: np.ndarray, inverse: bool, axis: int, out: np.ndarray | None = None) -> np.ndarray:
+    """scipy.fft's orthonormal DCT-II of ``x`` along ``axis``, or its inverse, into ``out`` (which may
+    be ``x``) or a new array."""
+    fast = _pocketfft() if x.dtype == np.float64 else None
+    if fast is not None:
+        kind = POCKETFFT_DCT_III if inverse else POCKETFFT_DCT_II
+        return fast(x, kind, (axis % x.ndim,), POCKETFFT_ORTHO, out, 1, None)
+    import scipy.fft
+
+    fn = scipy.fft.idct if inverse else scipy.fft.dct
+    result = fn(x, type=2, norm="ortho", axis=axis, overwrite_x=out is x)
+    if out is None or np.shares_memory(result, out):
+        return result
+    out[...] = result
+    return out
+
+
+def dct(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Apply Θᵀ (orthonormal DCT-II, eq. 10) along ``axis``."""
+    return _transform(x, False, axis)
 
 
 def dct_in_place(x: np.ndarray, axis: int = 0) -> np.ndarray:
     """Apply Θᵀ along ``axis`` of ``x`` (float64), in place."""
-    return _in_place("dct", x, axis)
+    return _in_place(False, x, axis)
 
 
 def idct(c: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     """Apply Θ to the first ``c.shape[axis]`` DCT coefficients, giving ``n`` samples."""
-    import scipy.fft
-
     shape = list(c.shape)
     shape[axis] = n
     if c.shape[axis] == 0:
         return np.zeros(shape)
+    if c.shape[axis] > n:
+        raise ValueError(f"{c.shape[axis]} DCT coefficients for {n} samples")
+    if c.shape[axis] < n:  # zero-padded to the length
+        padded = np.zeros(shape)
+        padded[(slice(None),) * (axis % c.ndim) + (slice(0, c.shape[axis]),)] = c
+        c = padded
     other = _split_axis(c, axis)
     if other is None:  # (most calls: the runs of one length of mask-adaptive runs)
-        return scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=axis)
-    return _in_parts(lambda v: scipy.fft.idct(v, type=2, n=n, norm="ortho", axis=axis), c, np.empty(shape), other)
+        return _transform(c, True, axis)
+    return _in_parts(lambda v: _transform(v, True, axis), c, np.empty(shape), other)
+
+
+def transform_in_place(x: np.ndarray, inverse: bool, axis: int) -> np.ndarray:
+    """Apply Θᵀ (or Θ, ``inverse``) along ``axis`` of ``x`` (float64), in place, in one call (for
+    work that is already in a thread's part)."""
+    return _transform(x, inverse, axis, out=x)
 
 
 def idct_in_place(c: np.ndarray, axis: int = -1) -> np.ndarray:
     """Apply Θ along ``axis`` of ``c`` (float64, zero-padded to the length), in place."""
-    return _in_place("idct", c, axis)
+    return _in_place(True, c, axis)
 
 
-def _in_place(name: str, x: np.ndarray, axis: int) -> np.ndarray:
-    """scipy.fft's orthonormal type-2 ``name`` ("dct" or "idct") along ``axis`` of ``x``, in place,
-    in the parts of :func:`_in_parts` when there is work enough to split."""
-    import scipy.fft
-
-    fn = getattr(scipy.fft, name)
-
-    def transform(v: np.ndarray) -> np.ndarray:
-        out = fn(v, type=2, norm="ortho", axis=axis, overwrite_x=True)
-        if not np.shares_memory(out, v):  # pragma: no cover - pocketfft transforms float64 views in place
-            v[...] = out
-        return v
-
+def _in_place(inverse: bool, x: np.ndarray, axis: int) -> np.ndarray:
+    """The orthonormal DCT-II (or its inverse) along ``axis`` of ``x``, in place, in the parts of
+    :func:`_in_parts` when there is work enough to split."""
     other = _split_axis(x, axis)
     if other is None:
-        return transform(x)
-    return _in_parts(transform, x, x, other)
+        return transform_in_place(x, inverse, axis)
+    return _in_parts(lambda v: transform_in_place(v, inverse, axis), x, x, other)
 
 
 def _in_parts(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, out: np.ndarray, other: int) -> np.ndarray:

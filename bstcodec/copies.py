@@ -103,14 +103,19 @@ class Copies:
         Copies are applied in batches of about APPLY_BATCH samples (bounded temporaries).
         """
         ends = np.cumsum(self.count)
+        work = np.ascontiguousarray(points)
+        rows = work.reshape(-1, points.shape[-1])  # (a view: one flat row index is cheaper than a pair)
+        n_markers = points.shape[1]
         first = 0
         while first < len(self):
             stop = max(int(np.searchsorted(ends, (ends[first - 1] if first else 0) + APPLY_BATCH)), first + 1)
             part = self._slice(first, stop)
             frames, markers, src_frames, src_markers = part._samples()
             shift = np.repeat(part.offset * part.step, part.count, axis=0)
-            points[frames, markers] = points[src_frames, src_markers] + shift
+            rows[frames * n_markers + markers] = rows[src_frames * n_markers + src_markers] + shift
             first = stop
+        if work is not points:  # (points not C-ordered: filled through a copy)
+            points[...] = work
         return points
 
     def _slice(self, a: int, b: int) -> Copies:

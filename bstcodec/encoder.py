@@ -184,7 +184,7 @@ def prepare(
     xc = analysis.x - mean_q * mean_step
     if plan.runs:  # every valid coordinate is a coefficient: nothing lies outside, gaps cost nothing
         lay = analysis.runs_layout(lengths)
-        coefs = runs.transform(runs.gather(xc, lay), lay)
+        coefs = runs.analyse(xc, lay)
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
         return Stage(analysis, plan, lengths, shape, d, reference_step, coefs, 0.0, lay)
     if plan.shape == SHAPE_IDENTITY:

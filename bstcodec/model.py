@@ -318,7 +318,7 @@ def _synthesize_runs(coded: Coded, segments: range) -> np.ndarray:
     chosen = coded.segments[segments.start : segments.stop]
     q = np.concatenate([s.q for s in chosen]) if chosen else np.zeros(0)
     x = np.zeros((n_frames, coded.dim))
-    x.reshape(-1)[lay.positions(coded.dim)] = runs.transform(q * coded.coef_step, lay, inverse=True)
+    runs.synthesize_into(x, q, coded.coef_step, lay)
     x += coded.shape.mean()
     return x
 

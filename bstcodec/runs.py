@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import bases
+from . import bases, threads
 from .motion import XYZ
 from .tablemodel import BAND_OF_RATIO, BAND_RESOLUTION_BITS
 
@@ -51,9 +51,12 @@ class Layout:
 
     def positions(self, width: int) -> np.ndarray:
         """Each coefficient's sample as a flat index into a C-ordered (frames x ``width``) array,
-        ``frame * width + col``: one flat index is several times cheaper than a (frame, col) pair."""
+        ``frame * width + col``, in the order of :meth:`by_length` (the order the transforms work
+        in): one flat index is several times cheaper than a (frame, col) pair, and one index
+        from samples to that order saves a pass through the file order."""
         if self.flat_positions is None or self.flat_positions[0] != width:
-            self.flat_positions = (width, self.frame * width + self.col)
+            order = self.by_length()[0]
+            self.flat_positions = (width, self.frame[order] * width + self.col[order])
         return self.flat_positions[1]
 
     def by_length(self) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
@@ -109,25 +112,54 @@ def _cosines() -> tuple[np.ndarray, np.ndarray]:
     return np.cos(np.pi * k / (2 * np.maximum(n, 1))), offsets
 
 
-def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:
-    """DCT-II of every run of ``values`` (file order), or its inverse: the short runs in one call,
-    the others one length at a time."""
-    from .kernels import dct_runs
+#: What a scipy transform costs per call besides its samples, in the multiply-adds of
+#: :data:`bstcodec.bases.DCT_WORK_PER_SAMPLE` (about 20 us on a 2-core AMD EPYC): a gappy
+#: recording's runs have a hundred lengths, each one call, which are worth a second thread.
+TRANSFORM_CALL_WORK = 400_000
 
-    order, groups = lay.by_length()
+
+def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:
+    """DCT-II of every run of ``values`` (file order), or its inverse, in file order."""
+    order = lay.by_length()[0]
     grouped = np.asarray(values, dtype=np.float64)[order]
-    short = [g for g in groups if g[0] <= SHORT_RUN]
-    if short:
-        lengths, firsts, stops = (np.array(column, dtype=np.int64) for column in zip(*short, strict=True))
-        dct_runs(grouped, lengths, firsts, stops, *_cosines(), inverse)
-    for n, first, stop in groups[len(short) :]:  # (the groups ascend by length: the short ones come first)
-        block = grouped[first:stop].reshape(-1, n)
-        grouped[first:stop] = (bases.idct(block, n, axis=1) if inverse else bases.dct(block, axis=1)).ravel()
+    _transform_grouped(grouped, lay, inverse)
     out = np.empty(len(values), dtype=np.float64)
     out[order] = grouped
     return out
 
 
-def gather(x: np.ndarray, lay: Layout) -> np.ndarray:
-    """The samples of ``x`` (frames x D) at the layout's positions, in file order."""
-    return np.ascontiguousarray(x).reshape(-1)[lay.positions(x.shape[1])]
+def analyse(x: np.ndarray, lay: Layout) -> np.ndarray:
+    """The coefficients (file order) of the runs of ``x`` (frames x D): the DCT-II of every run."""
+    grouped = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)[lay.positions(x.shape[1])]
+    _transform_grouped(grouped, lay, inverse=False)
+    out = np.empty(len(grouped), dtype=np.float64)
+    out[lay.by_length()[0]] = grouped
+    return out
+
+
+def synthesize_into(x: np.ndarray, q: np.ndarray, step: float, lay: Layout) -> None:
+    """Write the runs of the quantised coefficients ``q`` (file order, step ``step``) into their
+    samples of ``x`` (C-ordered frames x D): the inverse DCT of every run."""
+    grouped = np.multiply(q[lay.by_length()[0]], step, dtype=np.float64)
+    _transform_grouped(grouped, lay, inverse=True)
+    x.reshape(-1)[lay.positions(x.shape[1])] = grouped
+
+
+def _transform_grouped(grouped: np.ndarray, lay: Layout, inverse: bool) -> None:
+    """Transform, in place, the runs of ``grouped`` (in :meth:`Layout.by_length` order): the short
+    runs in one call, the others one length at a time (in parts on the codec's threads, by work)."""
+    from .kernels import dct_runs
+
+    groups = lay.by_length()[1]
+    short = [g for g in groups if g[0] <= SHORT_RUN]
+    if short:
+        lengths, firsts, stops = (np.array(column, dtype=np.int64) for column in zip(*short, strict=True))
+        dct_runs(grouped, lengths, firsts, stops, *_cosines(), inverse)
+    long = groups[len(short) :]  # (the groups ascend by length: the short ones come first)
+
+    def part(a: int, b: int) -> None:
+        for n, first, stop in long[a:b]:
+            bases.transform_in_place(grouped[first:stop].reshape(-1, n), inverse, axis=1)
+
+    work = np.array([(stop - first) * bases.DCT_WORK_PER_SAMPLE + TRANSFORM_CALL_WORK for _, first, stop in long])
+    threads.run_parts(part, len(long), int(work.sum()), work)

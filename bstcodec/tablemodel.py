@@ -114,10 +114,11 @@ def segment_tables(model: TableModel, gains: np.ndarray, kt: np.ndarray, lengths
 def entry_tables(model: TableModel, gains: np.ndarray, col: np.ndarray, band: np.ndarray) -> np.ndarray:
     """Table of each coefficient of one segment given its component ``col`` and ``band`` (mask-adaptive runs).
 
-    The formula of :func:`segment_tables`, per entry instead of per (row, column).
+    The formula of :func:`segment_tables`, per entry instead of per (row, column): the
+    segment's (band, component) tables of :func:`band_tables`, taken at each entry.
     """
-    t = model.p[col, group(band, model.n_p)] + model.b[band] + gains[group(band, model.n_g)]
-    return np.clip(t, 0, N_TABLES - 1).astype(np.uint8)
+    per_band = band_tables(model, np.asarray(gains)[None])[0]
+    return per_band.ravel()[band * per_band.shape[1] + col]
 
 
 def fit(coefs: list, lengths: np.ndarray, ks: int, n_p: int, n_g: int) -> tuple[TableModel, np.ndarray]:

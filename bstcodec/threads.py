@@ -118,15 +118,21 @@ def parts(n_items: int, work: int) -> int:
     return max(1, min(MAX_PARTS, n_items, work // MIN_WORK_PER_PART))
 
 
-def run_parts(fn: Callable[[int, int], None], n_items: int, work: int) -> None:
+def run_parts(fn: Callable[[int, int], None], n_items: int, work: int, weights: np.ndarray | None = None) -> None:
     """Call ``fn(start, stop)`` on the :func:`parts` consecutive ranges covering 0 .. n_items, on
     up to :func:`thread_count` threads (one: one after the other, on the calling thread).
 
-    ``fn`` must write only its own range of the output, and release the GIL to gain anything
-    (numpy products and scipy transforms do).
+    The ranges hold equal numbers of items, or with ``weights`` (one per item) about equal
+    weight. ``fn`` must write only its own range of the output, and release the GIL to gain
+    anything (numpy products and scipy transforms do).
     """
     n = parts(n_items, work)
-    bounds = [n_items * i // n for i in range(n + 1)]
+    if weights is None:
+        bounds = [n_items * i // n for i in range(n + 1)]
+    else:
+        cumulative = np.cumsum(weights)
+        inner = np.searchsorted(cumulative, cumulative[-1] * np.arange(1, n) / n) + 1 if n > 1 else []
+        bounds = [0, *(min(int(b), n_items) for b in inner), n_items]
     ranges = list(zip(bounds[:-1], bounds[1:], strict=True))
     workers = min(thread_count(), n) - 1
     others = [_pool(workers, "parts").submit(fn, a, b) for a, b in ranges[1:]] if workers else []

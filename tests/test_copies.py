@@ -36,6 +36,24 @@ def test_a_planted_copy_is_found_exactly():
     assert np.array_equal(found.apply(restored), pts) or np.abs(found.apply(restored) - pts).max() < copies.TOLERANCE_MM
 
 
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_apply_fills_each_copied_sample_from_its_source(order, monkeypatch):
+    """Copies.apply, in batches (a small APPLY_BATCH), on C- and Fortran-ordered points: each copied
+    sample is its source plus the copy's offset, sample by sample, and nothing else changes."""
+    monkeypatch.setattr(copies, "APPLY_BATCH", 7)
+    c = copies.Copies(
+        dst=np.array([2, 0, 3]), src=np.array([1, 1, 1]), lag=np.array([-3, 5, 0]), start=np.array([10, 0, 20]),
+        count=np.array([12, 4, 9]), offset=np.array([[4, -2, 0], [0, 0, 1], [-7, 3, 2]]),
+    )  # fmt: skip
+    pts = np.asarray(_moving(40, 4, 5), order=order)
+    expected = pts.copy()
+    for d, s_, lag, start, count, offset in zip(c.dst, c.src, c.lag, c.start, c.count, c.offset, strict=True):
+        for f in range(start, start + count):
+            expected[f, d] = pts[f + lag, s_] + offset * c.step
+    assert c.apply(pts) is pts
+    assert np.array_equal(pts, expected)
+
+
 def test_independent_or_short_or_inexact_repeats_are_not_copies():
     pts = _moving(400, 6, 2)
     assert copies.find(pts) is None

@@ -247,10 +247,16 @@ def test_runs_cover_each_valid_coordinate_once_and_are_orthonormal(seed, missing
         assert (np.diff(frames_of_run) == 1).all() and (lay.col[start : start + n] == lay.col[start]).all()
         assert (segment_of[start : start + n] == segment_of[start]).all()
     x = rng.normal(size=(frames, 3 * markers))
-    values = runs.gather(x, lay)
-    coefs = runs.transform(values, lay)
+    values = x[lay.frame, lay.col]  # (file order)
+    coefs = runs.analyse(x, lay)
+    assert np.array_equal(coefs, runs.transform(values, lay))
     assert np.isclose(sum_of_squares(coefs), sum_of_squares(values))
     assert np.allclose(runs.transform(coefs, lay, inverse=True), values)
+    q = rng.integers(-50, 50, size=len(coefs)).astype(np.int32)
+    y = np.zeros_like(x)
+    runs.synthesize_into(y, q, 0.25, lay)
+    assert np.array_equal(y[lay.frame, lay.col], runs.transform(q * 0.25, lay, inverse=True))
+    assert np.count_nonzero(y) <= len(q) and not y[~np.repeat(mask, 3, axis=1)].any()
 
 
 def _gappy_walk(frames: int, markers: int, seed: int) -> np.ndarray:
@@ -379,9 +385,9 @@ def test_the_encoders_own_decode_reuses_its_synthesis_only_for_the_same_values(m
 
 @given(seed=seeds, ks=st.integers(1, 40), n_seg=st.integers(1, 4), kt=st.integers(0, 600), extra=st.integers(0, 600))
 def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
-    """segment_tables (one row per segment and band, gathered) gives every (segment, row, component)
-    the table entry_tables gives it; coef_tables is its one-segment case; band_tables repeated
-    over the band_rows of each band is the same."""
+    """segment_tables (one row per segment and band, gathered) and entry_tables (per entry) give every
+    (segment, row, component) the table of the module's formula; coef_tables is its one-segment case;
+    band_tables repeated over the band_rows of each band is the same."""
     rng = np.random.default_rng(seed)
     n_p, n_g = int(rng.integers(1, tablemodel.N_BANDS + 1)), int(rng.integers(1, tablemodel.N_BANDS + 1))
     p = rng.integers(-20, entropy.N_TABLES + 20, size=(ks, n_p))
@@ -394,11 +400,14 @@ def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
     seg = np.repeat(np.arange(n_seg), kts * ks)
     u, k = np.divmod(np.arange(len(seg)) - np.repeat(np.cumsum(kts * ks) - kts * ks, kts * ks), ks)
     band = tablemodel.band_of(u, lengths[seg])
-    expected = np.concatenate(
-        [tablemodel.entry_tables(tables, gains[i], k[seg == i], band[seg == i]) for i in range(n_seg)]
-    )
+    group = tablemodel.group
+    # The module's formula, written out: clip(P[k, gp(b)] + B[b] + G[s, gg(b)], 0, N_TABLES - 1).
+    expected = np.clip(p[k, group(band, n_p)] + b[band] + gains[seg, group(band, n_g)], 0, entropy.N_TABLES - 1)
     assert got.dtype == np.uint8 and got.shape == (kts.sum(), ks)
     np.testing.assert_array_equal(got.ravel(), expected)
+    per_entry = [tablemodel.entry_tables(tables, gains[i], k[seg == i], band[seg == i]) for i in range(n_seg)]
+    assert all(t.dtype == np.uint8 for t in per_entry)
+    np.testing.assert_array_equal(np.concatenate(per_entry), expected)
     one = tablemodel.coef_tables(tables, gains[-1], int(kts[-1]), int(lengths[-1]))
     np.testing.assert_array_equal(one, got[len(got) - kts[-1] :])
     rows, per_band = tablemodel.band_rows(kts, lengths), tablemodel.band_tables(tables, gains)

@@ -568,3 +568,31 @@ def test_short_run_transforms_are_scipys(seed, lengths, inverse):
     want = np.concatenate(pieces)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, np.abs(values).max()))
     np.testing.assert_allclose(runs.transform(got, lay, inverse=not inverse), values, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("direct", [True, False], ids=["pocketfft", "scipy.fft"])
+@given(seed=seeds, n=st.integers(1, 300), kept=st.integers(0, 300), columns=st.integers(1, 5))
+def test_the_bases_transforms_are_scipy_fft_s_bit_for_bit(direct, seed, n, kept, columns):
+    """bases.dct, idct (zero-padded), idct_in_place and dct_in_place on a strided view give
+    scipy.fft's orthonormal DCT-II and its inverse bit for bit, whether they call pocketfft
+    directly (which this scipy allows) or scipy.fft."""
+    from unittest import mock
+
+    from bstcodec import bases
+
+    assert bases._pocketfft() is not None, "scipy.fft's pocketfft is gone or differs: transforms pay the dispatch"
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0, 100, size=(n, columns))
+    c = x[: min(kept, n)]
+    inverse = scipy.fft.idct(x, type=2, norm="ortho", axis=0)
+    with mock.patch.object(bases, "_pocketfft", bases._pocketfft if direct else lambda: None):
+        assert np.array_equal(bases.dct(x), scipy.fft.dct(x, type=2, norm="ortho", axis=0))
+        assert np.array_equal(bases.idct(c, n), scipy.fft.idct(c, type=2, n=n, norm="ortho", axis=0))
+        wide = np.hstack([x, x[:, :1]])
+        view = wide[:, :columns]  # (as the synthesis transforms its stack, the last column left alone)
+        bases.idct_in_place(view, axis=0)
+        assert np.array_equal(view, inverse) and np.array_equal(wide[:, columns], x[:, 0])
+        bases.dct_in_place(view, axis=0)
+        assert np.array_equal(view, scipy.fft.dct(inverse, type=2, norm="ortho", axis=0))
+        with pytest.raises(ValueError, match="coefficients"):
+            bases.idct(x, n - 1)

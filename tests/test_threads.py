@@ -150,6 +150,15 @@ def test_run_parts_covers_every_item_once(n_threads):
 
     threads.run_parts(mark, len(seen), 10 * threads.MIN_WORK_PER_PART)
     assert (seen == 1).all()
+    ranges = []
+
+    def weighed(a: int, b: int) -> None:
+        seen[a:b] += 1
+        ranges.append((a, b))
+
+    weights = np.r_[np.ones(1000), 1000.0]  # (the last item weighs as much as all the others)
+    threads.run_parts(weighed, len(seen), 10 * threads.MIN_WORK_PER_PART, weights)
+    assert (seen == 2).all() and sorted(ranges) == [(0, 1000), (1000, 1001)]
     assert threads.parts(len(seen), threads.MIN_WORK_PER_PART) == 1  # too little work to split
 
 
