@@ -94,7 +94,8 @@ MIN_RELATIVE_RMSE = 1e-7
 HIST_BINS_PER_OCTAVE = 8
 HIST_SAMPLES = 1 << 16
 #: Values (frames x coordinates) from which the encoder runs independent steps in two threads (the
-#: two shape kinds' rankings of segment lengths; a candidate's write beside its reconstruction):
+#: two shape kinds' rankings of segment lengths; a candidate's write beside its reconstruction; the
+#: candidates side by side):
 #: below, the Python around their compiled and library calls contends for the GIL more than they
 #: gain (1092 x 117 recordings encoded 1-6% slower, the 5000 x 117 speed recording 4-9% faster).
 PARALLEL_VALUES = 1 << 18
@@ -262,14 +263,21 @@ class Solver:
         if self.analysis.dim == 0:
             return self._solve(Plan(segment=self.analysis.n_frames, shape=SHAPE_IDENTITY), target, 1.0)
         plans = self._paper_plans(target) if self.choice.kind == "paper" else self._auto_plans(target)
+
+        def solve(candidate: tuple[Plan, float, float]) -> Result:
+            return self._solve(candidate[0], target, *candidate[1:])
+
+        # The candidates are independent: on a long recording they are solved side by side on the
+        # codec's threads (on short ones the threads would mostly wait for each other's Python).
+        outcomes = threads.run_each(solve, plans, side_by_side=self.analysis.x.size >= PARALLEL_VALUES)
         best: Result | None = None
         failure: BudgetError | None = None
-        for plan, guess, expected in plans:
-            try:
-                result = self._solve(plan, target, guess, expected)
-            except BudgetError as exc:  # another candidate may still reach the target
-                failure = failure or exc
+        for result in outcomes:
+            if isinstance(result, BudgetError):  # another candidate may still reach the target
+                failure = failure or result
                 continue
+            if isinstance(result, Exception):
+                raise result
             if best is None or result.size < best.size:
                 best = result
         if best is None and self.choice.kind == "paper" and self.choice.ks is None and self.choice.kt is None:

@@ -18,12 +18,15 @@ import contextlib
 import contextvars
 import functools
 import os
-from collections.abc import Callable, Iterator
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from typing import TypeVar
 
 import numpy as np
 
 F = TypeVar("F", bound=Callable)
+T = TypeVar("T")
+R = TypeVar("R")
 
 #: Most threads the codec uses by default (when the machine has that many cores), and the most
 #: parts a computation is split into, whatever the threads.
@@ -140,6 +143,50 @@ def run_parts(fn: Callable[[int, int], None], n_items: int, work: int, weights: 
         fn(a, b)
     for f in others:
         f.result()
+
+
+def run_each(fn: Callable[[T], R], items: Sequence[T], side_by_side: bool = True) -> list[R | Exception]:
+    """``fn(item)`` of every item, on up to :func:`thread_count` threads (the calling thread one of
+    them; only that one unless ``side_by_side``), each thread taking the next item when it is done
+    with one; in item order, what each returned or the Exception it raised.
+
+    The items must be independent (``fn`` writes nothing another item reads) and their results
+    must not depend on which thread computes them, as the codec's do (:func:`parts`). Each thread
+    runs in a copy of the caller's context. An exception other than an Exception (an interrupt)
+    stops the other threads taking items and is raised once they are done.
+    """
+    outcomes: list[R | Exception | None] = [None] * len(items)
+    order = iter(range(len(items)))
+    lock = threading.Lock()
+    stop = threading.Event()
+
+    def take_items() -> None:
+        while not stop.is_set():
+            with lock:
+                i = next(order, None)
+            if i is None:
+                return
+            try:
+                outcomes[i] = fn(items[i])
+            except Exception as exc:  # noqa: BLE001 - the caller decides, item by item
+                outcomes[i] = exc
+            except BaseException:
+                stop.set()
+                raise
+
+    workers = min(thread_count(), len(items)) - 1 if side_by_side else 0
+    others = [_pool(workers, "each").submit(contextvars.copy_context().run, take_items) for _ in range(workers)]
+    try:
+        take_items()
+    except BaseException:
+        stop.set()
+        raise
+    finally:
+        for f in others:
+            f.exception()  # (waits)
+    for f in others:
+        f.result()
+    return outcomes  # type: ignore[return-value]
 
 
 def matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

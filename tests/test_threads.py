@@ -162,6 +162,66 @@ def test_run_parts_covers_every_item_once(n_threads):
     assert threads.parts(len(seen), threads.MIN_WORK_PER_PART) == 1  # too little work to split
 
 
+@pytest.mark.parametrize("side_by_side", [True, False])
+def test_run_each_gives_every_outcome_in_order(n_threads, side_by_side):
+    """run_each: each item once, its value or its Exception in the item's place, in the caller's
+    context; side by side, two items run at once (a barrier only two threads together pass)."""
+    import threading
+
+    n_threads(2)
+    together = threading.Barrier(2, timeout=30)
+    seen = []
+
+    def fn(i: int) -> str:
+        seen.append(i)
+        if i < 2 and side_by_side:
+            together.wait()  # items 0 and 1: the calling thread and the other, at once
+        if i % 3 == 2:
+            raise ValueError(f"item {i}")
+        return f"{_probe.get()} {i}"
+
+    token = _probe.set("caller")
+    try:
+        out = threads.run_each(fn, list(range(8)), side_by_side=side_by_side)
+    finally:
+        _probe.reset(token)
+    assert sorted(seen) == list(range(8))
+    for i, value in enumerate(out):
+        if i % 3 == 2:
+            assert isinstance(value, ValueError) and str(value) == f"item {i}"
+        else:
+            assert value == f"caller {i}"
+
+
+def test_run_each_raises_an_interrupt(n_threads):
+    """An exception that is not an Exception (an interrupt) in any item is raised, not returned."""
+    n_threads(2)
+
+    def fn(i: int) -> int:
+        if i == 3:
+            raise KeyboardInterrupt
+        return i
+
+    with pytest.raises(KeyboardInterrupt):
+        threads.run_each(fn, list(range(6)))
+
+
+def test_the_encoder_solves_the_long_recording_s_candidates_side_by_side(n_threads, monkeypatch):
+    """At 1 mm the long recording has several candidate plans, solved by run_each side by side
+    (test_encoded_bytes_do_not_depend_on_the_threads checks the bytes on one thread and two)."""
+    calls = []
+    real = threads.run_each
+
+    def spy(fn, items, side_by_side=True):
+        calls.append((len(items), side_by_side))
+        return real(fn, items, side_by_side)
+
+    monkeypatch.setattr(threads, "run_each", spy)
+    n_threads(2)
+    bstcodec.encode(MOTION, rmse=1.0)
+    assert any(n > 1 and both for n, both in calls), calls
+
+
 @pytest.mark.parametrize("count", [1, 2])
 def test_background_keeps_the_context_and_the_error(n_threads, count):
     n_threads(count)
