@@ -118,16 +118,6 @@ def _cosines() -> tuple[np.ndarray, np.ndarray]:
 TRANSFORM_CALL_WORK = 400_000
 
 
-def transform(values: np.ndarray, lay: Layout, inverse: bool = False) -> np.ndarray:
-    """DCT-II of every run of ``values`` (file order), or its inverse, in file order."""
-    order = lay.by_length()[0]
-    grouped = np.asarray(values, dtype=np.float64)[order]
-    _transform_grouped(grouped, lay, inverse)
-    out = np.empty(len(values), dtype=np.float64)
-    out[order] = grouped
-    return out
-
-
 def analyse(x: np.ndarray, lay: Layout) -> np.ndarray:
     """The coefficients (file order) of the runs of ``x`` (frames x D): the DCT-II of every run."""
     grouped = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)[lay.positions(x.shape[1])]

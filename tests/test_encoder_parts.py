@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.fft
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -249,14 +250,14 @@ def test_runs_cover_each_valid_coordinate_once_and_are_orthonormal(seed, missing
     x = rng.normal(size=(frames, 3 * markers))
     values = x[lay.frame, lay.col]  # (file order)
     coefs = runs.analyse(x, lay)
-    assert np.array_equal(coefs, runs.transform(values, lay))
     assert np.isclose(sum_of_squares(coefs), sum_of_squares(values))
-    assert np.allclose(runs.transform(coefs, lay, inverse=True), values)
-    q = rng.integers(-50, 50, size=len(coefs)).astype(np.int32)
     y = np.zeros_like(x)
-    runs.synthesize_into(y, q, 0.25, lay)
-    assert np.array_equal(y[lay.frame, lay.col], runs.transform(q * 0.25, lay, inverse=True))
-    assert np.count_nonzero(y) <= len(q) and not y[~np.repeat(mask, 3, axis=1)].any()
+    runs.synthesize_into(y, coefs, 1.0, lay)
+    assert np.allclose(y[lay.frame, lay.col], values)
+    assert not y[~np.repeat(mask, 3, axis=1)].any()  # (the gaps: no coefficient describes them)
+    for a, n in zip(lay.run_start, lay.run_length, strict=True):
+        run = x[lay.frame[a : a + n], lay.col[a]]  # each run's coefficients are the DCT of its samples alone
+        np.testing.assert_allclose(coefs[a : a + n], scipy.fft.dct(run, type=2, norm="ortho"), atol=1e-12)
 
 
 def _gappy_walk(frames: int, markers: int, seed: int) -> np.ndarray:

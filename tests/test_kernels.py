@@ -551,9 +551,9 @@ def test_squared_distances_are_numpys_bit_for_bit(seed, frames, markers, layout,
 
 @given(seed=seeds, lengths=st.lists(st.integers(1, 80), min_size=1, max_size=8), inverse=st.booleans())
 def test_short_run_transforms_are_scipys(seed, lengths, inverse):
-    """runs.transform's direct sums (runs up to SHORT_RUN, 32) and scipy's FFT-based DCT (longer runs),
-    both directions, on runs of mixed lengths: scipy's per run to float64 rounding, and each the
-    other's inverse."""
+    """runs.analyse and runs.synthesize_into: direct sums (runs up to SHORT_RUN, 32) and pocketfft
+    (longer runs), on runs of mixed lengths of one column: scipy's per run to float64 rounding, and
+    each the other's inverse."""
     from bstcodec import runs
 
     rng = np.random.default_rng(seed)
@@ -561,13 +561,23 @@ def test_short_run_transforms_are_scipys(seed, lengths, inverse):
     run_length = np.repeat(lengths, counts)
     values = rng.normal(0, 100, size=int(run_length.sum()))
     starts = np.concatenate([[0], np.cumsum(run_length)[:-1]])
-    lay = runs.Layout(*(np.zeros(0, dtype=np.int64),) * 3, starts, run_length, np.array([len(values)]))
-    got = runs.transform(values, lay, inverse=inverse)
+    n = len(values)  # (coefficient i sits at frame i of the one column)
+    lay = runs.Layout(np.zeros(n, dtype=np.int64), np.arange(n), np.zeros(n, dtype=np.int64), starts, run_length, [n])
+
+    def forward(v: np.ndarray) -> np.ndarray:
+        return runs.analyse(v[:, None], lay)
+
+    def backward(v: np.ndarray) -> np.ndarray:
+        x = np.zeros((n, 1))
+        runs.synthesize_into(x, v, 1.0, lay)
+        return x[:, 0]
+
+    got = (backward if inverse else forward)(values)
     fn = scipy.fft.idct if inverse else scipy.fft.dct
     pieces = [fn(values[a : a + n], type=2, norm="ortho") for a, n in zip(starts, run_length, strict=True)]
     want = np.concatenate(pieces)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, np.abs(values).max()))
-    np.testing.assert_allclose(runs.transform(got, lay, inverse=not inverse), values, rtol=0, atol=1e-9)
+    np.testing.assert_allclose((forward if inverse else backward)(got), values, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("direct", [True, False], ids=["pocketfft", "scipy.fft"])
