@@ -97,7 +97,9 @@ HIST_SAMPLES = 1 << 16
 #: two shape kinds' rankings of segment lengths; a candidate's write beside its reconstruction; the
 #: candidates side by side):
 #: below, the Python around their compiled and library calls contends for the GIL more than they
-#: gain (1092 x 117 recordings encoded 1-6% slower, the 5000 x 117 speed recording 4-9% faster).
+#: gain (1092 x 117 recordings encoded 1-6% slower, the 5000 x 117 speed recording 4-9% faster;
+#: candidates side by side: the 3678 x 78 kinematics_basket_sprint in 0.84 of the time; all three
+#: forced on below it, 599 x 234 and 675 x 66 recordings about 1.3x slower).
 PARALLEL_VALUES = 1 << 18
 #: Step guesses: the smallest, and the multiple of the largest level's step
 #: returned when the whole budget covers every coefficient.
@@ -215,6 +217,11 @@ class Solver:
     # ------------------------------------------------------------------ shared precomputation
 
     @cached_property
+    def _in_two_threads(self) -> bool:
+        """Whether the recording is long enough for independent steps in two threads (PARALLEL_VALUES)."""
+        return self.analysis.x.size >= PARALLEL_VALUES
+
+    @cached_property
     def _valid_share(self) -> float:
         a = self.analysis
         return float(a.valid_coords.mean()) if a.x.size else 1.0
@@ -269,7 +276,7 @@ class Solver:
 
         # The candidates are independent: on a long recording they are solved side by side on the
         # codec's threads (on short ones the threads would mostly wait for each other's Python).
-        outcomes = threads.run_each(solve, plans, side_by_side=self.analysis.x.size >= PARALLEL_VALUES)
+        outcomes = threads.run_each(solve, plans, side_by_side=self._in_two_threads)
         best: Result | None = None
         failure: BudgetError | None = None
         for result in outcomes:
@@ -340,7 +347,7 @@ class Solver:
             coded = finish(stage, step, self.header, self.labels)
             # On a long recording the file is written (its size is needed when the error holds, as
             # it mostly does) in another thread while this one reconstructs.
-            written = threads.Background(bitstream.write, coded) if a.x.size >= PARALLEL_VALUES else None
+            written = threads.Background(bitstream.write, coded) if self._in_two_threads else None
             recon = reconstruct(coded)
             err = a.squared_error(recon)
             if err <= target:
@@ -427,7 +434,7 @@ class Solver:
         # on a long recording the identity basis's runs in another thread meanwhile.
         _ = self.analysis.centred  # (both use it: built before the other thread starts)
         identity = None
-        if self.analysis.x.size >= PARALLEL_VALUES:
+        if self._in_two_threads:
             identity = threads.Background(self._rank_lengths, SHAPE_IDENTITY, lengths, target_all)
         rankings = {SHAPE_STORED: self._rank_lengths(SHAPE_STORED, lengths, target_all)}
         rankings[SHAPE_IDENTITY] = (
