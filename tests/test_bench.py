@@ -83,3 +83,58 @@ def test_ab_speed_compares_this_tree_with_a_revision(tmp_path: Path, capsys: pyt
     if not git("diff", "--quiet", "HEAD", "--", "bstcodec"):  # the package as committed: the same encoder
         assert line.endswith("same bytes")
     assert "geometric mean of the paired ratios" in out
+
+
+def test_thread_trace_times_each_part_and_leaves_the_decode_alone() -> None:
+    """``tools/thread_trace.py``: every part of a long file's decode is timed on the thread that ran it (one
+    on the worker), the traced decode gives the untraced decode's points, and run_parts is restored."""
+    import numpy as np
+
+    import bstcodec
+    from bstcodec import threads
+    from bstcodec.samples import DEMO_SAMPLE
+    from tools import thread_trace
+
+    source = bstcodec.read(DEMO_SAMPLE)
+    points = np.concatenate([source.points, source.points[::-1]] * 2)  # long enough for parts
+    data = bstcodec.encode(bstcodec.Motion(points=points, labels=source.labels, rate=source.rate), rmse=2.0)
+    original = threads.run_parts
+    threads.set_threads(2)
+    try:
+        decodes, decoded = thread_trace.traced_decodes(data, 3)
+    finally:
+        threads.set_threads(None)
+    assert threads.run_parts is original
+    assert np.array_equal(decoded.points, bstcodec.decode(data).points, equal_nan=True)
+    assert len(decodes) == 3
+    for d in decodes:
+        assert len(d.parts) >= 2
+        assert 0 < d.calling <= d.total and d.worker <= d.total
+    assert all(any(not on_caller for on_caller, _ in d.parts) for d in decodes)  # a part ran on the worker
+    assert len(thread_trace.report(decodes)) == 3  # the quarters that hold decodes
+
+
+def test_rans_interleave_decodes_the_flags_back_both_ways(capsys: pytest.CaptureFixture[str]) -> None:
+    """``tools/rans_interleave.py``: one state and two interleaved states each give back the coded zero flags
+    of a real file (the non-zero coefficients' positions, in decoding order); a changed word does not."""
+    import numpy as np
+
+    import bstcodec
+    from bstcodec.samples import DEMO_SAMPLE
+    from tools import rans_interleave as ri
+
+    data = bstcodec.encode(bstcodec.read(DEMO_SAMPLE), rmse=2.0)
+    nonzero, zero_freq, positions = ri.flags_of(data)
+    q = bstcodec.bitstream.read(data).coded.segments[0].q
+    assert len(positions) % 2 == 0 and len(np.unique(positions)) == len(positions) <= q.size
+    assert np.array_equal(nonzero, q.ravel()[positions] != 0) and 0 < nonzero.sum() < len(nonzero)
+    where = np.empty(len(positions) + 1, dtype=np.int32)
+    for n_states, decode in ((1, ri.decode_one), (ri.INTERLEAVED, ri.decode_two)):
+        words, states = ri.encode_flags(nonzero, zero_freq, n_states)
+        found = decode(words, states, zero_freq, positions, where)
+        assert found == nonzero.sum() and np.array_equal(where[:found], positions[nonzero])
+        words[len(words) // 2] ^= 1 << 20
+        found = decode(words, states, zero_freq, positions, where)
+        assert found != nonzero.sum() or not np.array_equal(where[:found], positions[nonzero])
+    assert ri.main([str(DEMO_SAMPLE), "--rounds", "1"]) == 0
+    assert "two interleaved states" in capsys.readouterr().out
