@@ -24,10 +24,32 @@ PROG = "bstc"
 
 
 class _Parser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are :class:`UsageError` (exit 1, one line)."""
+    """ArgumentParser whose errors are :class:`UsageError` (exit 1, one line).
+
+    A command's options may come between its file names, as with xz or zstd (``bstc decode
+    a.bst --frames 0:100 a.c3d``): the commands' parsers parse intermixed arguments, which
+    plain argparse refuses once a list of names (``nargs="*"``) has been matched.
+    """
+
+    intermixed = False
 
     def error(self, message: str):  # type: ignore[override]
         raise UsageError(f"{message} (see '{self.prog} --help')")
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        if not self.intermixed:
+            return super().parse_known_args(args, namespace)
+        self.intermixed = False  # (the intermixed parse calls this method again, for the plain parse)
+        try:
+            return self.parse_known_intermixed_args(args, namespace)
+        finally:
+            self.intermixed = True
+
+
+class _CommandParser(_Parser):
+    """The parser of one command (``encode``, ``decode``...): options anywhere among its arguments."""
+
+    intermixed = True
 
 
 def _common() -> argparse.ArgumentParser:
@@ -49,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     parser.add_argument("--version", action="version", version=f"bstcodec {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_CommandParser)
 
     enc = sub.add_parser("encode", parents=[common], help="compress a recording into .bst")
     enc.add_argument("input", help="input recording (.c3d, .trc, .npz, ...), or - for standard input")

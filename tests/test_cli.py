@@ -173,3 +173,18 @@ def test_copies_in_info_and_no_copies_option(tmp_path):
         assert info["missing_fraction"] == 0.0
         assert (info["copied_samples"] == 300) is copied and ("COPY" in info["chunks"]) is copied
         assert bstcodec.error_of(bstcodec.Motion(pts, ["a", "b", "c"], 100.0), bstcodec.read(bst))[0] <= 1.0
+
+
+def test_options_may_come_between_the_file_names(tmp_path, small_sample):
+    """As with xz or zstd: ``bstc decode a.bst --frames 2:5 a.c3d`` is ``bstc decode a.bst a.c3d --frames 2:5``."""
+    between, after = tmp_path / "between.bst", tmp_path / "after.bst"
+    assert run("encode", str(small_sample), "--rmse", "2mm", str(between)).returncode == 0
+    assert run("encode", str(small_sample), str(after), "--rmse", "2mm").returncode == 0
+    assert between.read_bytes() == after.read_bytes()
+    assert run("decode", str(between), "--frames", "2:5", str(tmp_path / "a.c3d")).returncode == 0
+    assert run("decode", str(between), str(tmp_path / "b.c3d"), "--frames", "2:5").returncode == 0
+    part, same = bstcodec.read(tmp_path / "a.c3d"), bstcodec.read(tmp_path / "b.c3d")
+    assert part.n_frames == 3 and np.array_equal(part.points, same.points, equal_nan=True)
+    proc = run("info", str(between), "--json", str(after))
+    assert proc.returncode == 0 and len(json.loads(proc.stdout)) == 2
+    assert "expected one argument" in one_line_error(run("decode", str(between), "--frames"))
