@@ -282,7 +282,7 @@ def encode_path(source: str, output: str, *, force: bool = False, rate: float | 
     from . import fileio
     from .codec import encode
 
-    fileio.check_output(output, force)
+    fileio.check_output(output, force, source)
     motion, size = _read_motion(source, rate)
     data = encode(motion, source_bytes=size, **options)
     fileio.write_output_bytes(output, data, force)
@@ -335,11 +335,13 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
     """
     from . import fileio
     from .codec import decode
-    from .io import split_dataset_path, write
+    from .io import check_output_format, split_dataset_path, write
 
     file, dataset = split_dataset_path(output) if output != "-" else (None, None)
     if dataset is None:
-        fileio.check_output(output, force)
+        fileio.check_output(output, force, source)
+    if output != "-":
+        check_output_format(output)
     data = fileio.read_input_bytes(source)
     if frames is None and output != "-" and Path(output).suffix.lower() == ".npy" and _is_long(data):
         from .stream import decode_to_npy

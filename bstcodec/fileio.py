@@ -10,7 +10,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import InputError, OutputError
+from .errors import InputError, OutputError, UsageError
 
 STDIO = "-"
 
@@ -41,11 +41,13 @@ def input_path(path: str, suffix: str) -> Iterator[Path]:
         yield spooled
 
 
-def check_output(path: str, force: bool) -> None:
-    """Refuse to overwrite an existing output unless ``force``."""
+def check_output(path: str, force: bool, source: str | None = None) -> None:
+    """Refuse to overwrite an existing output unless ``force``, and the input ``source`` even then."""
     if path == STDIO:
         return
     p = Path(path)
+    if source is not None and source != STDIO and p.exists() and Path(source).exists() and p.samefile(source):
+        raise UsageError(f"{path}: the output would replace the input")
     if p.is_dir():
         raise OutputError(f"{path}: is a directory")
     if p.exists() and not force:

@@ -147,6 +147,14 @@ def read(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
     return READERS[suffix](file, rate)
 
 
+def check_output_format(path: str | os.PathLike) -> None:
+    """Raise :class:`~bstcodec.errors.UsageError` unless the extension of ``path`` names a format
+    :func:`write` writes (checked before the work whose result it would write)."""
+    suffix = split_dataset_path(path)[0].suffix.lower()
+    if suffix not in WRITERS and suffix not in HDF5_EXTENSIONS:
+        raise UsageError(f"{path}: unknown output format {suffix!r} (expected {_known([*WRITERS, *HDF5_EXTENSIONS])})")
+
+
 def write(motion: Motion, path: str | os.PathLike, *, overwrite: bool = False) -> None:
     """Write a recording; the extension chooses the format.
 
@@ -176,8 +184,7 @@ def write(motion: Motion, path: str | os.PathLike, *, overwrite: bool = False) -
     if suffix in HDF5_EXTENSIONS:
         formats.write_hdf5(motion, file, dataset, overwrite=overwrite)
         return
-    if suffix not in WRITERS:
-        raise UsageError(f"{path}: unknown output format {suffix!r} (expected {_known([*WRITERS, *HDF5_EXTENSIONS])})")
+    check_output_format(path)
     try:
         WRITERS[suffix](motion, file)
     except OSError as exc:

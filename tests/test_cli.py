@@ -188,3 +188,31 @@ def test_options_may_come_between_the_file_names(tmp_path, small_sample):
     proc = run("info", str(between), "--json", str(after))
     assert proc.returncode == 0 and len(json.loads(proc.stdout)) == 2
     assert "expected one argument" in one_line_error(run("decode", str(between), "--frames"))
+
+
+def test_an_output_never_replaces_its_input(tmp_path, small_sample):
+    """As zstd refuses ``-o`` onto its input: even with -f, an output that is the input (or a link to
+    it) is a one-line usage error, and the input is left as it was."""
+    source = tmp_path / "s.c3d"
+    source.write_bytes(small_sample.read_bytes())
+    (tmp_path / "link.c3d").symlink_to(source)
+    for names in (("s.c3d", "s.c3d"), ("link.c3d", "./s.c3d")):
+        proc = run("encode", *names, "-f", "--rmse", "2mm", cwd=tmp_path)
+        assert proc.returncode == 1 and "would replace the input" in one_line_error(proc)
+    assert source.read_bytes() == small_sample.read_bytes()
+    assert run("encode", "s.c3d", "s.bst", cwd=tmp_path).returncode == 0
+    before = (tmp_path / "s.bst").read_bytes()
+    proc = run("decode", "s.bst", "s.bst", "-f", cwd=tmp_path)
+    assert proc.returncode == 1 and "would replace the input" in one_line_error(proc)
+    assert (tmp_path / "s.bst").read_bytes() == before
+
+
+def test_an_unknown_output_format_is_refused_by_its_own_name(tmp_path, small_sample):
+    """The output's extension is checked before decoding, and the error names the user's path (not the
+    temporary file the output is staged in)."""
+    bst = tmp_path / "s.bst"
+    assert run("encode", str(small_sample), str(bst)).returncode == 0
+    proc = run("decode", str(bst), "out.xyz", cwd=tmp_path)
+    line = one_line_error(proc)
+    assert proc.returncode == 1 and line.startswith("bstc: error: out.xyz: unknown output format '.xyz'")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.bst"]
