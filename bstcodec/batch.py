@@ -61,7 +61,7 @@ from typing import TextIO
 
 from . import allocator, bitstream, threads
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
-from .codec import DEFAULT_RMSE_MM, _choice
+from .codec import DEFAULT_RMSE_MM, check_options
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
 from .io import (
     BST_EXTENSIONS,
@@ -712,7 +712,7 @@ def _align(rows: Sequence[tuple[str, ...]]) -> list[str]:
 def run_encode(args) -> int:
     """``bstc encode ... --out DIR``: encode every input; return the exit status."""
     options = encode_options(args)
-    check_encode_options(options)
+    check_options(**options)
     if not args.to.lower().endswith(".bst"):
         raise UsageError(f"--to {args.to}: encode writes .bst files (the extension must end in .bst)")
     worker = functools.partial(encode_file, force=args.force, rate=args.rate, **options)
@@ -725,12 +725,6 @@ def run_decode(args) -> int:
         raise UsageError(f"--to {args.to}: unknown output format (expected {', '.join(sorted(OUTPUT_SUFFIXES))})")
     worker = functools.partial(decode_file, force=args.force, frames=_parse_frames(args.frames))
     return _run_command(args, worker, BST_SUFFIXES, decoding=True)
-
-
-def check_encode_options(options: dict) -> None:
-    """Raise :class:`UsageError` for encoder options that no file could use."""
-    budget_of(options)
-    _choice(*(options.get(name) for name in ("model", "alpha", "search", "ks", "kt", "segment")))
 
 
 def _run_resuming(

@@ -280,8 +280,9 @@ def encode_path(source: str, output: str, *, force: bool = False, rate: float | 
         The ``.bst`` data written.
     """
     from . import fileio
-    from .codec import encode
+    from .codec import check_options, encode
 
+    check_options(**options)
     fileio.check_output(output, force, source)
     motion, size = _read_motion(source, rate)
     data = encode(motion, source_bytes=size, **options)

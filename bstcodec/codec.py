@@ -82,6 +82,46 @@ def check_motion(motion: Motion) -> None:
     mm_per_unit(motion.units)
 
 
+def check_options(
+    *,
+    rmse: float | str | None = None,
+    bytes: int | str | None = None,  # noqa: A002 - encode's name
+    model: str | None = None,
+    alpha: float | None = None,
+    search: bool = False,
+    ks: int | None = None,
+    kt: int | None = None,
+    segment: int | None = None,
+    lossless: bool = False,
+    max_error: float | str | None = None,
+    analogs: str = "lossless",
+    analog_error: float | None = None,
+    find_copies: bool = True,
+) -> tuple[ModelChoice, float | None, int | None, float | None]:
+    """Check :func:`encode`'s options before any data is read (``bstc encode`` does, before it reads
+    or writes a file): the model choice and the budgets (RMSE in mm, bytes, maximum error in mm).
+
+    Raises :class:`UsageError` for a wrong or conflicting option.
+    """
+    if rmse is not None and bytes is not None:
+        raise UsageError("give either an RMSE or a byte budget, not both")
+    if lossless and (rmse is not None or bytes is not None or max_error is not None):
+        raise UsageError("--lossless takes no --rmse, --bytes or --max-error (the error is zero)")
+    if max_error is not None and bytes is not None:
+        raise UsageError("--max-error cannot be combined with --bytes")
+    if analogs not in ANALOG_OPTIONS:
+        raise UsageError(f"analogs must be one of {', '.join(ANALOG_OPTIONS)}, got {analogs!r}")
+    if (analogs == "lossy") != (analog_error is not None):
+        raise UsageError("--analogs lossy needs --analog-error (and --analog-error needs --analogs lossy)")
+    if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
+        raise UsageError(f"the analog error bound must be positive and finite, got {analog_error}")
+    choice = _choice(model, alpha, search, ks, kt, segment)
+    target_rmse = parse_length(rmse) if rmse is not None else None
+    target_bytes = parse_size(bytes) if bytes is not None else None
+    bound = parse_length(max_error) if max_error is not None else None
+    return choice, target_rmse, target_bytes, bound
+
+
 @one_blas_thread
 def encode(
     motion: Motion,
@@ -136,17 +176,11 @@ def encode(
         constant) and store them as copies (``COPY``) instead of coding them
         twice; RMSE and byte budgets only, up to STREAM_FRAMES frames.
     """
-    if rmse is not None and bytes is not None:
-        raise UsageError("give either an RMSE or a byte budget, not both")
-    if lossless and (rmse is not None or bytes is not None or max_error is not None):
-        raise UsageError("--lossless takes no --rmse, --bytes or --max-error (the error is zero)")
-    if max_error is not None and bytes is not None:
-        raise UsageError("--max-error cannot be combined with --bytes")
-    choice = _choice(model, alpha, search, ks, kt, segment)
+    choice, target_rmse, target_bytes, bound = check_options(
+        rmse=rmse, bytes=bytes, model=model, alpha=alpha, search=search, ks=ks, kt=kt, segment=segment,
+        lossless=lossless, max_error=max_error, analogs=analogs, analog_error=analog_error,
+    )  # fmt: skip
     check_motion(motion)
-    target_rmse = parse_length(rmse) if rmse is not None else None
-    target_bytes = parse_size(bytes) if bytes is not None else None
-    bound = parse_length(max_error) if max_error is not None else None
     if target_rmse is None and target_bytes is None and bound is None and not lossless:
         target_rmse = DEFAULT_RMSE_MM
 
@@ -286,13 +320,8 @@ ANALOG_OPTIONS = ("lossless", "lossy", "drop")
 
 
 def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> list[tuple[str, bytes]]:
-    """PARM, ANLG, PMET and evnt chunks of ``motion.extras`` (what a C3D holds besides points)."""
-    if analogs not in ANALOG_OPTIONS:
-        raise UsageError(f"analogs must be one of {', '.join(ANALOG_OPTIONS)}, got {analogs!r}")
-    if (analogs == "lossy") != (analog_error is not None):
-        raise UsageError("--analogs lossy needs --analog-error (and --analog-error needs --analogs lossy)")
-    if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
-        raise UsageError(f"the analog error bound must be positive and finite, got {analog_error}")
+    """PARM, ANLG, PMET and evnt chunks of ``motion.extras`` (what a C3D holds besides points), for
+    options :func:`check_options` has checked."""
     ex = motion.extras
     if ex is None:
         return []

@@ -216,3 +216,19 @@ def test_an_unknown_output_format_is_refused_by_its_own_name(tmp_path, small_sam
     line = one_line_error(proc)
     assert proc.returncode == 1 and line.startswith("bstc: error: out.xyz: unknown output format '.xyz'")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.bst"]
+
+
+def test_a_wrong_option_is_a_usage_error_before_any_file_is_touched(tmp_path, small_sample):
+    """Options are checked before the input is read or the output looked at: a wrong one is exit 1 even
+    where the output exists (not 4, 'already exists'), and a batch makes no output directory."""
+    source = tmp_path / "s.c3d"
+    source.write_bytes(small_sample.read_bytes())
+    (tmp_path / "s.bst").write_bytes(b"an earlier output")
+    for option in (["--rmse", "2furlongs"], ["--bytes", "1.5x"], ["--analog-error", "0.1"], ["--alpha", "2"]):
+        proc = run("encode", "s.c3d", *option, cwd=tmp_path)
+        assert proc.returncode == 1, (option, proc.stderr)
+        one_line_error(proc)
+        proc = run("encode", "s.c3d", "--out", "batch", *option, cwd=tmp_path)
+        assert proc.returncode == 1, (option, proc.stderr)
+    assert not (tmp_path / "batch").exists()
+    assert (tmp_path / "s.bst").read_bytes() == b"an earlier output"
