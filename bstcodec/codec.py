@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 
 import numpy as np
@@ -82,32 +84,26 @@ def check_motion(motion: Motion) -> None:
     mm_per_unit(motion.units)
 
 
-def check_options(
-    *,
-    rmse: float | str | None = None,
-    bytes: int | str | None = None,  # noqa: A002 - encode's name
-    model: str | None = None,
-    alpha: float | None = None,
-    search: bool = False,
-    ks: int | None = None,
-    kt: int | None = None,
-    segment: int | None = None,
-    lossless: bool = False,
-    max_error: float | str | None = None,
-    analogs: str = "lossless",
-    analog_error: float | None = None,
-    find_copies: bool = True,
-) -> tuple[ModelChoice, float | None, int | None, float | None]:
-    """Check :func:`encode`'s options before any data is read (``bstc encode`` does, before it reads
-    or writes a file): the model choice and the budgets (RMSE in mm, bytes, maximum error in mm).
+def check_options(**options: object) -> tuple[ModelChoice, float | None, int | None, float | None]:
+    """Check keyword arguments of :func:`encode` before any data is read (``bstc encode`` does, before
+    it reads or writes a file): the model choice and the budgets (RMSE in mm, bytes, maximum error in
+    mm). Options not given take :func:`encode`'s defaults.
 
-    Raises :class:`UsageError` for a wrong or conflicting option.
+    Raises :class:`UsageError` for a wrong or conflicting option, TypeError for a name
+    :func:`encode` does not take.
     """
-    if rmse is not None and bytes is not None:
+    defaults = _encode_defaults()
+    unknown = sorted(set(options) - set(defaults))
+    if unknown:
+        raise TypeError(f"encode() takes no option {', '.join(unknown)}")
+    o = {**defaults, **options}
+    rmse, size, max_error, lossless = o["rmse"], o["bytes"], o["max_error"], o["lossless"]
+    analogs, analog_error = o["analogs"], o["analog_error"]
+    if rmse is not None and size is not None:
         raise UsageError("give either an RMSE or a byte budget, not both")
-    if lossless and (rmse is not None or bytes is not None or max_error is not None):
+    if lossless and (rmse is not None or size is not None or max_error is not None):
         raise UsageError("--lossless takes no --rmse, --bytes or --max-error (the error is zero)")
-    if max_error is not None and bytes is not None:
+    if max_error is not None and size is not None:
         raise UsageError("--max-error cannot be combined with --bytes")
     if analogs not in ANALOG_OPTIONS:
         raise UsageError(f"analogs must be one of {', '.join(ANALOG_OPTIONS)}, got {analogs!r}")
@@ -115,11 +111,18 @@ def check_options(
         raise UsageError("--analogs lossy needs --analog-error (and --analog-error needs --analogs lossy)")
     if analog_error is not None and not (np.isfinite(analog_error) and analog_error > 0):
         raise UsageError(f"the analog error bound must be positive and finite, got {analog_error}")
-    choice = _choice(model, alpha, search, ks, kt, segment)
+    choice = _choice(o["model"], o["alpha"], o["search"], o["ks"], o["kt"], o["segment"])
     target_rmse = parse_length(rmse) if rmse is not None else None
-    target_bytes = parse_size(bytes) if bytes is not None else None
+    target_bytes = parse_size(size) if size is not None else None
     bound = parse_length(max_error) if max_error is not None else None
     return choice, target_rmse, target_bytes, bound
+
+
+@functools.cache
+def _encode_defaults() -> dict[str, object]:
+    """:func:`encode`'s keyword-only options and their defaults (its signature is the one list of them)."""
+    parameters = inspect.signature(encode).parameters.values()
+    return {p.name: p.default for p in parameters if p.kind is inspect.Parameter.KEYWORD_ONLY}
 
 
 @one_blas_thread

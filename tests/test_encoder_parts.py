@@ -414,3 +414,24 @@ def test_segment_tables_are_the_per_entry_formula(seed, ks, n_seg, kt, extra):
     rows, per_band = tablemodel.band_rows(kts, lengths), tablemodel.band_tables(tables, gains)
     banded = [np.repeat(per_band[i], np.diff(rows[i]), axis=0) for i in range(n_seg)]  # the layout decode_bands reads
     np.testing.assert_array_equal(np.concatenate(banded), got)
+
+
+def test_check_options_refuses_what_encode_refuses_without_any_data():
+    """codec.check_options: encode's defaults for the options not given; a name encode does not take is a
+    TypeError; a wrong or conflicting value is a UsageError, as encode() itself raises it."""
+    from bstcodec.codec import check_options
+    from bstcodec.errors import UsageError
+    from bstcodec.samples import SMALL_SAMPLE
+
+    choice, rmse, size, bound = check_options(rmse="0.2cm")
+    assert (choice.kind, rmse, size, bound) == ("auto", 2.0, None, None)
+    assert check_options(bytes="20k", model="paper")[2] == 20_000
+    with pytest.raises(TypeError, match="rmsee"):
+        check_options(rmsee=2)
+    motion = bstcodec.read(SMALL_SAMPLE)
+    for wrong in ({"rmse": 2, "bytes": 10}, {"lossless": True, "rmse": 1}, {"analog_error": 0.1}, {"alpha": 2.0}):
+        with pytest.raises(UsageError) as checked:
+            check_options(**wrong)
+        with pytest.raises(UsageError) as encoded:
+            bstcodec.encode(motion, **wrong)
+        assert str(checked.value) == str(encoded.value)
