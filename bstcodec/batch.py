@@ -782,8 +782,9 @@ def _run_command(args, worker: Worker, suffixes: frozenset[str], *, decoding: bo
     if not args.quiet:
         if args.verbose:
             print(file_table(results, decoding=decoding), end="\n\n")
+        files = f"{len(results)} file{'s' if len(results) != 1 else ''}"
         print(
-            f"{PROG} {'decode' if decoding else 'encode'}: {len(results)} files into {args.out} "
+            f"{PROG} {'decode' if decoding else 'encode'}: {files} into {args.out} "
             f"({jobs} job{'s' if jobs > 1 else ''}, {time.perf_counter() - start:.1f} s)"
         )
         print(summary_table(results, decoding=decoding))

@@ -230,6 +230,8 @@ def _single_output(args, suffix: str) -> str:
     """The output of a one-file command; batch mode goes to bstcodec.batch."""
     if len(args.output) > 1:
         raise UsageError("several inputs need --out DIR (batch mode)")
+    if args.input != "-" and Path(args.input).is_dir():
+        raise UsageError(f"{args.input}: is a directory (for each of its files, give --out DIR)")
     return args.output[0] if args.output else _default_output(args.input, suffix)
 
 

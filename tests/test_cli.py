@@ -232,3 +232,12 @@ def test_a_wrong_option_is_a_usage_error_before_any_file_is_touched(tmp_path, sm
         assert proc.returncode == 1, (option, proc.stderr)
     assert not (tmp_path / "batch").exists()
     assert (tmp_path / "s.bst").read_bytes() == b"an earlier output"
+
+
+def test_a_directory_without_out_is_a_usage_error(tmp_path, small_sample):
+    """``bstc encode DIR`` names the directory and the option that takes one (not an 'unknown format')."""
+    (tmp_path / "recordings").mkdir()
+    for command in ("encode", "decode"):
+        proc = run(command, "recordings", cwd=tmp_path)
+        assert proc.returncode == 1
+        assert one_line_error(proc) == "bstc: error: recordings: is a directory (for each of its files, give --out DIR)"
