@@ -15,9 +15,16 @@ from .errors import InputError, OutputError, UsageError
 STDIO = "-"
 
 
+def _refuse_terminal_input() -> None:
+    """Refuse to read recordings from a terminal, as xz and zstd do: a command would wait for input."""
+    if sys.stdin is not None and sys.stdin.isatty():
+        raise UsageError("standard input is a terminal: pipe a file in, or name one")
+
+
 def read_input_bytes(path: str) -> bytes:
     """Bytes of ``path``, or of standard input for ``-``."""
     if path == STDIO:
+        _refuse_terminal_input()
         return sys.stdin.buffer.read()
     p = Path(path)
     if not p.is_file():
@@ -34,6 +41,7 @@ def input_path(path: str, suffix: str) -> Iterator[Path]:
     if path != STDIO:
         yield Path(path)
         return
+    _refuse_terminal_input()
     with tempfile.TemporaryDirectory(prefix="bstc-") as tmp:
         spooled = Path(tmp) / f"stdin{suffix}"
         with open(spooled, "wb") as fh:
@@ -42,8 +50,11 @@ def input_path(path: str, suffix: str) -> Iterator[Path]:
 
 
 def check_output(path: str, force: bool, source: str | None = None) -> None:
-    """Refuse to overwrite an existing output unless ``force``, and the input ``source`` even then."""
+    """Refuse to overwrite an existing output unless ``force``, and the input ``source`` even then;
+    refuse to write binary data to a terminal unless ``force``, as xz and zstd do."""
     if path == STDIO:
+        if not force and sys.stdout is not None and sys.stdout.isatty():
+            raise UsageError("standard output is a terminal: redirect it, name a file, or use -f")
         return
     p = Path(path)
     if source is not None and source != STDIO and p.exists() and Path(source).exists() and p.samefile(source):

@@ -241,3 +241,47 @@ def test_a_directory_without_out_is_a_usage_error(tmp_path, small_sample):
         proc = run(command, "recordings", cwd=tmp_path)
         assert proc.returncode == 1
         assert one_line_error(proc) == "bstc: error: recordings: is a directory (for each of its files, give --out DIR)"
+
+
+def _on_a_terminal(*args: str, cwd: Path) -> tuple[int, str]:
+    """Run bstc with standard input and output on a pseudo-terminal: (exit status, what it printed)."""
+    import os
+    import pty
+
+    controller, terminal = pty.openpty()
+    try:
+        proc = subprocess.run([*BSTC, *args], cwd=cwd, stdin=terminal, stdout=terminal, stderr=terminal, timeout=300)
+        os.close(terminal)
+        terminal = -1
+        printed = b""
+        while True:
+            try:
+                chunk = os.read(controller, 1 << 16)
+            except OSError:  # (the terminal is closed: everything has been read)
+                break
+            if not chunk:
+                break
+            printed += chunk
+    finally:
+        if terminal >= 0:
+            os.close(terminal)
+        os.close(controller)
+    return proc.returncode, printed.decode(errors="replace")
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX")
+def test_binary_data_never_goes_to_or_comes_from_a_terminal(tmp_path, small_sample):
+    """As xz and zstd: '-' on a terminal is a one-line usage error (-f allows the output), not a screen of
+    binary data or a command waiting for keystrokes."""
+    bst = tmp_path / "s.bst"
+    assert run("encode", str(small_sample), str(bst)).returncode == 0
+    status, printed = _on_a_terminal("encode", str(small_sample), "-", cwd=tmp_path)
+    assert status == 1 and "standard output is a terminal" in printed and len(printed) < 200
+    status, printed = _on_a_terminal("decode", str(bst), "-", cwd=tmp_path)
+    assert status == 1 and "standard output is a terminal" in printed
+    status, printed = _on_a_terminal("encode", "-", "out.bst", cwd=tmp_path)
+    assert status == 1 and "standard input is a terminal" in printed and not (tmp_path / "out.bst").exists()
+    status, printed = _on_a_terminal("info", "-", cwd=tmp_path)
+    assert status == 1 and "standard input is a terminal" in printed
+    status, printed = _on_a_terminal("encode", str(small_sample), "-", "-f", cwd=tmp_path)
+    assert status == 0 and len(printed) > 200  # forced: the file itself
