@@ -63,17 +63,7 @@ from . import allocator, bitstream, threads
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
 from .codec import DEFAULT_RMSE_MM, check_options
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
-from .io import (
-    BST_EXTENSIONS,
-    C3D_EXTENSIONS,
-    CSV_EXTENSIONS,
-    HDF5_EXTENSIONS,
-    NPY_EXTENSIONS,
-    NPZ_EXTENSIONS,
-    TRC_EXTENSIONS,
-    WRITERS,
-    split_dataset_path,
-)
+from .io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, split_dataset_path
 from .units import parse_length, parse_size
 
 STATUS_DONE = "done"
@@ -92,9 +82,7 @@ BUDGET_RTOL = 1e-6
 #: A worker: ``worker(source, output) -> FileResult``.
 Worker = Callable[[str, str], "FileResult"]
 #: Extensions a directory or glob contributes to ``encode``: every recording format of :mod:`bstcodec.io`.
-RECORDING_SUFFIXES = frozenset(
-    C3D_EXTENSIONS + TRC_EXTENSIONS + CSV_EXTENSIONS + NPY_EXTENSIONS + NPZ_EXTENSIONS + HDF5_EXTENSIONS
-)
+RECORDING_SUFFIXES = RECORDING_EXTENSIONS
 #: Extensions a directory or glob contributes to ``decode``.
 BST_SUFFIXES = frozenset(BST_EXTENSIONS)
 #: Extensions ``decode --to`` can write.

@@ -283,8 +283,12 @@ def encode_path(source: str, output: str, *, force: bool = False, rate: float | 
     """
     from . import fileio
     from .codec import check_options, encode
+    from .io import RECORDING_EXTENSIONS, split_dataset_path
 
     check_options(**options)
+    suffix = split_dataset_path(output)[0].suffix.lower() if output != "-" else ""
+    if suffix in RECORDING_EXTENSIONS:  # (``bstc encode a.c3d b.c3d`` meaning two inputs: b.c3d is not an output)
+        raise UsageError(f"{output}: a .bst output named as a recording ({suffix}); name it .bst, or give --out DIR")
     fileio.check_output(output, force, source)
     motion, size = _read_motion(source, rate)
     data = encode(motion, source_bytes=size, **options)

@@ -34,6 +34,10 @@ CSV_EXTENSIONS = (".csv",)
 NPY_EXTENSIONS = (".npy",)
 NPZ_EXTENSIONS = (".npz",)
 HDF5_EXTENSIONS = (".h5", ".hdf5")
+#: Every recording format's extensions (what an encoder reads; a ``.bst`` is never named so).
+RECORDING_EXTENSIONS = frozenset(
+    C3D_EXTENSIONS + TRC_EXTENSIONS + CSV_EXTENSIONS + NPY_EXTENSIONS + NPZ_EXTENSIONS + HDF5_EXTENSIONS
+)
 
 #: ``file.h5`` or ``file.h5:/group/dataset``: the shortest prefix ending in an
 #: HDF5 extension that is followed by ``:`` or the end.

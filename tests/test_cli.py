@@ -192,18 +192,17 @@ def test_options_may_come_between_the_file_names(tmp_path, small_sample):
 
 def test_an_output_never_replaces_its_input(tmp_path, small_sample):
     """As zstd refuses ``-o`` onto its input: even with -f, an output that is the input (or a link to
-    it) is a one-line usage error, and the input is left as it was."""
-    source = tmp_path / "s.c3d"
-    source.write_bytes(small_sample.read_bytes())
-    (tmp_path / "link.c3d").symlink_to(source)
-    for names in (("s.c3d", "s.c3d"), ("link.c3d", "./s.c3d")):
-        proc = run("encode", *names, "-f", "--rmse", "2mm", cwd=tmp_path)
-        assert proc.returncode == 1 and "would replace the input" in one_line_error(proc)
-    assert source.read_bytes() == small_sample.read_bytes()
-    assert run("encode", "s.c3d", "s.bst", cwd=tmp_path).returncode == 0
+    it) is a one-line usage error, and the input is left as it was (a .bst re-encoded, a .bst decoded)."""
+    assert run("encode", str(small_sample), "s.bst", cwd=tmp_path).returncode == 0
     before = (tmp_path / "s.bst").read_bytes()
-    proc = run("decode", "s.bst", "s.bst", "-f", cwd=tmp_path)
-    assert proc.returncode == 1 and "would replace the input" in one_line_error(proc)
+    (tmp_path / "link.bst").symlink_to(tmp_path / "s.bst")
+    for command, names in (
+        ("encode", ("s.bst", "s.bst")),
+        ("encode", ("link.bst", "./s.bst")),
+        ("decode", ("s.bst", "s.bst")),
+    ):
+        proc = run(command, *names, "-f", cwd=tmp_path)
+        assert proc.returncode == 1 and "would replace the input" in one_line_error(proc), (command, names)
     assert (tmp_path / "s.bst").read_bytes() == before
 
 
@@ -285,3 +284,15 @@ def test_binary_data_never_goes_to_or_comes_from_a_terminal(tmp_path, small_samp
     assert status == 1 and "standard input is a terminal" in printed
     status, printed = _on_a_terminal("encode", str(small_sample), "-", "-f", cwd=tmp_path)
     assert status == 0 and len(printed) > 200  # forced: the file itself
+
+
+def test_two_recordings_are_not_an_input_and_its_output(tmp_path, small_sample):
+    """``bstc encode -f a.c3d b.c3d`` (two inputs, as zstd would take them) must not write a .bst over
+    b.c3d: an encoder output named as a recording is a one-line usage error."""
+    for name in ("a.c3d", "b.c3d"):
+        (tmp_path / name).write_bytes(small_sample.read_bytes())
+    for output in ("b.c3d", "b.trc", "b.h5:/points"):
+        proc = run("encode", "-f", "a.c3d", output, cwd=tmp_path)
+        assert proc.returncode == 1 and "named as a recording" in one_line_error(proc)
+    assert (tmp_path / "b.c3d").read_bytes() == small_sample.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.c3d", "b.c3d"]
