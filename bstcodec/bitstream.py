@@ -534,8 +534,10 @@ EXTRA_CHUNK_TYPES = {COPY, "PARM", "ANLG", "PMET", "EXAC", "evnt"}
 def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:
     """Segments covering ``frames`` (0-based, step 1) and the clipped (start, stop)."""
     n = int(lengths.sum())
+    if not isinstance(frames, slice) or frames.step not in (None, 1):
+        raise UsageError(f"frames must be a slice(start, stop) of step 1, got {frames!r}")
     start, stop, step = frames.indices(n)
-    if step != 1 or start >= stop:
+    if start >= stop:
         raise UsageError(f"frame range {frames.start}:{frames.stop} is empty or outside 0:{n}")
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     first = int(np.searchsorted(starts, start, side="right") - 1)

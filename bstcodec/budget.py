@@ -265,7 +265,10 @@ class Solver:
     def solve_rmse(self, rmse: float) -> Result:
         """Smallest file whose 3D RMSE over the valid samples is <= ``rmse``."""
         if rmse < self.min_rmse:
-            raise BudgetError(f"an RMSE of {rmse:g} mm is below what the lossy coder resolves here; use --lossless")
+            raise BudgetError(
+                f"an RMSE of {rmse:g} mm is below what the lossy coder resolves for coordinates that spread "
+                f"{self.min_rmse / MIN_RELATIVE_RMSE:.3g} mm (at least {self.min_rmse:.3g} mm); use --lossless"
+            )
         target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
         if self.analysis.dim == 0:
             return self._solve(Plan(segment=self.analysis.n_frames, shape=SHAPE_IDENTITY), target, 1.0)

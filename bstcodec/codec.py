@@ -179,6 +179,8 @@ def encode(
         constant) and store them as copies (``COPY``) instead of coding them
         twice; RMSE and byte budgets only, up to STREAM_FRAMES frames.
     """
+    if not isinstance(motion, Motion):
+        raise UsageError(f"encode expects a bstcodec.Motion, not {type(motion).__name__}")
     choice, target_rmse, target_bytes, bound = check_options(
         rmse=rmse, bytes=bytes, model=model, alpha=alpha, search=search, ks=ks, kt=kt, segment=segment,
         lossless=lossless, max_error=max_error, analogs=analogs, analog_error=analog_error,

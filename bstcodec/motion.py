@@ -44,7 +44,10 @@ class Motion:
     extras: object | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        self.points = np.asarray(self.points, dtype=np.float64)
+        try:
+            self.points = np.asarray(self.points, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"points must be an (F, P, 3) array of numbers ({exc})") from exc
         if self.points.ndim != 3 or self.points.shape[2] != XYZ:
             raise InputError(f"points must be an (F, P, 3) array, got shape {self.points.shape}")
         self.labels = [str(label) for label in self.labels]

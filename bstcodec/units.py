@@ -49,6 +49,8 @@ def parse_length(text: str | float) -> float:
 
     A bare number is in millimetres.
     """
+    if isinstance(text, bool):
+        raise UsageError(f"a length is a number or a text such as '2mm', not {text!r}")
     if isinstance(text, (int, float)):
         value, unit = float(text), "mm"
     else:
@@ -64,7 +66,9 @@ def parse_length(text: str | float) -> float:
 
 def parse_size(text: str | int) -> int:
     """Return a byte count from ``"20000"``, ``"20k"``, ``"1.5M"`` or ``"64KiB"``."""
-    if isinstance(text, int):
+    if isinstance(text, bool) or (isinstance(text, float) and not text.is_integer()):
+        raise UsageError(f"a size is a whole number of bytes or a text such as '20k', not {text!r}")
+    if isinstance(text, (int, float)):
         value, suffix = float(text), ""
     else:
         value, suffix = _split(text, "size")
@@ -73,7 +77,7 @@ def parse_size(text: str | int) -> int:
     size = value * BYTE_SUFFIXES[suffix]
     if not math.isfinite(size) or size < 1:
         raise UsageError(f"size {text!r} must be at least one byte")
-    return int(size)
+    return int(size)  # ("1.5k": 1500; a fraction of a byte is dropped)
 
 
 def mm_per_unit(unit: str) -> float:

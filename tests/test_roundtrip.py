@@ -95,6 +95,8 @@ def test_unencodable_motions_are_refused(points, message):
         ({"rmse": 1e-12}, bstcodec.BudgetError),
         ({"bytes": 10}, bstcodec.BudgetError),
         ({"rmse": 0.01, "ks": 1, "kt": 1}, bstcodec.BudgetError),
+        ({"rmse": True}, bstcodec.UsageError),
+        ({"bytes": 1.5}, bstcodec.UsageError),
     ],
 )
 def test_bad_options_and_impossible_budgets(options, error):
@@ -112,3 +114,28 @@ def test_rmse_units(text, mm):
 @pytest.mark.parametrize("text, n", [("20000", 20000), ("20k", 20000), ("1.5M", 1_500_000), ("64KiB", 65536)])
 def test_byte_sizes(text, n):
     assert bstcodec.units.parse_size(text) == n
+
+
+def test_misused_api_calls_are_usage_errors_not_crashes():
+    """What a caller gets wrong is a BstError naming it: not a Motion, points that are not numbers, a
+    frame range that is not a plain slice; a size given as a whole float is still a size."""
+    rng = np.random.default_rng(0)
+    motion = bstcodec.Motion(rng.normal(0, 100, size=(50, 4, 3)), list("abcd"), 100.0)
+    with pytest.raises(bstcodec.UsageError, match="expects a bstcodec.Motion, not ndarray"):
+        bstcodec.encode(motion.points, rmse=1.0)
+    with pytest.raises(bstcodec.InputError, match="array of numbers"):
+        bstcodec.Motion(np.full((2, 1, 3), "x"), ["a"], 100.0)
+    data = bstcodec.encode(motion, rmse=1.0)
+    for frames in (slice(0, 10, 2), (0, 10), range(0, 10)):
+        with pytest.raises(bstcodec.UsageError, match="slice"):
+            bstcodec.decode(data, frames=frames)
+    assert bstcodec.decode(data, frames=slice(-10, None)).n_frames == 10
+    assert len(bstcodec.encode(motion, bytes=2000.0)) <= 2000
+
+
+def test_a_budget_below_the_coders_resolution_says_why():
+    """Coordinates of 1e9 mm cannot be coded to 1 mm: the refusal gives their spread and the least RMSE."""
+    rng = np.random.default_rng(1)
+    motion = bstcodec.Motion(rng.normal(0, 1e9, size=(50, 4, 3)), list("abcd"), 100.0)
+    with pytest.raises(bstcodec.BudgetError, match=r"spread \S+ mm \(at least \S+ mm\); use --lossless"):
+        bstcodec.encode(motion, rmse=1.0)
