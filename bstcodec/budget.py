@@ -10,6 +10,7 @@ verified.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -496,6 +497,10 @@ class Solver:
         choice = self.choice
         if choice.ks is not None or choice.kt is not None:
             ks, kt = min(choice.ks or d, d), min(choice.kt or f, f)
+            for name, asked, most in (("Ks", choice.ks, d), ("Kt", choice.kt, f)):
+                if asked is not None and asked > most:
+                    what = "coordinates" if name == "Ks" else "frames"
+                    warnings.warn(f"{name} = {asked} is more than the {most} {what}: {name} = {most}", stacklevel=2)
             left = (total - table[kt, ks]) * self._valid_share
             if left > target:
                 floor = math.sqrt(left / max(a.n_valid, 1))

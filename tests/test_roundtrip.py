@@ -139,3 +139,14 @@ def test_a_budget_below_the_coders_resolution_says_why():
     motion = bstcodec.Motion(rng.normal(0, 1e9, size=(50, 4, 3)), list("abcd"), 100.0)
     with pytest.raises(bstcodec.BudgetError, match=r"spread \S+ mm \(at least \S+ mm\); use --lossless"):
         bstcodec.encode(motion, rmse=1.0)
+
+
+def test_a_fixed_model_larger_than_the_recording_is_said_not_silently_shrunk():
+    """--ks above 3P or --kt above F: the model is as large as the recording allows, and a warning says so."""
+    rng = np.random.default_rng(2)
+    motion = bstcodec.Motion(rng.normal(0, 100, size=(40, 2, 3)), ["a", "b"], 100.0)
+    with pytest.warns(UserWarning) as caught:
+        data = bstcodec.encode(motion, ks=99, kt=500)
+    said = {str(w.message) for w in caught}
+    assert {"Ks = 99 is more than the 6 coordinates: Ks = 6", "Kt = 500 is more than the 40 frames: Kt = 40"} <= said
+    assert bstcodec.bitstream.read(data).coded.ks == 6
