@@ -84,6 +84,10 @@ def check_motion(motion: Motion) -> None:
     mm_per_unit(motion.units)
 
 
+#: What :func:`encode` reads of its recording.
+MOTION_FIELDS = ("points", "labels", "rate", "first_frame", "units", "extras")
+
+
 def check_options(**options: object) -> tuple[ModelChoice, float | None, int | None, float | None]:
     """Check keyword arguments of :func:`encode` before any data is read (``bstc encode`` does, before
     it reads or writes a file): the model choice and the budgets (RMSE in mm, bytes, maximum error in
@@ -179,7 +183,7 @@ def encode(
         constant) and store them as copies (``COPY``) instead of coding them
         twice; RMSE and byte budgets only, up to STREAM_FRAMES frames.
     """
-    if not isinstance(motion, Motion):
+    if not all(hasattr(motion, name) for name in MOTION_FIELDS):  # (duck-typed: another build's Motion will do)
         raise UsageError(f"encode expects a bstcodec.Motion, not {type(motion).__name__}")
     choice, target_rmse, target_bytes, bound = check_options(
         rmse=rmse, bytes=bytes, model=model, alpha=alpha, search=search, ks=ks, kt=kt, segment=segment,
