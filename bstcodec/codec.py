@@ -421,9 +421,7 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
     repeated = copies.of_file(parsed)
     points = model.synthesize(coded, parsed.segments)
     if repeated is not None:
-        points = repeated.apply(points)
-        if not np.isfinite(points[repeated.destinations(*points.shape[:2])]).all():
-            raise FormatError("copied samples are not finite (corrupt offsets)", chunk=copies.COPY)
+        points = repeated.apply(points)  # (refuses samples it would fill with non-finite values)
     if exact.EXACT in types:
         exactness = next(c for c in parsed.chunks if c.type == exact.EXACT)
         valid_all = np.zeros(points.shape[:2], dtype=bool)

@@ -25,6 +25,7 @@ import numpy as np
 from .binary import ByteReader, ByteWriter
 from .bitstream import COPY
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, SymbolReader, SymbolWriter, best_table
+from .errors import FormatError
 from .motion import XYZ, finite_samples, valid_mask
 
 #: Velocity grid (mm per frame) and length (frames) of the windows hashed to find copy candidates.
@@ -79,11 +80,15 @@ class Copies:
         return self.coverage(n_frames, n_markers) > 0
 
     def coverage(self, n_frames: int, n_markers: int) -> np.ndarray:
-        """(F, P) int32: how many copies fill each sample (built from the copies' edges, not per sample)."""
-        edges = np.zeros((n_frames + 1, n_markers), dtype=np.int32)  # +1 where a copy starts, -1 after it ends
-        np.add.at(edges, (self.start, self.dst), 1)
-        np.add.at(edges, (self.start + self.count, self.dst), -1)
-        return np.cumsum(edges[:-1], axis=0, dtype=np.int32)
+        """(F, P) int32: how many copies fill each sample (built from the copies' edges, not per sample).
+
+        Marker by marker in memory (the transpose of a marker-major array): the running sums run
+        along contiguous rows, several times faster than numpy's sums down the frames of an (F, P) array.
+        """
+        edges = np.zeros((n_markers, n_frames + 1), dtype=np.int32)  # +1 where a copy starts, -1 after it ends
+        np.add.at(edges, (self.dst, self.start), 1)
+        np.add.at(edges, (self.dst, self.start + self.count), -1)
+        return np.cumsum(edges[:, :-1], axis=1, dtype=np.int32).T
 
     def _samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Frame and marker of every copied sample and of its source."""
@@ -100,19 +105,24 @@ class Copies:
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Fill the copied samples of (F, P, 3) ``points`` in place from their sources; returns ``points``.
 
-        Copies are applied in batches of about APPLY_BATCH samples (bounded temporaries).
+        Copies are applied in batches of about APPLY_BATCH samples (bounded temporaries). Raises
+        :class:`FormatError` when a filled sample is not finite (offsets that overflow).
         """
         ends = np.cumsum(self.count)
         work = np.ascontiguousarray(points)
         rows = work.reshape(-1, points.shape[-1])  # (a view: one flat row index is cheaper than a pair)
+        records = _records(rows)
         n_markers = points.shape[1]
         first = 0
         while first < len(self):
             stop = max(int(np.searchsorted(ends, (ends[first - 1] if first else 0) + APPLY_BATCH)), first + 1)
             part = self._slice(first, stop)
             frames, markers, src_frames, src_markers = part._samples()
-            shift = np.repeat(part.offset * part.step, part.count, axis=0)
-            rows[frames * n_markers + markers] = rows[src_frames * n_markers + src_markers] + shift
+            values = np.take(rows, src_frames * n_markers + src_markers, axis=0)
+            values += np.repeat(part.offset * part.step, part.count, axis=0)
+            if not np.isfinite(values).all():
+                raise FormatError("copied samples are not finite (corrupt offsets)", chunk=COPY)
+            np.put(records, frames * n_markers + markers, _records(values))
             first = stop
         if work is not points:  # (points not C-ordered: filled through a copy)
             points[...] = work
@@ -122,6 +132,12 @@ class Copies:
         return Copies(
             self.dst[a:b], self.src[a:b], self.lag[a:b], self.start[a:b], self.count[a:b], self.offset[a:b], self.step
         )
+
+
+def _records(rows: np.ndarray) -> np.ndarray:
+    """The rows of a C-ordered 2-D array as a 1-D array of one opaque record each (a view): numpy
+    takes and puts whole records several times faster than it indexes rows of three numbers."""
+    return rows.reshape(-1).view(np.dtype((np.void, rows.shape[1] * rows.itemsize)))
 
 
 def _window_hashes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -295,9 +311,9 @@ def read(data: bytes, offset: int, n_frames: int, valid: np.ndarray) -> Copies:
     cover = copies.coverage(n_frames, n_markers)
     if (cover > 1).any() or (valid & (cover > 0)).any():
         raise r.error("copy destinations must be missing in MASK and copied once")
-    seen = np.zeros((n_frames + 1, n_markers), dtype=np.int32)
-    np.cumsum(valid, axis=0, dtype=np.int32, out=seen[1:])
-    if ((seen[start + lag + count, src] - seen[start + lag, src]) != count).any():
+    seen = np.zeros((n_markers, n_frames + 1), dtype=np.int32)  # marker-major, as in Copies.coverage
+    np.cumsum(np.ascontiguousarray(valid.T), axis=1, dtype=np.int32, out=seen[:, 1:])
+    if ((seen[src, start + lag + count] - seen[src, start + lag]) != count).any():
         raise r.error("copy sources must be valid in MASK")
     return copies
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -52,6 +53,26 @@ def test_apply_fills_each_copied_sample_from_its_source(order, monkeypatch):
             expected[f, d] = pts[f + lag, s_] + offset * c.step
     assert c.apply(pts) is pts
     assert np.array_equal(pts, expected)
+
+
+def test_coverage_counts_the_copies_of_each_sample_and_apply_refuses_overflow():
+    """Copies.coverage, built marker by marker, is the count of copies covering each sample counted
+    directly (overlaps included); apply refuses a copy whose offset overflows, naming COPY."""
+    c = copies.Copies(
+        dst=np.array([2, 0, 2, 3]), src=np.array([1, 1, 1, 1]), lag=np.array([-3, 5, 0, 0]),
+        start=np.array([10, 0, 15, 38]), count=np.array([12, 4, 9, 2]),
+        offset=np.array([[4, -2, 0], [0, 0, 1], [-7, 3, 2], [0, 0, 0]]),
+    )  # fmt: skip
+    expected = np.zeros((40, 4), dtype=np.int32)
+    for d, start, count in zip(c.dst, c.start, c.count, strict=True):
+        expected[start : start + count, d] += 1
+    assert np.array_equal(c.coverage(40, 4), expected)
+    assert np.array_equal(c.destinations(40, 4), expected > 0)
+    huge = dataclasses.replace(c, offset=c.offset * 0 + 1, step=1e308)
+    pts = np.full((40, 4, 3), 1e308)  # finite, as is each offset, but not their sum
+    with pytest.raises(FormatError, match="not finite") as refused, np.errstate(over="ignore"):  # (as decode runs)
+        huge.apply(pts)
+    assert refused.value.chunk == copies.COPY
 
 
 def test_independent_or_short_or_inexact_repeats_are_not_copies():
