@@ -37,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
     def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
-        if not self.intermixed:
+        if not self.intermixed or (args is not None and "--" in args):  # ('--': names after it, the plain parse)
             return super().parse_known_args(args, namespace)
         self.intermixed = False  # (the intermixed parse calls this method again, for the plain parse)
         try:

@@ -188,6 +188,10 @@ def test_options_may_come_between_the_file_names(tmp_path, small_sample):
     proc = run("info", str(between), "--json", str(after))
     assert proc.returncode == 0 and len(json.loads(proc.stdout)) == 2
     assert "expected one argument" in one_line_error(run("decode", str(between), "--frames"))
+    # '--' ends the options: names that begin with '-' after it (Python 3.11's intermixed parse loses them)
+    assert run("encode", "-f", "--", str(small_sample), str(tmp_path / "-dash.bst")).returncode == 0
+    assert run("decode", "-f", "--", "-dash.bst", "-dash.c3d", cwd=tmp_path).returncode == 0
+    assert bstcodec.read(tmp_path / "-dash.c3d").n_frames == bstcodec.read(small_sample).n_frames
 
 
 def test_an_output_never_replaces_its_input(tmp_path, small_sample):
