@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from . import allocator, bitstream, threads
+from . import allocator, bitstream, fileio, threads
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
 from .codec import DEFAULT_RMSE_MM, check_options
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
@@ -414,21 +414,13 @@ def plan(
     OutputError
         When ``outdir`` cannot be created or written.
     """
-    out = _make_directory(Path(outdir))
+    out = fileio.make_directory(Path(outdir))
     files, unmatched = find_inputs(patterns, suffixes, recursive=recursive)
     pairs = [(src, str(out / folder / (split_dataset_path(src)[0].stem + to))) for src, folder in files]
     _refuse_collisions(pairs, _case_insensitive(out))
     for folder in sorted({folder for _, folder in files if folder != Path()}):
-        _make_directory(out / folder)
+        fileio.make_directory(out / folder)
     return pairs, unmatched
-
-
-def _make_directory(path: Path) -> Path:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot create the output directory ({exc.strerror or exc})") from exc
-    return path
 
 
 def _case_insensitive(directory: Path) -> bool:

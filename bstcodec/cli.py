@@ -444,8 +444,7 @@ def cmd_demo(args) -> int:
     from .io import read, write
     from .samples import DEMO_SAMPLE
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = fileio.make_directory(args.out)
     bst, c3d = out / (DEMO_SAMPLE.stem + ".bst"), out / (DEMO_SAMPLE.stem + ".decoded.c3d")
     for p in (bst, c3d):
         fileio.check_output(str(p), args.force)

@@ -67,6 +67,19 @@ def check_output(path: str, force: bool, source: str | None = None) -> None:
         raise OutputError(f"{p.parent}: no such directory")
 
 
+def make_directory(path: str | Path) -> Path:
+    """The output directory ``path``, created with its parents if need be; :class:`OutputError` when it
+    is a file or cannot be created."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{path}: exists and is not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot create the directory ({exc.strerror or exc})") from exc
+    return p
+
+
 @contextlib.contextmanager
 def atomic_output(path: str, force: bool, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path that becomes ``path`` only if the block succeeds.

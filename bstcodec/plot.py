@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EXIT_OK, BudgetError, DataLossWarning, OutputError, UsageError
+from .errors import EXIT_OK, BudgetError, DataLossWarning, UsageError
 from .motion import valid_mask
 from .units import parse_length
 from .view import Comparison, compare, load, masked_points
@@ -242,13 +242,7 @@ def _outputs(out: str, with_rd: bool, force: bool) -> dict[str, Path]:
     """The output paths (the directory is created); refuses existing files without ``force``."""
     from . import fileio
 
-    folder = Path(out)
-    if folder.exists() and not folder.is_dir():
-        raise OutputError(f"{out}: exists and is not a directory")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot create the directory ({exc.strerror})") from exc
+    folder = fileio.make_directory(out)
     names = [ERROR_OVER_TIME, ERROR_PER_MARKER, WORST_MARKERS]
     if with_rd:
         names += [RATE_DISTORTION, RATE_DISTORTION_CSV]

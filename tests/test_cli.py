@@ -300,3 +300,18 @@ def test_two_recordings_are_not_an_input_and_its_output(tmp_path, small_sample):
         assert proc.returncode == 1 and "named as a recording" in one_line_error(proc)
     assert (tmp_path / "b.c3d").read_bytes() == small_sample.read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.c3d", "b.c3d"]
+
+
+def test_an_output_directory_that_is_a_file_is_an_output_error(tmp_path, small_sample):
+    """demo -o, plot -o and a batch's --out naming a file: one line, exit 4 (demo's was an internal error)."""
+    (tmp_path / "taken").write_bytes(b"a file")
+    assert run("encode", str(small_sample), str(tmp_path / "s.bst")).returncode == 0
+    for args in (
+        ("demo", "-o", "taken"),
+        ("encode", str(small_sample), "--out", "taken"),
+        ("plot", "s.bst", "--compare", str(small_sample), "-o", "taken"),
+    ):
+        proc = run(*args, cwd=tmp_path)
+        assert proc.returncode == 4, args
+        assert one_line_error(proc) == "bstc: error: taken: exists and is not a directory"
+    assert (tmp_path / "taken").read_bytes() == b"a file"
