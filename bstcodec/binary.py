@@ -18,6 +18,8 @@ ZSTD_MAX_RATIO = 1 << 16
 #: A varint (unsigned LEB128) has at most this many bytes (values < 2**63).
 VARINT_MAX_BYTES = 9
 _VARINT_PAYLOAD_BITS = 7
+#: Every varint is below this (63 bits).
+VARINT_LIMIT = 1 << (_VARINT_PAYLOAD_BITS * VARINT_MAX_BYTES)
 _VARINT_CONTINUE = 0x80
 #: The fixed-width little-endian fields.
 _U16, _U32, _I64, _F64 = (struct.Struct(f) for f in ("<H", "<I", "<q", "<d"))
@@ -46,7 +48,7 @@ class ByteWriter:
 
     def varint(self, value: int) -> None:
         """Append an unsigned LEB128 integer."""
-        if value < 0 or value >= 1 << (_VARINT_PAYLOAD_BITS * VARINT_MAX_BYTES):
+        if value < 0 or value >= VARINT_LIMIT:
             raise ValueError(f"varint out of range: {value}")
         out = bytearray()
         while True:

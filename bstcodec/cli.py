@@ -283,9 +283,10 @@ def encode_path(source: str, output: str, *, force: bool = False, rate: float | 
     """
     from . import fileio
     from .codec import check_options, encode
-    from .io import RECORDING_EXTENSIONS, split_dataset_path
+    from .io import RECORDING_EXTENSIONS, check_rate, split_dataset_path
 
     check_options(**options)
+    check_rate(rate)
     suffix = split_dataset_path(output)[0].suffix.lower() if output != "-" else ""
     if suffix in RECORDING_EXTENSIONS:  # (``bstc encode a.c3d b.c3d`` meaning two inputs: b.c3d is not an output)
         raise UsageError(f"{output}: a .bst output named as a recording ({suffix}); name it .bst, or give --out DIR")

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from . import bitstream, container, copies, entropy, exact, extras, model, stream
+from .binary import VARINT_LIMIT
 from .bitstream import Coded, Header
 from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .channels import same_bits
@@ -118,6 +119,8 @@ def check_options(**options: object) -> tuple[ModelChoice, float | None, int | N
     choice = _choice(o["model"], o["alpha"], o["search"], o["ks"], o["kt"], o["segment"])
     target_rmse = parse_length(rmse) if rmse is not None else None
     target_bytes = parse_size(size) if size is not None else None
+    if target_bytes is not None and target_bytes >= VARINT_LIMIT:  # (the file records its budget, a varint)
+        raise UsageError(f"a size budget of {size} is more than a .bst can record (below 2**63 bytes)")
     bound = parse_length(max_error) if max_error is not None else None
     return choice, target_rmse, target_bytes, bound
 
@@ -289,11 +292,12 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
             layers = [_float32_spacing(motion.points[valid] / factor) * factor * n for n in LOSSLESS_FLOAT32_QUANTA]
     else:
         layers = [target_rmse] if target_rmse is not None else [bound * f for f in MAX_ERROR_LAYER_SHARES]
-    best = None
+    best, refusal = None, None
     for rmse in layers:
         try:
             coded = solver.solve_rmse(rmse).coded
-        except BudgetError:
+        except BudgetError as exc:
+            refusal = exc
             continue
         decoded = _decode_own(bitstream.write(coded, extra), coded).points
         if bound is None:
@@ -305,7 +309,7 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
         if best is None or size < best[0]:
             best = (size, coded, chunks)
     if best is None:
-        raise BudgetError("no lossy layer could be built for the exact encoding")
+        raise BudgetError(f"no lossy layer could be built for the exact encoding: {refusal}")
     return best[1], best[2]
 
 

@@ -17,6 +17,7 @@ An HDF5 path may name a dataset inside the file: ``trial.h5:/subject1/walk``
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from collections.abc import Callable
@@ -124,6 +125,12 @@ def _known(extensions) -> str:
     return ", ".join(sorted(extensions))
 
 
+def check_rate(rate: float | None) -> None:
+    """Raise :class:`~bstcodec.errors.UsageError` unless ``rate`` is None or a positive, finite number of Hz."""
+    if rate is not None and (isinstance(rate, bool) or not (math.isfinite(rate) and rate > 0)):
+        raise UsageError(f"the frame rate must be a positive, finite number of Hz, got {rate!r}")
+
+
 def read(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
     """Read a recording; the extension chooses the format (``.bst`` is decoded).
 
@@ -142,6 +149,7 @@ def read(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
     InputError
         For a malformed file.
     """
+    check_rate(rate)
     file, dataset = split_dataset_path(path)
     suffix = file.suffix.lower()
     if suffix in HDF5_EXTENSIONS:

@@ -97,6 +97,7 @@ def test_unencodable_motions_are_refused(points, message):
         ({"rmse": 0.01, "ks": 1, "kt": 1}, bstcodec.BudgetError),
         ({"rmse": True}, bstcodec.UsageError),
         ({"bytes": 1.5}, bstcodec.UsageError),
+        ({"bytes": "1e30"}, bstcodec.UsageError),
     ],
 )
 def test_bad_options_and_impossible_budgets(options, error):
@@ -150,3 +151,15 @@ def test_a_fixed_model_larger_than_the_recording_is_said_not_silently_shrunk():
     said = {str(w.message) for w in caught}
     assert {"Ks = 99 is more than the 6 coordinates: Ks = 6", "Kt = 500 is more than the 40 frames: Kt = 40"} <= said
     assert bstcodec.bitstream.read(data).coded.ks == 6
+
+
+def test_refusals_give_their_reason():
+    """A maximum error below the coder's resolution says why no lossy layer exists; a wrong frame rate
+    for a reader is a usage error before the file is read."""
+    rng = np.random.default_rng(3)
+    motion = bstcodec.Motion(rng.normal(0, 100, size=(50, 4, 3)), list("abcd"), 100.0)
+    with pytest.raises(bstcodec.BudgetError, match="no lossy layer.*below what the lossy coder resolves"):
+        bstcodec.encode(motion, max_error="1e-9mm")
+    for rate in (-1.0, float("nan"), float("inf"), True):
+        with pytest.raises(bstcodec.UsageError, match="frame rate"):
+            bstcodec.read("no-such-file.npy", rate=rate)
