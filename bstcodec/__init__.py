@@ -19,6 +19,7 @@ from .errors import (
     InputError,
     IntegrityError,
     OutputError,
+    TruncatedInputWarning,
     UnsupportedError,
     UsageError,
 )
@@ -34,6 +35,7 @@ __all__ = [
     "IntegrityError",
     "Motion",
     "OutputError",
+    "TruncatedInputWarning",
     "UnsupportedError",
     "UsageError",
     "decode",

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import c3dwriter
-from .errors import DataLossWarning, InputError, UnsupportedError
+from . import c3dcheck, c3dwriter
+from .errors import DataLossWarning, InputError, TruncatedInputWarning, UnsupportedError
 from .extras import (
     EVENT_LABEL_BYTES,
     MAX_HEADER_EVENTS,
@@ -33,13 +33,15 @@ LAYOUT_PARAMETERS = c3dwriter.LAYOUT_PARAMETERS
 
 
 def _open(path: str | os.PathLike):
+    """ezc3d's reading of ``path``, and the frame count its POINT:FRAMES parameter declares (None: unknown)."""
     import ezc3d
 
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: no such file")
+    declared = c3dcheck.declared_frames(p)
     try:
-        return ezc3d.c3d(str(p), extract_forceplat_data=False)
+        c = ezc3d.c3d(str(p), extract_forceplat_data=False)
     except (RuntimeError, OSError, ValueError, IndexError) as exc:
         message = str(exc).split(":")[0].strip()
         if "MIPS" in str(exc) or "processor" in str(exc).lower():
@@ -47,6 +49,7 @@ def _open(path: str | os.PathLike):
                 f"{p}: SGI/MIPS processor format is not supported (ezc3d reads Intel and DEC files only)"
             ) from exc
         raise InputError(f"{p}: not a readable C3D file ({message})") from exc
+    return c, declared
 
 
 def read_labels(parameters: dict, n_points: int) -> list[str]:
@@ -79,13 +82,21 @@ def read_c3d(path: str | os.PathLike) -> Motion:
 
     Samples with a negative residual or NaN coordinates are missing (NaN).
     """
-    c = _open(path)
+    c, declared = _open(path)
     points = c["data"]["points"]
     n_points = points.shape[1]
     if n_points == 0:
         raise InputError(f"{path}: the file has no 3D points to encode")
     if points.shape[2] == 0:
-        raise InputError(f"{path}: the file has no frames")
+        truncated = f" (truncated: POINT:FRAMES declares {declared})" if declared else ""
+        raise InputError(f"{path}: the file has no frames{truncated}")
+    if declared is not None and points.shape[2] < declared:
+        warnings.warn(
+            f"{path}: truncated C3D file: POINT:FRAMES declares {declared} frames, "
+            f"the file holds {points.shape[2]}; those are read",
+            TruncatedInputWarning,
+            stacklevel=2,
+        )
     parameters = _plain_parameters(c)
     units_value = parameters.get("POINT", {}).get("UNITS", {}).get("value", ["mm"])
     units = (str(units_value[0]).strip() if len(units_value) else "") or "mm"

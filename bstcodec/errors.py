@@ -79,3 +79,7 @@ class OutputError(BstError):
 
 class DataLossWarning(UserWarning):
     """Data of the source that an output will not carry (always reported, never silent)."""
+
+
+class TruncatedInputWarning(UserWarning):
+    """A source file ends before the data it declares: what it holds is read, and the shortfall reported."""

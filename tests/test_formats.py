@@ -171,7 +171,7 @@ def test_csv_layout(tmp_path):
     path = tmp_path / "rec.csv"
     write(make_motion("m"), path)
     lines = path.read_text().splitlines()
-    assert lines[0] == f"# rate={ODD_RATE!r} units=m"
+    assert lines[0] == f"# rate={ODD_RATE!r} units=m frames=12"
     assert lines[1].startswith("frame,time,LASI_x,LASI_y,LASI_z,_x,_y,_z,LASI_x")
     assert lines[2].startswith(f"{FIRST_FRAME + 1},{'%.17g' % (FIRST_FRAME / ODD_RATE)},,,,")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataLossWarning, InputError, UsageError
+from ..errors import DataLossWarning, InputError, TruncatedInputWarning, UsageError
 from ..motion import XYZ, Motion
 from ..units import mm_per_unit
 
@@ -30,6 +30,9 @@ BINARY_UNITS = "mm"
 CALLER_STACKLEVEL = 4
 #: What ``Motion.extras`` stands for in the data-loss messages.
 EXTRAS_DESCRIPTION = "analog channels and C3D parameters"
+#: Most bytes a binary file's points array may claim per byte of the file: deflate's largest ratio
+#: (about 1032:1), so that a damaged file of a few kilobytes cannot make a reader allocate gigabytes.
+MAX_EXPANSION = 1032
 
 
 # --------------------------------------------------------------------------- data loss
@@ -105,19 +108,37 @@ def blank_missing(points: np.ndarray, factor: float) -> np.ndarray:
     return coords
 
 
-def pad_rows(rows: list[list[str]], width: int, path: Path) -> np.ndarray:
+def pad_rows(rows: list[list[str]], width: int, path: Path, *, ended: bool) -> np.ndarray:
     """(F, width) array of stripped cells; short rows are padded with empty (missing) cells.
+
+    ``ended`` says whether the text ends with a line break. Without one, the
+    file may have been cut short: a short last row is refused (padding would
+    read the cut-off coordinates as missing), and a full one is read with a
+    :class:`TruncatedInputWarning` (its last value may be cut too).
 
     Raises
     ------
     InputError
-        When a row has more than ``width`` fields.
+        When a row has more than ``width`` fields, or the last one is short with no line end.
     """
     for index, row in enumerate(rows):
         if len(row) > width:
             raise InputError(f"{path}: data row {index + 1} has {len(row)} fields, expected {width}")
+    if rows and not ended:
+        if len(rows[-1]) < width:
+            raise InputError(f"{path}: truncated: its last row has {len(rows[-1])} of {width} fields and no line end")
+        warnings.warn(
+            f"{path}: no line end after the last row: if the file was cut short, its last value is cut too",
+            TruncatedInputWarning,
+            stacklevel=CALLER_STACKLEVEL,
+        )
     padded = [row + [""] * (width - len(row)) for row in rows]
     return np.char.strip(np.array(padded, dtype=str).reshape(len(rows), width))
+
+
+def ends_with_line_break(text: str) -> bool:
+    """True when ``text`` ends with a line break (after any trailing spaces or tabs)."""
+    return text.rstrip(" \t").endswith(("\n", "\r"))
 
 
 def parse_numbers(cells: np.ndarray, path: Path) -> np.ndarray:
@@ -185,6 +206,16 @@ def unit_factor(units: str, path: Path) -> float:
         return mm_per_unit(units)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from exc
+
+
+def check_claimed_size(nbytes: int, path: Path) -> None:
+    """:class:`InputError` when an array of ``nbytes`` is implausible for the file ``path`` (see MAX_EXPANSION).
+
+    Called before the array is read: readers allocate what a header claims.
+    """
+    size = path.stat().st_size
+    if nbytes > MAX_EXPANSION * size:
+        raise InputError(f"{path}: its points array claims {nbytes} bytes, implausible for a {size}-byte file")
 
 
 def check_points(points: np.ndarray, path: Path) -> np.ndarray:

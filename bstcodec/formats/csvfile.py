@@ -2,14 +2,15 @@
 
 Layout written::
 
-    # rate=<Hz> units=<unit>
+    # rate=<Hz> units=<unit> frames=<F>
     frame,time,<label 1>_x,<label 1>_y,<label 1>_z,<label 2>_x,...
     <first_frame + 1>,<time>,x1,y1,z1,x2,...
 
-* The first line is a comment holding the frame rate (exact, Python ``repr``)
-  and the length unit of the coordinates (``Motion.units``). Spreadsheets show
-  it as one cell; ``pandas.read_csv(path, comment="#")`` and
-  ``numpy.genfromtxt`` skip it.
+* The first line is a comment holding the frame rate (exact, Python ``repr``),
+  the length unit of the coordinates (``Motion.units``) and the number of data
+  rows (so that a file cut at a line end is refused, not read as a shorter
+  recording). Spreadsheets show it as one cell;
+  ``pandas.read_csv(path, comment="#")`` and ``numpy.genfromtxt`` skip it.
 * ``frame`` counts from 1 (``Motion.first_frame`` + 1 on the first row);
   ``time`` is ``(frame - 1) / rate`` in seconds.
 * Coordinates have 17 significant digits (a recording in mm reads back bit for
@@ -19,9 +20,12 @@ Layout written::
   suffix, so empty and repeated labels survive; labels holding commas, quotes
   or line breaks are quoted as CSV does. Nothing but extras is lost.
 
-The reader also accepts a file without the comment line: the rate is then the
-one given to ``read(..., rate=)``, else it is worked out from the ``time``
-column, and the unit is mm.
+The reader also accepts a file without the comment line, or without some of
+its entries: the rate is then the one given to ``read(..., rate=)``, else it
+is worked out from the ``time`` column, the unit is mm, and the rows are not
+counted. A file that does not end with a line break may have been cut short:
+its last row is refused when short of fields, and read with a
+:class:`~bstcodec.errors.TruncatedInputWarning` otherwise (TRC likewise).
 """
 
 from __future__ import annotations
@@ -59,7 +63,7 @@ NEWLINE = "\n"
 
 def _header(motion: Motion, units: str) -> str:
     buffer = io.StringIO()
-    buffer.write(f"{COMMENT} rate={motion.rate!r} units={units}{NEWLINE}")
+    buffer.write(f"{COMMENT} rate={motion.rate!r} units={units} frames={motion.n_frames}{NEWLINE}")
     columns = [FRAME_COLUMN, TIME_COLUMN] + [label + suffix for label in motion.labels for suffix in AXIS_SUFFIXES]
     csv.writer(buffer, lineterminator=NEWLINE).writerow(columns)
     return buffer.getvalue()
@@ -145,9 +149,13 @@ def read_csv(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
     if not rows:
         raise InputError(f"{path}: no header row")
     labels = _labels(rows[0], path)
-    table = _common.parse_numbers(_common.pad_rows(rows[1:], LEADING_COLUMNS + XYZ * len(labels), path), path)
+    width = LEADING_COLUMNS + XYZ * len(labels)
+    cells = _common.pad_rows(rows[1:], width, path, ended=_common.ends_with_line_break(text))
+    table = _common.parse_numbers(cells, path)
     if table.shape[0] == 0:
         raise InputError(f"{path}: the file has no frames")
+    if "frames" in metadata and metadata["frames"] != str(table.shape[0]):
+        raise InputError(f"{path}: {table.shape[0]} data rows but the comment line says frames={metadata['frames']}")
     units = metadata.get("units", DEFAULT_UNITS)
     points = table[:, LEADING_COLUMNS:].reshape(table.shape[0], len(labels), XYZ) * _common.unit_factor(units, path)
     points[np.isnan(points).any(axis=2)] = np.nan

@@ -40,8 +40,9 @@ DEFAULT_DATASET = "/points"
 LABELS, RATE, FIRST_FRAME, UNITS, SOURCE_UNITS = "labels", "rate", "first_frame", "units", "source_units"
 #: Suffix of the name a new dataset is written under before it replaces the old one.
 STAGING_SUFFIX = ".bstc-partial"
-#: Errors h5py raises for objects it cannot create, open or decode.
-_H5_ERRORS = (OSError, TypeError, ValueError, KeyError)
+#: Errors h5py raises for objects it cannot create, open or decode (RuntimeError: a damaged file's
+#: heaps and object headers).
+_H5_ERRORS = (OSError, TypeError, ValueError, KeyError, RuntimeError)
 
 
 def _absolute(dataset: str | None) -> str:
@@ -202,6 +203,7 @@ def _attr_labels(attrs, n_markers: int, path: Path) -> list[str]:
 def _motion(dataset, path: Path, rate: float | None) -> Motion:
     attrs = dataset.attrs
     units = _attr_scalar(attrs, UNITS, str, path) or _common.BINARY_UNITS
+    _common.check_claimed_size(dataset.size * dataset.dtype.itemsize, path)
     points = _common.check_points(np.asarray(dataset[()]), path) * _common.unit_factor(units, path)
     first_frame = _attr_scalar(attrs, FIRST_FRAME, int, path)
     return _common.make_motion(
@@ -228,8 +230,7 @@ def read_hdf5(path: str | os.PathLike, dataset: str | None = None, *, rate: floa
     """
     path = Path(path)
     with _open_for_reading(path) as h5:
-        found = _find(h5, dataset, path)
         try:
-            return _motion(found, path, rate)
+            return _motion(_find(h5, dataset, path), path, rate)
         except _H5_ERRORS as exc:
-            raise InputError(f"{path}:{found.name}: unreadable dataset or attribute ({exc})") from exc
+            raise InputError(f"{path}: unreadable HDF5 object or attribute ({exc})") from exc

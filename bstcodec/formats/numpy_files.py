@@ -25,8 +25,11 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -36,8 +39,20 @@ from ..errors import InputError
 from ..motion import Motion
 from . import _common
 
-#: Exceptions :func:`numpy.load` raises for a file that is not what it claims.
-_LOAD_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError)
+#: Exceptions :func:`numpy.load` raises for a file that is not what it claims (a damaged header's
+#: text fails in Python's tokenizer or parser, a damaged archive member in zlib, a damaged zip
+#: directory's version or method fields in zipfile as NotImplementedError).
+_LOAD_ERRORS = (
+    ValueError,
+    OSError,
+    EOFError,
+    zipfile.BadZipFile,
+    KeyError,
+    NotImplementedError,
+    zlib.error,
+    tokenize.TokenError,
+    SyntaxError,
+)
 #: Names of the ``.npz`` members.
 POINTS, LABELS, RATE, FIRST_FRAME, UNITS, SOURCE_UNITS = (
     "points",
@@ -83,12 +98,37 @@ def write_npz(motion: Motion, path: str | os.PathLike) -> None:
         np.savez_compressed(fh, **arrays)
 
 
+def _claimed_bytes(fh) -> int | None:
+    """Bytes of the array whose ``.npy`` header starts at ``fh``'s position (restored after); None if unreadable.
+
+    An unreadable header is left to :func:`numpy.load`, which says what is wrong with it.
+    """
+    start = fh.tell()
+    try:
+        version = np.lib.format.read_magic(fh)
+        read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, _, dtype = read(fh)
+        return math.prod(shape) * dtype.itemsize
+    except _LOAD_ERRORS:
+        return None
+    finally:
+        fh.seek(start)
+
+
+def _check_claim(fh, path: Path) -> None:
+    """Refuse an array header that claims more than the file can hold (before numpy allocates it)."""
+    claimed = _claimed_bytes(fh)
+    if claimed is not None:
+        _common.check_claimed_size(claimed, path)
+
+
 @contextlib.contextmanager
 def _loaded(path: Path) -> Iterator[np.ndarray | np.lib.npyio.NpzFile]:
     """What :func:`numpy.load` returns, with the file kept open (an archive reads lazily) and closed after."""
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with open(path, "rb") as fh:
+        _check_claim(fh, path)
         try:
             loaded = np.load(fh, allow_pickle=False)
         except _LOAD_ERRORS as exc:
@@ -98,6 +138,9 @@ def _loaded(path: Path) -> Iterator[np.ndarray | np.lib.npyio.NpzFile]:
 
 def _member(archive, name: str, path: Path) -> np.ndarray:
     """Member ``name`` of an archive; :class:`InputError` when it is not a NumPy array."""
+    stored = f"{name}.npy" if f"{name}.npy" in archive.zip.namelist() else name
+    with archive.zip.open(stored) as fh:
+        _check_claim(fh, path)
     value = archive[name]
     if not isinstance(value, np.ndarray):
         raise InputError(f"{path}: member {name!r} is not a NumPy array")

@@ -179,11 +179,11 @@ def _labels(lines: list[str], n_markers: int, path: Path) -> list[str]:
     return labels
 
 
-def _table(lines: list[str], n_markers: int, path: Path) -> np.ndarray:
-    """(F, 2 + 3P) float64 table of the data rows; empty fields are NaN."""
+def _table(lines: list[str], n_markers: int, path: Path, ended: bool) -> np.ndarray:
+    """(F, 2 + 3P) float64 table of the data rows; empty fields are NaN (``ended``: see ``pad_rows``)."""
     data = lines[HEADER_LINES:]
     rows = [line.rstrip().split(TAB) for line in data if line.strip()]
-    cells = _common.pad_rows(rows, LEADING_COLUMNS + XYZ * n_markers, path)
+    cells = _common.pad_rows(rows, LEADING_COLUMNS + XYZ * n_markers, path, ended=ended)
     return _common.parse_numbers(cells, path)
 
 
@@ -196,12 +196,13 @@ def read_trc(path: str | os.PathLike) -> Motion:
         For a file that is not a well-formed TRC file.
     """
     path = Path(path)
-    lines = _LINE_BREAK.split(_common.read_text(path))
+    text = _common.read_text(path)
+    lines = _LINE_BREAK.split(text)
     metadata = _metadata(lines, path)
     n_markers = _number(metadata, "NumMarkers", int, path)
     n_frames = _number(metadata, "NumFrames", int, path)
     labels = _labels(lines, n_markers, path)
-    table = _table(lines, n_markers, path)
+    table = _table(lines, n_markers, path, _common.ends_with_line_break(text))
     if table.shape[0] != n_frames:
         raise InputError(f"{path}: {table.shape[0]} data rows but NumFrames is {n_frames}")
     if n_frames == 0 or n_markers == 0:
