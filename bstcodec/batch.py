@@ -43,6 +43,7 @@ Library use
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import functools
 import glob
@@ -55,6 +56,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -498,22 +500,73 @@ def _run_pool(
     notify: Callable[[FileResult], None],
     say: Callable[[str], None],
 ) -> list[FileResult]:
-    """Worker processes; on Ctrl-C the files not started are dropped and those in progress finish."""
+    """Worker processes; on Ctrl-C the files not started are dropped and those in progress finish.
+
+    A worker process that dies (a crash in a library below bstcodec on a
+    damaged file, the kernel's out-of-memory killer) breaks its pool; only the
+    files in progress then are suspect. Each of them is run again alone, so
+    that the one that kills its worker is the only one failed for it, and the
+    batch goes on with a new pool.
+    """
     results: list[FileResult | None] = [None] * len(pairs)
+    waiting = collections.deque(range(len(pairs)))
+    while waiting:
+        for i in _pool_round(worker, pairs, jobs, waiting, results, notify, say):
+            results[i] = _run_alone(worker, *pairs[i])
+            notify(results[i])
+    return results  # type: ignore[return-value]
+
+
+def _pool_round(
+    worker: Worker,
+    pairs: Sequence[tuple[str, str]],
+    jobs: int,
+    waiting: collections.deque,
+    results: list[FileResult | None],
+    notify: Callable[[FileResult], None],
+    say: Callable[[str], None],
+) -> list[int]:
+    """Run the ``waiting`` files, at most ``jobs`` at a time, until done or the pool breaks.
+
+    Returns
+    -------
+    The indices of the files in progress when the pool broke (empty when it did not).
+    """
     context = multiprocessing.get_context(START_METHOD)
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_start_worker)
+    running: dict[concurrent.futures.Future, int] = {}
+    broken: list[int] = []
     try:
-        futures = {pool.submit(worker, src, dst): i for i, (src, dst) in enumerate(pairs)}
-        for future in concurrent.futures.as_completed(futures):
-            i = futures[future]
-            results[i] = _outcome(future, *pairs[i])
-            notify(results[i])
+        while (waiting or running) and not broken:
+            while waiting and len(running) < jobs:
+                i = waiting.popleft()
+                running[pool.submit(worker, *pairs[i])] = i
+            done, _ = concurrent.futures.wait(running, return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in done:
+                i = running.pop(future)
+                if isinstance(future.exception(), BrokenProcessPool):
+                    broken.append(i)
+                else:
+                    results[i] = _outcome(future, *pairs[i])
+                    notify(results[i])
     except BaseException:
         say(f"{PROG}: stopping: letting the files in progress finish")
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
-    return results  # type: ignore[return-value]
+    return broken + sorted(running.values())
+
+
+def _run_alone(worker: Worker, src: str, dst: str) -> FileResult:
+    """``worker(src, dst)`` in a pool of its own; a worker that dies fails this file alone."""
+    context = multiprocessing.get_context(START_METHOD)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_start_worker) as pool:
+        future = pool.submit(worker, src, dst)
+        concurrent.futures.wait([future])
+    if isinstance(future.exception(), BrokenProcessPool):
+        message = "internal error: the worker process died on this file (a crash below bstcodec, or out of memory)"
+        return _failed(src, dst, message, EXIT_INTERNAL)
+    return _outcome(future, src, dst)
 
 
 def _say(line: str) -> None:

@@ -7,9 +7,11 @@ process (the library functions, resume rules, planning, tables).
 from __future__ import annotations
 
 import io
+import os
 import pickle
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import warnings
@@ -302,3 +304,30 @@ def test_shared_recordings_jobs_2(shared_mocap, tmp_path):
         for decoded in (tmp_path / "c3d").iterdir():
             original = bstcodec.read(shared_mocap / decoded.name)
             assert bstcodec.error_of(original, bstcodec.read(decoded))[0] <= 2.0
+
+
+#: Name of the file on which :func:`_dies_on_one_file` kills its worker process.
+KILLER = "killer.c3d"
+
+
+def _dies_on_one_file(src: str, dst: str) -> batch.FileResult:
+    """A worker whose process dies (as on a crash in ezc3d or h5py) on ``KILLER`` and succeeds on the rest."""
+    if Path(src).name == KILLER:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return batch.FileResult(src, dst, batch.STATUS_DONE)
+
+
+def test_a_worker_that_dies_fails_its_file_alone():
+    # a dead worker breaks its pool: the files in progress and those not started all failed with it
+    names = [f"f{i}.c3d" for i in range(3)] + [KILLER] + [f"g{i}.c3d" for i in range(4)]
+    pairs = [(name, name + ".bst") for name in names]
+    seen: list[str] = []
+    results = batch.run_files(_dies_on_one_file, pairs, jobs=2, on_result=lambda r: seen.append(r.path))
+    assert [r.path for r in results] == names
+    assert sorted(seen) == sorted(names)
+    statuses = {r.path: r.status for r in results}
+    assert statuses.pop(KILLER) == batch.STATUS_FAILED
+    assert set(statuses.values()) == {batch.STATUS_DONE}
+    killed = results[names.index(KILLER)]
+    assert "worker process died on this file" in killed.message
+    assert killed.exit_code == cli.EXIT_INTERNAL
