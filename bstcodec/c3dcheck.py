@@ -13,7 +13,6 @@ that the reader can say when the file holds fewer.
 
 from __future__ import annotations
 
-import itertools
 import math
 import struct
 from pathlib import Path
@@ -113,9 +112,10 @@ def _records(section: bytes, p: Path) -> dict[tuple[str, str], tuple[int, bytes]
     Raises
     ------
     InputError
-        When a parameter's values run past the section (ezc3d reads as many as
-        the dimensions multiply to, and loops over the dimensions before a zero
-        one even when there are none: a damaged dimension count makes either
+        When a parameter's values run past the section, or its non-zero
+        dimensions multiply to more than the section's length (ezc3d reads as
+        many values as the dimensions multiply to, and loops over them even
+        when a zero one leaves no value: a damaged dimension count makes either
         billions), or a description length is negative (ezc3d reads it as 4 GiB).
     """
     groups: dict[int, str] = {}
@@ -136,7 +136,7 @@ def _records(section: bytes, p: Path) -> dict[tuple[str, str], tuple[int, bytes]
                 first = described + 2 + n_dims
                 dims = section[first - n_dims : first]
                 size = abs(kind) * math.prod(dims)
-                if first + size > len(section) or math.prod(itertools.takewhile(bool, dims)) > len(section):
+                if first + size > len(section) or math.prod(d for d in dims if d) > len(section):
                     raise InputError(f"{p}: C3D parameter {name!r}: its {n_dims} dimensions overrun the section")
                 found[(group, name)] = (kind, section[first : first + size])
                 described = first + size

@@ -264,8 +264,10 @@ def test_hdf5_datasets_in_groups(tmp_path):
     write(run, f"{file}:/subject1/sub/run")
     with h5py.File(file, "r") as h5:
         assert set(h5["subject1"]) == {"walk", "sub"}
-        assert h5["subject1/walk"].attrs["units"] == "mm"
-        assert h5["subject1/walk"].attrs["source_units"] == "m"
+        attrs = h5["subject1/walk"].attrs
+        assert (attrs["units"], attrs["source_units"]) == (b"mm", b"m")  # fixed-length UTF-8: bytes in h5py
+        # no variable-length string: those live in the global heap, on which HDF5 can hang when it is damaged
+        assert {attrs.get_id(name).dtype.kind for name in ("labels", "units", "source_units")} == {"S"}
     spec = FORMATS[SPEC_IDS.index(".h5")]
     assert_round_trip(walk, read(f"{file}:/subject1/walk"), spec)
     assert_round_trip(run, read(f"{file}:subject1/sub/run"), spec)

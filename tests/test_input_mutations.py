@@ -154,6 +154,20 @@ def test_c3d_parameter_ezc3d_takes_the_first_value_of_is_empty(bases, tmp_path):
         bstcodec.read(path)
 
 
+def test_c3d_text_parameter_with_many_dimensions_after_an_empty_length(bases, tmp_path):
+    # a text parameter's first dimension is the string length: 0, then 200 x 200 x 200 x 200 strings of
+    # no character; ezc3d looped over them and the process died (SIGSEGV)
+    def edit(data: bytearray) -> None:
+        at = _record(data, "POINT", "DESCRIPTIONS")
+        count = at + 2 + len("DESCRIPTIONS") + 2 + 1
+        data[count : count + 6] = bytes([5, 0, 200, 200, 200, 200])
+
+    path = _c3d(bases, tmp_path, edit)
+    assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
+    with pytest.raises(InputError, match="'DESCRIPTIONS': its 5 dimensions overrun the section"):
+        bstcodec.read(path)
+
+
 def test_c3d_cut_in_its_data_is_read_with_a_warning(bases, tmp_path):
     whole = bstcodec.read(_c3d(bases, tmp_path, lambda d: None))
     frame_bytes = POINT_VALUES * whole.n_markers * np.dtype("<f4").itemsize  # the base is a float C3D

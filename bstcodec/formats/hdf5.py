@@ -4,11 +4,15 @@ Addressed as ``file.h5`` (dataset ``/points``) or ``file.h5:/group/dataset``
 (see :func:`bstcodec.io.split_dataset_path`). Layout written:
 
 dataset           (F, P, 3) float64, in ``units``, NaN where a sample is missing
-``labels``        attribute, (P,) variable-length UTF-8 strings
+``labels``        attribute, (P,) fixed-length UTF-8 strings
 ``rate``          attribute, float64, Hz
 ``first_frame``   attribute, int64, 0-based (C3D header first frame - 1)
 ``units``         attribute, unit of the dataset: always ``"mm"`` when written here
 ``source_units``  attribute, ``Motion.units`` (the unit of the recording's source file)
+
+The text attributes are fixed-length UTF-8 strings, stored inside the
+attribute: variable-length ones live in the file's global heap, on which the
+HDF5 library loops forever when that heap is damaged.
 
 Keeping the numbers in mm makes the round trip exact while ``units`` stays true
 for other readers (as in ``.npz``). Writing adds the dataset to the file (which
@@ -38,6 +42,8 @@ from . import _common
 DEFAULT_DATASET = "/points"
 #: Attribute names.
 LABELS, RATE, FIRST_FRAME, UNITS, SOURCE_UNITS = "labels", "rate", "first_frame", "units", "source_units"
+#: The byte fixed-length strings are padded with, which no stored string may hold.
+NUL = b"\x00"
 #: Suffix of the name a new dataset is written under before it replaces the old one.
 STAGING_SUFFIX = ".bstc-partial"
 #: Errors h5py raises for objects it cannot create, open or decode (RuntimeError: a damaged file's
@@ -75,15 +81,30 @@ def _check_replace(h5, name: str, overwrite: bool, path: Path) -> None:
         raise OutputError(f"{path}:{name} already exists (overwrite=True, or -f/--force, replaces it)")
 
 
-def _store(h5, name: str, motion: Motion) -> None:
+def _strings(values: list[str], path: Path) -> np.ndarray:
+    """``values`` as fixed-length UTF-8 strings, stored inside the attribute.
+
+    Variable-length strings would live in the file's global heap, on which
+    the HDF5 library loops forever when that heap is damaged
+    (``tools/fuzz/input_mutations.py``). Neither kind holds a NUL (the fixed
+    length is NUL-padded): one is an :class:`OutputError`.
+    """
     import h5py
 
+    encoded = [value.encode("utf-8") for value in values]
+    if any(NUL in value for value in encoded):
+        raise OutputError(f"{path}: HDF5 strings cannot hold a NUL character: {values!r}")
+    length = max([len(value) for value in encoded] + [1])
+    return np.array(encoded, dtype=h5py.string_dtype("utf-8", length=length))
+
+
+def _store(h5, name: str, motion: Motion, path: Path) -> None:
+    labels, units = _strings(motion.labels, path), _strings([_common.BINARY_UNITS, motion.units], path)
     dataset = h5.create_dataset(name, data=np.ascontiguousarray(motion.points, dtype=np.float64))
-    dataset.attrs[LABELS] = np.array(motion.labels, dtype=h5py.string_dtype())
+    dataset.attrs[LABELS] = labels
     dataset.attrs[RATE] = np.float64(motion.rate)
     dataset.attrs[FIRST_FRAME] = np.int64(motion.first_frame)
-    dataset.attrs[UNITS] = _common.BINARY_UNITS
-    dataset.attrs[SOURCE_UNITS] = motion.units
+    dataset.attrs[UNITS], dataset.attrs[SOURCE_UNITS] = units
 
 
 def _swap_in(h5, name: str, motion: Motion, path: Path) -> None:
@@ -92,7 +113,7 @@ def _swap_in(h5, name: str, motion: Motion, path: Path) -> None:
     if staging in h5:
         del h5[staging]
     try:
-        _store(h5, staging, motion)
+        _store(h5, staging, motion, path)
         if name in h5:
             del h5[name]
         h5.move(staging, name)
