@@ -116,7 +116,8 @@ def _records(section: bytes, p: Path) -> dict[tuple[str, str], tuple[int, bytes]
         dimensions multiply to more than the section's length (ezc3d reads as
         many values as the dimensions multiply to, and loops over them even
         when a zero one leaves no value: a damaged dimension count makes either
-        billions), or a description length is negative (ezc3d reads it as 4 GiB).
+        billions), or a description length is negative (ezc3d reads it as 4 GiB),
+        or a text parameter has no dimension (ezc3d takes the first and crashes).
     """
     groups: dict[int, str] = {}
     found: dict[tuple[int, str], tuple[int, bytes]] = {}
@@ -133,6 +134,8 @@ def _records(section: bytes, p: Path) -> dict[tuple[str, str], tuple[int, bytes]
                 groups[-group] = name
             else:
                 kind, n_dims = struct.unpack_from("<bB", section, described)
+                if kind == TYPE_CHAR and not n_dims:
+                    raise InputError(f"{p}: C3D parameter {name!r} is text with no dimension (not even its length)")
                 first = described + 2 + n_dims
                 dims = section[first - n_dims : first]
                 size = abs(kind) * math.prod(dims)

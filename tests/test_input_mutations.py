@@ -168,6 +168,17 @@ def test_c3d_text_parameter_with_many_dimensions_after_an_empty_length(bases, tm
         bstcodec.read(path)
 
 
+def test_c3d_text_parameter_with_no_dimension(bases, tmp_path):
+    # ANALOG:UNITS with a dimension count of 0: ezc3d took the first dimension of none (SIGSEGV)
+    def edit(data: bytearray) -> None:
+        data[_record(data, "ANALOG", "UNITS") + 2 + len("UNITS") + 2 + 1] = 0
+
+    path = _c3d(bases, tmp_path, edit)
+    assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
+    with pytest.raises(InputError, match="'UNITS' is text with no dimension"):
+        bstcodec.read(path)
+
+
 def test_c3d_cut_in_its_data_is_read_with_a_warning(bases, tmp_path):
     whole = bstcodec.read(_c3d(bases, tmp_path, lambda d: None))
     frame_bytes = POINT_VALUES * whole.n_markers * np.dtype("<f4").itemsize  # the base is a float C3D
