@@ -22,8 +22,16 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import InputError, TruncatedInputWarning
-from bstcodec.c3dwriter import BLOCK_BYTES, H_DATA_START, POINT_VALUES, SECTION_HEADER_BYTES
+from bstcodec import InputError, TruncatedInputWarning, c3dcheck
+from bstcodec.c3dwriter import (
+    BLOCK_BYTES,
+    H_DATA_START,
+    PARAMETER_BLOCK,
+    POINT_VALUES,
+    PROCESSOR_INTEL,
+    SECTION_HEADER_BYTES,
+    SIGNATURE,
+)
 from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from tools.fuzz import input_mutations
 
@@ -87,32 +95,6 @@ def test_c3d_cut_inside_its_parameter_section(bases, tmp_path, into):
         bstcodec.read(path)
 
 
-def _first_parameter(data: bytearray) -> int:
-    """Offset of the first parameter record (the one after the first group record)."""
-    at = _section(data) + SECTION_HEADER_BYTES
-    name_length = abs(struct.unpack_from("<b", data, at)[0])
-    return at + 2 + name_length + struct.unpack_from("<H", data, at + 2 + name_length)[0]
-
-
-@pytest.mark.parametrize(
-    "dims",
-    [bytes([200, 200, 200, 200]), bytes([200, 200, 200, 200, 0])],
-    ids=["values-past-the-section", "zero-dimension-after-large-ones"],
-)
-def test_c3d_parameter_dimensions_overrunning_the_section(bases, tmp_path, dims):
-    def edit(data: bytearray) -> None:
-        at = _first_parameter(data)
-        name_length = abs(struct.unpack_from("<b", data, at)[0])
-        count = at + 2 + name_length + 2 + 1  # past the name, the link and the type byte
-        data[count] = len(dims)
-        data[count + 1 : count + 1 + len(dims)] = dims
-
-    path = _c3d(bases, tmp_path, edit)
-    assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
-    with pytest.raises(InputError, match="dimensions overrun the section"):
-        bstcodec.read(path)
-
-
 def _record(data: bytearray, group: str, name: str) -> int:
     """Offset of the parameter record ``group:name`` (the base file's groups come before their parameters)."""
     at, ids = _section(data) + SECTION_HEADER_BYTES, {}
@@ -126,57 +108,88 @@ def _record(data: bytearray, group: str, name: str) -> int:
         at += 2 + abs(length) + struct.unpack_from("<H", data, at + 2 + abs(length))[0]
 
 
-def _description_length(data: bytearray, group: str, name: str) -> int:
-    at = _record(data, group, name)
-    name_length = abs(struct.unpack_from("<b", data, at)[0])
-    described = at + 2 + name_length + 2
-    kind, n_dims = struct.unpack_from("<bB", data, described)
-    return described + 2 + n_dims + abs(kind) * int(np.prod(list(data[described + 2 : described + 2 + n_dims])))
+def _dimensions(group: str, name: str, dims: bytes):
+    """An edit giving parameter ``group:name`` the dimension count and dimensions ``dims``."""
 
-
-def test_c3d_negative_description_length(bases, tmp_path):
-    # ezc3d read the length as 4 GiB and the process died (SIGSEGV)
-    path = _c3d(bases, tmp_path, lambda d: d.__setitem__(_description_length(d, "ANALOG", "RATE"), 0xFF))
-    assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
-    with pytest.raises(InputError, match="'RATE' has a negative description length"):
-        bstcodec.read(path)
-
-
-def test_c3d_parameter_ezc3d_takes_the_first_value_of_is_empty(bases, tmp_path):
-    # ANALOG:USED as a 3-D array of no value: ezc3d took its first value and the process died (SIGSEGV)
     def edit(data: bytearray) -> None:
-        at = _record(data, "ANALOG", "USED")
-        data[at + 2 + len("USED") + 2 + 1] = 3  # dimension count 1 -> 3: dimensions 1, 0, 0
+        count = _record(data, group, name) + 2 + len(name) + 2 + 1  # past the name, the link and the type
+        data[count : count + len(dims)] = dims
 
-    path = _c3d(bases, tmp_path, edit)
-    assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
-    with pytest.raises(InputError, match="ANALOG:USED has no value"):
-        bstcodec.read(path)
+    return edit
 
 
-def test_c3d_text_parameter_with_many_dimensions_after_an_empty_length(bases, tmp_path):
-    # a text parameter's first dimension is the string length: 0, then 200 x 200 x 200 x 200 strings of
-    # no character; ezc3d looped over them and the process died (SIGSEGV)
+def _negative_description(group: str, name: str):
+    """An edit making the description length of ``group:name`` -1."""
+
     def edit(data: bytearray) -> None:
-        at = _record(data, "POINT", "DESCRIPTIONS")
-        count = at + 2 + len("DESCRIPTIONS") + 2 + 1
-        data[count : count + 6] = bytes([5, 0, 200, 200, 200, 200])
+        described = _record(data, group, name) + 2 + len(name) + 2
+        kind, n_dims = struct.unpack_from("<bB", data, described)
+        values = abs(kind) * int(np.prod(list(data[described + 2 : described + 2 + n_dims])))
+        data[described + 2 + n_dims + values] = 0xFF
 
+    return edit
+
+
+#: Hand-built damage that ezc3d could not survive: case -> (edit, the refusal); what ezc3d did beside each.
+C3D_DAMAGE = {
+    "values-past-the-section": (
+        _dimensions("POINT", "USED", bytes([4, 200, 200, 200, 200])),
+        "4 dimensions overrun",
+    ),  # ezc3d reads as many values as the dimensions multiply to: 200**4
+    "zero-after-large-dimensions": (
+        _dimensions("POINT", "USED", bytes([5, 200, 200, 200, 200, 0])),
+        "5 dimensions overrun",
+    ),  # ezc3d looped over 200**4 before the zero one
+    "text-empty-length-then-dimensions": (
+        _dimensions("POINT", "DESCRIPTIONS", bytes([5, 0, 200, 200, 200, 200])),
+        "'DESCRIPTIONS': its 5 dimensions overrun",
+    ),  # SIGSEGV: 200**4 strings of no character
+    "text-with-no-dimension": (
+        _dimensions("ANALOG", "UNITS", bytes([0])),
+        "'UNITS' is text with no dimension",
+    ),  # SIGSEGV: the first dimension of none
+    "empty-first-value": (
+        _dimensions("ANALOG", "USED", bytes([3])),
+        "ANALOG:USED has no value",
+    ),  # SIGSEGV: dimensions 1, 0, 0 leave no value to take the first of
+    "negative-description-length": (
+        _negative_description("ANALOG", "RATE"),
+        "'RATE' has a negative description length",
+    ),  # SIGSEGV: read as 4 GiB
+}
+
+
+@pytest.mark.parametrize("case", list(C3D_DAMAGE))
+def test_c3d_damage_refused_before_ezc3d_reads_it(bases, tmp_path, case):
+    edit, refusal = C3D_DAMAGE[case]
     path = _c3d(bases, tmp_path, edit)
+    # in a child first: without the check the read hangs or kills its process
     assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
-    with pytest.raises(InputError, match="'DESCRIPTIONS': its 5 dimensions overrun the section"):
+    with pytest.raises(InputError, match=refusal):
         bstcodec.read(path)
 
 
-def test_c3d_text_parameter_with_no_dimension(bases, tmp_path):
-    # ANALOG:UNITS with a dimension count of 0: ezc3d took the first dimension of none (SIGSEGV)
-    def edit(data: bytearray) -> None:
-        data[_record(data, "ANALOG", "UNITS") + 2 + len("UNITS") + 2 + 1] = 0
+def _section_file(tmp_path, processor: int, kind: int, value: bytes):
+    """A C3D header and a parameter section holding only POINT:FRAMES of ``kind`` and ``value``."""
+    header = bytearray(BLOCK_BYTES)
+    header[0:2] = bytes([PARAMETER_BLOCK, SIGNATURE])
+    group = bytes([len("POINT"), 0xFF]) + b"POINT" + struct.pack("<H", 3) + b"\x00"
+    parameter = bytes([len("FRAMES"), 1]) + b"FRAMES" + struct.pack("<Hb", 4 + len(value), kind)
+    parameter += b"\x00" + value + b"\x00"  # scalar (no dimension), the value, no description
+    section = bytes([1, SIGNATURE, 1, processor]) + group + parameter + b"\x00"
+    path = tmp_path / "frames.c3d"
+    path.write_bytes(bytes(header) + section.ljust(BLOCK_BYTES, b"\x00"))
+    return path
 
-    path = _c3d(bases, tmp_path, edit)
-    assert input_mutations.isolated_outcome(path) == input_mutations.OUTCOME_REFUSED
-    with pytest.raises(InputError, match="'UNITS' is text with no dimension"):
-        bstcodec.read(path)
+
+def test_declared_frames_as_int_intel_float_and_dec_float(tmp_path):
+    intel = struct.pack("<f", 70000.0)
+    dec = struct.pack("<f", 70000.0 * c3dcheck.DEC_FLOAT_FACTOR)
+    dec = dec[2:] + dec[:2]  # DEC: the high word first, four times the value
+    assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL, 2, struct.pack("<H", 65535))) == 65535
+    assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL, 4, intel)) == 70000
+    assert c3dcheck.declared_frames(_section_file(tmp_path, c3dcheck.PROCESSOR_DEC, 4, dec)) == 70000
+    assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL + 2, 2, b"\x01\x00")) is None  # MIPS
 
 
 def test_c3d_cut_in_its_data_is_read_with_a_warning(bases, tmp_path):
