@@ -27,6 +27,8 @@ SECTION_BLOCKS, SECTION_PROCESSOR = 2, 3
 PROCESSOR_DEC = c3dwriter.PROCESSOR_INTEL + 1
 #: A DEC float is an IEEE float32 with its two 16-bit words swapped, four times too large.
 DEC_FLOAT_FACTOR = 4
+#: An integer POINT:FRAMES of -1 (0xFFFF unsigned): more than 65535 frames, counted elsewhere (ezc3d writes it).
+LONG_FRAMES = 0xFFFF
 #: Parameters ezc3d reads the first value of: present with no value, they crash it.
 FIRST_VALUE_READ = frozenset(
     {
@@ -49,7 +51,7 @@ def declared_frames(p: Path) -> int | None:
     Returns
     -------
     The count, or None when it cannot be told (no C3D header, a MIPS file, no
-    readable POINT:FRAMES): ezc3d then decides.
+    readable POINT:FRAMES, or -1 for "more than 65535"): ezc3d then decides.
 
     Raises
     ------
@@ -66,7 +68,8 @@ def declared_frames(p: Path) -> int | None:
     kind, value = records.get(("POINT", "FRAMES"), (None, b""))
     try:
         if kind == TYPE_INT:
-            return struct.unpack_from("<H", value)[0]
+            frames = struct.unpack_from("<H", value)[0]
+            return None if frames == LONG_FRAMES else frames
         if kind == TYPE_FLOAT and section[SECTION_PROCESSOR] == PROCESSOR_DEC:
             return int(struct.unpack("<f", value[2:4] + value[:2])[0] / DEC_FLOAT_FACTOR)
         if kind == TYPE_FLOAT:

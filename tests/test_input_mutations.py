@@ -183,10 +183,12 @@ def _section_file(tmp_path, processor: int, kind: int, value: bytes):
 
 
 def test_declared_frames_as_int_intel_float_and_dec_float(tmp_path):
+    # -1 as an int says 'more than 65535' (the count is then elsewhere): unknown, no truncation warning
     intel = struct.pack("<f", 70000.0)
     dec = struct.pack("<f", 70000.0 * c3dcheck.DEC_FLOAT_FACTOR)
     dec = dec[2:] + dec[:2]  # DEC: the high word first, four times the value
-    assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL, 2, struct.pack("<H", 65535))) == 65535
+    assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL, 2, struct.pack("<H", 65534))) == 65534
+    assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL, 2, struct.pack("<h", -1))) is None
     assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL, 4, intel)) == 70000
     assert c3dcheck.declared_frames(_section_file(tmp_path, c3dcheck.PROCESSOR_DEC, 4, dec)) == 70000
     assert c3dcheck.declared_frames(_section_file(tmp_path, PROCESSOR_INTEL + 2, 2, b"\x01\x00")) is None  # MIPS
