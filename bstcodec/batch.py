@@ -61,11 +61,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from . import allocator, bitstream, fileio, threads
+from . import allocator, bitstream, threads
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
 from .codec import DEFAULT_RMSE_MM, check_options
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
-from .io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, split_dataset_path
+from .io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, safe_files, split_dataset_path
 from .units import parse_length, parse_size
 
 STATUS_DONE = "done"
@@ -416,12 +416,12 @@ def plan(
     OutputError
         When ``outdir`` cannot be created or written.
     """
-    out = fileio.make_directory(Path(outdir))
+    out = safe_files.make_directory(Path(outdir))
     files, unmatched = find_inputs(patterns, suffixes, recursive=recursive)
     pairs = [(src, str(out / folder / (split_dataset_path(src)[0].stem + to))) for src, folder in files]
     _refuse_collisions(pairs, _case_insensitive(out))
     for folder in sorted({folder for _, folder in files if folder != Path()}):
-        fileio.make_directory(out / folder)
+        safe_files.make_directory(out / folder)
     return pairs, unmatched
 
 

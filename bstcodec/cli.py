@@ -215,14 +215,13 @@ def _default_output(path: str, suffix: str) -> str:
 
 
 def _read_motion(path: str, rate: float | None = None):
-    from . import fileio
-    from .io import read, split_dataset_path
+    from .io import read, safe_files, split_dataset_path
 
     if path != "-" and split_dataset_path(path)[1] is not None:
         file = split_dataset_path(path)[0]
         return read(path, rate=rate), (file.stat().st_size if file.exists() else None)
     suffix = Path(path).suffix.lower() if path != "-" else ".c3d"
-    with fileio.input_path(path, suffix) as p:
+    with safe_files.input_path(path, suffix) as p:
         return read(p, rate=rate), (p.stat().st_size if p.exists() else None)
 
 
@@ -281,19 +280,18 @@ def encode_path(source: str, output: str, *, force: bool = False, rate: float | 
     bytes
         The ``.bst`` data written.
     """
-    from . import fileio
     from .codec import check_options, encode
-    from .io import RECORDING_EXTENSIONS, check_rate, split_dataset_path
+    from .io import RECORDING_EXTENSIONS, check_rate, safe_files, split_dataset_path
 
     check_options(**options)
     check_rate(rate)
     suffix = split_dataset_path(output)[0].suffix.lower() if output != "-" else ""
     if suffix in RECORDING_EXTENSIONS:  # (``bstc encode a.c3d b.c3d`` meaning two inputs: b.c3d is not an output)
         raise UsageError(f"{output}: a .bst output named as a recording ({suffix}); name it .bst, or give --out DIR")
-    fileio.check_output(output, force, source)
+    safe_files.check_output(output, force, source)
     motion, size = _read_motion(source, rate)
     data = encode(motion, source_bytes=size, **options)
-    fileio.write_output_bytes(output, data, force)
+    safe_files.write_output_bytes(output, data, force)
     return data
 
 
@@ -341,20 +339,19 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
     bytes
         The ``.bst`` data that was decoded.
     """
-    from . import fileio
     from .codec import decode
-    from .io import check_output_format, split_dataset_path, write
+    from .io import check_output_format, safe_files, split_dataset_path, write
 
     file, dataset = split_dataset_path(output) if output != "-" else (None, None)
     if dataset is None:
-        fileio.check_output(output, force, source)
+        safe_files.check_output(output, force, source)
     if output != "-":
         check_output_format(output)
-    data = fileio.read_input_bytes(source)
+    data = safe_files.read_input_bytes(source)
     if frames is None and output != "-" and Path(output).suffix.lower() == ".npy" and _is_long(data):
         from .stream import decode_to_npy
 
-        with fileio.atomic_output(output, force, suffix=".npy") as tmp:
+        with safe_files.atomic_output(output, force, suffix=".npy") as tmp:
             decode_to_npy(data, tmp)  # block by block: bounded memory for long recordings
         return data
     motion = decode(data, frames=frames)
@@ -364,7 +361,7 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
         write(motion, output, overwrite=force)
         return data
     suffix = ".c3d" if output == "-" else Path(output).suffix
-    with fileio.atomic_output(output, force, suffix=suffix) as tmp:
+    with safe_files.atomic_output(output, force, suffix=suffix) as tmp:
         write(motion, tmp)
     return data
 
@@ -391,11 +388,11 @@ def cmd_decode(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from . import fileio
     from .info import render, summary
+    from .io import safe_files
 
     if len(args.inputs) == 1:  # one file: its description, or its error as any command's
-        info = summary(fileio.read_input_bytes(args.inputs[0]))
+        info = summary(safe_files.read_input_bytes(args.inputs[0]))
         print(json.dumps(info, indent=2, sort_keys=True) if args.json else render(info, args.inputs[0]))
         return EXIT_OK
     described = []
@@ -427,12 +424,12 @@ def cmd_verify(args) -> int:
 def _for_each_file(paths: list[str], fn: Callable[[str, bytes], None]) -> int:
     """``fn(path, data)`` for each file in turn, going past one that fails: it is reported on
     stderr (as ``xz -l`` and ``zstd -t`` do). Returns the worst failure's exit status (0: none)."""
-    from . import fileio
+    from .io import safe_files
 
     status = EXIT_OK
     for path in paths:
         try:
-            fn(path, fileio.read_input_bytes(path))
+            fn(path, safe_files.read_input_bytes(path))
         except BstError as exc:
             print(f"{path}: FAILED: {exc}", file=sys.stderr)
             status = max(status, exc.exit_code)
@@ -440,20 +437,19 @@ def _for_each_file(paths: list[str], fn: Callable[[str, bytes], None]) -> int:
 
 
 def cmd_demo(args) -> int:
-    from . import fileio
     from .codec import decode, encode, error_of
-    from .io import read, write
-    from .samples import DEMO_SAMPLE
+    from .io import read, safe_files, write
+    from .io.samples import DEMO_SAMPLE
 
-    out = fileio.make_directory(args.out)
+    out = safe_files.make_directory(args.out)
     bst, c3d = out / (DEMO_SAMPLE.stem + ".bst"), out / (DEMO_SAMPLE.stem + ".decoded.c3d")
     for p in (bst, c3d):
-        fileio.check_output(str(p), args.force)
+        safe_files.check_output(str(p), args.force)
     motion = read(DEMO_SAMPLE)
     data = encode(motion, rmse=args.rmse, source_bytes=DEMO_SAMPLE.stat().st_size)
-    fileio.write_output_bytes(str(bst), data, args.force)
+    safe_files.write_output_bytes(str(bst), data, args.force)
     decoded = decode(data)
-    with fileio.atomic_output(str(c3d), args.force, suffix=".c3d") as tmp:
+    with safe_files.atomic_output(str(c3d), args.force, suffix=".c3d") as tmp:
         write(decoded, tmp)
     rmse, worst = error_of(motion, decoded)
     source = DEMO_SAMPLE.stat().st_size

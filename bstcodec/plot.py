@@ -240,31 +240,31 @@ def fig_rate_distortion(points: list[RatePoint], this: tuple[int, float] | None 
 
 def _outputs(out: str, with_rd: bool, force: bool) -> dict[str, Path]:
     """The output paths (the directory is created); refuses existing files without ``force``."""
-    from . import fileio
+    from .io import safe_files
 
-    folder = fileio.make_directory(out)
+    folder = safe_files.make_directory(out)
     names = [ERROR_OVER_TIME, ERROR_PER_MARKER, WORST_MARKERS]
     if with_rd:
         names += [RATE_DISTORTION, RATE_DISTORTION_CSV]
     paths = {n: folder / n for n in names}
     for path in paths.values():
-        fileio.check_output(str(path), force)
+        safe_files.check_output(str(path), force)
     return paths
 
 
 def _save(fig, path: Path, force: bool) -> None:
-    from . import fileio
+    from .io import safe_files
 
-    with fileio.atomic_output(str(path), force, suffix=".png") as tmp:
+    with safe_files.atomic_output(str(path), force, suffix=".png") as tmp:
         fig.savefig(tmp, format="png")
 
 
 def _write_csv(points: list[RatePoint], path: Path, force: bool) -> None:
-    from . import fileio
+    from .io import safe_files
 
     lines = ["budget_mm,bytes,rmse_mm,max_error_mm,seconds"]
     lines += [f"{p.budget_mm:g},{p.bytes},{p.rmse_mm:.6g},{p.max_error_mm:.6g},{p.seconds:.2f}" for p in points]
-    fileio.write_output_bytes(str(path), ("\n".join(lines) + "\n").encode(), force)
+    safe_files.write_output_bytes(str(path), ("\n".join(lines) + "\n").encode(), force)
 
 
 def run(args) -> int:

@@ -1231,16 +1231,16 @@ def _check_outputs(out: Path, names: list[str], force: bool) -> None:
 
 
 def _write_text(path: Path, text: str, force: bool) -> None:
-    from . import fileio
+    from .io import safe_files
 
-    with fileio.atomic_output(str(path), force, suffix=path.suffix) as tmp:
+    with safe_files.atomic_output(str(path), force, suffix=path.suffix) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
 def _write_figure(path: Path, fig, force: bool) -> None:
-    from . import fileio
+    from .io import safe_files
 
-    with fileio.atomic_output(str(path), force, suffix=path.suffix) as tmp:
+    with safe_files.atomic_output(str(path), force, suffix=path.suffix) as tmp:
         fig.savefig(tmp)
 
 

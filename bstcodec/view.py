@@ -528,12 +528,12 @@ def _ratio(shown: str, original: str) -> list[str]:
 
 def run(args) -> int:
     """``bstc view INPUT [--compare ORIGINAL] [-o OUT.html] [--up x|y|z] [-f]``."""
-    from . import fileio
+    from .io import safe_files
 
     output = args.output or (STDIO if args.input == STDIO else str(Path(args.input).with_suffix(HTML_SUFFIX)))
     if output != STDIO and Path(output).resolve() in {Path(p).resolve() for p in (args.input, args.compare) if p}:
         raise UsageError(f"{output}: the output would overwrite an input")
-    fileio.check_output(output, args.force)
+    safe_files.check_output(output, args.force)
     motion = load(args.input)
     files = [_describe(args.input, "shown")]
     comparison = None
@@ -543,7 +543,7 @@ def run(args) -> int:
         files += _ratio(args.input, args.compare)
     up = None if getattr(args, "up", None) in (None, "auto") else "xyz".index(args.up)
     page = build_html(motion, comparison, title=Path(args.input).name, files=files, up=up)
-    with fileio.atomic_output(output, args.force, suffix=HTML_SUFFIX) as tmp:
+    with safe_files.atomic_output(output, args.force, suffix=HTML_SUFFIX) as tmp:
         tmp.write_text(page, encoding="utf-8")
     if args.verbose and not args.quiet:
         _summary(output, len(page.encode()), motion, comparison)

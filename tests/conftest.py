@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 REPO = Path(__file__).resolve().parents[1]
 #: The team's read-only data folder, beside the checkout (absent on most machines).

@@ -22,7 +22,7 @@ import pytest
 import bstcodec
 from bstcodec import batch, cli, info
 from bstcodec.errors import EXIT_BAD_INPUT, EXIT_IO, EXIT_OK, EXIT_USAGE
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 BSTC = [sys.executable, "-m", "bstcodec"]
 GOOD = (SMALL_SAMPLE.name, DEMO_SAMPLE.name)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from bstcodec.samples import SMALL_SAMPLE
+from bstcodec.io.samples import SMALL_SAMPLE
 
 BENCH = Path(__file__).resolve().parents[1] / "tools" / "bench.py"
 #: Methods every run must report (bstcodec models and lossy peers).
@@ -92,7 +92,7 @@ def test_thread_trace_times_each_part_and_leaves_the_decode_alone() -> None:
 
     import bstcodec
     from bstcodec import threads
-    from bstcodec.samples import DEMO_SAMPLE
+    from bstcodec.io.samples import DEMO_SAMPLE
     from tools import thread_trace
 
     source = bstcodec.read(DEMO_SAMPLE)
@@ -120,7 +120,7 @@ def test_rans_interleave_decodes_the_flags_back_both_ways(capsys: pytest.Capture
     import numpy as np
 
     import bstcodec
-    from bstcodec.samples import DEMO_SAMPLE
+    from bstcodec.io.samples import DEMO_SAMPLE
     from tools import rans_interleave as ri
 
     data = bstcodec.encode(bstcodec.read(DEMO_SAMPLE), rmse=2.0)

@@ -1,7 +1,7 @@
 """The native C3D writer: ezc3d reads back exactly what it was given.
 
 Every readable recording is read with ezc3d, written with
-:func:`bstcodec.c3dwriter.write` (or through :func:`bstcodec.write`) and read
+:func:`bstcodec.io.c3dwriter.write` (or through :func:`bstcodec.write`) and read
 again: parameters (all but the layout ones), points, residuals, camera masks,
 analogs and the first frame must be identical, floats bit for bit.
 """
@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import c3dwriter
-from bstcodec.c3d import LAYOUT_PARAMETERS, _pack_cameras, _plain_parameters
 from bstcodec.errors import DataLossWarning
 from bstcodec.extras import METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT
+from bstcodec.io import c3dwriter
+from bstcodec.io.c3d import LAYOUT_PARAMETERS, _pack_cameras, _plain_parameters
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from bstcodec.motion import Motion
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 from .conftest import shared_recordings
 

@@ -11,7 +11,7 @@ import random
 
 import pytest
 
-from bstcodec.samples import SMALL_SAMPLE
+from bstcodec.io.samples import SMALL_SAMPLE
 from tools.fuzz import cli_mutations, mutate
 
 #: Mutants per kind (bit flip, truncation, CRC-valid chunk edit, CRC-valid symbol edit).

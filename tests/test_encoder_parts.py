@@ -421,7 +421,7 @@ def test_check_options_refuses_what_encode_refuses_without_any_data():
     TypeError; a wrong or conflicting value is a UsageError, as encode() itself raises it."""
     from bstcodec.codec import check_options
     from bstcodec.errors import UsageError
-    from bstcodec.samples import SMALL_SAMPLE
+    from bstcodec.io.samples import SMALL_SAMPLE
 
     choice, rmse, size, bound = check_options(rmse="0.2cm")
     assert (choice.kind, rmse, size, bound) == ("auto", 2.0, None, None)

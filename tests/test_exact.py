@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import bstcodec
 from bstcodec import container
 from bstcodec.extras import Extras
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 from .conftest import shared_recordings
 from .strategies import motions

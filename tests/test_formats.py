@@ -15,10 +15,9 @@ import pytest
 import bstcodec
 from bstcodec.cli import main
 from bstcodec.errors import DataLossWarning, InputError, OutputError, UsageError
-from bstcodec.formats import trc
-from bstcodec.io import read, split_dataset_path, write
+from bstcodec.io import read, split_dataset_path, trc, write
+from bstcodec.io.samples import SMALL_SAMPLE
 from bstcodec.motion import Motion
-from bstcodec.samples import SMALL_SAMPLE
 
 #: A rate that is not a short decimal, to check it is written exactly.
 ODD_RATE = 69.99261474609375

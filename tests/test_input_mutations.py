@@ -22,8 +22,9 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import InputError, TruncatedInputWarning, c3dcheck
-from bstcodec.c3dwriter import (
+from bstcodec import InputError, TruncatedInputWarning
+from bstcodec.io import c3dcheck
+from bstcodec.io.c3dwriter import (
     BLOCK_BYTES,
     H_DATA_START,
     PARAMETER_BLOCK,
@@ -32,7 +33,7 @@ from bstcodec.c3dwriter import (
     SECTION_HEADER_BYTES,
     SIGNATURE,
 )
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from tools.fuzz import input_mutations
 
 #: Mutants per format and kind in the sampled run.

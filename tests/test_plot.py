@@ -10,8 +10,8 @@ import pytest
 import bstcodec
 from bstcodec import cli, plot, view
 from bstcodec.errors import EXIT_IO, EXIT_OK, InputError, UsageError
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from bstcodec.motion import Motion
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 matplotlib = pytest.importorskip("matplotlib", reason="bstc plot needs matplotlib (pip install 'bstcodec[plot]')")
 matplotlib.use("Agg")

@@ -130,7 +130,7 @@ def test_nothing_lost_through_bst_and_back_to_c3d(path, tmp_path):
 
 @pytest.mark.parametrize("name", ["DEMO_SAMPLE", "SMALL_SAMPLE"])
 def test_nothing_lost_on_bundled_samples(name, tmp_path):
-    from bstcodec import samples
+    from bstcodec.io import samples
     from tools.check_nothing_lost import check
 
     assert check(getattr(samples, name), tmp_path / "out.c3d") == []

@@ -90,7 +90,7 @@ def motion_of(points: np.ndarray) -> Motion:
 
 @pytest.fixture(scope="module")
 def small_points() -> np.ndarray:
-    from bstcodec.samples import SMALL_SAMPLE
+    from bstcodec.io.samples import SMALL_SAMPLE
 
     return read(SMALL_SAMPLE).points
 

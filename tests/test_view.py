@@ -18,8 +18,8 @@ import pytest
 import bstcodec
 from bstcodec import cli, view
 from bstcodec.errors import EXIT_IO, EXIT_OK, InputError
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from bstcodec.motion import Motion
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 from .conftest import shared_recordings
 

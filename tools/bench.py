@@ -55,7 +55,7 @@ import bstcodec  # noqa: E402
 import bstcodec.allocator  # noqa: E402
 import bstcodec.extras  # noqa: E402
 import bstcodec.threads  # noqa: E402
-from bstcodec.samples import SMALL_SAMPLE  # noqa: E402
+from bstcodec.io.samples import SMALL_SAMPLE
 
 REPO = Path(__file__).resolve().parents[1]
 #: The team's shared recordings (top level only; ``formats/`` holds format oddities).

@@ -37,7 +37,7 @@ sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
 from bstcodec.errors import EXIT_BAD_INPUT, EXIT_OK  # noqa: E402
-from bstcodec.samples import SMALL_SAMPLE  # noqa: E402
+from bstcodec.io.samples import SMALL_SAMPLE  # noqa: E402
 from tools.fuzz import mutate  # noqa: E402
 
 #: Budget of the base file (a real recording, the bundled Optotrak sample).

@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
-from bstcodec.samples import SMALL_SAMPLE  # noqa: E402
+from bstcodec.io.samples import SMALL_SAMPLE  # noqa: E402
 
 #: Suffixes of the base files: every format ``bstcodec.read`` takes but ``.bst`` (tools/fuzz/ has its own).
 SUFFIXES = (".c3d", ".trc", ".csv", ".npy", ".npz", ".h5")

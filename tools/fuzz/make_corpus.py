@@ -2,7 +2,7 @@
 
     python tools/fuzz/make_corpus.py            # -> tools/fuzz/work/seeds/*.bst
 
-Seeds are the bundled samples (``bstcodec.samples``) and the shared
+Seeds are the bundled samples (``bstcodec.io.samples``) and the shared
 recordings of ``../shared/data/mocap`` (when present) encoded at a few budgets,
 with both models, lossless and with a maximum error (``EXAC``), with their C3D
 parameters, point meta data and analog channels (``PARM``, ``PMET``,
@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
-from bstcodec.samples import DEMO_SAMPLE, SMALL_SAMPLE  # noqa: E402
+from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE  # noqa: E402
 
 DEFAULT_OUT = ROOT / "tools" / "fuzz" / "work" / "seeds"
 SHARED_MOCAP = ROOT.parent / "shared" / "data" / "mocap"

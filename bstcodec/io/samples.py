@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-SAMPLES_DIR = Path(__file__).resolve().parent / "data" / "samples"
+SAMPLES_DIR = Path(__file__).resolve().parents[1] / "data" / "samples"
 #: The recording ``bstc demo`` encodes: OptiTrack walking, 3361 frames x 12 markers.
 DEMO_SAMPLE = SAMPLES_DIR / "walking_optitrack.c3d"
 #: A small recording for quick tests: Optotrak, 29 frames x 54 markers.

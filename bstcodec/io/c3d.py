@@ -1,4 +1,4 @@
-"""C3D in (through ezc3d) and out (through :mod:`bstcodec.c3dwriter`), the format's quirks in one place."""
+"""C3D in (through ezc3d) and out (through :mod:`bstcodec.io.c3dwriter`), the format's quirks in one place."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import c3dcheck, c3dwriter
-from .errors import DataLossWarning, InputError, TruncatedInputWarning, UnsupportedError
-from .extras import (
+from ..errors import DataLossWarning, InputError, TruncatedInputWarning, UnsupportedError
+from ..extras import (
     EVENT_LABEL_BYTES,
     MAX_HEADER_EVENTS,
     METADATA,
@@ -21,8 +20,9 @@ from .extras import (
     Extras,
     HeaderEvents,
 )
-from .motion import XYZ, Motion
-from .units import mm_per_unit
+from ..motion import XYZ, Motion
+from ..units import mm_per_unit
+from . import c3dcheck, c3dwriter
 
 #: Parameters holding point labels: LABELS, then LABELS2, LABELS3, ... (> 255 markers).
 LABEL_PARAMETERS = ("LABELS",) + tuple(f"LABELS{i}" for i in range(2, 100))
@@ -161,7 +161,7 @@ def write_c3d(motion: Motion, path: str | os.PathLike) -> None:
     """Write ``motion`` as a C3D file in its original units, with every stored extra.
 
     Parameters, analog channels, residuals and camera masks come from
-    ``motion.extras`` when present (see :mod:`bstcodec.c3dwriter`: the
+    ``motion.extras`` when present (see :mod:`bstcodec.io.c3dwriter`: the
     parameters are written verbatim except the layout ones, the integer format
     is kept when every value fits it); otherwise the file is a float C3D with
     the POINT, ANALOG and FORCE_PLATFORM groups ezc3d creates. Missing samples

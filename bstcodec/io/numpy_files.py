@@ -37,7 +37,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..motion import Motion
-from . import _common
+from . import tables
 
 #: Exceptions :func:`numpy.load` raises for a file that is not what it claims (a damaged header's
 #: text fails in Python's tokenizer or parser, a damaged archive member in zlib, a damaged zip
@@ -71,27 +71,27 @@ def _lost_in_npy(motion: Motion) -> list[str]:
     lost.append(f"the frame rate ({motion.rate:g} Hz)")
     if motion.first_frame:
         lost.append(f"the first frame ({motion.first_frame})")
-    if motion.units.strip() != _common.BINARY_UNITS:
+    if motion.units.strip() != tables.BINARY_UNITS:
         lost.append(f"the source unit ({motion.units}; points are written in mm)")
-    return _common.extras_lost(motion) + lost
+    return tables.extras_lost(motion) + lost
 
 
 def write_npy(motion: Motion, path: str | os.PathLike) -> None:
     """Write the (F, P, 3) points in mm; everything else is reported lost."""
-    _common.report_lost(".npy", _lost_in_npy(motion))
+    tables.report_lost(".npy", _lost_in_npy(motion))
     with open(path, "wb") as fh:
         np.save(fh, np.ascontiguousarray(motion.points, dtype=np.float64), allow_pickle=False)
 
 
 def write_npz(motion: Motion, path: str | os.PathLike) -> None:
     """Write points (mm), labels, rate, first frame and units (layout in the module docstring)."""
-    _common.report_lost(".npz", _common.extras_lost(motion))
+    tables.report_lost(".npz", tables.extras_lost(motion))
     arrays = {
         POINTS: np.ascontiguousarray(motion.points, dtype=np.float64),
         LABELS: np.array(motion.labels, dtype=np.str_),
         RATE: np.float64(motion.rate),
         FIRST_FRAME: np.int64(motion.first_frame),
-        UNITS: np.str_(_common.BINARY_UNITS),
+        UNITS: np.str_(tables.BINARY_UNITS),
         SOURCE_UNITS: np.str_(motion.units),
     }
     with open(path, "wb") as fh:
@@ -119,7 +119,7 @@ def _check_claim(fh, path: Path) -> None:
     """Refuse an array header that claims more than the file can hold (before numpy allocates it)."""
     claimed = _claimed_bytes(fh)
     if claimed is not None:
-        _common.check_claimed_size(claimed, path)
+        tables.check_claimed_size(claimed, path)
 
 
 @contextlib.contextmanager
@@ -154,13 +154,13 @@ def read_npy(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
         if not isinstance(array, np.ndarray):
             array.close()
             raise InputError(f"{path}: holds several arrays (an .npz archive), not one .npy array")
-    points = _common.check_points(array, path)
-    return _common.make_motion(
+    points = tables.check_points(array, path)
+    return tables.make_motion(
         path,
         points=points,
         labels=[""] * points.shape[1],
-        rate=_common.choose_rate(None, rate, path, ".npy"),
-        units=_common.BINARY_UNITS,
+        rate=tables.choose_rate(None, rate, path, ".npy"),
+        units=tables.BINARY_UNITS,
     )
 
 
@@ -185,20 +185,20 @@ def _npz_labels(archive, n_markers: int, path: Path) -> list[str]:
         raise InputError(f"{path}: labels must be a 1-D array of strings")
     if labels.dtype.kind == "S":
         labels = np.char.decode(labels, "utf-8")
-    return _common.check_labels(labels.tolist(), n_markers, path)
+    return tables.check_labels(labels.tolist(), n_markers, path)
 
 
 def _read_archive(archive, path: Path, rate: float | None) -> Motion:
     if POINTS not in archive.files:
         raise InputError(f"{path}: no {POINTS!r} array (members: {', '.join(archive.files) or 'none'})")
-    units = _scalar(archive, UNITS, str, path) or _common.BINARY_UNITS
-    points = _common.check_points(_member(archive, POINTS, path), path) * _common.unit_factor(units, path)
+    units = _scalar(archive, UNITS, str, path) or tables.BINARY_UNITS
+    points = tables.check_points(_member(archive, POINTS, path), path) * tables.unit_factor(units, path)
     first_frame = _scalar(archive, FIRST_FRAME, int, path)
-    return _common.make_motion(
+    return tables.make_motion(
         path,
         points=points,
         labels=_npz_labels(archive, points.shape[1], path),
-        rate=_common.choose_rate(_scalar(archive, RATE, float, path), rate, path, ".npz"),
+        rate=tables.choose_rate(_scalar(archive, RATE, float, path), rate, path, ".npz"),
         first_frame=first_frame or 0,
         units=_scalar(archive, SOURCE_UNITS, str, path) or units,
     )

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..motion import XYZ, Motion
-from . import _common
+from . import tables
 
 #: First token of a TRC file.
 MAGIC = "PathFileType"
@@ -103,7 +103,7 @@ def _header(motion: Motion, units: str, labels: list[str], name: str) -> str:
         motion.n_markers,
         units,
         rate,
-        motion.first_frame + _common.FRAME_NUMBER_BASE,
+        motion.first_frame + tables.FRAME_NUMBER_BASE,
         motion.n_frames,
     )
     label_row = "".join(label + TAB * XYZ for label in labels)
@@ -127,13 +127,13 @@ def write_trc(motion: Motion, path: str | os.PathLike) -> None:
     missing samples.
     """
     units = motion.units.strip()
-    factor = _common.unit_factor(units, Path(path))
+    factor = tables.unit_factor(units, Path(path))
     labels, labels_lost = trc_labels(motion.labels)
-    _common.report_lost(".trc", _common.extras_lost(motion) + labels_lost + _common.partial_samples_lost(motion.points))
-    frames, times = _common.frame_columns(motion)
-    coords = _common.blank_missing(motion.points, factor)
-    body = _common.format_rows(frames, times, coords, delimiter=TAB, newline=TAB + "\n")
-    _common.write_text(path, _header(motion, units, labels, Path(path).name) + body)
+    tables.report_lost(".trc", tables.extras_lost(motion) + labels_lost + tables.partial_samples_lost(motion.points))
+    frames, times = tables.frame_columns(motion)
+    coords = tables.blank_missing(motion.points, factor)
+    body = tables.format_rows(frames, times, coords, delimiter=TAB, newline=TAB + "\n")
+    tables.write_text(path, _header(motion, units, labels, Path(path).name) + body)
 
 
 # --------------------------------------------------------------------------- reading
@@ -183,8 +183,8 @@ def _table(lines: list[str], n_markers: int, path: Path, ended: bool) -> np.ndar
     """(F, 2 + 3P) float64 table of the data rows; empty fields are NaN (``ended``: see ``pad_rows``)."""
     data = lines[HEADER_LINES:]
     rows = [line.rstrip().split(TAB) for line in data if line.strip()]
-    cells = _common.pad_rows(rows, LEADING_COLUMNS + XYZ * n_markers, path, ended=ended)
-    return _common.parse_numbers(cells, path)
+    cells = tables.pad_rows(rows, LEADING_COLUMNS + XYZ * n_markers, path, ended=ended)
+    return tables.parse_numbers(cells, path)
 
 
 def read_trc(path: str | os.PathLike) -> Motion:
@@ -196,25 +196,25 @@ def read_trc(path: str | os.PathLike) -> Motion:
         For a file that is not a well-formed TRC file.
     """
     path = Path(path)
-    text = _common.read_text(path)
+    text = tables.read_text(path)
     lines = _LINE_BREAK.split(text)
     metadata = _metadata(lines, path)
     n_markers = _number(metadata, "NumMarkers", int, path)
     n_frames = _number(metadata, "NumFrames", int, path)
     labels = _labels(lines, n_markers, path)
-    table = _table(lines, n_markers, path, _common.ends_with_line_break(text))
+    table = _table(lines, n_markers, path, tables.ends_with_line_break(text))
     if table.shape[0] != n_frames:
         raise InputError(f"{path}: {table.shape[0]} data rows but NumFrames is {n_frames}")
     if n_frames == 0 or n_markers == 0:
         raise InputError(f"{path}: the file has no {'frames' if n_frames == 0 else 'markers'}")
     units = metadata["Units"]
-    points = table[:, LEADING_COLUMNS:].reshape(n_frames, n_markers, XYZ) * _common.unit_factor(units, path)
+    points = table[:, LEADING_COLUMNS:].reshape(n_frames, n_markers, XYZ) * tables.unit_factor(units, path)
     points[np.isnan(points).any(axis=2)] = np.nan
-    return _common.make_motion(
+    return tables.make_motion(
         path,
         points=points,
         labels=labels,
         rate=_number(metadata, "DataRate", float, path),
-        first_frame=_common.first_frame_of(table[:, 0], path),
+        first_frame=tables.first_frame_of(table[:, 0], path),
         units=units,
     )

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..errors import InputError, UsageError
 from ..motion import XYZ, Motion
-from . import _common
+from . import tables
 
 #: Start of a comment line.
 COMMENT = "#"
@@ -76,11 +76,11 @@ def write_csv(motion: Motion, path: str | os.PathLike) -> None:
     hold: extras (analogs, C3D parameters) and partly missing samples.
     """
     units = motion.units.strip()
-    factor = _common.unit_factor(units, Path(path))
-    _common.report_lost(".csv", _common.extras_lost(motion) + _common.partial_samples_lost(motion.points))
-    frames, times = _common.frame_columns(motion)
-    body = _common.format_rows(frames, times, _common.blank_missing(motion.points, factor), delimiter=",")
-    _common.write_text(path, _header(motion, units) + body)
+    factor = tables.unit_factor(units, Path(path))
+    tables.report_lost(".csv", tables.extras_lost(motion) + tables.partial_samples_lost(motion.points))
+    frames, times = tables.frame_columns(motion)
+    body = tables.format_rows(frames, times, tables.blank_missing(motion.points, factor), delimiter=",")
+    tables.write_text(path, _header(motion, units) + body)
 
 
 # --------------------------------------------------------------------------- reading
@@ -144,26 +144,26 @@ def read_csv(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
         Frame rate in Hz, used only when the file has no ``rate=`` comment.
     """
     path = Path(path)
-    metadata, text = _split_comments(_common.read_text(path))
+    metadata, text = _split_comments(tables.read_text(path))
     rows = _rows(text, path)
     if not rows:
         raise InputError(f"{path}: no header row")
     labels = _labels(rows[0], path)
     width = LEADING_COLUMNS + XYZ * len(labels)
-    cells = _common.pad_rows(rows[1:], width, path, ended=_common.ends_with_line_break(text))
-    table = _common.parse_numbers(cells, path)
+    cells = tables.pad_rows(rows[1:], width, path, ended=tables.ends_with_line_break(text))
+    table = tables.parse_numbers(cells, path)
     if table.shape[0] == 0:
         raise InputError(f"{path}: the file has no frames")
     if "frames" in metadata and metadata["frames"] != str(table.shape[0]):
         raise InputError(f"{path}: {table.shape[0]} data rows but the comment line says frames={metadata['frames']}")
     units = metadata.get("units", DEFAULT_UNITS)
-    points = table[:, LEADING_COLUMNS:].reshape(table.shape[0], len(labels), XYZ) * _common.unit_factor(units, path)
+    points = table[:, LEADING_COLUMNS:].reshape(table.shape[0], len(labels), XYZ) * tables.unit_factor(units, path)
     points[np.isnan(points).any(axis=2)] = np.nan
-    return _common.make_motion(
+    return tables.make_motion(
         path,
         points=points,
         labels=labels,
         rate=_rate(metadata, rate, table[:, 1], path),
-        first_frame=_common.first_frame_of(table[:, 0], path),
+        first_frame=tables.first_frame_of(table[:, 0], path),
         units=units,
     )

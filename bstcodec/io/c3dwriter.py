@@ -54,9 +54,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import channels
-from .errors import DataLossWarning
-from .extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, U16_MAX
+from .. import channels
+from ..errors import DataLossWarning
+from ..extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, U16_MAX
 
 #: Bytes per C3D block.
 BLOCK_BYTES = 512

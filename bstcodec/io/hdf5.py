@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import InputError, OutputError
 from ..motion import Motion
-from . import _common
+from . import tables
 
 #: Dataset written and read when the path names none.
 DEFAULT_DATASET = "/points"
@@ -99,7 +99,7 @@ def _strings(values: list[str], path: Path) -> np.ndarray:
 
 
 def _store(h5, name: str, motion: Motion, path: Path) -> None:
-    labels, units = _strings(motion.labels, path), _strings([_common.BINARY_UNITS, motion.units], path)
+    labels, units = _strings(motion.labels, path), _strings([tables.BINARY_UNITS, motion.units], path)
     dataset = h5.create_dataset(name, data=np.ascontiguousarray(motion.points, dtype=np.float64))
     dataset.attrs[LABELS] = labels
     dataset.attrs[RATE] = np.float64(motion.rate)
@@ -143,7 +143,7 @@ def write_hdf5(motion: Motion, path: str | os.PathLike, dataset: str | None = No
         When the dataset exists (and not ``overwrite``), or the file is not HDF5.
     """
     path, name = Path(path), _absolute(dataset)
-    _common.report_lost("HDF5", _common.extras_lost(motion))
+    tables.report_lost("HDF5", tables.extras_lost(motion))
     created = not path.exists()
     try:
         with _open_for_writing(path) as h5:
@@ -218,20 +218,20 @@ def _attr_labels(attrs, n_markers: int, path: Path) -> list[str]:
     labels = np.asarray(attrs[LABELS])
     if labels.ndim != 1 or labels.dtype.kind not in "OUS":
         raise InputError(f"{path}: attribute labels must be a 1-D array of strings")
-    return _common.check_labels([_text(label) for label in labels.tolist()], n_markers, path)
+    return tables.check_labels([_text(label) for label in labels.tolist()], n_markers, path)
 
 
 def _motion(dataset, path: Path, rate: float | None) -> Motion:
     attrs = dataset.attrs
-    units = _attr_scalar(attrs, UNITS, str, path) or _common.BINARY_UNITS
-    _common.check_claimed_size(dataset.size * dataset.dtype.itemsize, path)
-    points = _common.check_points(np.asarray(dataset[()]), path) * _common.unit_factor(units, path)
+    units = _attr_scalar(attrs, UNITS, str, path) or tables.BINARY_UNITS
+    tables.check_claimed_size(dataset.size * dataset.dtype.itemsize, path)
+    points = tables.check_points(np.asarray(dataset[()]), path) * tables.unit_factor(units, path)
     first_frame = _attr_scalar(attrs, FIRST_FRAME, int, path)
-    return _common.make_motion(
+    return tables.make_motion(
         path,
         points=points,
         labels=_attr_labels(attrs, points.shape[1], path),
-        rate=_common.choose_rate(_attr_scalar(attrs, RATE, float, path), rate, path, "the dataset"),
+        rate=tables.choose_rate(_attr_scalar(attrs, RATE, float, path), rate, path, "the dataset"),
         first_frame=first_frame or 0,
         units=_attr_scalar(attrs, SOURCE_UNITS, str, path) or units,
     )

@@ -17,9 +17,9 @@ import math
 import struct
 from pathlib import Path
 
+from ..errors import InputError
+from ..extras import TYPE_CHAR, TYPE_FLOAT, TYPE_INT
 from . import c3dwriter
-from .errors import InputError
-from .extras import TYPE_CHAR, TYPE_FLOAT, TYPE_INT
 
 #: Parameter section bytes 2 and 3: its length in blocks, and its processor type.
 SECTION_BLOCKS, SECTION_PROCESSOR = 2, 3

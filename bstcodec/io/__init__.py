@@ -3,12 +3,12 @@
 ========================  ======  ======  =====================================
 extension                 read    write   layout
 ========================  ======  ======  =====================================
-``.c3d``                  yes     yes     :mod:`bstcodec.c3d`
+``.c3d``                  yes     yes     :mod:`bstcodec.io.c3d`
 ``.bst``                  yes     --      :mod:`bstcodec.codec` (decoded)
-``.trc``                  yes     yes     :mod:`bstcodec.formats.trc`
-``.csv``                  yes     yes     :mod:`bstcodec.formats.csvfile`
-``.npy``, ``.npz``        yes     yes     :mod:`bstcodec.formats.numpy_files`
-``.h5``, ``.hdf5``        yes     yes     :mod:`bstcodec.formats.hdf5`
+``.trc``                  yes     yes     :mod:`bstcodec.io.trc`
+``.csv``                  yes     yes     :mod:`bstcodec.io.csvfile`
+``.npy``, ``.npz``        yes     yes     :mod:`bstcodec.io.numpy_files`
+``.h5``, ``.hdf5``        yes     yes     :mod:`bstcodec.io.hdf5`
 ========================  ======  ======  =====================================
 
 An HDF5 path may name a dataset inside the file: ``trial.h5:/subject1/walk``
@@ -23,9 +23,9 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
-from . import formats
-from .errors import InputError, OutputError, UsageError
-from .motion import Motion
+from ..errors import InputError, OutputError, UsageError
+from ..motion import Motion
+from . import csvfile, hdf5, numpy_files, trc
 
 #: Extensions the readers and writers know.
 C3D_EXTENSIONS = (".c3d",)
@@ -71,7 +71,7 @@ def split_dataset_path(path: str | os.PathLike) -> tuple[Path, str | None]:
 
 
 def _read_bst(path: Path, rate: float | None) -> Motion:
-    from .codec import decode
+    from ..codec import decode
 
     if not path.is_file():
         raise InputError(f"{path}: no such file")
@@ -85,7 +85,7 @@ def _read_c3d(path: Path, rate: float | None) -> Motion:
 
 
 def _read_trc(path: Path, rate: float | None) -> Motion:
-    return formats.read_trc(path)
+    return trc.read_trc(path)
 
 
 def _write_c3d(motion: Motion, path: Path) -> None:
@@ -104,19 +104,19 @@ READERS: dict[str, Reader] = _table(
         (BST_EXTENSIONS, _read_bst),
         (C3D_EXTENSIONS, _read_c3d),
         (TRC_EXTENSIONS, _read_trc),
-        (CSV_EXTENSIONS, lambda path, rate: formats.read_csv(path, rate=rate)),
-        (NPY_EXTENSIONS, lambda path, rate: formats.read_npy(path, rate=rate)),
-        (NPZ_EXTENSIONS, lambda path, rate: formats.read_npz(path, rate=rate)),
+        (CSV_EXTENSIONS, lambda path, rate: csvfile.read_csv(path, rate=rate)),
+        (NPY_EXTENSIONS, lambda path, rate: numpy_files.read_npy(path, rate=rate)),
+        (NPZ_EXTENSIONS, lambda path, rate: numpy_files.read_npz(path, rate=rate)),
     ]
 )
 #: Writer of each extension: ``writer(motion, path)`` (HDF5 is handled apart).
 WRITERS: dict[str, Writer] = _table(
     [
         (C3D_EXTENSIONS, _write_c3d),
-        (TRC_EXTENSIONS, formats.write_trc),
-        (CSV_EXTENSIONS, formats.write_csv),
-        (NPY_EXTENSIONS, formats.write_npy),
-        (NPZ_EXTENSIONS, formats.write_npz),
+        (TRC_EXTENSIONS, trc.write_trc),
+        (CSV_EXTENSIONS, csvfile.write_csv),
+        (NPY_EXTENSIONS, numpy_files.write_npy),
+        (NPZ_EXTENSIONS, numpy_files.write_npz),
     ]
 )
 
@@ -153,7 +153,7 @@ def read(path: str | os.PathLike, *, rate: float | None = None) -> Motion:
     file, dataset = split_dataset_path(path)
     suffix = file.suffix.lower()
     if suffix in HDF5_EXTENSIONS:
-        return formats.read_hdf5(file, dataset, rate=rate)
+        return hdf5.read_hdf5(file, dataset, rate=rate)
     if suffix not in READERS:
         raise UsageError(f"{path}: unknown input format {suffix!r} (expected {_known([*READERS, *HDF5_EXTENSIONS])})")
     return READERS[suffix](file, rate)
@@ -194,7 +194,7 @@ def write(motion: Motion, path: str | os.PathLike, *, overwrite: bool = False) -
     file, dataset = split_dataset_path(path)
     suffix = file.suffix.lower()
     if suffix in HDF5_EXTENSIONS:
-        formats.write_hdf5(motion, file, dataset, overwrite=overwrite)
+        hdf5.write_hdf5(motion, file, dataset, overwrite=overwrite)
         return
     check_output_format(path)
     try:
