@@ -14,11 +14,12 @@ from typing import TypeVar
 
 import numpy as np
 
-from . import container, entropy, runs, threads
-from .bases import block_diagonal, householder_basis
+from . import container, entropy, threads
 from .binary import ByteReader, ByteWriter, compress, decompress_exact
 from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
 from .errors import FormatError, UsageError
+from .model import runs
+from .model.bases import block_diagonal, householder_basis
 from .motion import XYZ
 from .tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
 
@@ -48,7 +49,7 @@ SHAPE_SHARED = 3
 GROUPED_KINDS = (SHAPE_GROUPED, SHAPE_SHARED)
 #: MODL flag: the coefficients are the paper's rectangular Ks x Kt block (informative).
 FLAG_PAPER = 1
-#: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.runs`).
+#: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.model.runs`).
 FLAG_RUNS = 2
 
 #: Largest marker count (C3D stores it in 16 bits).
@@ -170,7 +171,7 @@ class Segment:
     """One DCT segment: its length, table gains and quantised coefficients.
 
     ``q`` is Kt x Ks, or with mask-adaptive runs the segment's coefficients in
-    file order (:mod:`bstcodec.runs`).
+    file order (:mod:`bstcodec.model.runs`).
     """
 
     length: int
@@ -223,7 +224,7 @@ class Coded:
     #: type, filled on first write (:func:`core_chunks`).
     shared_chunks: dict[str, bytes] | None = field(default=None, repr=False, compare=False)
     #: Set by an encoder: the decoder's reconstruction of the modelled markers
-    #: (:func:`bstcodec.model.synthesize_modelled`, all segments), computed once and not changed.
+    #: (:func:`bstcodec.model.bilinear.synthesize_modelled`, all segments), computed once and not changed.
     synthesis: np.ndarray | None = field(default=None, repr=False, compare=False)
     #: The shape basis (:meth:`Shape.basis`), built once, by the reader or on first use.
     basis_cache: np.ndarray | None = field(default=None, repr=False, compare=False)
@@ -235,7 +236,7 @@ class Coded:
         return self.basis_cache
 
     def runs_layout(self) -> runs.Layout:
-        """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.runs`)."""
+        """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.model.runs`)."""
         if self.layout_cache is None:
             self.layout_cache = runs.layout(self.mask, self.segment_lengths)
         return self.layout_cache

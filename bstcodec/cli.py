@@ -349,7 +349,7 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
         check_output_format(output)
     data = safe_files.read_input_bytes(source)
     if frames is None and output != "-" and Path(output).suffix.lower() == ".npy" and _is_long(data):
-        from .stream import decode_to_npy
+        from .model.stream import decode_to_npy
 
         with safe_files.atomic_output(output, force, suffix=".npy") as tmp:
             decode_to_npy(data, tmp)  # block by block: bounded memory for long recordings
@@ -369,7 +369,7 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
 def _is_long(data: bytes) -> bool:
     """Whether a .bst holds more frames than the in-memory decoder is meant for."""
     from .bitstream import read
-    from .stream import STREAM_FRAMES
+    from .model.stream import STREAM_FRAMES
 
     try:
         return read(data, frames=slice(0, 1)).coded.header.n_frames > STREAM_FRAMES

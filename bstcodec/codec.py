@@ -8,13 +8,14 @@ import math
 
 import numpy as np
 
-from . import bitstream, container, copies, entropy, exact, extras, model, stream
+from . import bitstream, container, entropy, extras
 from .binary import VARINT_LIMIT
 from .bitstream import Coded, Header
-from .budget import PAPER_ALPHA, ModelChoice, Solver
 from .channels import same_bits
 from .errors import BudgetError, FormatError, InputError, UsageError
-from .model import analyse
+from .model import bilinear, copies, exact, stream
+from .model.bilinear import analyse
+from .model.budget import PAPER_ALPHA, ModelChoice, Solver
 from .motion import Motion, error_3d, valid_mask
 from .threads import one_blas_thread
 from .units import mm_per_unit, parse_length, parse_size
@@ -423,7 +424,7 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
     if own is not None and own.synthesis is not None and bitstream.same_values(coded, own):
         coded = own
     repeated = copies.of_file(parsed)
-    points = model.synthesize(coded, parsed.segments)
+    points = bilinear.synthesize(coded, parsed.segments)
     if repeated is not None:
         points = repeated.apply(points)  # (refuses samples it would fill with non-finite values)
     if exact.EXACT in types:

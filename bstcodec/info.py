@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container, copies
+from . import bitstream, container
 from .bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
+from .model import copies
 from .motion import XYZ
 
 #: Bytes of one float32 coordinate, the reference for compression ratios.

@@ -24,24 +24,24 @@
 - :func:`group_by_table`: a group's values in the format's order (by table, stable)
   and each table's count, by a counting sort (:class:`bstcodec.entropy.SymbolWriter`).
 - :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
-  :mod:`bstcodec.runs`), one pass over the mask; :func:`dct_runs`: the DCT of the short
+  :mod:`bstcodec.model.runs`), one pass over the mask; :func:`dct_runs`: the DCT of the short
   runs, all lengths in one call.
 - :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
-  (:mod:`bstcodec.copies`): the hashed velocity windows that propose candidates, and
+  (:mod:`bstcodec.model.copies`): the hashed velocity windows that propose candidates, and
   the check of one candidate, in one pass each.
 - :func:`householder_coordinates`: the shape basis quantised column after column
-  (:func:`bstcodec.quantisation.quantise_basis`), each column's reflection applied
+  (:func:`bstcodec.model.quantisation.quantise_basis`), each column's reflection applied
   to the columns still to quantise.
 - :func:`quantisation_error`: the squared error of quantising magnitudes with one
-  step (the step search's inner loop, :func:`bstcodec.encoder.coef_error`).
+  step (the step search's inner loop, :func:`bstcodec.model.encoder.coef_error`).
 - :func:`component_gains`: what each PCA component's coefficients remove and cost
-  (:func:`bstcodec.encoder.useful_components`), in one pass.
+  (:func:`bstcodec.model.encoder.useful_components`), in one pass.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
 - :func:`point_distances`: the squared 3D distance of every (frame, marker) sample of two
   recordings, whatever their memory layouts (:func:`bstcodec.motion.squared_distances`).
 - :func:`log_bins`: the counts and energies of the budget solver's log-energy histograms
-  (:class:`bstcodec.budget.EnergyHistogram`), in two passes.
+  (:class:`bstcodec.model.budget.EnergyHistogram`), in two passes.
 - :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
   with their counts, by a radix sort; :func:`radix_order`: the order that sorts 64-bit
   keys (the copy search's window hashes), likewise.
@@ -549,7 +549,7 @@ def dct_runs(x, lengths, firsts, stops, cosines, offsets, inverse):  # pragma: n
 def run_layout(  # pragma: no cover
     mask, lengths, band_of_ratio, ratio_bits, col, frame, band, run_start, run_length, counts
 ):
-    """Fill the per-coefficient and per-run arrays of :class:`bstcodec.runs.Layout`; returns the number of runs.
+    """Fill the per-coefficient and per-run arrays of :class:`bstcodec.model.runs.Layout`; returns the number of runs.
 
     ``mask`` is (sum(lengths), Pm); the per-coefficient outputs hold 3 x its valid samples, the
     per-run ones at least as many runs. A coefficient u > 0 of a run of n has band
@@ -656,7 +656,7 @@ def copy_stretches(d, tolerance2, min_frames, step, max_offset, starts, counts, 
 def window_hashes(  # pragma: no cover
     points, weights, grid, max_steps, active_steps, base, sampling, shift, frame, marker, h
 ):
-    """The sampled active windows of :func:`bstcodec.copies._window_hashes`; returns their number.
+    """The sampled active windows of :func:`bstcodec.model.copies._window_hashes`; returns their number.
 
     Velocities (frame differences of (F, P, 3) ``points``) are put on the ``grid``, clipped to
     ``max_steps`` and coded as one integer per frame (x + base y + base^2 z; 0 and "broken" when a

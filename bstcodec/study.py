@@ -13,7 +13,7 @@ For each recording (paper §3, with the codec's 3D RMSE over the valid samples):
 5. ``summary.json`` / ``summary.md``, per recording and aggregated.
 
 The model is the codec's: S (F x 3P, markers with a valid sample, gaps filled by
-linear interpolation, :func:`bstcodec.model.analyse` with ``smooth=False``, so that
+linear interpolation, :func:`bstcodec.model.bilinear.analyse` with ``smooth=False``, so that
 the study does not move with the codec's own fill) minus its mean shape, bases fitted on the centred
 data, reconstruction Θ C Bᵀ + mean with C = Θᵀ S B (eq. 7). The RMSE is exact over
 the valid samples only: the all-entries error from Parseval (tail sums, so tiny errors
@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bases
-from .budget import PAPER_ALPHA
 from .errors import BstError, DataLossWarning, InputError, OutputError, UsageError
-from .model import analyse
+from .model import bases
+from .model.bilinear import analyse
+from .model.budget import PAPER_ALPHA
 from .motion import XYZ, Motion
 
 #: Basis pairs of the study, spelled shape-temporal as in ``grid.csv``. The DCT shape
@@ -119,7 +119,7 @@ class Prepared:
     u, s, v
         Thin SVD of ``xc`` cut at its numerical rank r: ``xc ≈ u diag(s) vᵀ``,
         from the dual: ``v`` (D x r), the PCA shape basis, are the eigenvectors
-        of the D x D scatter xcᵀ xc (:func:`bstcodec.bases.pca`, as the codec);
+        of the D x D scatter xcᵀ xc (:func:`bstcodec.model.bases.pca`, as the codec);
         ``u = xc v / s`` (F x r) are the eigenvectors of the F x F matrix xc xcᵀ
         with non-zero energy, the PCA trajectory basis.
     cut

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import copies
 from bstcodec.errors import FormatError
+from bstcodec.model import copies
 
 
 def _moving(frames: int, markers: int, seed: int) -> np.ndarray:

@@ -11,10 +11,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, budget, codec, encoder, entropy, info, model, runs, tablemodel
+from bstcodec import bitstream, codec, entropy, info, tablemodel
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
-from bstcodec.encoder import Plan, coef_error, prepare, sum_of_squares
-from bstcodec.quantisation import quantise
+from bstcodec.model import bilinear as model
+from bstcodec.model import budget, encoder, runs
+from bstcodec.model.encoder import Plan, coef_error, prepare, sum_of_squares
+from bstcodec.model.quantisation import quantise
 from bstcodec.units import mm_per_unit
 from tools.make_vectors import subject_motion
 

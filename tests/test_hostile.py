@@ -150,7 +150,8 @@ def test_the_magnitude_bound_holds_and_a_huge_step_is_refused(name):
     lifts the bound above it, and the decoder refuses the file."""
     from pathlib import Path
 
-    from bstcodec import bitstream, model
+    from bstcodec import bitstream
+    from bstcodec.model import bilinear as model
 
     data = (Path(__file__).resolve().parents[1] / "spec" / "vectors" / name).read_bytes()
     coded = bitstream.read(data).coded

@@ -16,9 +16,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import copies, entropy, kernels
+from bstcodec import entropy, kernels
 from bstcodec.binary import ByteReader
-from bstcodec.quantisation import quantise, quantise_basis
+from bstcodec.model import copies
+from bstcodec.model.quantisation import quantise, quantise_basis
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -554,7 +555,7 @@ def test_short_run_transforms_are_scipys(seed, lengths, inverse):
     """runs.analyse and runs.synthesize_into: direct sums (runs up to SHORT_RUN, 32) and pocketfft
     (longer runs), on runs of mixed lengths of one column: scipy's per run to float64 rounding, and
     each the other's inverse."""
-    from bstcodec import runs
+    from bstcodec.model import runs
 
     rng = np.random.default_rng(seed)
     counts = rng.integers(1, 4, size=len(lengths))
@@ -588,7 +589,7 @@ def test_the_bases_transforms_are_scipy_fft_s_bit_for_bit(direct, seed, n, kept,
     directly (which this scipy allows) or scipy.fft."""
     from unittest import mock
 
-    from bstcodec import bases
+    from bstcodec.model import bases
 
     assert bases._pocketfft() is not None, "scipy.fft's pocketfft is gone or differs: transforms pay the dispatch"
     rng = np.random.default_rng(seed)

@@ -155,8 +155,10 @@ def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, targe
 
     Copies (format 3.0) are left out on both sides: the comparison is the model's.
     """
-    from bstcodec import budget, info, model
+    from bstcodec import info
     from bstcodec.bitstream import GROUPED_KINDS, Header
+    from bstcodec.model import bilinear as model
+    from bstcodec.model import budget
 
     motion = bstcodec.read(shared_mocap / name)
     motion.extras = None
@@ -179,7 +181,7 @@ TWO_PLAYERS = "kinematics_tennis_serve_2players.c3d"
 
 def test_copies_are_found_and_pay_on_the_two_player_recording(shared_mocap):
     """COPY holds the repeated player: 39 copies of 399 frames at lag 200, and the file is 20 % smaller."""
-    from bstcodec import copies
+    from bstcodec.model import copies
 
     motion = bstcodec.read(shared_mocap / TWO_PLAYERS)
     motion.extras = None
@@ -197,8 +199,9 @@ def test_copies_are_found_and_pay_on_the_two_player_recording(shared_mocap):
 
 def test_shared_basis_pays_on_the_two_player_recording(shared_mocap):
     """Both players wear one marker set: the encoder stores one basis for both (kind 3), smaller than two."""
-    from bstcodec import budget, copies, model
     from bstcodec.bitstream import SHAPE_SHARED, Header
+    from bstcodec.model import bilinear as model
+    from bstcodec.model import budget, copies
 
     motion = bstcodec.read(shared_mocap / TWO_PLAYERS)
     points = copies.without(motion.points, copies.find(motion.points))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import stream
+from bstcodec.model import stream
 
 RATE = 200.0
 

@@ -14,11 +14,12 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 
-from bstcodec import bases, study
+from bstcodec import study
 from bstcodec.cli import main
 from bstcodec.errors import DataLossWarning, InputError
 from bstcodec.io import read
-from bstcodec.model import analyse
+from bstcodec.model import bases
+from bstcodec.model.bilinear import analyse
 from bstcodec.motion import Motion, rmse_3d, valid_mask
 
 #: Relative agreement required between the study and a direct reconstruction.

@@ -11,8 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bases, bitstream, budget, container, entropy, model, threads
+from bstcodec import bitstream, container, entropy, threads
 from bstcodec.binary import ByteReader
+from bstcodec.model import bases, budget
+from bstcodec.model import bilinear as model
 
 _probe: contextvars.ContextVar[str] = contextvars.ContextVar("probe", default="unset")
 

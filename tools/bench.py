@@ -717,10 +717,10 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
     times = median_times(
         {
             "model": (lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), reps),
-            "search": (lambda: bstcodec.copies.find(motion.points), reps),
+            "search": (lambda: bstcodec.model.copies.find(motion.points), reps),
             "decode": (lambda: bstcodec.decode(data), reps),
             "model_1": (one_thread(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False)), reps),
-            "search_1": (one_thread(lambda: bstcodec.copies.find(motion.points)), reps),
+            "search_1": (one_thread(lambda: bstcodec.model.copies.find(motion.points)), reps),
             "decode_1": (one_thread(lambda: bstcodec.decode(data)), reps),
             **sz3_calls,
             **steps,
@@ -855,7 +855,7 @@ def profile_speed(folder: Path) -> str:
     out = io.StringIO()
     calls = {
         "encode": lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False),
-        "copies.find": lambda: bstcodec.copies.find(motion.points),
+        "copies.find": lambda: bstcodec.model.copies.find(motion.points),
         "decode": lambda: bstcodec.decode(data),
     }
     for name, fn in calls.items():

@@ -3,7 +3,7 @@
 A recording assembled from overlapping windows of one capture holds the same
 motion twice; byte-matching compressors (xz, zstd) find such repeats, and
 since format 3.0 the encoder stores them as copies (``COPY``, spec §17) with
-:func:`bstcodec.copies.find`. This prints each copy and, with ``--sizes``, the
+:func:`bstcodec.model.copies.find`. This prints each copy and, with ``--sizes``, the
 ``.bst`` bytes (points only, extras dropped) with and without copy search:
 
     python tools/find_copies.py /work/shared/data/mocap/kinematics_tennis_serve_2players.c3d
@@ -19,7 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import bstcodec  # noqa: E402
-from bstcodec import copies  # noqa: E402
+from bstcodec.model import copies  # noqa: E402
 
 
 def describe(motion: bstcodec.Motion) -> list[str]:

@@ -4,8 +4,8 @@
 
 Writes a memory-mapped (F, P, 3) float64 recording (smooth trajectories with
 gaps), encodes it at --rmse through ``bstcodec.encode`` (block-wise above
-``bstcodec.stream.STREAM_FRAMES`` frames), decodes it with
-``bstcodec.stream.decode_to_npy`` and checks the 3D RMSE and the missing
+``bstcodec.model.stream.STREAM_FRAMES`` frames), decodes it with
+``bstcodec.model.stream.decode_to_npy`` and checks the 3D RMSE and the missing
 samples. Each phase runs in its own process so that its peak RSS
 (``resource.getrusage``) is its own; the report compares it with the data size.
 """
@@ -97,7 +97,7 @@ def phase_encode(src: Path, dst: Path, rmse: float) -> dict:
 
 
 def phase_decode(src: Path, dst: Path) -> dict:
-    from bstcodec import stream
+    from bstcodec.model import stream
 
     start = time.perf_counter()
     _, peak = _traced(lambda: stream.decode_to_npy(src.read_bytes(), dst))
@@ -147,7 +147,7 @@ def main() -> int:
     enc = run_phase(["encode", str(src), str(bst), str(args.rmse)])
     dec = run_phase(["decode", str(bst), str(out)])
     chk = run_phase(["check", str(src), str(out)])
-    from bstcodec import stream
+    from bstcodec.model import stream
 
     block_mb = stream.BLOCK_FRAMES * args.markers * 3 * 8 / 2**20
     report = {

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import channels, container, copies, entropy, exact  # noqa: E402
+from bstcodec import channels, container, entropy  # noqa: E402
 from bstcodec.binary import ByteReader, ByteWriter  # noqa: E402
 from bstcodec.extras import (  # noqa: E402
     MAX_HEADER_EVENTS,
@@ -47,6 +47,7 @@ from bstcodec.extras import (  # noqa: E402
     Extras,
     HeaderEvents,
 )
+from bstcodec.model import copies, exact  # noqa: E402
 
 OUT = ROOT / "spec" / "vectors"
 SEED = 20261213

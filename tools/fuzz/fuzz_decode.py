@@ -49,13 +49,13 @@ import atheris  # noqa: E402
 
 with atheris.instrument_imports(include=["bstcodec"]):
     import bstcodec  # noqa: F401
-    import bstcodec.bases  # noqa: F401
     import bstcodec.binary  # noqa: F401
     import bstcodec.bitstream  # noqa: F401
     import bstcodec.codec  # noqa: F401
     import bstcodec.container  # noqa: F401
     import bstcodec.entropy  # noqa: F401
-    import bstcodec.model  # noqa: F401
+    import bstcodec.model.bases  # noqa: F401
+    import bstcodec.model.bilinear  # noqa: F401
     import bstcodec.tablemodel  # noqa: F401
 
 HERE = Path(__file__).resolve().parent

@@ -19,9 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import bases, threads
-from .motion import XYZ
-from .tablemodel import BAND_OF_RATIO, BAND_RESOLUTION_BITS
+from .. import threads
+from ..motion import XYZ
+from ..tablemodel import BAND_OF_RATIO, BAND_RESOLUTION_BITS
+from . import bases
 
 
 @dataclass
@@ -82,7 +83,7 @@ class Layout:
 
 def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
     """The layout of the segments of ``lengths`` covering the (sum(lengths), Pm) validity ``mask``."""
-    from .kernels import run_layout
+    from ..kernels import run_layout
 
     lengths = np.asarray(lengths, dtype=np.int64)
     mask = np.ascontiguousarray(mask, dtype=np.bool_)
@@ -113,7 +114,7 @@ def _cosines() -> tuple[np.ndarray, np.ndarray]:
 
 
 #: What a scipy transform costs per call besides its samples, in the multiply-adds of
-#: :data:`bstcodec.bases.DCT_WORK_PER_SAMPLE` (about 20 us on a 2-core AMD EPYC): a gappy
+#: :data:`bstcodec.model.bases.DCT_WORK_PER_SAMPLE` (about 20 us on a 2-core AMD EPYC): a gappy
 #: recording's runs have a hundred lengths, each one call, which are worth a second thread.
 TRANSFORM_CALL_WORK = 400_000
 
@@ -138,7 +139,7 @@ def synthesize_into(x: np.ndarray, q: np.ndarray, step: float, lay: Layout) -> N
 def _transform_grouped(grouped: np.ndarray, lay: Layout, inverse: bool) -> None:
     """Transform, in place, the runs of ``grouped`` (in :meth:`Layout.by_length` order): the short
     runs in one call, the others one length at a time (in parts on the codec's threads, by work)."""
-    from .kernels import dct_runs
+    from ..kernels import dct_runs
 
     groups = lay.by_length()[1]
     short = [g for g in groups if g[0] <= SHORT_RUN]

@@ -13,11 +13,12 @@ from functools import cached_property
 
 import numpy as np
 
-from . import bases, runs, threads
-from .bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
-from .entropy import MAX_MAGNITUDE
-from .errors import FormatError
-from .motion import XYZ, valid_mask
+from .. import threads
+from ..bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
+from ..entropy import MAX_MAGNITUDE
+from ..errors import FormatError
+from ..motion import XYZ, valid_mask
+from . import bases, runs
 
 #: Samples over which a gap's end velocities are measured (:func:`fill_gaps`),
 #: and the columns filled at a time.

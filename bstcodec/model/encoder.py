@@ -1,6 +1,6 @@
 """From an analysed recording and a plan to the values a file stores.
 
-The data flows one way: :class:`~bstcodec.model.Analysis` → shape basis and
+The data flows one way: :class:`~bstcodec.model.bilinear.Analysis` → shape basis and
 coefficients (model, :func:`prepare`) → integers (quantisation) → table choice
 (entropy coding) → :class:`~bstcodec.bitstream.Coded` (:func:`finish`).
 
@@ -18,9 +18,8 @@ from functools import cached_property
 
 import numpy as np
 
-from . import model, runs, tablemodel, threads
-from .bases import block_diagonal
-from .bitstream import (
+from .. import tablemodel, threads
+from ..bitstream import (
     FLAG_PAPER,
     FLAG_RUNS,
     GROUPED_KINDS,
@@ -33,9 +32,11 @@ from .bitstream import (
     Segment,
     Shape,
 )
-from .entropy import MAX_MAGNITUDE
-from .errors import BudgetError
-from .motion import XYZ
+from ..entropy import MAX_MAGNITUDE
+from ..errors import BudgetError
+from ..motion import XYZ
+from . import bilinear, runs
+from .bases import block_diagonal
 from .quantisation import basis_exponents, quantise, quantise_basis, representable_step
 
 #: Rate–distortion slope used to drop PCA components that do not pay for their
@@ -80,7 +81,7 @@ class Plan:
         ``None`` lets the rate–distortion pruning decide.
     runs
         Identity basis only: transform each valid run of each coordinate alone
-        (mask-adaptive runs, :mod:`bstcodec.runs`) instead of whole segments.
+        (mask-adaptive runs, :mod:`bstcodec.model.runs`) instead of whole segments.
     groups
         Stored basis only: markers per group of consecutive markers, each group
         with its own PCA basis (a block-diagonal basis, ``SHAPE_GROUPED``).
@@ -115,12 +116,12 @@ class Plan:
 class Stage:
     """A model whose mean and basis are quantised; the coefficients are not yet.
 
-    ``coefs`` is F x Ks in :func:`model.transform` layout, or with mask-adaptive
+    ``coefs`` is F x Ks in :func:`bilinear.transform` layout, or with mask-adaptive
     runs the coefficients in file order (``layout``); ``outside`` the squared
     error of the (quantised-mean-centred) data outside the basis span.
     """
 
-    analysis: model.Analysis
+    analysis: bilinear.Analysis
     plan: Plan
     lengths: np.ndarray
     shape: Shape
@@ -158,7 +159,7 @@ def _on_basis(coefs: np.ndarray, vectors: np.ndarray, basis: np.ndarray) -> np.n
 
 
 def prepare(
-    analysis: model.Analysis,
+    analysis: bilinear.Analysis,
     plan: Plan,
     reference_step: float,
     target_all: float,
@@ -175,7 +176,7 @@ def prepare(
     coefficients on the quantised basis, without another transform (:func:`_on_basis`).
     """
     f, d = analysis.n_frames, analysis.dim
-    lengths = model.segment_lengths(f, plan.segment)
+    lengths = bilinear.segment_lengths(f, plan.segment)
     if mean_step is None:
         cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
         mean_step = min(plan.mean_factor * reference_step / math.sqrt(f), cap)
@@ -190,7 +191,7 @@ def prepare(
     if plan.shape == SHAPE_IDENTITY:
         ks, basis = d, None
         shape = Shape(SHAPE_IDENTITY, mean_step, mean_q)
-        coefs = model.transform(xc, lengths)
+        coefs = bilinear.transform(xc, lengths)
     elif plan.groups is not None:
         shape, basis, coefs = _grouped_basis(analysis, plan, lengths, reference_step, mean_step, mean_q)
         ks = basis.shape[1]
@@ -201,13 +202,13 @@ def prepare(
             full = None
         else:
             if full is None:
-                full = model.transform(analysis.centred @ vectors, lengths)
+                full = bilinear.transform(analysis.centred @ vectors, lengths)
             ks = useful_components(full, energy, reference_step, plan)
         exps = basis_exponents(energy[:ks], reference_step, plan.basis_factor, d)
         coords, basis = quantise_basis(vectors[:, :ks], np.ldexp(reference_step, exps))
         shape = Shape(SHAPE_STORED, mean_step, mean_q, reference_step, exps, coords)
         if full is None:
-            coefs = model.transform(xc @ basis, lengths)
+            coefs = bilinear.transform(xc @ basis, lengths)
         else:  # xc is x - mean shifted by the mean's quantisation error
             coefs = _shift_dc(_on_basis(full, vectors, basis), (analysis.mean - mean_q * mean_step) @ basis, lengths)
     if plan.kt is not None:
@@ -299,7 +300,7 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     already ``stored`` for another group); the prefix with the largest total
     (removed error - RD_SLOPE * step² * bits) wins.
     """
-    from .kernels import component_gains
+    from ..kernels import component_gains
 
     d = full.shape[1]
     if d == 0:
@@ -321,7 +322,7 @@ def coef_error(stage: Stage, step: float) -> float:
     The error of sign(c) floor(|c| / step + r) step is that of |c|: the
     magnitudes are taken once per stage, and no integers are formed.
     """
-    from .kernels import quantisation_error
+    from ..kernels import quantisation_error
 
     a, peak = stage.magnitudes
     rounding = stage.plan.rounding
@@ -354,7 +355,7 @@ def finish(
         blocks = np.split(q_all, bounds)
         cells = list(zip(blocks, np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
     else:
-        split = model.split_segments(q_all, stage.lengths)
+        split = bilinear.split_segments(q_all, stage.lengths)
         blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [_truncate_rows(q) for q in split]
         cells = blocks
     if tables is None:
@@ -386,5 +387,5 @@ def _truncate_rows(q: np.ndarray) -> np.ndarray:
 def reconstruct(coded: Coded) -> np.ndarray:
     """The decoder's (F, 3Pm) reconstruction of the modelled markers (kept in ``coded.synthesis``; read-only)."""
     if coded.synthesis is None:
-        coded.synthesis = model.synthesize_modelled(coded)
+        coded.synthesis = bilinear.synthesize_modelled(coded)
     return coded.synthesis

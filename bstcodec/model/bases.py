@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from . import threads
+from .. import threads
 
 #: What a transform costs per sample, in multiply-adds of a matrix product (how
 #: :func:`bstcodec.threads.run_parts` weighs work): about 6 ns against 0.05 ns on a 2-core AMD EPYC.

@@ -16,10 +16,11 @@ from functools import cached_property
 
 import numpy as np
 
-from . import bitstream, model, threads
-from .bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
+from .. import bitstream, threads
+from ..bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
+from ..errors import BudgetError, UsageError
+from . import bilinear
 from .encoder import Plan, coef_error, finish, prepare, reconstruct, sum_of_squares
-from .errors import BudgetError, UsageError
 from .quantisation import ROUND_NEAREST, representable_step
 
 #: The paper's default share of shape basis vectors ("20-80").
@@ -161,7 +162,7 @@ class EnergyHistogram:
             self.energy = np.zeros(1)
             self._level = np.ones(1)
             return
-        from .kernels import log_bins
+        from ..kernels import log_bins
 
         count, energy = log_bins(np.log2(e), e, HIST_BINS_PER_OCTAVE)
         used = count > 0
@@ -203,7 +204,7 @@ class EnergyHistogram:
 class Solver:
     """Solves budgets for one recording."""
 
-    def __init__(self, analysis: model.Analysis, header: Header, labels: list[str], choice: ModelChoice):
+    def __init__(self, analysis: bilinear.Analysis, header: Header, labels: list[str], choice: ModelChoice):
         self.analysis = analysis
         self.header = header
         self.labels = labels
@@ -237,7 +238,7 @@ class Solver:
         key = (shape, length)
         if key not in self._full:
             w = self._projected if shape == SHAPE_STORED else self.analysis.centred
-            self._full[key] = model.transform(w, model.segment_lengths(self.analysis.n_frames, length))
+            self._full[key] = bilinear.transform(w, bilinear.segment_lengths(self.analysis.n_frames, length))
         return self._full[key]
 
     def histogram(self, shape: int, length: int) -> EnergyHistogram:
@@ -257,7 +258,7 @@ class Solver:
                 if shape not in self._columns:  # the same columns for every length
                     self._columns[shape] = np.ascontiguousarray(w[:, ::stride])
                 columns = self._columns[shape]
-                sample = model.transform(columns, model.segment_lengths(self.analysis.n_frames, length))
+                sample = bilinear.transform(columns, bilinear.segment_lengths(self.analysis.n_frames, length))
                 self._hist[key] = EnergyHistogram(sample, w.shape[1] / sample.shape[1])
         return self._hist[key]
 

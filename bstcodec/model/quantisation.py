@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bitstream import MAX_STEP_EXPONENT
-from .entropy import MAX_MAGNITUDE
-from .errors import BudgetError
+from ..bitstream import MAX_STEP_EXPONENT
+from ..entropy import MAX_MAGNITUDE
+from ..errors import BudgetError
 
 #: Rounding offset of a plain round-to-nearest quantiser.
 ROUND_NEAREST = 0.5
@@ -72,8 +72,8 @@ def quantise_basis(vectors: np.ndarray, steps: np.ndarray) -> tuple[list[np.ndar
     coords, basis
         The integer coordinates of each column (D - j of them) and the decoded basis.
     """
+    from ..kernels import householder_coordinates
     from .bases import householder_basis
-    from .kernels import householder_coordinates
 
     dim, ks = vectors.shape
     sizes = dim - np.arange(ks)

@@ -23,14 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bitstream, model
+from .. import bitstream
+from ..bitstream import Coded, Header, Segment
+from ..entropy import best_table
+from ..errors import UsageError
+from ..motion import XYZ, Motion, valid_mask
+from . import bilinear
 from .bases import pca_of_scatter
-from .bitstream import Coded, Header, Segment
 from .budget import TARGET_MARGIN, ModelChoice, Solver
 from .encoder import finish, prepare, reconstruct
-from .entropy import best_table
-from .errors import UsageError
-from .motion import XYZ, Motion, valid_mask
 
 #: Frames per block: a multiple of every segment length the solver chooses (<= 2048).
 BLOCK_FRAMES = 1 << 13
@@ -66,8 +67,8 @@ def _markers(points: np.ndarray, bounds) -> tuple[np.ndarray, np.ndarray, int]:
     return np.flatnonzero(seen), fallback, int(count.sum())
 
 
-def _block(points, a, b, modelled, fallback) -> model.Analysis:
-    return model.analyse(np.asarray(points[a:b], dtype=np.float64), modelled, fallback)
+def _block(points, a, b, modelled, fallback) -> bilinear.Analysis:
+    return bilinear.analyse(np.asarray(points[a:b], dtype=np.float64), modelled, fallback)
 
 
 def _mean_and_pca(points, bounds, modelled, fallback):
@@ -150,7 +151,7 @@ def iter_decode(data: bytes, block: int = BLOCK_FRAMES) -> Iterator[tuple[int, n
         stop = max(stop, first + 1)
         segments = range(first, min(stop, len(coded.segments)))
         bitstream.decode_segments(parsed, segments)
-        yield int(starts[first]), model.synthesize(coded, segments)
+        yield int(starts[first]), bilinear.synthesize(coded, segments)
         first = segments.stop
 
 
