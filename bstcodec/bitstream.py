@@ -14,14 +14,15 @@ from typing import TypeVar
 
 import numpy as np
 
-from . import container, entropy, threads
+from . import container, threads
 from .binary import ByteReader, ByteWriter, compress, decompress_exact
-from .entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
+from .coding import entropy
+from .coding.entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
+from .coding.tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
 from .errors import FormatError, UsageError
 from .model import runs
 from .model.bases import block_diagonal, householder_basis
 from .motion import XYZ
-from .tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
 
 T = TypeVar("T")
 
@@ -853,7 +854,7 @@ def _coef_beside(chunks: list[container.Chunk], mdl: dict, segments: list, wante
     starts: this thread then runs mostly the kernel, which releases the GIL, so that ``side``'s
     Python runs meanwhile and the kernel starts without waiting for another thread to wake. The
     reads here spend a share of the symbol budget, charged after ``side``'s reads
-    (:class:`bstcodec.entropy.BudgetShare`), and errors keep the file's order: ``side``'s first.
+    (:class:`bstcodec.coding.entropy.BudgetShare`), and errors keep the file's order: ``side``'s first.
     """
     share = entropy.BudgetShare()
     try:

@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 
-from . import bitstream, container, entropy, extras
+from . import bitstream, container, extras
 from .binary import VARINT_LIMIT
 from .bitstream import Coded, Header
-from .channels import same_bits
+from .coding import entropy
+from .coding.channels import same_bits
 from .errors import BudgetError, FormatError, InputError, UsageError
 from .model import bilinear, copies, exact, stream
 from .model.bilinear import analyse

@@ -2,7 +2,7 @@
 
 - ``PARM``: every parameter group and parameter (name, type, dimensions, value,
   description, lock), serialised field by field (``spec/bst-format.md`` §13);
-- ``ANLG``: the analog channels (a channel block, :mod:`bstcodec.channels`);
+- ``ANLG``: the analog channels (a channel block, :mod:`bstcodec.coding.channels`);
 - ``PMET``: point residuals and camera masks, one channel per marker each;
 - ``evnt`` (ancillary, format 1.1): the events of the C3D header block.
 """
@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import channels
 from .binary import ByteReader, ByteWriter, compress, decompress_exact
+from .coding import channels
 
 PARAMETERS = "PARM"
 ANALOGS = "ANLG"

@@ -294,7 +294,7 @@ def test_writing_analogs_codes_nothing(tmp_path, monkeypatch):
     def refuse(*_):
         raise AssertionError("the C3D writer coded a channel")
 
-    monkeypatch.setattr(bstcodec.channels, "_best_coding", refuse)
+    monkeypatch.setattr(bstcodec.coding.channels, "_best_coding", refuse)
     analogs = np.tile(np.float32([0.1, -2.5, 7.25]).astype(np.float64), (2, 40))  # float32, 3 values
     parameters = {"POINT": _point_group(-1.0), "ANALOG": _analog_parameters([1.0, 1.0], [0, 0], rate=300.0)}
     out = tmp_path / "few.c3d"

@@ -11,8 +11,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, codec, entropy, info, tablemodel
+from bstcodec import bitstream, codec, info
 from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
+from bstcodec.coding import entropy, tablemodel
 from bstcodec.model import bilinear as model
 from bstcodec.model import budget, encoder, runs
 from bstcodec.model.encoder import Plan, coef_error, prepare, sum_of_squares

@@ -1,4 +1,4 @@
-"""The compiled loops (bstcodec.kernels) against what they replace.
+"""The compiled loops (bstcodec.coding.kernels) against what they replace.
 
 The rANS coder against constriction's ``AnsCoder``, whose streams the format
 specifies (spec §3.3): constriction is a test dependency only, the reference.
@@ -16,8 +16,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import entropy, kernels
 from bstcodec.binary import ByteReader
+from bstcodec.coding import entropy, kernels
 from bstcodec.model import copies
 from bstcodec.model.quantisation import quantise, quantise_basis
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec.entropy import TABLE_FILE
+from bstcodec.coding.entropy import TABLE_FILE
 
 from . import reference_decoder
 

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, container, entropy, threads
+from bstcodec import bitstream, container, threads
 from bstcodec.binary import ByteReader
+from bstcodec.coding import entropy
 from bstcodec.model import bases, budget
 from bstcodec.model import bilinear as model
 

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import bstcodec  # noqa: E402
-from bstcodec import entropy  # noqa: E402
+from bstcodec.coding import entropy  # noqa: E402
 
 #: Bisection of the quantiser step: iterations, and the bracket (x the target).
 STEP_ITERATIONS = 40

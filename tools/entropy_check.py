@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import bitstream, entropy, tablemodel  # noqa: E402
+from bstcodec import bitstream  # noqa: E402
+from bstcodec.coding import entropy, tablemodel  # noqa: E402
 
 DEFAULT = ROOT.parent / "shared" / "data" / "mocap"
 ZSTD_LEVEL = 19

@@ -10,7 +10,7 @@ this script documents how they were made and regenerates them:
 Table t models a two-sided geometric (discrete Laplace) distribution of the
 quantised integer q with scale b = 2 ** ((t - SCALE_OFFSET) / TABLES_PER_OCTAVE):
 P(q) is proportional to r ** |q| with r = exp(-1 / b). The probability of each
-token (see bstcodec.entropy) is the mass of the values it stands for; weights are
+token (see bstcodec.coding.entropy) is the mass of the values it stands for; weights are
 floor(P * FREE) with FREE = 2**24 - N_TOKENS, the remainder going to the most
 probable token, so that frequency = weight + 1 sums to 2**24.
 """
@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bstcodec.entropy import (  # noqa: E402
+from bstcodec.coding.entropy import (  # noqa: E402
     N_TABLES,
     N_TOKENS,
     PRECISION_BITS,

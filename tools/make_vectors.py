@@ -35,8 +35,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import channels, container, entropy  # noqa: E402
+from bstcodec import container  # noqa: E402
 from bstcodec.binary import ByteReader, ByteWriter  # noqa: E402
+from bstcodec.coding import channels, entropy  # noqa: E402
 from bstcodec.extras import (  # noqa: E402
     MAX_HEADER_EVENTS,
     METADATA,

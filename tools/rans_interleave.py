@@ -13,7 +13,7 @@ This tool measures what that would buy on the zero flags, most of a long segment
 symbols: it takes the file's first segment's flags in the format's decoding order
 (by table, then band, row and column) with their tables' zero probabilities, codes
 them with one state and with two, decodes both with loops written as the codec's
-(:func:`bstcodec.kernels.decode_bands`' flag step: the state update, the position of
+(:func:`bstcodec.coding.kernels.decode_bands`' flag step: the state update, the position of
 every non-zero kept, the refill), checks that both give the flags back, and prints
 their median times beside the whole file's decode. The tokens' loop would gain
 about as much per symbol; the flags are the bulk. Only the format could make this
@@ -34,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bstcodec.kernels import PRECISION_BITS, WORD_BITS  # noqa: E402
+from bstcodec.coding.kernels import PRECISION_BITS, WORD_BITS  # noqa: E402
 from tools.thread_trace import file_bytes, input_parser  # noqa: E402
 
 #: The states a decoder of the interleaved stream keeps.
@@ -120,7 +120,8 @@ def decode_two(words, states, zero_freq, positions, where):  # pragma: no cover 
 def flags_of(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(non-zero, zero frequency, flat position) of the first segment's coefficients, in decoding order
     (an even number of them: the last is left out when they are odd, for :func:`decode_two`)."""
-    from bstcodec import bitstream, entropy, tablemodel
+    from bstcodec import bitstream
+    from bstcodec.coding import entropy, tablemodel
 
     coded = bitstream.read(data).coded
     if coded.flags & bitstream.FLAG_RUNS:

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import channels
+from ..coding import channels
 from ..errors import DataLossWarning
 from ..extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, U16_MAX
 
@@ -334,7 +334,7 @@ def _ezc3d_samples_per_frame(params: dict, header_spf: int) -> int:
 def _analog_layout(params: dict, analogs: np.ndarray, lost: list[str]) -> _AnalogLayout:
     """How ezc3d scales each channel (short parameters completed) and the exact representation of each.
 
-    The representations come from :func:`bstcodec.channels.fit_channel` with the
+    The representations come from :func:`bstcodec.coding.channels.fit_channel` with the
     channel's (SCALE, GEN_SCALE, |OFFSET|): an integer lattice, float32 values, or none.
     """
     n_channels = analogs.shape[0]

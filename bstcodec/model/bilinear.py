@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import threads
 from ..bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
-from ..entropy import MAX_MAGNITUDE
+from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import FormatError
 from ..motion import XYZ, valid_mask
 from . import bases, runs

@@ -162,7 +162,7 @@ class EnergyHistogram:
             self.energy = np.zeros(1)
             self._level = np.ones(1)
             return
-        from ..kernels import log_bins
+        from ..coding.kernels import log_bins
 
         count, energy = log_bins(np.log2(e), e, HIST_BINS_PER_OCTAVE)
         used = count > 0

@@ -18,7 +18,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .. import tablemodel, threads
+from .. import threads
 from ..bitstream import (
     FLAG_PAPER,
     FLAG_RUNS,
@@ -32,7 +32,8 @@ from ..bitstream import (
     Segment,
     Shape,
 )
-from ..entropy import MAX_MAGNITUDE
+from ..coding import tablemodel
+from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import BudgetError
 from ..motion import XYZ
 from . import bilinear, runs
@@ -300,7 +301,7 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     already ``stored`` for another group); the prefix with the largest total
     (removed error - RD_SLOPE * step² * bits) wins.
     """
-    from ..kernels import component_gains
+    from ..coding.kernels import component_gains
 
     d = full.shape[1]
     if d == 0:
@@ -322,7 +323,7 @@ def coef_error(stage: Stage, step: float) -> float:
     The error of sign(c) floor(|c| / step + r) step is that of |c|: the
     magnitudes are taken once per stage, and no integers are formed.
     """
-    from ..kernels import quantisation_error
+    from ..coding.kernels import quantisation_error
 
     a, peak = stage.magnitudes
     rounding = stage.plan.rounding

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..bitstream import MAX_STEP_EXPONENT
-from ..entropy import MAX_MAGNITUDE
+from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import BudgetError
 
 #: Rounding offset of a plain round-to-nearest quantiser.
@@ -72,7 +72,7 @@ def quantise_basis(vectors: np.ndarray, steps: np.ndarray) -> tuple[list[np.ndar
     coords, basis
         The integer coordinates of each column (D - j of them) and the decoded basis.
     """
-    from ..kernels import householder_coordinates
+    from ..coding.kernels import householder_coordinates
     from .bases import householder_basis
 
     dim, ks = vectors.shape

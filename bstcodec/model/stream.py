@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import bitstream
 from ..bitstream import Coded, Header, Segment
-from ..entropy import best_table
+from ..coding.entropy import best_table
 from ..errors import UsageError
 from ..motion import XYZ, Motion, valid_mask
 from . import bilinear

@@ -52,11 +52,11 @@ with atheris.instrument_imports(include=["bstcodec"]):
     import bstcodec.binary  # noqa: F401
     import bstcodec.bitstream  # noqa: F401
     import bstcodec.codec  # noqa: F401
+    import bstcodec.coding.entropy  # noqa: F401
+    import bstcodec.coding.tablemodel  # noqa: F401
     import bstcodec.container  # noqa: F401
-    import bstcodec.entropy  # noqa: F401
     import bstcodec.model.bases  # noqa: F401
     import bstcodec.model.bilinear  # noqa: F401
-    import bstcodec.tablemodel  # noqa: F401
 
 HERE = Path(__file__).resolve().parent
 sys.path.append(str(HERE.parents[1]))

@@ -21,11 +21,12 @@ import zstandard
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
-from bstcodec import bitstream, channels, container, extras  # noqa: E402
+from bstcodec import bitstream, container, extras  # noqa: E402
 from bstcodec.binary import ByteWriter  # noqa: E402
 from bstcodec.bitstream import Coded, Header, Segment, Shape  # noqa: E402
+from bstcodec.coding import channels  # noqa: E402
+from bstcodec.coding.tablemodel import N_BANDS, P_START, TableModel  # noqa: E402
 from bstcodec.model import copies  # noqa: E402
-from bstcodec.tablemodel import N_BANDS, P_START, TableModel  # noqa: E402
 
 REGRESSIONS = ROOT / "tests" / "fuzz_regressions"
 VECTORS = ROOT / "spec" / "vectors"

@@ -32,7 +32,7 @@ import numpy as np
 import bstcodec
 from bstcodec import bitstream, container
 from bstcodec.binary import ByteReader, ByteWriter
-from bstcodec.entropy import MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter
+from bstcodec.coding.entropy import MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter
 
 #: Integers that sit on the edges of the format's limits (§4-§12 of the spec).
 # fmt: off

@@ -14,7 +14,7 @@ section "Symbol blocks"):
    coefficients are 0;
 4. flags and tokens go through one rANS stream per symbol block (64-bit state,
    32-bit words, 24-bit probabilities: the streams of constriction's ``AnsCoder``,
-   coded by the compiled loops of :mod:`bstcodec.kernels`), extra bits through a
+   coded by the compiled loops of :mod:`bstcodec.coding.kernels`), extra bits through a
    plain MSB-first bit stream.
 """
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .binary import ByteReader, ByteWriter
+from ..binary import ByteReader, ByteWriter
 
 #: Magnitudes up to this value have their own token.
 DIRECT_MAX = 15
@@ -51,7 +51,7 @@ SCALE_OFFSET = 24
 #: A broad table (scale 64) used for header-like values in symbol blocks.
 FIXED_TABLE = SCALE_OFFSET + 6 * TABLES_PER_OCTAVE
 
-TABLE_FILE = Path(__file__).resolve().parent / "data" / "token_weights.csv"
+TABLE_FILE = Path(__file__).resolve().parents[1] / "data" / "token_weights.csv"
 
 _WORD_BYTES = 4
 _BITS_PER_BYTE = 8
@@ -200,8 +200,8 @@ def cost_table() -> np.ndarray:
 
 @functools.cache
 def coding_tables() -> tuple[np.ndarray, ...]:
-    """What the rANS kernels code with (:func:`bstcodec.kernels.decode_read`; the first three for
-    :func:`bstcodec.kernels.encode_runs`).
+    """What the rANS kernels code with (:func:`bstcodec.coding.kernels.decode_read`; the first three for
+    :func:`bstcodec.coding.kernels.encode_runs`).
 
     The zero-flag frequencies (N_TABLES, 2), the non-zero token frequencies g
     (N_TABLES, N_TOKENS - 1) and their cumulative sums (N_TABLES, N_TOKENS), all
@@ -458,7 +458,7 @@ class SymbolReader:
 
         Block b's rows ``rows[b, i]`` .. ``rows[b, i + 1] - 1`` (band i; ``rows[b, 0]`` is 0)
         code column k with table ``tables[b, i, k]``: a segment's coefficients, whose tables
-        depend on the DCT band and the component only (:func:`bstcodec.kernels.decode_bands`).
+        depend on the DCT band and the component only (:func:`bstcodec.coding.kernels.decode_bands`).
         Returns the values of every block, row after row, concatenated, as int32 (a value's
         magnitude is at most MAX_MAGNITUDE < 2**31): half the memory traffic of int64 on the
         millions of coefficients of a long segment.

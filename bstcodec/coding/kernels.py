@@ -5,7 +5,7 @@
   through constriction's ``AnsCoder``, whose streams the format specifies, each
   run cost one Python round trip, more than the decoding itself. The kernel
   knows nothing of the format beyond §3.3-§3.5: the caller passes the frequency
-  tables (:func:`bstcodec.entropy.coding_tables`); every index it forms is in
+  tables (:func:`bstcodec.coding.entropy.coding_tables`); every index it forms is in
   range by construction (table indices are checked, x < 2**24 indexes the
   lookup, the cumulative table ends at 2**24 > x, the stack pointer only falls
   while positive, extra bits are checked against the stream's end), so hostile
@@ -22,7 +22,7 @@
   order), which writes the words constriction's ``AnsCoder`` writes
   (tests/test_kernels.py checks both against it).
 - :func:`group_by_table`: a group's values in the format's order (by table, stable)
-  and each table's count, by a counting sort (:class:`bstcodec.entropy.SymbolWriter`).
+  and each table's count, by a counting sort (:class:`bstcodec.coding.entropy.SymbolWriter`).
 - :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
   :mod:`bstcodec.model.runs`), one pass over the mask; :func:`dct_runs`: the DCT of the short
   runs, all lengths in one call.
@@ -37,7 +37,7 @@
 - :func:`component_gains`: what each PCA component's coefficients remove and cost
   (:func:`bstcodec.model.encoder.useful_components`), in one pass.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
-  model's coordinate descent (:mod:`bstcodec.tablemodel`), in one pass.
+  model's coordinate descent (:mod:`bstcodec.coding.tablemodel`), in one pass.
 - :func:`point_distances`: the squared 3D distance of every (frame, marker) sample of two
   recordings, whatever their memory layouts (:func:`bstcodec.motion.squared_distances`).
 - :func:`log_bins`: the counts and energies of the budget solver's log-energy histograms
@@ -157,7 +157,7 @@ def decode_read(words, state, raw, bits, count, tables, coding, values):  # prag
     """Decode one read of ``count`` values into ``values`` (every entry is written); spec §3.5.
 
     ``tables`` holds one table index per value, or one for all; ``coding`` is
-    :func:`bstcodec.entropy.coding_tables`. ``state`` ([head, stack size]) and ``bits``
+    :func:`bstcodec.coding.entropy.coding_tables`. ``state`` ([head, stack size]) and ``bits``
     ([next bit, bits in ``raw``]) are advanced in place. Returns READ_OK, READ_BAD_TABLE (an
     index outside the tables; nothing decoded), READ_TOO_LONG (``count`` >= MAX_READ) or
     READ_BITS_PAST_END (the extra bits run past the end of ``raw``).
