@@ -61,10 +61,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from . import allocator, bitstream, threads
+from . import allocator, threads
 from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
 from .codec import DEFAULT_RMSE_MM, check_options
 from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
+from .format import bitstream
 from .io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, safe_files, split_dataset_path
 from .units import parse_length, parse_size
 

@@ -368,7 +368,7 @@ def decode_path(source: str, output: str, *, force: bool = False, frames: slice 
 
 def _is_long(data: bytes) -> bool:
     """Whether a .bst holds more frames than the in-memory decoder is meant for."""
-    from .bitstream import read
+    from .format.bitstream import read
     from .model.stream import STREAM_FRAMES
 
     try:

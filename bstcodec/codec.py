@@ -8,12 +8,13 @@ import math
 
 import numpy as np
 
-from . import bitstream, container, extras
-from .binary import VARINT_LIMIT
-from .bitstream import Coded, Header
+from . import extras
 from .coding import entropy
 from .coding.channels import same_bits
 from .errors import BudgetError, FormatError, InputError, UsageError
+from .format import bitstream, container
+from .format.binary import VARINT_LIMIT
+from .format.bitstream import Coded, Header
 from .model import bilinear, copies, exact, stream
 from .model.bilinear import analyse
 from .model.budget import PAPER_ALPHA, ModelChoice, Solver

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .binary import ByteReader, ByteWriter, compress, decompress_exact
 from .coding import channels
+from .format.binary import ByteReader, ByteWriter, compress, decompress_exact
 
 PARAMETERS = "PARM"
 ANALOGS = "ANLG"

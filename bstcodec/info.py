@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, container
-from .bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
+from .format import bitstream, container
+from .format.bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
 from .model import copies
 from .motion import XYZ
 

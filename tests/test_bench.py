@@ -125,7 +125,7 @@ def test_rans_interleave_decodes_the_flags_back_both_ways(capsys: pytest.Capture
 
     data = bstcodec.encode(bstcodec.read(DEMO_SAMPLE), rmse=2.0)
     nonzero, zero_freq, positions = ri.flags_of(data)
-    q = bstcodec.bitstream.read(data).coded.segments[0].q
+    q = bstcodec.format.bitstream.read(data).coded.segments[0].q
     assert len(positions) % 2 == 0 and len(np.unique(positions)) == len(positions) <= q.size
     assert np.array_equal(nonzero, q.ravel()[positions] != 0) and 0 < nonzero.sum() < len(nonzero)
     where = np.empty(len(positions) + 1, dtype=np.int32)

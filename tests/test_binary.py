@@ -1,4 +1,4 @@
-"""The byte-level reader (bstcodec.binary) against the spec's conventions (§1)."""
+"""The byte-level reader (bstcodec.format.binary) against the spec's conventions (§1)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bstcodec.binary import VARINT_MAX_BYTES, ByteReader, ByteWriter
 from bstcodec.errors import FormatError
+from bstcodec.format.binary import VARINT_MAX_BYTES, ByteReader, ByteWriter
 
 
 def _reference_varint(data: bytes) -> tuple[int, int] | str:

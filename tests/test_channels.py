@@ -8,8 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec.binary import ByteReader
 from bstcodec.coding import channels, entropy
+from bstcodec.format.binary import ByteReader
 
 #: A header's fields start this many bytes into it: mode, scale, gen, offset (u8, f64, f64, i64).
 SCALE_AT, GEN_AT, OFFSET_AT, HEADER_SIZE = 1, 9, 17, 25

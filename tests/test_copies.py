@@ -112,7 +112,7 @@ def test_payload_round_trip_and_the_file_decodes_the_copies():
     pts[205:215, 1] = np.nan
     motion = bstcodec.Motion(pts, ["a", "b", "c"], 100.0)
     data = bstcodec.encode(motion, rmse=1.0)
-    parsed = bstcodec.bitstream.read(data)
+    parsed = bstcodec.format.bitstream.read(data)
     found = copies.of_file(parsed)
     again = copies.read(copies.payload(found), 0, 240, np.isfinite(copies.without(pts, found)).all(axis=2))
     for name in ("dst", "src", "lag", "start", "count", "offset"):
@@ -132,14 +132,14 @@ def test_byte_budget_counts_the_copy_chunk():
     motion = bstcodec.Motion(pts, list("abcd"), 100.0)
     data = bstcodec.encode(motion, bytes=3000)
     assert len(data) <= 3000
-    assert copies.of_file(bstcodec.bitstream.read(data)) is not None
+    assert copies.of_file(bstcodec.format.bitstream.read(data)) is not None
 
 
 def test_disabled_copies_and_exact_encodings_write_no_copy_chunk():
     pts = _plant(_moving(200, 2, 8), dst=1, src=0, lag=0, rows=slice(0, 200), offset=(1.0, 0.0, 0.0))
     motion = bstcodec.Motion(pts, ["a", "b"], 100.0)
     for options in (dict(rmse=1.0, find_copies=False), dict(max_error=2.0)):
-        parsed = bstcodec.bitstream.read(bstcodec.encode(motion, **options))
+        parsed = bstcodec.format.bitstream.read(bstcodec.encode(motion, **options))
         assert copies.of_file(parsed) is None
 
 

@@ -11,9 +11,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, codec, info
-from bstcodec.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
+from bstcodec import codec, info
 from bstcodec.coding import entropy, tablemodel
+from bstcodec.format import bitstream
+from bstcodec.format.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
 from bstcodec.model import bilinear as model
 from bstcodec.model import budget, encoder, runs
 from bstcodec.model.encoder import Plan, coef_error, prepare, sum_of_squares
@@ -311,8 +312,8 @@ def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects
     labels = [f"ann:{i}" for i in range(6)] + [f"bob:{i}" for i in range(5)]
     motion = bstcodec.Motion(pts, labels, 100.0)
     data = bstcodec.encode(motion, rmse=0.5)
-    coded = bstcodec.bitstream.read(data).coded
-    assert coded.shape.kind == bstcodec.bitstream.SHAPE_GROUPED
+    coded = bstcodec.format.bitstream.read(data).coded
+    assert coded.shape.kind == bstcodec.format.bitstream.SHAPE_GROUPED
     assert coded.shape.group_markers.tolist() == [6, 5]
     basis = coded.shape.basis(coded.dim)
     k0 = int(coded.shape.group_ks[0])
@@ -321,7 +322,7 @@ def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects
     assert bstcodec.rmse_3d(pts, bstcodec.decode(data).points) <= 0.5
     header = Header(n_frames=200, n_markers=11, rate=100.0, first_frame=0, units="mm")
     joint = budget.Solver(model.analyse(pts), header, labels, budget.ModelChoice(groups=False)).solve_rmse(0.5)
-    assert joint.coded.shape.kind != bstcodec.bitstream.SHAPE_GROUPED
+    assert joint.coded.shape.kind != bstcodec.format.bitstream.SHAPE_GROUPED
     assert len(data) < joint.size
 
 
@@ -354,8 +355,8 @@ def test_a_subject_absent_for_whole_segments_costs_no_coefficients():
     pts[:128, 5:] = np.nan  # the second subject enters at frame 128
     labels = [f"ann:{i}" for i in range(5)] + [f"bob:{i}" for i in range(4)]
     data = bstcodec.encode(bstcodec.Motion(pts, labels, 100.0), rmse=0.5, segment=32)
-    coded = bstcodec.bitstream.read(data).coded
-    assert coded.shape.kind == bstcodec.bitstream.SHAPE_GROUPED
+    coded = bstcodec.format.bitstream.read(data).coded
+    assert coded.shape.kind == bstcodec.format.bitstream.SHAPE_GROUPED
     k0 = int(coded.shape.group_ks[0])
     absent = [s.q for s in coded.segments[:4]]  # frames 0..127
     present = [s.q for s in coded.segments[4:]]

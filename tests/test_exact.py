@@ -14,8 +14,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import container
 from bstcodec.extras import Extras
+from bstcodec.format import container
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 from .conftest import shared_recordings

@@ -16,9 +16,9 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import container
 from bstcodec import extras as extras_module
 from bstcodec.extras import MAX_HEADER_EVENTS, METADATA, Extras, HeaderEvents
+from bstcodec.format import container
 from tools.make_vectors import point_meta
 
 from . import reference_decoder

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import container
+from bstcodec.format import container
 
 #: A decode of these small files must finish well within this (seconds).
 DECODE_TIME_LIMIT = 1.0
@@ -150,7 +150,7 @@ def test_the_magnitude_bound_holds_and_a_huge_step_is_refused(name):
     lifts the bound above it, and the decoder refuses the file."""
     from pathlib import Path
 
-    from bstcodec import bitstream
+    from bstcodec.format import bitstream
     from bstcodec.model import bilinear as model
 
     data = (Path(__file__).resolve().parents[1] / "spec" / "vectors" / name).read_bytes()

@@ -16,8 +16,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec.binary import ByteReader
 from bstcodec.coding import entropy, kernels
+from bstcodec.format.binary import ByteReader
 from bstcodec.model import copies
 from bstcodec.model.quantisation import quantise, quantise_basis
 

@@ -156,7 +156,7 @@ def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, targe
     Copies (format 3.0) are left out on both sides: the comparison is the model's.
     """
     from bstcodec import info
-    from bstcodec.bitstream import GROUPED_KINDS, Header
+    from bstcodec.format.bitstream import GROUPED_KINDS, Header
     from bstcodec.model import bilinear as model
     from bstcodec.model import budget
 
@@ -166,7 +166,7 @@ def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, targe
     if switch == "runs":
         assert info.summary(data)["mask_adaptive_runs"]
     else:
-        assert bstcodec.bitstream.read(data).coded.shape.kind in GROUPED_KINDS
+        assert bstcodec.format.bitstream.read(data).coded.shape.kind in GROUPED_KINDS
     assert bstcodec.rmse_3d(motion.points, bstcodec.decode(data).points) <= target
     header = Header(n_frames=motion.n_frames, n_markers=motion.n_markers, rate=motion.rate, units="mm")
     without = budget.ModelChoice(**{switch: False})
@@ -199,7 +199,7 @@ def test_copies_are_found_and_pay_on_the_two_player_recording(shared_mocap):
 
 def test_shared_basis_pays_on_the_two_player_recording(shared_mocap):
     """Both players wear one marker set: the encoder stores one basis for both (kind 3), smaller than two."""
-    from bstcodec.bitstream import SHAPE_SHARED, Header
+    from bstcodec.format.bitstream import SHAPE_SHARED, Header
     from bstcodec.model import bilinear as model
     from bstcodec.model import budget, copies
 

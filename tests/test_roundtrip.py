@@ -150,7 +150,7 @@ def test_a_fixed_model_larger_than_the_recording_is_said_not_silently_shrunk():
         data = bstcodec.encode(motion, ks=99, kt=500)
     said = {str(w.message) for w in caught}
     assert {"Ks = 99 is more than the 6 coordinates: Ks = 6", "Kt = 500 is more than the 40 frames: Kt = 40"} <= said
-    assert bstcodec.bitstream.read(data).coded.ks == 6
+    assert bstcodec.format.bitstream.read(data).coded.ks == 6
 
 
 def test_refusals_give_their_reason():

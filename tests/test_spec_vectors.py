@@ -179,11 +179,11 @@ def test_encoder_reproduces_the_vector_up_to_float_rounding():
     vector = (VECTORS / "pca-segments.bst").read_bytes()
     if data == vector:
         return
-    chunks = {c.type: bytes(c.payload) for c in bstcodec.container.iter_chunks(data)}
-    wanted = {c.type: bytes(c.payload) for c in bstcodec.container.iter_chunks(vector)}
+    chunks = {c.type: bytes(c.payload) for c in bstcodec.format.container.iter_chunks(data)}
+    wanted = {c.type: bytes(c.payload) for c in bstcodec.format.container.iter_chunks(vector)}
     assert list(chunks) == list(wanted)
     assert all(chunks[t] == wanted[t] for t in ("HEAD", "LABL", "MASK"))
-    got, want = bstcodec.bitstream.read(data).coded, bstcodec.bitstream.read(vector).coded
+    got, want = bstcodec.format.bitstream.read(data).coded, bstcodec.format.bitstream.read(vector).coded
     assert (got.ks, got.shape.kind, list(got.segment_lengths)) == (want.ks, want.shape.kind, list(want.segment_lengths))
     assert abs(len(data) - len(vector)) <= 0.02 * len(vector)
     rmse = bstcodec.error_of(case["motion"], bstcodec.decode(data))[0]
@@ -192,7 +192,7 @@ def test_encoder_reproduces_the_vector_up_to_float_rounding():
 
 def _as_major(data: bytes, major: int) -> bytes:
     """``data`` with HEAD's major version replaced (CRC renewed)."""
-    from bstcodec import container
+    from bstcodec.format import container
 
     chunks = [(c.type, c.payload) for c in container.iter_chunks(data)][:-1]
     head = major.to_bytes(2, "little") + chunks[0][1][2:]

@@ -11,9 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import bitstream, container, threads
-from bstcodec.binary import ByteReader
+from bstcodec import threads
 from bstcodec.coding import entropy
+from bstcodec.format import bitstream, container
+from bstcodec.format.binary import ByteReader
 from bstcodec.model import bases, budget
 from bstcodec.model import bilinear as model
 

@@ -734,7 +734,7 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
         "encode": page_faults(lambda: bstcodec.encode(motion, rmse=SPEED_TARGET_MM, find_copies=False), 1),
         "decode": page_faults(lambda: bstcodec.decode(data), reps),
     }
-    coded = bstcodec.bitstream.read(data).coded
+    coded = bstcodec.format.bitstream.read(data).coded
     segments = coded.segments
 
     def prep() -> np.ndarray:
@@ -785,7 +785,7 @@ def synthesis_calls(data: bytes, reps: int) -> dict[str, tuple[Callable[[], obje
     coefficients, and ``product``, numpy's F x (Ks + 1) by (Ks + 1) x D product (the mean rides on
     the last row). What they take is a floor for a decoder of this file that synthesises with them.
     """
-    coded = bstcodec.bitstream.read(data).coded
+    coded = bstcodec.format.bitstream.read(data).coded
     (segment,) = coded.segments
     ks, frames = coded.ks, segment.length
     coefs = np.zeros((ks, frames))

@@ -3,7 +3,7 @@
     python tools/entropy_check.py [recordings...]   (default ../shared/data/mocap, 2 mm)
 
 For each recording, the quantised coefficients the encoder produces at --rmse
-are coded (a) as the file codes them (bstcodec.bitstream COEF chunks: tokens,
+are coded (a) as the file codes them (bstcodec.format.bitstream COEF chunks: tokens,
 frozen tables, rANS) and (b) as int32 little-endian through zstd -19 (the
 plain alternative), and (c) their ideal cost under the chosen tables.
 """
@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import bitstream  # noqa: E402
 from bstcodec.coding import entropy, tablemodel  # noqa: E402
+from bstcodec.format import bitstream  # noqa: E402
 
 DEFAULT = ROOT.parent / "shared" / "data" / "mocap"
 ZSTD_LEVEL = 19

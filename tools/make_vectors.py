@@ -35,8 +35,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import bstcodec  # noqa: E402
-from bstcodec import container  # noqa: E402
-from bstcodec.binary import ByteReader, ByteWriter  # noqa: E402
 from bstcodec.coding import channels, entropy  # noqa: E402
 from bstcodec.extras import (  # noqa: E402
     MAX_HEADER_EVENTS,
@@ -48,6 +46,8 @@ from bstcodec.extras import (  # noqa: E402
     Extras,
     HeaderEvents,
 )
+from bstcodec.format import container  # noqa: E402
+from bstcodec.format.binary import ByteReader, ByteWriter  # noqa: E402
 from bstcodec.model import copies, exact  # noqa: E402
 
 OUT = ROOT / "spec" / "vectors"
@@ -151,7 +151,7 @@ def _v3_cases() -> list[dict]:
         about="SHAP kind 3: subjects ann and bob wear one marker set (a, b, c, d); bob uses ann's basis",
         motion=bstcodec.Motion(twin_subjects(rng, 64, 4), labels, 100.0),
         options=dict(rmse=0.3, segment=16),
-        shape_kind=bstcodec.bitstream.SHAPE_SHARED,
+        shape_kind=bstcodec.format.bitstream.SHAPE_SHARED,
     )
     return [copied, shared]
 
@@ -560,7 +560,7 @@ def _unknown_critical(data: bytes) -> bytes:
 def _bad_version(data: bytes) -> bytes:
     chunks = _chunk_list(data)
     head = bytearray(chunks[0][1])
-    head[0:2] = struct.pack("<H", bstcodec.bitstream.FORMAT_MAJOR + 1)
+    head[0:2] = struct.pack("<H", bstcodec.format.bitstream.FORMAT_MAJOR + 1)
     return container.assemble([("HEAD", bytes(head))] + chunks[1:])
 
 
@@ -641,21 +641,21 @@ def _runs_with_basis(data: bytes) -> bytes:
     """MODL of a stored-basis file with the mask-adaptive runs flag set."""
     chunks = _chunk_list(data)
     model = next(p for t, p in chunks if t == "MODL")
-    flagged = model[:1] + bytes([model[1] | bstcodec.bitstream.FLAG_RUNS]) + model[2:]
+    flagged = model[:1] + bytes([model[1] | bstcodec.format.bitstream.FLAG_RUNS]) + model[2:]
     return _replace(data, "MODL", flagged)
 
 
 def _group_sizes(data: bytes) -> bytes:
     """A grouped basis whose groups hold one marker more than the file models."""
-    coded = bstcodec.bitstream.read(data).coded
+    coded = bstcodec.format.bitstream.read(data).coded
     coded.shape.group_markers = coded.shape.group_markers + np.eye(len(coded.shape.group_markers), dtype=np.int64)[-1]
     coded.chunk_cache = None
-    return bstcodec.bitstream.write(coded)
+    return bstcodec.format.bitstream.write(coded)
 
 
 def _edit_copies(data: bytes, **changes) -> bytes:
     """The file's COPY payload with fields of its (single) copy changed."""
-    parsed = bstcodec.bitstream.read(data)
+    parsed = bstcodec.format.bitstream.read(data)
     found = copies.of_file(parsed)
     fields = {name: getattr(found, name) for name in ("dst", "src", "lag", "start", "count", "offset")}
     fields.update({k: np.asarray(v, dtype=np.int64) for k, v in changes.items()})
@@ -682,10 +682,10 @@ def _copy_in_version_2(data: bytes) -> bytes:
 
 def _shared_source(data: bytes) -> bytes:
     """SHAP kind 3 whose second group names group -1 as its source."""
-    coded = bstcodec.bitstream.read(data).coded
+    coded = bstcodec.format.bitstream.read(data).coded
     coded.shape.group_source = coded.shape.group_source + 1
     coded.chunk_cache = None
-    return bstcodec.bitstream.write(coded)
+    return bstcodec.format.bitstream.write(coded)
 
 
 #: Invalid vectors built from a valid one: (name, base vector, make, why).
@@ -777,7 +777,7 @@ def _check_case(case: dict, data: bytes, decoded: bstcodec.Motion) -> None:
     the chunk or basis kind it shows present."""
     if "chunk" in case and case["chunk"] not in [c.type for c in container.iter_chunks(data)]:
         raise RuntimeError(f"{case['name']}: the encoder wrote no {case['chunk']} chunk")
-    if "shape_kind" in case and bstcodec.bitstream.read(data).coded.shape.kind != case["shape_kind"]:
+    if "shape_kind" in case and bstcodec.format.bitstream.read(data).coded.shape.kind != case["shape_kind"]:
         raise RuntimeError(f"{case['name']}: the encoder chose another shape basis kind")
     if case.get("ties") and not _exact_ties(data):
         raise RuntimeError(f"{case['name']}: EXAC lists no tie any more: choose another seed")

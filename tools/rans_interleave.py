@@ -120,8 +120,8 @@ def decode_two(words, states, zero_freq, positions, where):  # pragma: no cover 
 def flags_of(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(non-zero, zero frequency, flat position) of the first segment's coefficients, in decoding order
     (an even number of them: the last is left out when they are odd, for :func:`decode_two`)."""
-    from bstcodec import bitstream
     from bstcodec.coding import entropy, tablemodel
+    from bstcodec.format import bitstream
 
     coded = bitstream.read(data).coded
     if coded.flags & bitstream.FLAG_RUNS:

@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..binary import ByteReader, ByteWriter, compress, decompress_exact
+from ..format.binary import ByteReader, ByteWriter, compress, decompress_exact
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, charge, cost_bits
 
 MODE_LATTICE = 0

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..binary import ByteReader, ByteWriter
+from ..format.binary import ByteReader, ByteWriter
 
 #: Magnitudes up to this value have their own token.
 DIRECT_MAX = 15

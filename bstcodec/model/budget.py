@@ -16,9 +16,10 @@ from functools import cached_property
 
 import numpy as np
 
-from .. import bitstream, threads
-from ..bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
+from .. import threads
 from ..errors import BudgetError, UsageError
+from ..format import bitstream
+from ..format.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
 from . import bilinear
 from .encoder import Plan, coef_error, finish, prepare, reconstruct, sum_of_squares
 from .quantisation import ROUND_NEAREST, representable_step

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..binary import ByteReader, ByteWriter
-from ..bitstream import COPY
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, SymbolReader, SymbolWriter, best_table
 from ..errors import FormatError
+from ..format.binary import ByteReader, ByteWriter
+from ..format.bitstream import COPY
 from ..motion import XYZ, finite_samples, valid_mask
 
 #: Velocity grid (mm per frame) and length (frames) of the windows hashed to find copy candidates.

@@ -2,7 +2,7 @@
 
 The data flows one way: :class:`~bstcodec.model.bilinear.Analysis` → shape basis and
 coefficients (model, :func:`prepare`) → integers (quantisation) → table choice
-(entropy coding) → :class:`~bstcodec.bitstream.Coded` (:func:`finish`).
+(entropy coding) → :class:`~bstcodec.format.bitstream.Coded` (:func:`finish`).
 
 Because the stored shape basis is exactly orthonormal (Householder coordinates)
 and the DCT is orthonormal, the squared error over all entries of a quantised
@@ -19,7 +19,10 @@ from functools import cached_property
 import numpy as np
 
 from .. import threads
-from ..bitstream import (
+from ..coding import tablemodel
+from ..coding.entropy import MAX_MAGNITUDE
+from ..errors import BudgetError
+from ..format.bitstream import (
     FLAG_PAPER,
     FLAG_RUNS,
     GROUPED_KINDS,
@@ -32,9 +35,6 @@ from ..bitstream import (
     Segment,
     Shape,
 )
-from ..coding import tablemodel
-from ..coding.entropy import MAX_MAGNITUDE
-from ..errors import BudgetError
 from ..motion import XYZ
 from . import bilinear, runs
 from .bases import block_diagonal

@@ -22,10 +22,10 @@ import math
 
 import numpy as np
 
-from ..binary import ByteReader, ByteWriter
 from ..coding.channels import float32_to_ordered, ordered_to_float32, same_bits
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables
 from ..errors import InputError
+from ..format.binary import ByteReader, ByteWriter
 from ..motion import XYZ
 
 EXACT = "EXAC"

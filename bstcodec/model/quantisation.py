@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..bitstream import MAX_STEP_EXPONENT
 from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import BudgetError
+from ..format.bitstream import MAX_STEP_EXPONENT
 
 #: Rounding offset of a plain round-to-nearest quantiser.
 ROUND_NEAREST = 0.5

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import bitstream
-from ..bitstream import Coded, Header, Segment
 from ..coding.entropy import best_table
 from ..errors import UsageError
+from ..format import bitstream
+from ..format.bitstream import Coded, Header, Segment
 from ..motion import XYZ, Motion, valid_mask
 from . import bilinear
 from .bases import pca_of_scatter

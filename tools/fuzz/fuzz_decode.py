@@ -49,12 +49,12 @@ import atheris  # noqa: E402
 
 with atheris.instrument_imports(include=["bstcodec"]):
     import bstcodec  # noqa: F401
-    import bstcodec.binary  # noqa: F401
-    import bstcodec.bitstream  # noqa: F401
     import bstcodec.codec  # noqa: F401
     import bstcodec.coding.entropy  # noqa: F401
     import bstcodec.coding.tablemodel  # noqa: F401
-    import bstcodec.container  # noqa: F401
+    import bstcodec.format.binary  # noqa: F401
+    import bstcodec.format.bitstream  # noqa: F401
+    import bstcodec.format.container  # noqa: F401
     import bstcodec.model.bases  # noqa: F401
     import bstcodec.model.bilinear  # noqa: F401
 

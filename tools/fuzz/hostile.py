@@ -3,7 +3,7 @@
 Each function returns the bytes of a file that the fuzz harness or code review
 found to break a property of ``bstcodec.decode``; ``tests/fuzz_regressions/``
 holds their output (``python tools/fuzz/hostile.py --write`` rewrites them).
-The files go through the real writer (:func:`bstcodec.bitstream.write`), so
+The files go through the real writer (:func:`bstcodec.format.bitstream.write`), so
 every chunk, symbol block and CRC is well-formed: only the values are hostile.
 """
 
@@ -21,11 +21,12 @@ import zstandard
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
-from bstcodec import bitstream, container, extras  # noqa: E402
-from bstcodec.binary import ByteWriter  # noqa: E402
-from bstcodec.bitstream import Coded, Header, Segment, Shape  # noqa: E402
+from bstcodec import extras  # noqa: E402
 from bstcodec.coding import channels  # noqa: E402
 from bstcodec.coding.tablemodel import N_BANDS, P_START, TableModel  # noqa: E402
+from bstcodec.format import bitstream, container  # noqa: E402
+from bstcodec.format.binary import ByteWriter  # noqa: E402
+from bstcodec.format.bitstream import Coded, Header, Segment, Shape  # noqa: E402
 from bstcodec.model import copies  # noqa: E402
 
 REGRESSIONS = ROOT / "tests" / "fuzz_regressions"

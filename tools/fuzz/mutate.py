@@ -7,7 +7,7 @@ mutators here work *behind* the CRC:
 * :func:`mutate_chunks` edits chunk payloads byte by byte (bit flips, integer
   overwrites, insertions, truncations...) and the chunk sequence (drop,
   duplicate, move, rename, insert chunks), then re-frames every chunk with a
-  fresh CRC (:func:`bstcodec.container.assemble`);
+  fresh CRC (:func:`bstcodec.format.container.assemble`);
 * :func:`mutate_symbols` goes one level deeper: it re-encodes the rANS symbol
   blocks with hostile integer values (counts, table indices, lengths, levels),
   so that the payload parsers see a perfectly valid entropy-coded stream that
@@ -30,9 +30,9 @@ from typing import Protocol
 import numpy as np
 
 import bstcodec
-from bstcodec import bitstream, container
-from bstcodec.binary import ByteReader, ByteWriter
 from bstcodec.coding.entropy import MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter
+from bstcodec.format import bitstream, container
+from bstcodec.format.binary import ByteReader, ByteWriter
 
 #: Integers that sit on the edges of the format's limits (§4-§12 of the spec).
 # fmt: off

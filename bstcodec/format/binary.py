@@ -11,7 +11,7 @@ import struct
 
 import zstandard
 
-from .errors import FormatError
+from ..errors import FormatError
 
 #: No zstd frame this format writes expands more than this (zero runs reach about 2**15).
 ZSTD_MAX_RATIO = 1 << 16

@@ -14,15 +14,16 @@ from typing import TypeVar
 
 import numpy as np
 
-from . import container, threads
+from .. import threads
+from ..coding import entropy
+from ..coding.entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
+from ..coding.tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
+from ..errors import FormatError, UsageError
+from ..model import runs
+from ..model.bases import block_diagonal, householder_basis
+from ..motion import XYZ
+from . import container
 from .binary import ByteReader, ByteWriter, compress, decompress_exact
-from .coding import entropy
-from .coding.entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
-from .coding.tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
-from .errors import FormatError, UsageError
-from .model import runs
-from .model.bases import block_diagonal, householder_basis
-from .motion import XYZ
 
 T = TypeVar("T")
 

@@ -17,7 +17,7 @@ import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
-from .errors import FormatError, IntegrityError
+from ..errors import FormatError, IntegrityError
 
 SIGNATURE = b"\x89BST\r\n\x1a\n"
 #: Bytes of framing around each payload: length, type, CRC.
