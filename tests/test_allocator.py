@@ -1,4 +1,4 @@
-"""bstcodec.allocator: glibc's thresholds raised by the command line, nothing elsewhere."""
+"""bstcodec.apps.allocator: glibc's thresholds raised by the command line, nothing elsewhere."""
 
 from __future__ import annotations
 
@@ -19,6 +19,6 @@ def test_glibc_accepts_the_thresholds():
 
 
 def test_importing_the_library_leaves_the_allocator_alone():
-    code = "import bstcodec, bstcodec.allocator as a; print(a.keep_freed_memory.cache_info().currsize)"
+    code = "import bstcodec, bstcodec.apps.allocator as a; print(a.keep_freed_memory.cache_info().currsize)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "0"  # only bstc, its batch workers and the benchmark call it

@@ -1,4 +1,4 @@
-"""Batch mode (bstcodec.batch): ``bstc encode/decode INPUT... --out DIR --jobs N``.
+"""Batch mode (bstcodec.apps.batch): ``bstc encode/decode INPUT... --out DIR --jobs N``.
 
 Through a subprocess (worker processes, exit status, stderr lines, summary) and in
 process (the library functions, resume rules, planning, tables).
@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 import bstcodec
-from bstcodec import batch, cli, info
-from bstcodec.errors import EXIT_BAD_INPUT, EXIT_IO, EXIT_OK, EXIT_USAGE
+from bstcodec.apps import batch, cli, info
+from bstcodec.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_IO, EXIT_OK, EXIT_USAGE
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 BSTC = [sys.executable, "-m", "bstcodec"]
@@ -330,4 +330,4 @@ def test_a_worker_that_dies_fails_its_file_alone():
     assert set(statuses.values()) == {batch.STATUS_DONE}
     killed = results[names.index(KILLER)]
     assert "worker process died on this file" in killed.message
-    assert killed.exit_code == cli.EXIT_INTERNAL
+    assert killed.exit_code == EXIT_INTERNAL

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from bstcodec import batch
+from bstcodec.apps import batch
 from bstcodec.errors import EXIT_BAD_INPUT
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "tools" / "cluster_example.py"

@@ -11,7 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec import codec, info
+from bstcodec import codec
+from bstcodec.apps import info
 from bstcodec.coding import entropy, tablemodel
 from bstcodec.format import bitstream
 from bstcodec.format.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec.cli import main
+from bstcodec.apps.cli import main
 from bstcodec.errors import DataLossWarning, InputError, OutputError, UsageError
 from bstcodec.io import read, split_dataset_path, trc, write
 from bstcodec.io.samples import SMALL_SAMPLE

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import cli, plot, view
+from bstcodec.apps import cli, plot, view
 from bstcodec.errors import EXIT_IO, EXIT_OK, InputError, UsageError
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from bstcodec.motion import Motion

@@ -155,7 +155,7 @@ def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, targe
 
     Copies (format 3.0) are left out on both sides: the comparison is the model's.
     """
-    from bstcodec import info
+    from bstcodec.apps import info
     from bstcodec.format.bitstream import GROUPED_KINDS, Header
     from bstcodec.model import bilinear as model
     from bstcodec.model import budget

@@ -202,7 +202,7 @@ def _as_major(data: bytes, major: int) -> bytes:
 @pytest.mark.parametrize("name", ["pca-segments", "identity-runs", "pca-groups", "lossless-float32"])
 def test_a_2x_file_decodes_as_before(name):
     """Format 3.0 only adds COPY and SHAP kind 3: a 2.0 file without them decodes to the same values, both decoders."""
-    from bstcodec import info
+    from bstcodec.apps import info
 
     data = _as_major((VECTORS / f"{name}.bst").read_bytes(), 2)
     expected = _expected(f"{name}.json")["points"]

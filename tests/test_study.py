@@ -14,8 +14,8 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 
-from bstcodec import study
-from bstcodec.cli import main
+from bstcodec.apps import study
+from bstcodec.apps.cli import main
 from bstcodec.errors import DataLossWarning, InputError
 from bstcodec.io import read
 from bstcodec.model import bases

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import bstcodec
-from bstcodec import cli, view
+from bstcodec.apps import cli, view
 from bstcodec.errors import EXIT_IO, EXIT_OK, InputError
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 from bstcodec.motion import Motion

@@ -143,9 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--extras", action="store_true", help="keep the C3D files' analogs, parameters and the rest")
     parser.add_argument("--cold", action="store_true", help="evict the caches before each timed call")
     args = parser.parse_args(argv)
-    import bstcodec.allocator
+    import bstcodec.apps.allocator
 
-    bstcodec.allocator.keep_freed_memory()
+    bstcodec.apps.allocator.keep_freed_memory()
     with tempfile.TemporaryDirectory() as tmp:
         base = import_base(args.base, Path(tmp))
         cold = ", cold" if args.cold else ""

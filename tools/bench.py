@@ -52,7 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 
 import bstcodec  # noqa: E402
-import bstcodec.allocator  # noqa: E402
+import bstcodec.apps.allocator  # noqa: E402
 import bstcodec.extras  # noqa: E402
 import bstcodec.threads  # noqa: E402
 from bstcodec.io.samples import SMALL_SAMPLE
@@ -702,9 +702,9 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
     """Time bstcodec encode/decode and SZ3 compress/decompress on the speed recording.
 
     Unless ``system_allocator``, freed memory is kept for reuse (as ``bstc`` does,
-    :mod:`bstcodec.allocator`); the setting is the process's, so SZ3 runs with it too.
+    :mod:`bstcodec.apps.allocator`); the setting is the process's, so SZ3 runs with it too.
     """
-    kept = False if system_allocator else bstcodec.allocator.keep_freed_memory()
+    kept = False if system_allocator else bstcodec.apps.allocator.keep_freed_memory()
     motion = speed_recording(folder)
     rec = prepare(motion, "speed")
     log(f"speed: {motion.n_frames} x {motion.n_markers}, {rec.mask.mean():.2%} valid; bstcodec x {reps} ...")
@@ -879,7 +879,7 @@ def one_thread(fn: Callable[[], object]) -> Callable[[], object]:
     return call
 
 
-#: How the speed report names the allocator setting (:mod:`bstcodec.allocator`).
+#: How the speed report names the allocator setting (:mod:`bstcodec.apps.allocator`).
 ALLOCATOR_NOTE = {True: "kept for reuse (as `bstc` does)", False: "returned to the system (glibc's default)"}
 
 

@@ -1,7 +1,7 @@
 """Encode a batch of recordings with a task engine: Dask, Ray, or plain ``concurrent.futures``.
 
 The same batch as ``bstc encode INPUT... --out DIR --rmse 2mm --jobs N``: the same planning
-(:func:`bstcodec.batch.plan`), the same per-file function (:func:`bstcodec.batch.encode_file`,
+(:func:`bstcodec.apps.batch.plan`), the same per-file function (:func:`bstcodec.apps.batch.encode_file`,
 which resumes, never raises for a bad file and returns a picklable result), the same report
 lines, summary table and exit status. Only the engine that maps the function over the files
 changes. Runs locally as it is; ``docs/cluster.md`` shows what to change for a real cluster
@@ -23,7 +23,7 @@ import importlib.util
 import sys
 from collections.abc import Sequence
 
-from bstcodec.batch import (
+from bstcodec.apps.batch import (
     RECORDING_SUFFIXES,
     FileResult,
     encode_file,

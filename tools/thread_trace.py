@@ -144,9 +144,9 @@ def report(decodes: list[Decode]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = input_parser(__doc__, rounds=200)
     args = parser.parse_args(argv)
-    import bstcodec.allocator
+    import bstcodec.apps.allocator
 
-    bstcodec.allocator.keep_freed_memory()
+    bstcodec.apps.allocator.keep_freed_memory()
     name, data = file_bytes(args.input)
     decodes, _ = traced_decodes(data, args.rounds)
     n_parts = statistics.median(len(d.parts) for d in decodes)

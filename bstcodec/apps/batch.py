@@ -61,13 +61,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from . import allocator, threads
-from .cli import EXIT_INTERNAL, PROG, _parse_frames, decode_path, encode_options, encode_path
-from .codec import DEFAULT_RMSE_MM, check_options
-from .errors import EXIT_BAD_INPUT, EXIT_OK, BstError, FormatError, OutputError, UsageError
-from .format import bitstream
-from .io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, safe_files, split_dataset_path
-from .units import parse_length, parse_size
+from .. import threads
+from ..codec import DEFAULT_RMSE_MM, check_options
+from ..errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK, BstError, FormatError, OutputError, UsageError
+from ..format import bitstream
+from ..io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, safe_files, split_dataset_path
+from ..units import parse_length, parse_size
+from . import PROG, allocator
+from .jobs import decode_path, encode_options, encode_path, parse_frames
 
 STATUS_DONE = "done"
 STATUS_SKIPPED = "skipped"
@@ -757,7 +758,7 @@ def run_decode(args) -> int:
     """``bstc decode ... --out DIR``: decode every input; return the exit status."""
     if Path("x" + args.to).suffix.lower() not in OUTPUT_SUFFIXES:
         raise UsageError(f"--to {args.to}: unknown output format (expected {', '.join(sorted(OUTPUT_SUFFIXES))})")
-    worker = functools.partial(decode_file, force=args.force, frames=_parse_frames(args.frames))
+    worker = functools.partial(decode_file, force=args.force, frames=parse_frames(args.frames))
     return _run_command(args, worker, BST_SUFFIXES, decoding=True)
 
 

@@ -15,12 +15,10 @@ import warnings
 from collections.abc import Callable
 from pathlib import Path
 
+from ..errors import EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK, BstError, UsageError
+from . import PROG
 from .allocator import keep_freed_memory
-from .errors import EXIT_OK, BstError, OutputError, UsageError
-
-EXIT_INTERNAL = 70
-EXIT_INTERRUPTED = 130
-PROG = "bstc"
+from .jobs import decode_path, default_output, encode_options, encode_path, parse_frames
 
 
 class _Parser(argparse.ArgumentParser):
@@ -68,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="exit status: 0 ok, 1 usage, 2 bad input data, 3 budget cannot be met, 4 cannot write output",
         parents=[common],
     )
-    from . import __version__
+    from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"bstcodec {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_CommandParser)
@@ -139,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("-f", "--force", action="store_true", help="overwrite files in the directory")
     demo.set_defaults(func=cmd_demo)
 
-    # --- study (issue 4): options owned by bstcodec/study.py ---
+    # --- study (issue 4): options owned by bstcodec/apps/study.py ---
     study = sub.add_parser("study", parents=[common], help="reproduce the paper's experiments on recordings")
     study.add_argument("inputs", nargs="+", help="recordings (.c3d)")
     study.add_argument("--out", required=True, help="report directory")
@@ -152,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     study.set_defaults(func=_lazy("study"))
     # --- end study ---
 
-    # --- view (issue 8): options owned by bstcodec/view.py ---
+    # --- view (issue 8): options owned by bstcodec/apps/view.py ---
     view = sub.add_parser("view", parents=[common], help="write a self-contained HTML player of a recording")
     view.add_argument("input", help=".bst (or .c3d) recording")
     view.add_argument("--compare", help="original recording to overlay, coloured by error")
@@ -182,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _batch_options(parser: argparse.ArgumentParser, suffix: str) -> None:
-    """Batch mode (bstcodec/batch.py): inputs are files, directories or globs."""
+    """Batch mode (bstcodec/apps/batch.py): inputs are files, directories or globs."""
     group = parser.add_argument_group("batch mode (when --out is given)")
     group.add_argument("--out", help="output directory: encode/decode every input file into it")
     group.add_argument("--jobs", type=int, default=1, help="parallel worker processes (default 1)")
@@ -193,12 +191,12 @@ def _batch_options(parser: argparse.ArgumentParser, suffix: str) -> None:
 
 
 def _lazy(module: str):
-    """Command implemented by ``bstcodec.<module>.run(args) -> int``, imported on use."""
+    """Command implemented by ``bstcodec.apps.<module>.run(args) -> int``, imported on use."""
 
     def run(args) -> int:
         import importlib
 
-        return importlib.import_module(f"bstcodec.{module}").run(args)
+        return importlib.import_module(f"bstcodec.apps.{module}").run(args)
 
     return run
 
@@ -206,93 +204,13 @@ def _lazy(module: str):
 # --------------------------------------------------------------------------- commands
 
 
-def _default_output(path: str, suffix: str) -> str:
-    from .io import split_dataset_path
-
-    if path == "-":
-        return "-"
-    return str(split_dataset_path(path)[0].with_suffix(suffix))
-
-
-def _read_motion(path: str, rate: float | None = None):
-    from .io import read, safe_files, split_dataset_path
-
-    if path != "-" and split_dataset_path(path)[1] is not None:
-        file = split_dataset_path(path)[0]
-        return read(path, rate=rate), (file.stat().st_size if file.exists() else None)
-    suffix = Path(path).suffix.lower() if path != "-" else ".c3d"
-    with safe_files.input_path(path, suffix) as p:
-        return read(p, rate=rate), (p.stat().st_size if p.exists() else None)
-
-
 def _single_output(args, suffix: str) -> str:
-    """The output of a one-file command; batch mode goes to bstcodec.batch."""
+    """The output of a one-file command; batch mode goes to bstcodec.apps.batch."""
     if len(args.output) > 1:
         raise UsageError("several inputs need --out DIR (batch mode)")
     if args.input != "-" and Path(args.input).is_dir():
         raise UsageError(f"{args.input}: is a directory (for each of its files, give --out DIR)")
-    return args.output[0] if args.output else _default_output(args.input, suffix)
-
-
-#: Options of ``bstc encode`` passed to :func:`bstcodec.encode` as keyword arguments.
-ENCODE_OPTIONS = (
-    "rmse",
-    "bytes",
-    "model",
-    "alpha",
-    "search",
-    "ks",
-    "kt",
-    "segment",
-    "lossless",
-    "max_error",
-    "analogs",
-    "analog_error",
-    "find_copies",
-)
-
-
-def encode_options(args) -> dict:
-    """The :func:`bstcodec.encode` keyword arguments of parsed ``bstc encode`` arguments."""
-    return {name: getattr(args, name) for name in ENCODE_OPTIONS}
-
-
-def encode_path(source: str, output: str, *, force: bool = False, rate: float | None = None, **options) -> bytes:
-    """Encode one recording file into one ``.bst`` file, atomically.
-
-    The single-file ``bstc encode`` and each file of a batch (:mod:`bstcodec.batch`) run this.
-
-    Parameters
-    ----------
-    source
-        Input recording (any readable extension, ``file.h5:/dataset``), or ``-`` for standard input.
-    output
-        Output ``.bst`` path, or ``-`` for standard output.
-    force
-        Overwrite an existing output.
-    rate
-        Frame rate (Hz) for inputs that store none.
-    **options
-        Keyword arguments of :func:`bstcodec.encode` (``rmse``, ``bytes``, ``model``, ...).
-
-    Returns
-    -------
-    bytes
-        The ``.bst`` data written.
-    """
-    from .codec import check_options, encode
-    from .io import RECORDING_EXTENSIONS, check_rate, safe_files, split_dataset_path
-
-    check_options(**options)
-    check_rate(rate)
-    suffix = split_dataset_path(output)[0].suffix.lower() if output != "-" else ""
-    if suffix in RECORDING_EXTENSIONS:  # (``bstc encode a.c3d b.c3d`` meaning two inputs: b.c3d is not an output)
-        raise UsageError(f"{output}: a .bst output named as a recording ({suffix}); name it .bst, or give --out DIR")
-    safe_files.check_output(output, force, source)
-    motion, size = _read_motion(source, rate)
-    data = encode(motion, source_bytes=size, **options)
-    safe_files.write_output_bytes(output, data, force)
-    return data
+    return args.output[0] if args.output else default_output(args.input, suffix)
 
 
 def cmd_encode(args) -> int:
@@ -307,89 +225,19 @@ def cmd_encode(args) -> int:
     return EXIT_OK
 
 
-def _parse_frames(text: str | None) -> slice | None:
-    if text is None:
-        return None
-    try:
-        start, stop = text.split(":")
-        return slice(int(start) if start else None, int(stop) if stop else None)
-    except ValueError as exc:
-        raise UsageError(f"--frames expects START:STOP, got {text!r}") from exc
-
-
-def decode_path(source: str, output: str, *, force: bool = False, frames: slice | None = None) -> bytes:
-    """Decode one ``.bst`` file into one recording file, atomically.
-
-    The single-file ``bstc decode`` and each file of a batch (:mod:`bstcodec.batch`) run this.
-
-    Parameters
-    ----------
-    source
-        Input ``.bst`` path, or ``-`` for standard input.
-    output
-        Output recording (the extension chooses the format; ``file.h5:/dataset`` adds a
-        dataset to an HDF5 file), or ``-`` for standard output (C3D).
-    force
-        Overwrite an existing output.
-    frames
-        Decode only this frame range.
-
-    Returns
-    -------
-    bytes
-        The ``.bst`` data that was decoded.
-    """
-    from .codec import decode
-    from .io import check_output_format, safe_files, split_dataset_path, write
-
-    file, dataset = split_dataset_path(output) if output != "-" else (None, None)
-    if dataset is None:
-        safe_files.check_output(output, force, source)
-    if output != "-":
-        check_output_format(output)
-    data = safe_files.read_input_bytes(source)
-    if frames is None and output != "-" and Path(output).suffix.lower() == ".npy" and _is_long(data):
-        from .model.stream import decode_to_npy
-
-        with safe_files.atomic_output(output, force, suffix=".npy") as tmp:
-            decode_to_npy(data, tmp)  # block by block: bounded memory for long recordings
-        return data
-    motion = decode(data, frames=frames)
-    if dataset is not None:  # a dataset inside an HDF5 file: written in place, staged by the writer
-        if not file.parent.is_dir():
-            raise OutputError(f"{file.parent}: no such directory")
-        write(motion, output, overwrite=force)
-        return data
-    suffix = ".c3d" if output == "-" else Path(output).suffix
-    with safe_files.atomic_output(output, force, suffix=suffix) as tmp:
-        write(motion, tmp)
-    return data
-
-
-def _is_long(data: bytes) -> bool:
-    """Whether a .bst holds more frames than the in-memory decoder is meant for."""
-    from .format.bitstream import read
-    from .model.stream import STREAM_FRAMES
-
-    try:
-        return read(data, frames=slice(0, 1)).coded.header.n_frames > STREAM_FRAMES
-    except BstError:
-        return False  # the regular decode reports the problem
-
-
 def cmd_decode(args) -> int:
     if args.out is not None:
         from .batch import run_decode
 
         return run_decode(args)
     output = _single_output(args, ".c3d")
-    decode_path(args.input, output, force=args.force, frames=_parse_frames(args.frames))
+    decode_path(args.input, output, force=args.force, frames=parse_frames(args.frames))
     return EXIT_OK
 
 
 def cmd_info(args) -> int:
+    from ..io import safe_files
     from .info import render, summary
-    from .io import safe_files
 
     if len(args.inputs) == 1:  # one file: its description, or its error as any command's
         info = summary(safe_files.read_input_bytes(args.inputs[0]))
@@ -411,7 +259,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .codec import decode
+    from ..codec import decode
 
     def check(path: str, data: bytes) -> None:
         motion = decode(data)
@@ -424,7 +272,7 @@ def cmd_verify(args) -> int:
 def _for_each_file(paths: list[str], fn: Callable[[str, bytes], None]) -> int:
     """``fn(path, data)`` for each file in turn, going past one that fails: it is reported on
     stderr (as ``xz -l`` and ``zstd -t`` do). Returns the worst failure's exit status (0: none)."""
-    from .io import safe_files
+    from ..io import safe_files
 
     status = EXIT_OK
     for path in paths:
@@ -437,9 +285,9 @@ def _for_each_file(paths: list[str], fn: Callable[[str, bytes], None]) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .codec import decode, encode, error_of
-    from .io import read, safe_files, write
-    from .io.samples import DEMO_SAMPLE
+    from ..codec import decode, encode, error_of
+    from ..io import read, safe_files, write
+    from ..io.samples import DEMO_SAMPLE
 
     out = safe_files.make_directory(args.out)
     bst, c3d = out / (DEMO_SAMPLE.stem + ".bst"), out / (DEMO_SAMPLE.stem + ".decoded.c3d")

@@ -18,7 +18,7 @@ display needed):
     skips it.
 
 Errors are measured on the samples present in both recordings (see
-:func:`bstcodec.view.compare`).
+:func:`bstcodec.apps.view.compare`).
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EXIT_OK, BudgetError, DataLossWarning, UsageError
-from .motion import valid_mask
-from .units import parse_length
+from ..errors import EXIT_OK, BudgetError, DataLossWarning, UsageError
+from ..motion import valid_mask
+from ..units import parse_length
 from .view import Comparison, compare, load, masked_points
 
 #: Output files, by role.
@@ -193,7 +193,7 @@ def rate_distortion(original, budgets: tuple[float, ...], progress=None) -> list
     progress
         Optional callable receiving each :class:`RatePoint` as it is measured.
     """
-    from .codec import decode, encode, error_of
+    from ..codec import decode, encode, error_of
 
     points = []
     for budget in budgets:
@@ -240,7 +240,7 @@ def fig_rate_distortion(points: list[RatePoint], this: tuple[int, float] | None 
 
 def _outputs(out: str, with_rd: bool, force: bool) -> dict[str, Path]:
     """The output paths (the directory is created); refuses existing files without ``force``."""
-    from .io import safe_files
+    from ..io import safe_files
 
     folder = safe_files.make_directory(out)
     names = [ERROR_OVER_TIME, ERROR_PER_MARKER, WORST_MARKERS]
@@ -253,14 +253,14 @@ def _outputs(out: str, with_rd: bool, force: bool) -> dict[str, Path]:
 
 
 def _save(fig, path: Path, force: bool) -> None:
-    from .io import safe_files
+    from ..io import safe_files
 
     with safe_files.atomic_output(str(path), force, suffix=".png") as tmp:
         fig.savefig(tmp, format="png")
 
 
 def _write_csv(points: list[RatePoint], path: Path, force: bool) -> None:
-    from .io import safe_files
+    from ..io import safe_files
 
     lines = ["budget_mm,bytes,rmse_mm,max_error_mm,seconds"]
     lines += [f"{p.budget_mm:g},{p.bytes},{p.rmse_mm:.6g},{p.max_error_mm:.6g},{p.seconds:.2f}" for p in points]

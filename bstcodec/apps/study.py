@@ -38,11 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BstError, DataLossWarning, InputError, OutputError, UsageError
-from .model import bases
-from .model.bilinear import analyse
-from .model.budget import PAPER_ALPHA
-from .motion import XYZ, Motion
+from ..errors import BstError, DataLossWarning, InputError, OutputError, UsageError
+from ..model import bases
+from ..model.bilinear import analyse
+from ..model.budget import PAPER_ALPHA
+from ..motion import XYZ, Motion
 
 #: Basis pairs of the study, spelled shape-temporal as in ``grid.csv``. The DCT shape
 #: basis runs over S's columns as in eq. 1: x, y, z interleaved per marker.
@@ -490,7 +490,7 @@ def codec_bytes(motion: Motion, ks: int, kt: int, model_rmse: float) -> dict:
     Returns ``{"bytes", "target_rmse_mm", "rmse_mm", "factor"}``, or
     ``{"error": message}`` when the coder meets none of the targets.
     """
-    from .codec import decode, encode, error_of
+    from ..codec import decode, encode, error_of
 
     motion = dataclasses.replace(motion, extras=None)  # the points' file: analogs and parameters are not the model's
     message = ""
@@ -1231,21 +1231,21 @@ def _check_outputs(out: Path, names: list[str], force: bool) -> None:
 
 
 def _write_text(path: Path, text: str, force: bool) -> None:
-    from .io import safe_files
+    from ..io import safe_files
 
     with safe_files.atomic_output(str(path), force, suffix=path.suffix) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
 def _write_figure(path: Path, fig, force: bool) -> None:
-    from .io import safe_files
+    from ..io import safe_files
 
     with safe_files.atomic_output(str(path), force, suffix=path.suffix) as tmp:
         fig.savefig(tmp)
 
 
 def _read(path: str) -> Motion:
-    from .io import read
+    from ..io import read
 
     if not Path(path).is_file():
         raise InputError(f"{path}: no such file")

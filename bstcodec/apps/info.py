@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .format import bitstream, container
-from .format.bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
-from .model import copies
-from .motion import XYZ
+from ..format import bitstream, container
+from ..format.bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
+from ..model import copies
+from ..motion import XYZ
 
 #: Bytes of one float32 coordinate, the reference for compression ratios.
 FLOAT32_BYTES = 4

@@ -55,8 +55,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EXIT_OK, DataLossWarning, InputError, OutputError, UsageError
-from .motion import XYZ, Motion, valid_mask
+from ..errors import EXIT_OK, DataLossWarning, InputError, OutputError, UsageError
+from ..motion import XYZ, Motion, valid_mask
 
 #: Most marker-frames (frames x markers) the page holds per track; longer recordings are decimated in time.
 MAX_SAMPLES = 400_000
@@ -114,7 +114,7 @@ def load(path: str) -> Motion:
     :class:`~bstcodec.errors.DataLossWarning` (analog channels not stored) is
     irrelevant and silenced.
     """
-    from .io import read
+    from ..io import read
 
     if path == STDIO:
         raise UsageError("view and plot read files, not standard input: give a path")
@@ -490,7 +490,7 @@ def _comparison_payload(comparison: Comparison, step: int) -> dict:
 
 def build_html(motion: Motion, comparison: Comparison | None = None, **options) -> str:
     """The player page of ``motion`` (options as for :func:`payload`)."""
-    from . import __version__
+    from .. import __version__
 
     data = payload(motion, comparison, **options)
     text = json.dumps(data, separators=(",", ":"), allow_nan=False)
@@ -528,7 +528,7 @@ def _ratio(shown: str, original: str) -> list[str]:
 
 def run(args) -> int:
     """``bstc view INPUT [--compare ORIGINAL] [-o OUT.html] [--up x|y|z] [-f]``."""
-    from .io import safe_files
+    from ..io import safe_files
 
     output = args.output or (STDIO if args.input == STDIO else str(Path(args.input).with_suffix(HTML_SUFFIX)))
     if output != STDIO and Path(output).resolve() in {Path(p).resolve() for p in (args.input, args.compare) if p}:
