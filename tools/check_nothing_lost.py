@@ -11,6 +11,7 @@ count and rate, the header's events (times, labels), and the missing samples. On
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import warnings
@@ -79,7 +80,9 @@ def header_event_count(path: Path) -> int:
 
 
 def main() -> int:
-    args = [Path(a) for a in sys.argv[1:]] or [DEFAULT, DEFAULT / "formats"]
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("paths", nargs="*", type=Path, help="C3D files or folders of them")
+    args = parser.parse_args().paths or [DEFAULT, DEFAULT / "formats"]
     files = [p for a in args for p in (sorted(a.glob("*.c3d")) if a.is_dir() else [a])]
     bad = 0
     with tempfile.TemporaryDirectory() as tmp:

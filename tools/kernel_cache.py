@@ -14,6 +14,7 @@ second loads them. Both print the import time, the first encode and decode
 
 from __future__ import annotations
 
+import argparse
 import shutil
 import subprocess
 import sys
@@ -47,6 +48,7 @@ print(f"import {imported:.2f} s, first encode {first_encode:.2f} s, first decode
 
 def main() -> int:
     """Run the probe with an empty cache, then with the cache it wrote."""
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copytree(ROOT / "bstcodec", Path(tmp) / "bstcodec", ignore=shutil.ignore_patterns("__pycache__"))
         for label in ("compiled (empty cache)", "loaded from cache"):  # run in the copy's folder: it is imported

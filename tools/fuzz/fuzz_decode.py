@@ -33,6 +33,7 @@ fuzzing goes on. ``--strict`` raises instead, so libFuzzer stops, writes
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import os
@@ -44,6 +45,25 @@ from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core: timings are honest and the machine is shared
+
+
+def _help() -> None:
+    """``-h``/``--help``: the harness's own options, printed without importing atheris."""
+    parser = argparse.ArgumentParser(
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Every other argument goes to libFuzzer (its own options: -help=1).",
+    )
+    parser.add_argument("--mode", choices=("raw", "chunk", "symbol", "all"), default="all")
+    parser.add_argument("--seeds", metavar="DIR", help="seed .bst files (default: tools/fuzz/work/seeds)")
+    parser.add_argument("--findings", metavar="DIR", help="where findings go (default: tools/fuzz/work/findings)")
+    parser.add_argument("--max-gib", metavar="N", type=float, default=4, help="address-space cap in GiB (default 4)")
+    parser.add_argument("--strict", action="store_true", help="raise on the first finding, so libFuzzer writes crash-*")
+    parser.parse_known_args()
+
+
+if __name__ == "__main__" and {"-h", "--help"} & set(sys.argv[1:]):
+    _help()
 
 import atheris  # noqa: E402
 
