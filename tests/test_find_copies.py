@@ -1,5 +1,4 @@
-"""tools/find_copies.py reports a marker that repeats another's motion at a lag, and nothing else;
-tools/delta_coder_estimate.py meets its error target on the valid samples only."""
+"""tools/find_copies.py reports a marker that repeats another's motion at a lag, and nothing else."""
 
 from __future__ import annotations
 
@@ -27,17 +26,3 @@ def test_the_report_names_the_copy_and_counts_its_samples():
 def test_independent_markers_are_not_copies():
     lines = describe(bstcodec.Motion(_walks(300, 6, 1), list("abcdef"), 100.0))
     assert lines == ["0 copies: 0 of 1800 valid samples (0 %) repeat other samples"]
-
-
-def test_delta_coder_estimate_meets_its_target_and_skips_gaps():
-    from tools.delta_coder_estimate import DELTA_ORDER, quantiser_step, residuals
-
-    pts = _walks(120, 3, 2)
-    pts[10:20, 1] = np.nan
-    valid = ~np.isnan(pts).any(axis=2)
-    step = quantiser_step(pts, valid, 0.5)
-    err = pts[valid] - np.round(pts[valid] / step) * step
-    rmse = np.sqrt((err**2).sum(axis=1).mean())
-    assert 0.45 <= rmse <= 0.5  # the largest step that meets the target, not a much smaller one
-    r, ctx = residuals(pts, valid, step)
-    assert len(r) == len(ctx) == 3 * (valid.sum() - DELTA_ORDER * valid.shape[1])

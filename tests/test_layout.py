@@ -87,3 +87,11 @@ def test_the_layers_only_import_downward():
         for d in deps:
             other = d.split(".")[1] if d.count(".") else ""
             assert other not in below.get(layer, set()), f"{m} imports {d}"
+
+
+def test_tools_readme_lists_every_tool():
+    tools = Path(__file__).resolve().parents[1] / "tools"
+    listed = (tools / "README.md").read_text(encoding="utf-8")
+    scripts = [p.name for p in tools.glob("*.py") if p.name != "__init__.py"]
+    assert scripts and all(f"`{name}`" in listed for name in scripts), scripts
+    assert "`fuzz/`" in listed

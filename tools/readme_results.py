@@ -21,6 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 BENCH = ROOT / "docs" / "bench"
 
+#: The run's timestamp in the report's run line (the README carries no dates; the report does).
+RUN_DATE = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d(:\d\d)?, ")
+
 #: README block -> (report file, first heading included, heading that ends it; None: to the end).
 BLOCKS = {
     "run": ("bench.md", None, None),
@@ -37,8 +40,8 @@ def section(text: str, start: str | None, stop: str | None) -> str:
     Sub-headings in between become bold lines (the README has its own headings).
     """
     lines = text.splitlines()
-    if start is None:  # the run line: the report's first line starting with a backtick
-        return next(line for line in lines if line.startswith("`"))
+    if start is None:  # the run line: the report's first line starting with a backtick, undated
+        return RUN_DATE.sub("", next(line for line in lines if line.startswith("`")))
     begin = lines.index(start) + 1
     end = next((i for i in range(begin, len(lines)) if stop and lines[i].startswith(stop)), len(lines))
     body = [f"**{line[3:]}**" if line.startswith("## ") else line for line in lines[begin:end]]
