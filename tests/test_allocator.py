@@ -13,7 +13,7 @@ GLIBC = platform.libc_ver()[0] == "glibc"
 
 @pytest.mark.skipif(not GLIBC, reason="glibc's mallopt only")
 def test_glibc_accepts_the_thresholds():
-    code = "from bstcodec import allocator; print(allocator.keep_freed_memory())"
+    code = "from bstcodec.apps import allocator; print(allocator.keep_freed_memory())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "True"
 
