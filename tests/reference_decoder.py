@@ -36,8 +36,10 @@ LEVEL_LIMIT = 384
 ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
 AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
 CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "COEF", "BEND"}
-#: §4: majors read; §16: what major 2 may not hold.
-MAJORS = (2, 3)
+#: §4: majors read; §16: what major 2 may not hold; from major 4, HEAD's varints and SHAP's mean differences.
+MAJORS = (2, 3, 4)
+COMPACT = 4
+HEAD_NUMBER_LIMIT = 2**32
 #: §17: the fields of a copy.
 COPY_FIELDS = 8
 #: §13 evnt: the C3D header's 18 event slots.
@@ -636,6 +638,14 @@ def _lossless(kind: int, x: np.ndarray, q: float, ties: np.ndarray, e: np.ndarra
 # --- §4-§10 and the whole file --------------------------------------------------------------------
 
 
+def _head_number(r: Reader) -> float:
+    """§4: a HEAD number stored as a varint, 1 .. 2^32 - 1."""
+    value = r.varint()
+    if not 1 <= value < HEAD_NUMBER_LIMIT:
+        raise ValueError("bad HEAD number")
+    return float(value)
+
+
 def decode(data: bytes) -> dict:
     parts = _chunk_parts(data)
 
@@ -647,8 +657,22 @@ def decode(data: bytes) -> dict:
         raise ValueError("COPY in a 2.x file")
     if "COPY" in parts and "EXAC" in parts:
         raise ValueError("COPY and EXAC together")
-    n_frames, n_markers = r.unpack("I"), r.unpack("I")
-    rate, first_frame, mm_per_unit = r.unpack("d"), r.unpack("q"), r.unpack("d")
+    if major >= COMPACT:
+        n_frames, n_markers, flags = r.varint(), r.varint(), r.unpack("B")
+        if flags & ~7 or n_frames >= HEAD_NUMBER_LIMIT:
+            raise ValueError("bad HEAD")
+        rate = _head_number(r) if flags & 1 else r.unpack("d")
+        if flags & 4:
+            z = r.varint()
+            first_frame = z // 2 if z % 2 == 0 else -(z + 1) // 2
+        else:
+            first_frame = r.unpack("q")
+        mm_per_unit = _head_number(r) if flags & 2 else r.unpack("d")
+    else:
+        n_frames, n_markers = r.unpack("I"), r.unpack("I")
+        rate, first_frame, mm_per_unit = r.unpack("d"), r.unpack("q"), r.unpack("d")
+    if not (math.isfinite(rate) and rate > 0 and math.isfinite(mm_per_unit) and mm_per_unit > 0):
+        raise ValueError("bad rate or units")
     units = r.text()
     r.done()
     if n_frames < 1 or n_markers > 65535 or 3 * n_frames * n_markers > 65536 * len(data) + 2**20:
@@ -726,7 +750,11 @@ def decode(data: bytes) -> dict:
     mean_step, basis_step = r.unpack("d"), r.unpack("d")
     sb = SymbolBlock(r)
     (t_mean,) = table_indices(sb.read(1, FIXED))
-    mean = np.array(sb.read(d, t_mean), dtype=np.float64) * mean_step
+    m = sb.read(d, t_mean)
+    if major >= COMPACT:  # differences from the previous marker's same axis
+        for i in range(3, d):
+            m[i] += m[i - 3]
+    mean = np.array(m, dtype=np.float64) * mean_step
     if adaptive and kind != 0:
         raise ValueError("mask-adaptive runs need the identity basis")
     if kind == 0:

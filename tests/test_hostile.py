@@ -6,6 +6,7 @@ the payload parsers, which must refuse them or decode something well-formed.
 
 from __future__ import annotations
 
+import struct
 import time
 import zlib
 
@@ -16,6 +17,7 @@ from hypothesis import strategies as st
 
 import bstcodec
 from bstcodec.format import container
+from bstcodec.format.binary import ByteWriter
 
 #: A decode of these small files must finish well within this (seconds).
 DECODE_TIME_LIMIT = 1.0
@@ -109,12 +111,50 @@ def test_random_bytes(blob):
     _decode_or_refuse(container.SIGNATURE + blob)
 
 
+def _head(n_frames: int, n_markers: int, flags: int = 0, rest: bytes = b"") -> bytes:
+    """A major-4 HEAD payload (spec §4): varint F and P, flags; by default f64 rate, i64 first frame, f64 scale."""
+    w = ByteWriter()
+    w.u16(4)
+    w.u16(0)
+    w.varint(n_frames)
+    w.varint(n_markers)
+    w.u8(flags)
+    w.raw(rest or struct.pack("<dqd", 100.0, 0, 1.0))
+    w.text("mm")
+    return w.getvalue()
+
+
 def test_huge_declared_sizes_are_refused_before_allocating():
-    head = bytearray(CHUNKS[0].payload)
-    head[4:8] = (2**32 - 1).to_bytes(4, "little")  # frames
-    head[8:12] = (65535).to_bytes(4, "little")  # markers
     with pytest.raises(bstcodec.FormatError, match="implausible"):
-        bstcodec.decode(_rebuild(0, bytes(head)))
+        bstcodec.decode(_rebuild(0, _head(2**32 - 1, 65535)))
+
+
+@pytest.mark.parametrize(
+    ("head", "message"),
+    [
+        (_head(2**32, 1), "frame count"),
+        (_head(0, 1), "at least 1"),
+        (_head(10, 65536), "exceeds"),
+        (_head(10, 1, flags=8), "HEAD flags"),
+        (_head(10, 1, flags=1, rest=b"\x00" + struct.pack("<qd", 0, 1.0)), "frame rate must be positive"),
+        (_head(10, 1, flags=1, rest=b"\x80\x80\x80\x80\x10" + struct.pack("<qd", 0, 1.0)), "frame rate"),
+        (_head(10, 1, flags=2, rest=struct.pack("<dq", 100.0, 0) + b"\x00"), "millimetres per unit must be positive"),
+        (_head(10, 1, rest=struct.pack("<dqd", float("nan"), 0, 1.0)), "frame rate"),
+    ],
+)
+def test_malformed_compact_head_is_refused(head, message):
+    """Format 4.0's HEAD varints and flags (spec §4): each out-of-range field refused, naming it."""
+    with pytest.raises(bstcodec.FormatError, match=message):
+        bstcodec.decode(_rebuild(0, head))
+
+
+def test_compact_head_numbers_decode():
+    """Whole rate and scale as varints, a negative first frame as a zigzag varint (spec §4)."""
+    motion = bstcodec.decode(SAMPLE)
+    data = _rebuild(0, _head(motion.n_frames, motion.n_markers, flags=7, rest=bytes([200, 1, 5, 10])))
+    got = bstcodec.decode(data)
+    assert (got.rate, got.first_frame) == (200.0, -3)
+    np.testing.assert_array_equal(np.isnan(got.points), np.isnan(motion.points))
 
 
 def test_oversized_chunk_length_is_refused():

@@ -15,6 +15,7 @@ import pytest
 
 import bstcodec
 from bstcodec.coding.entropy import TABLE_FILE
+from tools import make_vectors
 
 from . import reference_decoder
 
@@ -190,21 +191,12 @@ def test_encoder_reproduces_the_vector_up_to_float_rounding():
     assert rmse <= case["options"]["rmse"]
 
 
-def _as_major(data: bytes, major: int) -> bytes:
-    """``data`` with HEAD's major version replaced (CRC renewed)."""
-    from bstcodec.format import container
-
-    chunks = [(c.type, c.payload) for c in container.iter_chunks(data)][:-1]
-    head = major.to_bytes(2, "little") + chunks[0][1][2:]
-    return container.assemble([("HEAD", head), *chunks[1:]])
-
-
 @pytest.mark.parametrize("name", ["pca-segments", "identity-runs", "pca-groups", "lossless-float32"])
 def test_a_2x_file_decodes_as_before(name):
     """Format 3.0 only adds COPY and SHAP kind 3: a 2.0 file without them decodes to the same values, both decoders."""
     from bstcodec.apps import info
 
-    data = _as_major((VECTORS / f"{name}.bst").read_bytes(), 2)
+    data = make_vectors.as_major((VECTORS / f"{name}.bst").read_bytes(), 2)
     expected = _expected(f"{name}.json")["points"]
     assert info.summary(data)["format_version"] == "2.0"
     np.testing.assert_allclose(bstcodec.decode(data).points, expected, atol=TOLERANCE_MM)

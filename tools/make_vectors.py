@@ -46,7 +46,7 @@ from bstcodec.extras import (  # noqa: E402
     Extras,
     HeaderEvents,
 )
-from bstcodec.format import container  # noqa: E402
+from bstcodec.format import bitstream, container  # noqa: E402
 from bstcodec.format.binary import ByteReader, ByteWriter  # noqa: E402
 from bstcodec.model import copies, exact  # noqa: E402
 
@@ -593,7 +593,7 @@ def _lattice_channel(ints) -> channels.Channel:
 
 
 def _n_frames(data: bytes) -> int:
-    return struct.unpack_from("<I", _chunk_list(data)[0][1], 4)[0]
+    return bitstream.read(data).coded.header.n_frames
 
 
 def _analogs_not_per_frame(data: bytes) -> bytes:
@@ -672,12 +672,32 @@ def _copy_into_valid(data: bytes) -> bytes:
     return _edit_copies(data, dst=[1])
 
 
+def as_major(data: bytes, major: int) -> bytes:
+    """``data`` (this encoder's major) as a file of an older ``major`` (2 or 3): HEAD in their layout
+    (u32 counts, f64 rate, i64 first frame, f64 millimetres per unit) and SHAP's mean as coordinates.
+    """
+    from unittest import mock
+
+
+
+    coded = bitstream.read(data).coded
+    h = coded.header
+    head = ByteWriter()
+    head.u16(major)
+    head.u16(0)
+    for value, fmt in ((h.n_frames, "<I"), (h.n_markers, "<I"), (h.rate, "<d"), (h.first_frame, "<q")):
+        head.raw(struct.pack(fmt, value))
+    head.f64(h.mm_per_unit)
+    head.text(h.units)
+    with mock.patch.object(bitstream, "mean_differences", lambda m: np.asarray(m, dtype=np.int64)):
+        shape = bitstream.shape_payload(coded)
+    swap = {"HEAD": head.getvalue(), "SHAP": shape}
+    return container.assemble([(t, swap.get(t, p)) for t, p in _chunk_list(data)])
+
+
 def _copy_in_version_2(data: bytes) -> bytes:
     """The copies vector declaring format 2.0, which has no COPY chunk."""
-    chunks = _chunk_list(data)
-    head = bytearray(chunks[0][1])
-    head[0:2] = struct.pack("<H", 2)
-    return container.assemble([("HEAD", bytes(head))] + chunks[1:])
+    return as_major(data, 2)
 
 
 def _shared_source(data: bytes) -> bytes:
@@ -693,7 +713,7 @@ INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
     ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
     ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-    ("bad-version", "pca-segments", _bad_version, "format major version 4 (this decoder reads 2.x and 3.x)"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 5 (this decoder reads 2.x, 3.x and 4.x)"),
     ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
     ("empty", "pca-segments", lambda d: b"", "an empty file"),
     ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),

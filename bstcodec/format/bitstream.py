@@ -27,10 +27,25 @@ from .binary import ByteReader, ByteWriter, compress, decompress_exact
 
 T = TypeVar("T")
 
-FORMAT_MAJOR = 3
-#: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged.
-READABLE_MAJORS = (2, 3)
+FORMAT_MAJOR = 4
+#: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
+#: 4.0 changes the layout of HEAD and the mean of SHAP only (COMPACT_MAJOR).
+READABLE_MAJORS = (2, 3, 4)
 FORMAT_MINOR = 0
+#: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
+SHARED_MAJOR = 3
+#: From this major on, HEAD holds varints (HEAD_* flags) and SHAP the mean as differences between markers.
+COMPACT_MAJOR = 4
+#: HEAD flags (major >= COMPACT_MAJOR): the rate, the millimetres per unit are whole numbers stored as
+#: varints (else f64); the first frame is a zigzag varint (else i64).
+HEAD_INTEGER_RATE = 1
+HEAD_INTEGER_SCALE = 2
+HEAD_VARINT_FIRST = 4
+HEAD_FLAGS = HEAD_INTEGER_RATE | HEAD_INTEGER_SCALE | HEAD_VARINT_FIRST
+#: Whole numbers below this are stored as varints in HEAD (exact in f64).
+HEAD_INTEGER_LIMIT = 1 << 32
+#: Zigzag first frames below this magnitude are stored as varints (the varint holds 63 bits).
+HEAD_FIRST_LIMIT = 1 << 62
 
 #: Chunk types (upper-case first letter: critical; lower case: ancillary).
 LABELS = "LABL"
@@ -307,7 +322,7 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
         (LABELS, shared[LABELS]),
         (MODEL, _model_payload(coded)),
         (MASK, shared[MASK]),
-        (SHAPE, _shape_payload(coded)),
+        (SHAPE, shape_payload(coded)),
     ]
     if coded.coef_payloads is not None:
         chunks.extend((COEFFICIENTS, payload) for payload in coded.coef_payloads)
@@ -323,16 +338,34 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
 
 
 def _head_payload(h: Header) -> bytes:
+    integer_rate, integer_scale = _head_integer(h.rate), _head_integer(h.mm_per_unit)
+    varint_first = abs(h.first_frame) < HEAD_FIRST_LIMIT
     w = ByteWriter()
     w.u16(FORMAT_MAJOR)
     w.u16(FORMAT_MINOR)
-    w.u32(h.n_frames)
-    w.u32(h.n_markers)
-    w.f64(h.rate)
-    w.i64(h.first_frame)
-    w.f64(h.mm_per_unit)
+    w.varint(h.n_frames)
+    w.varint(h.n_markers)
+    w.u8(integer_rate * HEAD_INTEGER_RATE | integer_scale * HEAD_INTEGER_SCALE | varint_first * HEAD_VARINT_FIRST)
+    w.varint(int(h.rate)) if integer_rate else w.f64(h.rate)
+    w.varint(zigzag(h.first_frame)) if varint_first else w.i64(h.first_frame)
+    w.varint(int(h.mm_per_unit)) if integer_scale else w.f64(h.mm_per_unit)
     w.text(h.units)
     return w.getvalue()
+
+
+def _head_integer(x: float) -> bool:
+    """Whether HEAD stores ``x`` as a varint: a whole number in 1 .. HEAD_INTEGER_LIMIT - 1."""
+    return 1 <= x < HEAD_INTEGER_LIMIT and x == int(x)
+
+
+def zigzag(n: int) -> int:
+    """0, -1, 1, -2, ... as 0, 1, 2, 3, ..."""
+    return 2 * n if n >= 0 else -2 * n - 1
+
+
+def unzigzag(z: int) -> int:
+    """Inverse of :func:`zigzag`."""
+    return z // 2 if z % 2 == 0 else -(z + 1) // 2
 
 
 def _labels_payload(labels: list[str]) -> bytes:
@@ -433,16 +466,17 @@ def _mask_payload(mask: np.ndarray) -> bytes:
     return s.getvalue()
 
 
-def _shape_payload(coded: Coded) -> bytes:
+def shape_payload(coded: Coded) -> bytes:
     sh = coded.shape
     w = ByteWriter()
     w.u8(sh.kind)
     w.f64(sh.mean_step)
     w.f64(sh.basis_step)
-    t_mean = best_table(sh.mean_q)
+    stored = mean_differences(sh.mean_q)
+    t_mean = best_table(stored)
     s = SymbolWriter()
     s.add([t_mean], FIXED_TABLE)
-    s.add(sh.mean_q, t_mean)
+    s.add(stored, t_mean)
     if sh.kind in GROUPED_KINDS:
         s.add([len(sh.group_markers)], FIXED_TABLE)
         s.add(sh.group_markers, FIXED_TABLE)
@@ -459,6 +493,24 @@ def _shape_payload(coded: Coded) -> bytes:
         s.add(values, tables[column])
     w.raw(s.getvalue())
     return w.getvalue()
+
+
+def mean_differences(mean_q: np.ndarray) -> np.ndarray:
+    """What SHAP stores of the mean (major >= COMPACT_MAJOR): each coordinate less the previous marker's same one.
+
+    Markers on one body lie close together: the differences are far smaller than the coordinates.
+    """
+    out = np.array(mean_q, dtype=np.int64)
+    out[XYZ:] -= mean_q[:-XYZ]
+    return out
+
+
+def mean_sums(stored: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`mean_differences`: running sums down each axis (x, y, z) of the markers."""
+    out = np.array(stored, dtype=np.int64)
+    for axis in range(min(XYZ, len(out))):
+        out[axis::XYZ] = np.cumsum(out[axis::XYZ])
+    return out
 
 
 def gain_table(coded: Coded) -> int:
@@ -587,8 +639,8 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
 
     def mask_and_shape() -> tuple[np.ndarray, Shape, np.ndarray | None]:
         mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
-        shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data))
-        if header.format_major < FORMAT_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
+        shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data), header.format_major)
+        if header.format_major < SHARED_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
             raise FormatError(f"a {header.format_major}.x file cannot hold shared basis groups or COPY (added in 3.0)")
         if mdl["flags"] & FLAG_RUNS and shape.kind != SHAPE_IDENTITY:
             raise FormatError("mask-adaptive runs need the identity shape basis", chunk=MODEL)
@@ -655,20 +707,37 @@ def _read_head(chunk: container.Chunk) -> Header:
     r = _reader(chunk)
     major, minor = r.u16("format major version"), r.u16("format minor version")
     if major not in READABLE_MAJORS:
-        readable = " and ".join(f"{m}.x" for m in READABLE_MAJORS)
+        names = [f"{m}.x" for m in READABLE_MAJORS]
+        readable = ", ".join(names[:-1]) + " and " + names[-1]
         raise FormatError(f"format version {major}.{minor} is not supported (this decoder reads {readable})")
-    n_frames = r.u32("frame count")
-    n_markers = r.u32("marker count")
+    if major >= COMPACT_MAJOR:
+        n_frames = r.varint("frame count", MAX_FRAMES)
+        n_markers = r.varint("marker count")
+        flags = r.u8("HEAD flags")
+        if flags & ~HEAD_FLAGS:
+            raise r.error(f"unknown HEAD flags {flags:#x}")
+    else:
+        n_frames, n_markers, flags = r.u32("frame count"), r.u32("marker count"), 0
     if n_frames < 1:
         raise r.error("frame count must be at least 1")
     if n_markers > MAX_MARKERS:
         raise r.error(f"marker count {n_markers} exceeds {MAX_MARKERS}")
-    rate = r.finite("frame rate", positive=True)
-    first_frame = r.i64("first frame")
-    mm = r.finite("millimetres per unit", positive=True)
+    rate = _head_number(r, flags & HEAD_INTEGER_RATE, "frame rate")
+    first_frame = unzigzag(r.varint("first frame")) if flags & HEAD_VARINT_FIRST else r.i64("first frame")
+    mm = _head_number(r, flags & HEAD_INTEGER_SCALE, "millimetres per unit")
     units = r.text("units", limit=MAX_UNITS_BYTES)
     r.expect_end("HEAD chunk")
     return Header(n_frames, n_markers, rate, first_frame, units, mm, minor, major)
+
+
+def _head_number(r: ByteReader, integer: int, what: str) -> float:
+    """A positive HEAD number: a varint (>= 1) when ``integer``, else a finite f64."""
+    if not integer:
+        return r.finite(what, positive=True)
+    value = r.varint(what, HEAD_INTEGER_LIMIT - 1)
+    if value < 1:
+        raise r.error(f"{what} must be positive")
+    return float(value)
 
 
 def _check_expansion(header: Header, file_size: int) -> None:
@@ -783,7 +852,7 @@ def expand_runs(
     return np.repeat(is_valid, runs).reshape(n_markers, n_frames).T.copy()
 
 
-def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Shape:
+def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int, major: int = FORMAT_MAJOR) -> Shape:
     r = _reader(chunk)
     kind = r.u8("shape basis kind")
     if kind not in (SHAPE_IDENTITY, SHAPE_STORED, *GROUPED_KINDS):
@@ -796,6 +865,8 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int) -> Sh
     t_mean = int(s.read(1, FIXED_TABLE, "shape header")[0])
     _check_tables(r, [t_mean], "shape header")
     mean_q = s.read(dim, t_mean, "mean shape")
+    if major >= COMPACT_MAJOR:
+        mean_q = mean_sums(mean_q)
     shape = Shape(kind, mean_step, mean_q, basis_step)
     stored_ks = ks
     if kind in GROUPED_KINDS:

@@ -80,6 +80,8 @@ SHAPE_SKIP_MIN_BITS = 2048.0
 #: Fit, fill, refit: extra passes that replace the gaps by the decoded reconstruction,
 #: when at least REFILL_MIN_MISSING of the coordinates are missing.
 FILL_PASSES = 3
+#: Candidates within this share of the smallest file are all refilled (the refill may reorder them).
+REFILL_CANDIDATE_MARGIN = 0.01
 REFILL_MIN_MISSING = 0.02
 #: Byte-budget search: at most BYTES_ITERATIONS solves; it stops when the file
 #: is within BYTES_TOLERANCE of the budget or the RMSE bracket is this tight.
@@ -283,7 +285,7 @@ class Solver:
         # The candidates are independent: on a long recording they are solved side by side on the
         # codec's threads (on short ones the threads would mostly wait for each other's Python).
         outcomes = threads.run_each(solve, plans, side_by_side=self._in_two_threads)
-        best: Result | None = None
+        solved: list[Result] = []
         failure: BudgetError | None = None
         for result in outcomes:
             if isinstance(result, BudgetError):  # another candidate may still reach the target
@@ -291,13 +293,16 @@ class Solver:
                 continue
             if isinstance(result, Exception):
                 raise result
-            if best is None or result.size < best.size:
-                best = result
-        if best is None and self.choice.kind == "paper" and self.choice.ks is None and self.choice.kt is None:
-            best = self._paper_fallback(target)
-        if best is None:
+            solved.append(result)
+        if not solved and self.choice.kind == "paper" and self.choice.ks is None and self.choice.kt is None:
+            fallback = self._paper_fallback(target)
+            solved = [fallback] if fallback is not None else []
+        if not solved:
             raise failure
-        return self._finish(best, target)
+        smallest = min(r.size for r in solved)
+        # The refill moves sizes by a few percent: every candidate that close to the smallest is refilled.
+        close = [r for r in solved if r.size <= smallest * (1 + REFILL_CANDIDATE_MARGIN)]
+        return min((self._finish(r, target) for r in close), key=lambda r: r.size)
 
     def resolve(self, best: Result, rmse: float) -> Result:
         """:meth:`solve_rmse` for a tighter ``rmse``, keeping the plan ``best`` was solved with."""
