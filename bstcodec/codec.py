@@ -5,13 +5,14 @@ from __future__ import annotations
 import functools
 import inspect
 import math
+import warnings
 
 import numpy as np
 
-from . import extras
+from . import extras, source
 from .coding import entropy
 from .coding.channels import same_bits
-from .errors import BudgetError, FormatError, InputError, UsageError
+from .errors import BudgetError, DataLossWarning, FormatError, InputError, UsageError
 from .format import bitstream, container
 from .format.binary import VARINT_LIMIT
 from .format.bitstream import Coded, Header
@@ -207,7 +208,7 @@ def encode(
         units=motion.units,
         mm_per_unit=mm_per_unit(motion.units),
     )
-    extra = extra_chunks(motion, analogs, analog_error)
+    extra = extra_chunks(motion, analogs, analog_error, exact_words=lossless)
     stats = _stats(choice, target_rmse, target_bytes, source_bytes)
     long = motion.n_frames > stream.STREAM_FRAMES
     if long:  # block by block, in bounded memory
@@ -220,8 +221,10 @@ def encode(
         solver = Solver(analyse(motion.points), header, motion.labels, choice)
         coded, extra = _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound)
     else:
-        budgets = (target_rmse, target_bytes)
-        coded, extra, valid = _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies)
+        find_copies = find_copies and source.LAYOUT not in {t for t, _ in extra}  # (a copy fills a missing sample)
+        coded, extra, valid = _rounded_lossy_encoding(
+            motion, header, choice, extra, stats, (target_rmse, target_bytes), find_copies
+        )
     data = bitstream.write(coded, extra)
     if long:
         achieved, worst = stream.measure(motion.points, data)
@@ -236,7 +239,40 @@ def encode(
     out = bitstream.write(coded, extra)
     if target_bytes is not None and len(out) > target_bytes:
         out = data
+    if source.LAYOUT in {t for t, _ in extra}:
+        problem = source.check(motion, decode(out), lossless)
+        if problem is not None:  # (flac --verify's promise: never a file that does not give its source back)
+            warnings.warn(f"C3D layout not kept: {problem}", DataLossWarning, stacklevel=2)
+            plain = Motion(**{name: getattr(motion, name) for name in MOTION_FIELDS})
+            plain.extras = motion.extras.copy()
+            plain.extras.layout = None
+            return encode(plain, rmse=rmse, bytes=bytes, model=model, alpha=alpha, search=search, ks=ks, kt=kt,
+                          segment=segment, lossless=lossless, max_error=max_error, analogs=analogs,
+                          analog_error=analog_error, source_bytes=source_bytes, find_copies=find_copies)  # fmt: skip
     return out
+
+
+#: A lossy C3D layout writes the points on the source's lattice (or in float32): when that rounding
+#: pushes the RMSE over the budget, the model is solved again (at most this many times) for the
+#: budget scaled by target / achieved and COPY_RESOLVE_MARGIN.
+ROUNDING_RESOLVES = 3
+
+
+def _rounded_lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
+    """:func:`_lossy_encoding`, its RMSE budget met after the decoder's rounding to the C3D lattice."""
+    target_rmse, target_bytes = budgets
+    solve_rmse = target_rmse
+    for attempt in range(ROUNDING_RESOLVES + 1):
+        coded, chunks, valid = _lossy_encoding(
+            motion, header, choice, extra, stats, (solve_rmse, target_bytes), find_copies
+        )
+        if target_rmse is None or source.LAYOUT not in {t for t, _ in chunks}:
+            return coded, chunks, valid
+        achieved, _ = error_3d(motion.points, _decode_own(bitstream.write(coded, chunks), coded).points, valid)
+        if achieved <= target_rmse or attempt == ROUNDING_RESOLVES:
+            return coded, chunks, valid
+        solve_rmse *= target_rmse / achieved * COPY_RESOLVE_MARGIN
+    return coded, chunks, valid
 
 
 #: With copies, the chosen plan is solved again (at most this many times) with the model's own
@@ -277,6 +313,9 @@ LOSSLESS_LATTICE_QUANTA = (1.0, 2.0, 4.0, 8.0)
 LOSSLESS_FLOAT32_QUANTA = (64.0, 512.0, 4096.0, 32768.0)
 #: RMSE of the lossy layer under --max-error alone, as fractions of the bound.
 MAX_ERROR_LAYER_SHARES = (0.12, 0.2, 0.3, 0.45)
+#: A lossless layer finer than the coder resolves (coordinates that spread over many decades) is
+#: built at this multiple of the finest RMSE it resolves instead; EXAC's escapes take the residuals.
+LOSSLESS_FLOOR_MARGIN = 2.0
 
 
 def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
@@ -293,6 +332,8 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
             layers = [q * factor * n for n in LOSSLESS_LATTICE_QUANTA]
         else:
             layers = [_float32_spacing(motion.points[valid] / factor) * factor * n for n in LOSSLESS_FLOAT32_QUANTA]
+        floor = solver.min_rmse * LOSSLESS_FLOOR_MARGIN
+        layers = sorted({max(rmse, floor) for rmse in layers})
     else:
         layers = [target_rmse] if target_rmse is not None else [bound * f for f in MAX_ERROR_LAYER_SHARES]
     best, refusal = None, None
@@ -335,9 +376,12 @@ def _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless
 ANALOG_OPTIONS = ("lossless", "lossy", "drop")
 
 
-def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> list[tuple[str, bytes]]:
-    """PARM, ANLG, PMET and evnt chunks of ``motion.extras`` (what a C3D holds besides points), for
-    options :func:`check_options` has checked."""
+def extra_chunks(
+    motion: Motion, analogs: str, analog_error: float | None, exact_words: bool = False
+) -> list[tuple[str, bytes]]:
+    """PARM, ANLG, PMET, evnt and CLAY chunks of ``motion.extras`` (what a C3D holds besides points), for
+    options :func:`check_options` has checked. ``exact_words``: the points are coded losslessly, and
+    CLAY keeps every word of the source (see :mod:`bstcodec.source`)."""
     ex = motion.extras
     if ex is None:
         return []
@@ -363,7 +407,7 @@ def extra_chunks(motion: Motion, analogs: str, analog_error: float | None) -> li
         chunks.append((extras.POINT_META, extras.point_meta_payload(ex)))
     if ex.events is not None and not ex.events.empty():
         chunks.append((extras.HEADER_EVENTS, extras.events_payload(ex.events)))
-    return chunks
+    return source.with_layout(motion, chunks, analogs, exact_words)
 
 
 def _stats(choice: ModelChoice, rmse: float | None, size: int | None, source_bytes: int | None) -> bitstream.Stats:
@@ -420,6 +464,7 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
     types = {c.type for c in parsed.chunks}
     if copies.COPY in types and exact.EXACT in types:
         raise FormatError("a file cannot hold both COPY and EXAC")
+    source.check_chunks(parsed.chunks)
     if frames is not None and types & {copies.COPY, exact.EXACT}:  # they index the whole recording: decode it all
         parsed = bitstream.read(bytes(data))
     coded = parsed.coded
@@ -439,13 +484,17 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
     if frames is not None:
         _, start, stop = bitstream.segment_range(coded.segment_lengths, frames)
         points = points[start - f0 : stop - f0]
+    ex = _read_extras(parsed, start, stop, len(data))
+    layout = next((c for c in parsed.chunks if c.type == source.LAYOUT), None)
+    if layout is not None:
+        points, ex = source.read(layout, points, ex, coded.header.mm_per_unit, whole=frames is None)
     return Motion(
         points=points,
         labels=coded.labels,
         rate=coded.header.rate,
         first_frame=coded.header.first_frame + start,
         units=coded.header.units,
-        extras=_read_extras(parsed, start, stop, len(data)),
+        extras=ex,
     )
 
 

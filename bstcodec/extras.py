@@ -109,6 +109,8 @@ class Extras:
         (F, P) uint8 camera masks (bit i: camera i), or None.
     events
         The C3D header's events, or None.
+    layout
+        The source C3D's bytes as layout (:class:`bstcodec.io.c3dlayout.SourceLayout`), or None.
     """
 
     parameters: dict = field(default_factory=dict)
@@ -117,6 +119,7 @@ class Extras:
     camera_masks: np.ndarray | None = None
     analog_error: float | None = None
     events: HeaderEvents | None = None
+    layout: object | None = field(default=None, repr=False)
 
     def copy(self) -> Extras:
         return copy.deepcopy(self)

@@ -18,6 +18,7 @@ here is marked ``SPEC:`` in a comment.
 
 from __future__ import annotations
 
+import lzma
 import math
 import struct
 import zlib
@@ -35,7 +36,7 @@ LEVEL_LIMIT = 384
 #: Chunks that appear exactly once, and chunks that appear at most once (§2).
 ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
 AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
-CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "COEF", "BEND"}
+CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "CLAY", "COEF", "BEND"}
 #: §4: majors read; §16: what major 2 may not hold; from major 4, HEAD's varints and SHAP's mean differences.
 MAJORS = (2, 3, 4)
 COMPACT = 4
@@ -570,7 +571,8 @@ def apply_exact(
     """
     r = Reader(payload)
     kind = r.unpack("B")
-    if kind not in (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR):
+    escapes, kind = kind >= 0x80, kind & 0x7F  # §14: bit 7, residuals escaped after the symbol block
+    if kind not in (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR) or (escapes and kind == KIND_MAX_ERROR):
         raise ValueError("bad EXAC kind")
     q = r.finite()
     if kind != KIND_FLOAT32 and not q > 0:
@@ -594,11 +596,24 @@ def apply_exact(
         corr = np.array(sb.read(3 * n, tabs[markers[positions]].reshape(-1).tolist()), dtype=np.float64)
         decoded[positions] = decoded[positions] + corr.reshape(n, 3) * q
     else:
-        e = np.array(sb.read(3 * n_valid, tabs[markers].reshape(-1).tolist()), dtype=np.int64).reshape(n_valid, 3)
+        e = np.array(sb.read(3 * n_valid, tabs[markers].reshape(-1).tolist()), dtype=np.int64)
+        sb.finish()
+        if escapes:
+            count, at = r.varint(), -1
+            if not 1 <= count <= 3 * n_valid:
+                raise ValueError("bad EXAC escape count")
+            for _ in range(count):
+                at += 1 + r.varint()
+                z = r.varint()
+                if at >= 3 * n_valid or e[at] != 0 or z >= 2**35:
+                    raise ValueError("bad EXAC escape")
+                e[at] = z // 2 if z % 2 == 0 else -(z + 1) // 2
         ties = np.zeros(3 * n_valid, dtype=bool)
         ties[positions] = True
-        decoded = _lossless(kind, decoded / mm_per_unit, q, ties.reshape(n_valid, 3), e) * mm_per_unit
-    sb.finish()
+        decoded = _lossless(kind, decoded / mm_per_unit, q, ties.reshape(n_valid, 3), e.reshape(n_valid, 3))
+        decoded = decoded * mm_per_unit
+    if kind == KIND_MAX_ERROR:
+        sb.finish()
     r.done()
     out = points.copy()
     out[frames, markers] = decoded
@@ -957,6 +972,63 @@ def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int) -> dic
         out["layout"].update(layout)
     if "evnt" in parts:
         out["header_events"] = read_header_events(parts["evnt"][0])
+    if "CLAY" in parts:
+        out["source_layout"] = read_source_layout(parts["CLAY"][0], n_frames, n_markers)
+    return out
+
+
+def _packed(r: Reader) -> bytes:
+    """§18 packed string: u8 method (0 stored, 1 zstd, 2 raw LZMA2 with a 2^23-byte dictionary), size, length."""
+    method, size, length = r.unpack("B"), r.varint(), r.varint()
+    blob = r.take(length)
+    if method == 0 and length == size:
+        return blob
+    if method == 1:
+        return zstd_exact(blob, size)
+    if method == 2 and size <= (1 << 16) * (length + 1):
+        d = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=[{"id": lzma.FILTER_LZMA2, "dict_size": 1 << 23}])
+        out = d.decompress(blob, max_length=size)
+        if len(out) == size and d.eof and not d.unused_data:
+            return out
+    raise ValueError("bad packed string")
+
+
+def _planes(blob: bytes, n: int, width: int) -> np.ndarray:
+    """§18 byte planes: byte k of word i at k n + i."""
+    if len(blob) != n * width:
+        raise ValueError("byte planes of the wrong size")
+    b = np.frombuffer(blob, dtype=np.uint8).reshape(width, n).astype(np.uint64)
+    return sum(b[k] << np.uint64(8 * k) for k in range(width)) if width else np.zeros(n, dtype=np.uint64)
+
+
+def read_source_layout(payload: bytes, n_frames: int, n_markers: int) -> dict:
+    """§18 ``CLAY``: the stored parts of the source C3D's layout (the prediction needs a C3D writer)."""
+    r = Reader(payload)
+    out = {"flags": r.unpack("B"), "processor": r.unpack("B"), "storage": r.unpack("B"), "analog_words": r.varint()}
+    if out["flags"] & ~3 or out["processor"] not in (84, 85, 86) or out["storage"] not in (0, 1):
+        raise ValueError("bad CLAY header")
+    width = 2 if out["storage"] == 0 else 4
+    out["prefix"], out["tail"] = _packed(r), _packed(r)
+    fields = _planes(_packed(r), n_frames * n_markers, 2).reshape(n_markers, n_frames).T
+    if out["storage"] == 1 and (fields > 0xFF00).any():
+        raise ValueError("float field above 0xFF00")
+    out["fields"] = fields.astype(np.uint16)
+    out["hidden_mode"] = r.unpack("B")
+    if out["hidden_mode"] not in (0, 1):
+        raise ValueError("bad hidden mode")
+    hidden = _packed(r)
+    if len(hidden) % (3 * width):
+        raise ValueError("hidden words are not three per missing sample")
+    out["hidden"] = _planes(hidden, len(hidden) // width, width)
+    e = Reader(_packed(r))
+    n_words = n_frames * (4 * n_markers + out["analog_words"])
+    count = e.varint()
+    if count > n_words:
+        raise ValueError("too many exceptions")
+    positions = _positions([e.varint() for _ in range(count)], n_words)
+    out["exceptions"] = (positions, _planes(e.take(count * width), count, width))
+    e.done()
+    r.done()
     return out
 
 

@@ -12,12 +12,14 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 import bstcodec
 from bstcodec.extras import Extras
 from bstcodec.format import container
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
+from . import reference_decoder
 from .conftest import shared_recordings
 from .strategies import motions
 
@@ -188,3 +190,61 @@ def test_bad_exactness_options_are_usage_errors(options):
     motion = bstcodec.Motion(np.ones((4, 1, 3)), ["a"], 100.0)
     with pytest.raises(bstcodec.UsageError):
         bstcodec.encode(motion, **options)
+
+
+# --------------------------------------------------------------------------- any float32 (issue 27)
+
+#: Adversarial recordings: every float32 bit pattern (denormals, -0.0, ±3.4e38, values either side
+#: of zero); NaN and infinities are missing samples.
+ANY_FLOAT32 = hnp.arrays(
+    np.uint32, st.tuples(st.integers(1, 40), st.integers(1, 4), st.just(3)), elements=st.integers(0, 2**32 - 1)
+)
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+@given(words=ANY_FLOAT32)
+def test_lossless_never_refuses_float32_values(words):
+    values = words.view(np.float32).astype(np.float64)
+    values[~np.isfinite(values).all(axis=-1)] = np.nan
+    source = bstcodec.Motion(values, [f"m{i}" for i in range(values.shape[1])], 100.0)
+    data = bstcodec.encode(source, lossless=True)
+    decoded = bstcodec.decode(data)
+    valid = source.valid()
+    assert np.array_equal(decoded.valid(), valid)
+    assert np.array_equal(_bits(decoded.points[valid]), _bits(source.points[valid]))  # -0.0 stays -0.0
+    # (Not compared with the reference decoder here: near 0 mm, within about 1e-4 of the largest
+    # coordinate, a float32 prediction depends on the decoder's rounding of x; spec §14.)
+
+
+def test_float32_coordinates_across_zero_are_escaped():
+    """Coordinates that spread over every decade (one sample at ±3e38 mm): the lossy layer cannot
+    follow the small ones, whose residuals are escaped (EXAC kind bit 7) instead of refused."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 2, 300)[:, None, None]
+    values = (np.sin(5 * t + np.arange(4)[None, :, None]) * 2 + rng.normal(0, 0.5, (300, 4, 3))).astype(np.float32)
+    values[10, 1] = [3e38, -3e38, 1e-45]
+    source = bstcodec.Motion(values.astype(np.float64), ["a", "b", "c", "d"], 100.0)
+    data = bstcodec.encode(source, lossless=True)
+    assert _exact_kind(data) == KIND_FLOAT32 | 0x80
+    assert np.array_equal(_bits(bstcodec.decode(data).points), _bits(source.points))
+
+
+def test_both_decoders_read_escapes():
+    """A layer on the other side of zero (ordered float32 residuals beyond 2^31): the library's EXAC
+    reader and the reference decoder's give the source back from the same escaped payload."""
+    from bstcodec.model import exact
+
+    rng = np.random.default_rng(5)
+    source = rng.normal(0, 500.0, (50, 3, 3)).astype(np.float32).astype(np.float64)
+    layer = -source
+    valid = np.ones(source.shape[:2], dtype=bool)
+    payload = exact.lossless_payload(source, layer, valid, 1.0, exact.KIND_FLOAT32, 0.0)
+    assert payload[0] == exact.KIND_FLOAT32 | exact.ESCAPES
+    assert np.array_equal(_bits(exact.apply(payload, 0, layer, valid, 1.0)), _bits(source))
+    reference, _ = reference_decoder.apply_exact(payload, layer, valid, 1.0)
+    assert np.array_equal(_bits(reference), _bits(source))
+    with pytest.raises(bstcodec.FormatError):  # an escape flag on a payload without escapes
+        exact.apply(payload[:1] + exact.lossless_payload(source, source, valid, 1.0, 1, 0.0)[1:], 0, source, valid, 1.0)

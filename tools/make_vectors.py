@@ -678,8 +678,6 @@ def as_major(data: bytes, major: int) -> bytes:
     """
     from unittest import mock
 
-
-
     coded = bitstream.read(data).coded
     h = coded.header
     head = ByteWriter()

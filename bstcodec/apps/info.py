@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..format import bitstream, container
+from ..format import bitstream, container, layoutchunk
 from ..format.bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
 from ..model import copies
 from ..motion import XYZ
@@ -74,9 +74,18 @@ def summary(data: bytes) -> dict:
         if st.source_bytes:
             out["source_bytes"] = st.source_bytes
             out["ratio_source"] = st.source_bytes / len(data)
+    out["source_c3d"] = _source_c3d(parsed)
     if parsed.unknown:
         out["unknown_chunks"] = parsed.unknown
     return out
+
+
+def _source_c3d(parsed) -> str:
+    """What the file gives back of a source C3D: "byte for byte", "layout" (lossy coordinates) or "none"."""
+    layout = next((c for c in parsed.chunks if c.type == layoutchunk.LAYOUT), None)
+    if layout is None or not layout.payload:
+        return "none"
+    return "byte for byte" if layout.payload[0] & layoutchunk.FLAG_EXACT else "layout"
 
 
 def _basis_name(shape) -> str:
@@ -84,6 +93,13 @@ def _basis_name(shape) -> str:
         shared = ", shared by subjects with one marker set" if shape.kind == SHAPE_SHARED else ""
         return f"pca per subject ({'+'.join(str(int(n)) for n in shape.group_markers)} markers{shared})"
     return "pca" if shape.kind == SHAPE_STORED else "identity"
+
+
+_SOURCE_WORDS = {
+    "byte for byte": "reproduced byte for byte (verified when encoded)",
+    "layout": "layout kept: only the points' x, y, z words differ from the source",
+    "none": "not reproduced byte for byte (no source layout)",
+}
 
 
 def render(info: dict, name: str) -> str:
@@ -116,6 +132,7 @@ def render(info: dict, name: str) -> str:
         if "target_bytes" in info:
             target = f" (target size {info['target_bytes']} bytes)"
         lines.append(f"error     3D RMSE {info['rmse_mm']:.4g} mm, max {info['max_error_mm']:.4g} mm{target}")
+    lines.append(f"source    C3D {_SOURCE_WORDS[info['source_c3d']]}")
     lines.append("chunks    " + ", ".join(f"{k} {v}" for k, v in info["chunks"].items()))
     ratio = f"ratio     {info['ratio_float32']:.1f}x float32 points"
     if "ratio_source" in info:

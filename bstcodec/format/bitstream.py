@@ -29,13 +29,15 @@ T = TypeVar("T")
 
 FORMAT_MAJOR = 4
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
-#: 4.0 changes the layout of HEAD and the mean of SHAP only (COMPACT_MAJOR).
+#: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR).
 READABLE_MAJORS = (2, 3, 4)
 FORMAT_MINOR = 0
 #: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
 SHARED_MAJOR = 3
 #: From this major on, HEAD holds varints (HEAD_* flags) and SHAP the mean as differences between markers.
 COMPACT_MAJOR = 4
+#: The first major with CLAY (the source C3D's layout).
+LAYOUT_MAJOR = 4
 #: HEAD flags (major >= COMPACT_MAJOR): the rate, the millimetres per unit are whole numbers stored as
 #: varints (else f64); the first frame is a zigzag varint (else i64).
 HEAD_INTEGER_RATE = 1
@@ -583,7 +585,7 @@ class ParsedFile:
 
 #: Chunk types handled by other modules (each at most once): copies, C3D parameters, analogs,
 #: point meta data, exact points, and the ancillary C3D header events.
-EXTRA_CHUNK_TYPES = {COPY, "PARM", "ANLG", "PMET", "EXAC", "evnt"}
+EXTRA_CHUNK_TYPES = {COPY, "PARM", "ANLG", "PMET", "EXAC", "evnt", "CLAY"}
 
 
 def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:
@@ -623,6 +625,8 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
         if len(by_type.get(single, [])) > 1:
             raise FormatError(f"more than one {single} chunk", offset=by_type[single][1].offset - 8, chunk=single)
     header = _read_head(by_type[container.HEAD][0])
+    if "CLAY" in by_type and header.format_major < LAYOUT_MAJOR:
+        raise FormatError("a file before 4.0 cannot hold CLAY", chunk="CLAY")
     _check_expansion(header, len(data))
     labels = _read_labels(by_type[LABELS][0], header.n_markers)
     mdl = _read_model(by_type[MODEL][0], header)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataLossWarning, InputError, TruncatedInputWarning, UnsupportedError
+from ..errors import DataLossWarning, InputError, TruncatedInputWarning
 from ..extras import (
     EVENT_LABEL_BYTES,
     MAX_HEADER_EVENTS,
@@ -22,7 +22,7 @@ from ..extras import (
 )
 from ..motion import XYZ, Motion
 from ..units import mm_per_unit
-from . import c3dcheck, c3dwriter
+from . import c3dcheck, c3dlayout, c3dwriter
 
 #: Parameters holding point labels: LABELS, then LABELS2, LABELS3, ... (> 255 markers).
 LABEL_PARAMETERS = ("LABELS",) + tuple(f"LABELS{i}" for i in range(2, 100))
@@ -33,23 +33,19 @@ LAYOUT_PARAMETERS = c3dwriter.LAYOUT_PARAMETERS
 
 
 def _open(path: str | os.PathLike):
-    """ezc3d's reading of ``path``, and the frame count its POINT:FRAMES parameter declares (None: unknown)."""
-    import ezc3d
-
+    """ezc3d's reading of ``path`` (a MIPS file through its Intel image), the bytes it read, the
+    file's bytes, and the frame count its POINT:FRAMES parameter declares (None: unknown)."""
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: no such file")
     declared = c3dcheck.declared_frames(p)
+    data = p.read_bytes()
     try:
-        c = ezc3d.c3d(str(p), extract_forceplat_data=False)
+        c, image = c3dlayout.ezc3d_view(data)
     except (RuntimeError, OSError, ValueError, IndexError) as exc:
         message = str(exc).split(":")[0].strip()
-        if "MIPS" in str(exc) or "processor" in str(exc).lower():
-            raise UnsupportedError(
-                f"{p}: SGI/MIPS processor format is not supported (ezc3d reads Intel and DEC files only)"
-            ) from exc
         raise InputError(f"{p}: not a readable C3D file ({message})") from exc
-    return c, declared
+    return c, image, data, declared
 
 
 def read_labels(parameters: dict, n_points: int) -> list[str]:
@@ -78,14 +74,14 @@ def _pack_cameras(masks: np.ndarray) -> np.ndarray:
 
 
 def read_c3d(path: str | os.PathLike) -> Motion:
-    """Read a C3D file: marker trajectories plus, in ``extras``, everything else it holds.
+    """Read a C3D file: marker trajectories plus, in ``extras``, everything else it holds (and, in
+    ``extras.layout``, its bytes as layout, from which :func:`write_c3d` gives them back).
 
     Samples with a negative residual or NaN coordinates are missing (NaN).
     """
-    c, declared = _open(path)
+    c, image, data, declared = _open(path)
     points = c["data"]["points"]
-    n_points = points.shape[1]
-    if n_points == 0:
+    if points.shape[1] == 0:
         raise InputError(f"{path}: the file has no 3D points to encode")
     if points.shape[2] == 0:
         truncated = f" (truncated: POINT:FRAMES declares {declared})" if declared else ""
@@ -97,6 +93,17 @@ def read_c3d(path: str | os.PathLike) -> Motion:
             TruncatedInputWarning,
             stacklevel=2,
         )
+    motion = motion_of(c, image)
+    motion.extras.layout = c3dlayout.capture(
+        data, motion.extras.parameters, motion.points, motion.extras.analogs, mm_per_unit(motion.units)
+    )
+    return motion
+
+
+def motion_of(c, image: bytes) -> Motion:
+    """The recording ezc3d read (``c``) from the Intel or DEC C3D bytes ``image`` (no layout)."""
+    points = c["data"]["points"]
+    n_points = points.shape[1]
     parameters = _plain_parameters(c)
     units_value = parameters.get("POINT", {}).get("UNITS", {}).get("value", ["mm"])
     units = (str(units_value[0]).strip() if len(units_value) else "") or "mm"
@@ -112,7 +119,7 @@ def read_c3d(path: str | os.PathLike) -> Motion:
         analogs=analogs[0].astype(np.float64) if analogs.size else None,
         residuals=residuals if residuals is not None and not _trivial_residuals(residuals, xyz) else None,
         camera_masks=_cameras_or_none(meta.get("camera_masks")),
-        events=_header_events(path, c["header"]["events"]),
+        events=header_events(image[: c3dwriter.BLOCK_BYTES], c["header"]["events"]),
     )
     return Motion(
         points=xyz,
@@ -124,14 +131,12 @@ def read_c3d(path: str | os.PathLike) -> Motion:
     )
 
 
-def _header_events(path: str | os.PathLike, events: dict) -> HeaderEvents | None:
-    """The header's event block: key, count, flags and label bytes from the file, times from ezc3d.
+def header_events(header: bytes, events: dict) -> HeaderEvents | None:
+    """The event block of an (Intel) header block: key, count, flags and label bytes from it, times from ezc3d.
 
     ezc3d converts the times from the file's processor format; the key and the
     count are little-endian words in Intel and DEC files. None for an all-zero block.
     """
-    with open(path, "rb") as f:
-        header = f.read(c3dwriter.BLOCK_BYTES)
     if len(header) < c3dwriter.BLOCK_BYTES or len(events["events_time"]) != MAX_HEADER_EVENTS:
         return None
     labels = header[c3dwriter.H_EVENT_LABELS : c3dwriter.H_EVENT_LABELS + MAX_HEADER_EVENTS * EVENT_LABEL_BYTES]
@@ -168,9 +173,15 @@ def write_c3d(motion: Motion, path: str | os.PathLike) -> None:
     (NaN, or a negative stored residual) get a negative residual.
     """
     extras = motion.extras if isinstance(motion.extras, Extras) else None
+    if extras is not None and extras.layout is not None:
+        data = c3dlayout.render(extras.layout, motion.points, extras.analogs)
+        if data is not None:
+            with open(path, "wb") as f:
+                f.write(data)
+            return
     parameters = _set_parameters(extras.parameters if extras is not None else {}, motion)
     residuals, cameras, analogs = _fitting_extras(extras, motion)
-    points = _file_units(motion.points, mm_per_unit(motion.units), _point_scale(parameters))
+    points = c3dlayout.file_units(motion.points, mm_per_unit(motion.units), c3dlayout.point_scale(parameters))
     c3dwriter.write(
         path,
         parameters=parameters,
@@ -279,28 +290,3 @@ def _fitting_extras(extras: Extras | None, motion: Motion) -> tuple:
         )
     values = (extras.residuals, extras.camera_masks, analogs)
     return tuple(value if ok else None for value, ok in zip(values, fits.values(), strict=True))
-
-
-def _point_scale(parameters: dict) -> float:
-    """POINT:SCALE as the file stores it (float32), or -1."""
-    value = np.asarray(parameters.get("POINT", {}).get("SCALE", {}).get("value", []), dtype=np.float64).ravel()
-    return float(np.float32(value[0])) if value.size else c3dwriter.FLOAT_SCALE
-
-
-def _file_units(points_mm: np.ndarray, factor: float, scale: float) -> np.ndarray:
-    """Millimetres back to the file's unit, undoing :func:`read_c3d`'s ``* factor`` exactly where possible.
-
-    Where the quotient is not itself what the file held, the lattice value
-    ``r * scale`` (integer files) or the float32 value that ``* factor`` maps
-    to the same millimetres is used instead.
-    """
-    points = points_mm / factor
-    if factor == 1.0:
-        return points
-    with np.errstate(invalid="ignore", over="ignore"):
-        candidates = [points.astype(np.float32).astype(np.float64)]
-        if scale > 0:
-            candidates.insert(0, np.rint(points / scale) * scale)
-        for candidate in reversed(candidates):  # the first candidate wins where several match
-            points = np.where(candidate * factor == points_mm, candidate, points)
-    return points

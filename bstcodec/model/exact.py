@@ -33,6 +33,11 @@ KIND_LATTICE = 0
 KIND_FLOAT32 = 1
 KIND_MAX_ERROR = 2
 KINDS = (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR)
+#: Kind byte flag (kinds 0 and 1, format 4.0): residuals too large for a symbol follow the symbol
+#: block as escapes (a float32 coordinate whose prediction lies across zero is billions of steps away).
+ESCAPES = 0x80
+#: An escaped residual's magnitude (two ordered float32 values, or two lattice integers, differ by less).
+ESCAPE_LIMIT = 1 << 34
 #: A prediction within this fraction of a step (or float32 spacing) of a rounding
 #: boundary is listed as a tie and rounded down by every decoder.
 TIE_EPS = 1e-3
@@ -136,12 +141,27 @@ def lossless_payload(original_mm, decoded_mm, valid, mm_per_unit: float, kind: i
         _, tie = _float32_prediction(x)
     ties = np.flatnonzero(tie)
     e = r - _predict(kind, x, q, tie)
-    if np.abs(e).max(initial=0) > MAX_MAGNITUDE:
-        raise InputError("the lossless residuals are too large (the lossy layer is too coarse)")
+    escaped = np.flatnonzero(np.abs(e) > MAX_MAGNITUDE)
     markers = np.nonzero(valid)[1]
-    return _write(
-        kind, q, ties, e, np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers)), XYZ * valid.shape[1]
-    )
+    groups = np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers))
+    if not escaped.size:
+        return _write(kind, q, ties, e, groups, XYZ * valid.shape[1])
+    big = e[escaped]
+    if np.abs(big).max() >= ESCAPE_LIMIT:  # (only a lattice prediction far off its own range)
+        raise InputError("the lossless residuals are too large (the lossy layer is too coarse)")
+    symbols = e.copy()
+    symbols[escaped] = 0
+    w = ByteWriter()
+    w.raw(_write(kind | ESCAPES, q, ties, symbols, groups, XYZ * valid.shape[1]))
+    w.varint(len(escaped))
+    for gap, value in zip(np.diff(escaped, prepend=-1) - 1, big, strict=True):
+        w.varint(int(gap))
+        w.varint(_zigzag(int(value)))
+    return w.getvalue()
+
+
+def _zigzag(v: int) -> int:
+    return 2 * v if v >= 0 else -2 * v - 1
 
 
 def max_error_payload(original_mm, decoded_mm, valid, bound_mm: float) -> bytes:
@@ -175,12 +195,28 @@ def _write(kind: int, q: float, positions: np.ndarray, values: np.ndarray, group
     return w.getvalue()
 
 
+def _read_escapes(r: ByteReader, n_values: int) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, residuals) of the escapes: count, then (gap, zigzag residual) pairs."""
+    count = r.varint("escape count", limit=n_values)
+    if not count:
+        raise r.error("an escape flag without escapes")
+    where, values, last = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64), -1
+    for j in range(count):
+        last += 1 + r.varint("escape gap", limit=n_values)
+        z = r.varint("escaped residual", limit=2 * ESCAPE_LIMIT)
+        where[j], values[j] = last, (z >> 1) ^ -(z & 1)
+    if last >= n_values:
+        raise r.error("escape position out of range")
+    return where, values
+
+
 def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray, mm_per_unit: float) -> np.ndarray:
     """Return ``decoded_mm`` made exact (kinds 0, 1) or corrected (kind 2), for valid samples."""
     r = ByteReader(payload, offset, EXACT)
     kind = r.u8("exactness kind")
-    if kind not in KINDS:
-        raise r.error(f"unknown exactness kind {kind}")
+    escapes, kind = bool(kind & ESCAPES), kind & ~ESCAPES
+    if kind not in KINDS or (escapes and kind == KIND_MAX_ERROR):
+        raise r.error(f"unknown exactness kind {kind | (ESCAPES if escapes else 0)}")
     q = r.finite("exactness step", positive=kind != KIND_FLOAT32)
     n_valid = int(valid.sum())
     s = SymbolReader(r)
@@ -205,6 +241,7 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
         groups = np.repeat(markers[positions], XYZ) * XYZ + np.tile(np.arange(XYZ), count)
         c = s.read(count * XYZ, tables[groups], "corrections").reshape(count, XYZ)
         coords[positions] += c * q
+        s.finish("EXAC symbols")
     else:
         groups = np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers))
         e = s.read(n_valid * XYZ, tables[groups], "lossless residuals")
@@ -213,11 +250,17 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
             raise r.error("lossless predictions out of range (corrupt quantum)")
         tie = np.zeros(len(x), dtype=bool)
         tie[positions] = True
+        s.finish("EXAC symbols")
+        if escapes:
+            where, values = _read_escapes(r, len(e))
+            if (e[where] != 0).any():
+                raise r.error("an escaped residual's symbol is not 0")
+            e = e.astype(np.int64)
+            e[where] = values
         total = _predict(kind, x, q, tie) + e
         if kind == KIND_FLOAT32 and total.size and (total.min() < -(2**31) or total.max() >= 2**31):
             raise r.error("lossless float32 values out of range")
         coords = (_values(kind, total, q) * mm_per_unit).reshape(-1, XYZ)
-    s.finish("EXAC symbols")
     r.expect_end("EXAC chunk")
     if not np.isfinite(coords).all():
         raise r.error("the exact reconstruction is not finite")

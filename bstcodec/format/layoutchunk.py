@@ -1,0 +1,279 @@
+"""``CLAY``: the source C3D's layout in ``.bst`` (``spec/bst-format.md`` §18).
+
+The decoder predicts every data word from the decoded points and analogs
+(:func:`bstcodec.io.c3dlayout.predicted_words`); the chunk holds what the values
+do not give: the bytes before the data and after it, the residual/camera word
+of every sample as (residual byte, camera byte) fields, the x, y, z words of
+the missing samples, and every other word that differs from its prediction.
+"""
+
+from __future__ import annotations
+
+import lzma
+from dataclasses import replace
+
+import numpy as np
+
+from ..errors import FormatError
+from ..io.c3dlayout import MISSING_FIELD, POINT_WORDS, SourceLayout, fourth_fields, fourth_words, predicted_words
+from ..io.c3draw import PROCESSORS
+from ..motion import XYZ
+from .binary import VARINT_LIMIT, ByteReader, ByteWriter, compress, decompress_exact
+
+LAYOUT = "CLAY"
+#: Flags: bit 0, every word of the source is kept (the file decodes to its source byte for byte);
+#: bit 1, the C3D parameters and header events are read from the prefix (no PARM, no evnt chunk).
+FLAG_EXACT, FLAG_PARAMETERS = 1, 2
+FLAGS = FLAG_EXACT | FLAG_PARAMETERS
+#: Packed byte strings: stored, one zstd frame, or one raw LZMA2 stream (dictionary LZMA_DICT bytes).
+PACK_STORED, PACK_ZSTD, PACK_LZMA2 = 0, 1, 2
+LZMA_DICT = 1 << 23
+_LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "dict_size": LZMA_DICT}]
+_LZMA_ENCODE = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "dict_size": LZMA_DICT}]
+#: Largest prefix (255 blocks of parameters after up to 255 blocks of header and gap) and tail.
+MAX_PREFIX_BYTES = 1 << 18
+MAX_TAIL_BYTES = 1 << 28
+#: The missing samples' coordinate words: as stored, or as differences from the previous frame's word.
+HIDDEN_RAW, HIDDEN_DELTA = 0, 1
+STORAGE_INTEGER, STORAGE_FLOAT = 0, 1
+
+
+# --------------------------------------------------------------------------- packed strings
+
+
+def _pack(w: ByteWriter, blob: bytes) -> None:
+    """u8 method, varint size, varint packed length, packed bytes: the smallest of the three methods."""
+    candidates = [(PACK_STORED, blob)]
+    if blob:
+        candidates.append((PACK_ZSTD, compress(blob)))
+        candidates.append((PACK_LZMA2, lzma.compress(blob, format=lzma.FORMAT_RAW, filters=_LZMA_ENCODE)))
+    method, packed = min(candidates, key=lambda c: (len(c[1]), c[0]))
+    w.u8(method)
+    w.varint(len(blob))
+    w.varint(len(packed))
+    w.raw(packed)
+
+
+def _unpack(r: ByteReader, limit: int, what: str) -> bytes:
+    method = r.u8(f"{what} packing")
+    size = r.varint(f"{what} size", limit)
+    n = r.varint(f"{what} packed length", r.remaining())
+    at = r.offset
+    packed = bytes(r.take(n, what))
+    if method == PACK_STORED:
+        if n != size:
+            raise r.error(f"{what}: stored length {n} is not its size {size}")
+        return packed
+    if method == PACK_ZSTD:
+        return decompress_exact(packed, size, what, offset=at, chunk=LAYOUT)
+    if method == PACK_LZMA2:
+        if size > (n + 1) * (1 << 16):
+            raise FormatError(f"{what}: {size} bytes from {n} packed", offset=at, chunk=LAYOUT)
+        d = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=_LZMA_FILTERS)
+        try:
+            out = d.decompress(packed, max_length=size)
+        except lzma.LZMAError as exc:
+            raise FormatError(f"{what} is not an LZMA2 stream: {exc}", offset=at, chunk=LAYOUT) from exc
+        if len(out) != size or not d.eof or d.unused_data:
+            raise FormatError(f"{what}: the LZMA2 stream does not hold exactly {size} bytes", offset=at, chunk=LAYOUT)
+        return out
+    raise r.error(f"unknown packing {method} of {what}")
+
+
+def _planes(words: np.ndarray) -> bytes:
+    """Words as byte planes, least significant byte first (each plane compresses on its own)."""
+    b = np.ascontiguousarray(words).astype(words.dtype.newbyteorder("<")).view(np.uint8)
+    return b.reshape(-1, words.dtype.itemsize).T.tobytes()
+
+
+def _unplanes(blob: bytes, dtype: np.dtype, n: int) -> np.ndarray:
+    size = np.dtype(dtype).itemsize
+    b = np.frombuffer(blob, dtype=np.uint8).reshape(size, n).T
+    return np.ascontiguousarray(b).view(np.dtype(dtype).newbyteorder("<")).ravel().astype(dtype)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | None, exact: bool, own: bool) -> bytes:
+    """``CLAY`` of ``layout`` for a file whose decoder gives ``points_mm`` (NaN: missing) and ``analogs``.
+
+    ``exact``: list every word that differs from its prediction (a lossless file);
+    otherwise the coordinate words of valid samples are written from the decoded values.
+    ``own``: the parameters and header events are read from the prefix (no PARM, no evnt).
+    """
+    analogs = np.zeros((0, 0)) if analogs is None else analogs
+    w = ByteWriter()
+    w.u8((FLAG_EXACT if exact else 0) | (FLAG_PARAMETERS if own else 0))
+    w.u8(layout.processor)
+    w.u8(STORAGE_INTEGER if layout.integer else STORAGE_FLOAT)
+    w.varint(layout.analog_words)
+    _pack(w, layout.prefix)
+    _pack(w, layout.tail)
+    fields, odd = fourth_fields(layout)
+    _pack(w, _planes(np.ascontiguousarray(fields.T)))
+    missing = ~np.isfinite(points_mm).all(axis=-1)
+    stored = layout.xyz_words()
+    series = np.transpose(stored, (1, 2, 0))  # (P, 3, F)
+    hidden = np.repeat(missing.T[:, None, :], XYZ, axis=1)
+    delta = series.astype(np.int64) - np.concatenate([np.zeros_like(series[..., :1]), series[..., :-1]], axis=-1)
+    delta = (delta % (1 << (8 * stored.dtype.itemsize))).astype(stored.dtype)
+    options = [(HIDDEN_RAW, series[hidden]), (HIDDEN_DELTA, delta[hidden])]
+    best = None
+    for mode, values in options:
+        trial = ByteWriter()
+        _pack(trial, _planes(values))
+        if best is None or len(trial.getvalue()) < len(best[1]):
+            best = (mode, trial.getvalue())
+    w.u8(best[0])
+    w.raw(best[1])
+    predicted = _predicted(layout, points_mm, analogs, fields, missing)
+    differs = predicted != layout.words
+    differs[:, : POINT_WORDS * layout.n_points].reshape(layout.n_frames, layout.n_points, POINT_WORDS)[..., :XYZ][
+        missing
+    ] = False
+    if not exact:
+        block = differs[:, : POINT_WORDS * layout.n_points].reshape(layout.n_frames, layout.n_points, POINT_WORDS)
+        block[..., :XYZ] = False
+    positions = np.flatnonzero(differs)
+    e = ByteWriter()
+    e.varint(len(positions))
+    for gap in np.diff(np.concatenate([[-1], positions])) - 1:
+        e.varint(int(gap))
+    e.raw(_planes(layout.words.ravel()[positions]))
+    _pack(w, e.getvalue())
+    return w.getvalue()
+
+
+def _predicted(layout, points_mm, analogs, fields, missing) -> np.ndarray:
+    """Words from the values, the residual/camera fields and (left to the hidden stream) zeros."""
+    words = predicted_words(layout, points_mm, analogs)
+    block = words[:, : POINT_WORDS * layout.n_points].reshape(layout.n_frames, layout.n_points, POINT_WORDS)
+    block[..., 3] = fourth_words(layout, fields)
+    block[..., :XYZ][missing] = 0
+    return words
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read(payload_bytes: bytes, offset: int, template: dict, points_mm: np.ndarray, analogs: np.ndarray | None):
+    """(layout, flags) of a ``CLAY`` chunk, for a file whose decoded values are given.
+
+    ``template`` gives what the decoder knows of the source besides this chunk: ``parameters``
+    (for the analog scaling), ``mm_per_unit``. The layout's points and analogs are the given ones.
+    """
+    r = ByteReader(payload_bytes, offset, LAYOUT)
+    flags, processor, storage, n_analog = _header(r)
+    n_frames, n_points = points_mm.shape[:2]
+    analogs = np.zeros((0, 0)) if analogs is None else analogs
+    if n_analog * n_frames != analogs.size:
+        raise r.error(f"{n_analog} analog words per frame do not hold the {analogs.size} decoded samples")
+    prefix = _unpack(r, MAX_PREFIX_BYTES, "prefix")
+    tail = _unpack(r, MAX_TAIL_BYTES, "tail")
+    integer = storage == STORAGE_INTEGER
+    dtype = np.dtype(np.uint16 if integer else np.uint32)
+    n_words = POINT_WORDS * n_points + n_analog
+    layout = SourceLayout(
+        processor=processor,
+        integer=integer,
+        prefix=prefix,
+        tail=tail,
+        words=np.zeros((n_frames, n_words), dtype=dtype),
+        n_points=n_points,
+        points=points_mm,
+        analogs=analogs if analogs.size else None,
+        scale=template["scale"],
+        mm_per_unit=template["mm_per_unit"],
+        analog_scaling=template["analog_scaling"],
+    )
+    fields_blob = _unpack(r, 2 * n_frames * n_points, "residual/camera fields")
+    if len(fields_blob) != 2 * n_frames * n_points:
+        raise r.error("the residual/camera fields are not one per sample")
+    fields = _unplanes(fields_blob, np.uint16, n_frames * n_points).reshape(n_points, n_frames).T
+    if not integer and (fields > MISSING_FIELD).any():
+        raise r.error("a float residual/camera field above the missing field")
+    missing = ~np.isfinite(points_mm).all(axis=-1)
+    mode = r.u8("hidden words mode")
+    if mode not in (HIDDEN_RAW, HIDDEN_DELTA):
+        raise r.error(f"unknown hidden words mode {mode}")
+    n_hidden = XYZ * int(missing.sum())
+    hidden_blob = _unpack(r, n_hidden * dtype.itemsize, "hidden coordinate words")
+    if len(hidden_blob) != n_hidden * dtype.itemsize:
+        raise r.error("the hidden coordinate words are not three per missing sample")
+    hidden = _unplanes(hidden_blob, dtype, n_hidden)
+    words = _predicted(layout, points_mm, analogs, fields, missing)
+    exceptions = ByteReader(_unpack(r, 9 * words.size + 16, "exceptions"), r.offset, LAYOUT)
+    count = exceptions.varint("exception count", words.size)
+    gaps = np.array([exceptions.varint("exception gap", words.size) for _ in range(count)], dtype=np.int64)
+    positions = np.cumsum(gaps + 1) - 1
+    if count and positions[-1] >= words.size:
+        raise r.error("an exception position is past the data")
+    values = _unplanes(bytes(exceptions.take(count * dtype.itemsize, "exception words")), dtype, count)
+    exceptions.expect_end("exceptions")
+    r.expect_end("CLAY chunk")
+    flat = words.ravel()
+    flat[positions] = values
+    _fill_hidden(words, n_points, missing, hidden, mode)
+    return replace(layout, words=words), flags
+
+
+def _header(r: ByteReader) -> tuple[int, int, int, int]:
+    """(flags, processor, storage, analog words per frame), checked."""
+    flags = r.u8("layout flags")
+    if flags & ~FLAGS:
+        raise r.error(f"unknown layout flags {flags:#x}")
+    processor = r.u8("processor type")
+    if processor not in PROCESSORS:
+        raise r.error(f"unknown processor type {processor}")
+    storage = r.u8("storage")
+    if storage not in (STORAGE_INTEGER, STORAGE_FLOAT):
+        raise r.error(f"unknown storage {storage}")
+    return flags, processor, storage, r.varint("analog words per frame", VARINT_LIMIT - 1)
+
+
+def storage_of(payload_bytes: bytes, offset: int) -> dict:
+    """The processor type and storage a ``CLAY`` chunk declares."""
+    _, processor, storage, _ = _header(ByteReader(payload_bytes, offset, LAYOUT))
+    return {"processor": processor, "integer": storage == STORAGE_INTEGER}
+
+
+def read_prefix(
+    payload_bytes: bytes, offset: int, shape: tuple, analogs: np.ndarray | None
+) -> tuple[bytes, int, bytes]:
+    """(prefix, bytes of the data section, tail) of a ``CLAY`` chunk, for decoded points of ``shape``."""
+    r = ByteReader(payload_bytes, offset, LAYOUT)
+    _, _, storage, n_analog = _header(r)
+    n_samples = 0 if analogs is None else analogs.size
+    if n_analog * shape[0] != n_samples:
+        raise r.error(f"{n_analog} analog words per frame do not hold the {n_samples} decoded samples")
+    word = 2 if storage == STORAGE_INTEGER else 4
+    prefix = _unpack(r, MAX_PREFIX_BYTES, "prefix")
+    return prefix, shape[0] * (POINT_WORDS * shape[1] + n_analog) * word, _unpack(r, MAX_TAIL_BYTES, "tail")
+
+
+def _fill_hidden(words: np.ndarray, n_points: int, missing: np.ndarray, hidden: np.ndarray, mode: int) -> None:
+    """Put the missing samples' coordinate words (as stored, or as differences from the previous frame)."""
+    n_frames = words.shape[0]
+    block = words[:, : POINT_WORDS * n_points].reshape(n_frames, n_points, POINT_WORDS)
+    series = np.ascontiguousarray(np.transpose(block[..., :XYZ], (1, 2, 0))).astype(np.int64)  # (P, 3, F)
+    where = np.repeat(missing.T[:, None, :], XYZ, axis=1)
+    if mode == HIDDEN_RAW:
+        series[where] = hidden
+    else:
+        d = np.zeros(series.shape, dtype=np.int64)
+        d[where] = hidden
+        flat_where = where.reshape(-1, n_frames)
+        flat = series.reshape(-1, n_frames)
+        # within a run of missing frames, word[f] = word[f - 1] + d[f]: the run's base is the word before it
+        prev = np.concatenate([np.zeros((flat.shape[0], 1), dtype=np.int64), flat[:, :-1]], axis=1)
+        start = flat_where & ~np.concatenate([np.zeros((flat.shape[0], 1), dtype=bool), flat_where[:, :-1]], axis=1)
+        x = np.where(start, prev, 0) + d.reshape(-1, n_frames)
+        total = np.cumsum(x, axis=1)
+        run_begin = np.where(start, np.arange(n_frames)[None, :], 0)
+        run_begin = np.maximum.accumulate(run_begin, axis=1)
+        before = np.where(run_begin > 0, np.take_along_axis(total, np.maximum(run_begin - 1, 0), axis=1), 0)
+        flat[flat_where] = (total - before)[flat_where]
+        series = flat.reshape(series.shape)
+    modulus = 1 << (8 * words.dtype.itemsize)
+    block[..., :XYZ] = np.transpose(series % modulus, (2, 0, 1)).astype(words.dtype)

@@ -1,0 +1,138 @@
+"""The source C3D's layout through the codec: the ``CLAY`` chunk written, read and verified.
+
+An encoder given a recording read from a C3D (``extras.layout``) writes a
+``CLAY`` chunk in place of PMET (and, when the prefix gives ezc3d the same
+parameters and header events, of PARM and evnt). A decoder rounds the points
+as the C3D will store them (the integer lattice of POINT:SCALE, or float32),
+so that the RMSE the encoder verified is the written file's; it rebuilds the
+layout, from which :func:`bstcodec.io.c3d.write_c3d` writes the source's bytes
+(lossless) or the source's bytes with other coordinates (lossy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import extras
+from .errors import FormatError, InputError
+from .format import layoutchunk
+from .format.container import Chunk
+from .io.c3d import _plain_parameters, header_events, motion_of
+from .io.c3dlayout import POINT_WORDS, SourceLayout, analog_scaling, as_written, ezc3d_view, point_scale, render
+from .io.c3draw import BLOCK_BYTES
+from .motion import XYZ, Motion, valid_mask
+
+LAYOUT = layoutchunk.LAYOUT
+#: Chunks CLAY stands for: always PMET (the residual/camera words), PARM and evnt with FLAG_PARAMETERS.
+REPLACED_ALWAYS = frozenset({extras.POINT_META})
+REPLACED_BY_PREFIX = frozenset({extras.PARAMETERS, extras.HEADER_EVENTS})
+
+
+def with_layout(motion: Motion, chunks: list[tuple[str, bytes]], analogs: str, exact: bool) -> list[tuple[str, bytes]]:
+    """``chunks`` with a CLAY chunk for ``motion.extras.layout`` (when there is one that fits)."""
+    ex = motion.extras
+    layout = getattr(ex, "layout", None)
+    if not isinstance(layout, SourceLayout) or (analogs == "drop" and layout.analog_words):
+        return chunks
+    decoded_analogs = ex.analogs
+    if layout.analog_words and ex.analog_error is not None:
+        return chunks  # (lossy analogs: exact=False would still need the decoded values)
+    points = np.where(valid_mask(motion.points)[..., None], motion.points, np.nan)
+    own = _prefix_reads_as(layout, ex)
+    payload = layoutchunk.payload(layout, points, decoded_analogs, exact, own)
+    replaced = REPLACED_ALWAYS | (REPLACED_BY_PREFIX if own else frozenset())
+    return [(t, p) for t, p in chunks if t not in replaced] + [(LAYOUT, payload)]
+
+
+def _prefix_reads_as(layout: SourceLayout, ex: extras.Extras) -> bool:
+    """True when ezc3d reads the same parameters and header events from the prefix alone."""
+    params, events = _prefix_view(layout.prefix, layout.words.nbytes, layout.tail)
+    same_events = (events is None and (ex.events is None or ex.events.empty())) or events == ex.events
+    return same_events and extras.parameters_payload(params) == extras.parameters_payload(ex.parameters)
+
+
+def _prefix_view(prefix: bytes, data_bytes: int, tail: bytes) -> tuple[dict, extras.HeaderEvents | None]:
+    """The parameters and header events ezc3d reads from ``prefix`` followed by zeroed data and ``tail``."""
+    c, image = _ezc3d(prefix + bytes(data_bytes) + tail)
+    return _plain_parameters(c), header_events(image[:BLOCK_BYTES], c["header"]["events"])
+
+
+def check_chunks(chunks: list[Chunk]) -> None:
+    """Refuse a CLAY chunk beside what it stands for (PMET; PARM and evnt under FLAG_PARAMETERS)."""
+    layout = next((c for c in chunks if c.type == LAYOUT), None)
+    if layout is None:
+        return
+    flags = layout.payload[0] if layout.payload else 0
+    replaced = REPLACED_ALWAYS | (REPLACED_BY_PREFIX if flags & layoutchunk.FLAG_PARAMETERS else frozenset())
+    for c in chunks:
+        if c.type in replaced:
+            raise FormatError(f"a file with CLAY cannot hold {c.type}", offset=c.offset, chunk=c.type)
+
+
+def read(chunk: Chunk, points: np.ndarray, ex: extras.Extras | None, mm: float, whole: bool):
+    """(points as the C3D stores them, extras with the layout) of a file holding ``chunk``.
+
+    ``whole``: the whole recording was decoded (a frame range gets no layout, its points are still rounded).
+    """
+    ex = ex or extras.Extras()
+    flags = chunk.payload[0] if chunk.payload else 0
+    if flags & layoutchunk.FLAG_PARAMETERS:
+        prefix, data_bytes, tail = layoutchunk.read_prefix(chunk.payload, chunk.offset, points.shape, ex.analogs)
+        ex.parameters, ex.events = _prefix_view(prefix, data_bytes, tail)
+    n_channels = 0 if ex.analogs is None else ex.analogs.shape[0]
+    template = {
+        "scale": point_scale(ex.parameters),
+        "mm_per_unit": mm,
+        "analog_scaling": analog_scaling(ex.parameters, n_channels),
+    }
+    probe = layoutchunk.storage_of(chunk.payload, chunk.offset)
+    rounded = as_written(SourceLayout(**{**_EMPTY, **probe, **template}), points)
+    if not whole:
+        return rounded, ex
+    layout, _ = layoutchunk.read(chunk.payload, chunk.offset, template, rounded, ex.analogs)
+    ex.layout = layout
+    view = motion_of(*_ezc3d(layout.file_bytes()))
+    ex.residuals, ex.camera_masks = view.extras.residuals, view.extras.camera_masks
+    return rounded, ex
+
+
+def _ezc3d(data: bytes):
+    """ezc3d's reading of decoded C3D bytes; what it cannot read is a damaged CLAY chunk."""
+    try:
+        return ezc3d_view(data)
+    except (InputError, RuntimeError, OSError, ValueError, IndexError) as exc:
+        raise FormatError(f"the C3D layout does not give a readable C3D file ({exc})", chunk=LAYOUT) from exc
+
+
+_EMPTY = {
+    "prefix": b"",
+    "tail": b"",
+    "words": np.zeros((0, 0), dtype=np.uint16),
+    "n_points": 0,
+    "points": None,
+    "analogs": None,
+}
+
+
+def check(motion: Motion, decoded: Motion, exact: bool) -> str | None:
+    """Why the C3D written from ``decoded`` is not the source's (byte for byte when ``exact``, else
+    outside the coordinate words of valid samples), or None when it is."""
+    source = motion.extras.layout
+    layout = decoded.extras.layout if decoded.extras is not None else None
+    if layout is None:
+        return "the decoder found no layout"
+    got = render(layout, decoded.points, decoded.extras.analogs)
+    want = source.file_bytes()
+    if got is None or len(got) != len(want):
+        return "the decoded C3D does not have the source's length"
+    if exact:
+        return None if got == want else "the decoded C3D is not the source byte for byte"
+    keep = np.ones(len(want), dtype=bool)
+    start = len(source.prefix)
+    word = source.words.dtype.itemsize
+    positions = np.zeros(source.words.shape, dtype=bool)
+    block = positions[:, : POINT_WORDS * source.n_points].reshape(source.n_frames, source.n_points, POINT_WORDS)
+    block[..., :XYZ] = np.isfinite(decoded.points).all(axis=-1)[..., None]
+    keep[start : start + source.words.nbytes] = ~np.repeat(positions.ravel(), word)
+    a, b = np.frombuffer(got, dtype=np.uint8), np.frombuffer(want, dtype=np.uint8)
+    return None if np.array_equal(a[keep], b[keep]) else "the decoded C3D changes bytes besides the points' coordinates"
