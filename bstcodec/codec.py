@@ -488,7 +488,7 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
     layout = next((c for c in parsed.chunks if c.type == source.LAYOUT), None)
     if layout is not None:
         points, ex = source.read(layout, points, ex, coded.header.mm_per_unit, whole=frames is None)
-    return Motion(
+    motion = Motion(
         points=points,
         labels=coded.labels,
         rate=coded.header.rate,
@@ -496,6 +496,9 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
         units=coded.header.units,
         extras=ex,
     )
+    if layout is not None and ex.layout is not None:
+        source.belongs_to(ex.layout, motion)
+    return motion
 
 
 def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size: int) -> extras.Extras | None:

@@ -18,7 +18,16 @@ from .errors import FormatError, InputError
 from .format import layoutchunk
 from .format.container import Chunk
 from .io.c3d import _plain_parameters, header_events, motion_of
-from .io.c3dlayout import POINT_WORDS, SourceLayout, analog_scaling, as_written, ezc3d_view, point_scale, render
+from .io.c3dlayout import (
+    POINT_WORDS,
+    SourceLayout,
+    analog_scaling,
+    as_written,
+    context_key,
+    ezc3d_view,
+    point_scale,
+    render,
+)
 from .io.c3draw import BLOCK_BYTES
 from .motion import XYZ, Motion, valid_mask
 
@@ -33,6 +42,8 @@ def with_layout(motion: Motion, chunks: list[tuple[str, bytes]], analogs: str, e
     ex = motion.extras
     layout = getattr(ex, "layout", None)
     if not isinstance(layout, SourceLayout) or (analogs == "drop" and layout.analog_words):
+        return chunks
+    if layout.context != context_key(motion):  # edited since it was read: its prefix would be stale
         return chunks
     decoded_analogs = ex.analogs
     if layout.analog_words and ex.analog_error is not None:
@@ -94,6 +105,11 @@ def read(chunk: Chunk, points: np.ndarray, ex: extras.Extras | None, mm: float, 
     view = motion_of(*_ezc3d(layout.file_bytes()))
     ex.residuals, ex.camera_masks = view.extras.residuals, view.extras.camera_masks
     return rounded, ex
+
+
+def belongs_to(layout: SourceLayout, motion: Motion) -> None:
+    """Tie ``layout`` to the decoded ``motion`` (:func:`bstcodec.io.c3dlayout.context_key`)."""
+    layout.context = context_key(motion)
 
 
 def _ezc3d(data: bytes):

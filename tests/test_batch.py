@@ -29,7 +29,7 @@ GOOD = (SMALL_SAMPLE.name, DEMO_SAMPLE.name)
 #: One report line: ``bstc: <file>: warning|error: <message>``.
 REPORT_LINE = re.compile(r"^bstc: (?P<file>.+?): (?P<kind>warning|error): (?P<message>.+)$")
 #: Unreadable files of ../shared/data/mocap/formats.
-SHARED_BAD = ("sgi_int.c3d", "no_points_rotation.c3d")
+SHARED_BAD = ("no_points_rotation.c3d",)
 
 
 def run(*args: str) -> subprocess.CompletedProcess:

@@ -139,3 +139,18 @@ def test_damaged_layout_chunks_are_refused_with_a_format_error(small_sample):
         blob = container.assemble([*chunks[:index], ("CLAY", bytes(damaged)), *chunks[index + 1 :]])
         with contextlib.suppress(BstError):  # (any other exception, a crash or a hang fails the test)
             codec.decode(blob)
+
+
+def test_an_edited_recording_is_not_written_from_its_stale_layout(small_sample, tmp_path):
+    """Labels changed after reading: neither the encoder (no CLAY) nor the writer uses the old bytes."""
+    from bstcodec.format import container
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        motion = c3d.read_c3d(small_sample)
+        motion.labels = [f"X{i}" for i in range(motion.n_markers)]
+        data = codec.encode(motion, lossless=True)
+        assert "CLAY" not in {c.type for c in container.iter_chunks(data)}
+        assert info.summary(data)["source_c3d"] == "none"
+        c3d.write_c3d(codec.decode(data), tmp_path / "out.c3d")
+        assert c3d.read_c3d(tmp_path / "out.c3d").labels == motion.labels

@@ -25,7 +25,8 @@ from bstcodec.motion import Motion
 
 from .conftest import shared_recordings
 
-#: Shared recordings ezc3d 1.7 cannot read (SGI/MIPS processor) or whose data the writer does not hold (rotations).
+#: Shared recordings ezc3d 1.7 cannot read (SGI/MIPS processor: bstcodec reads them, tests/test_real_recordings.py)
+#: or whose data the writer does not hold (rotations).
 UNREADABLE = ("sgi_int.c3d", "sgi_real.c3d")
 NO_POINTS = ("no_points_rotation.c3d",)
 SHARED = [p for p in shared_recordings() + shared_recordings("formats") if p.name not in UNREADABLE + NO_POINTS]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import bstcodec
+from bstcodec.errors import TruncatedInputWarning
 
 BSTC = [sys.executable, "-m", "bstcodec"]
 
@@ -39,7 +40,9 @@ def test_encode_decode_info_verify(tmp_path, small_sample):
     bst, c3d = tmp_path / "s.bst", tmp_path / "s.c3d"
     assert run("encode", str(small_sample), str(bst), "--rmse", "1mm").returncode == 0
     assert run("decode", str(bst), str(c3d)).returncode == 0
-    original, decoded = bstcodec.read(small_sample), bstcodec.read(c3d)
+    original = bstcodec.read(small_sample)
+    with pytest.warns(TruncatedInputWarning):  # the source's layout is kept: cut short as the source is
+        decoded = bstcodec.read(c3d)
     assert bstcodec.error_of(original, decoded)[0] <= 1.0
     assert decoded.labels == original.labels
     proc = run("info", str(bst), "--json")

@@ -18,7 +18,9 @@ from .conftest import shared_recordings
 BSTC = [sys.executable, "-m", "bstcodec"]
 TOP = shared_recordings()
 FORMATS = shared_recordings("formats")
-UNREADABLE = {"sgi_int.c3d", "sgi_real.c3d", "no_points_rotation.c3d"}
+UNREADABLE = {"no_points_rotation.c3d"}
+#: SGI/MIPS files: ezc3d refuses them, bstcodec's own layout parser reads them (io/c3draw.py).
+MIPS = {"sgi_int.c3d", "sgi_real.c3d"}
 
 
 def independent_points(path) -> tuple[np.ndarray, dict]:
@@ -90,8 +92,13 @@ def test_format_variants(path, tmp_path):
         proc = subprocess.run([*BSTC, "encode", str(path), str(tmp_path / "x.bst")], capture_output=True, timeout=60)
         assert proc.returncode == 2
         err = proc.stderr.decode().strip()
-        assert len(err.splitlines()) == 1 and ("SGI" in err or "no 3D points" in err)
+        assert len(err.splitlines()) == 1 and "no 3D points" in err
         assert not (tmp_path / "x.bst").exists()
+        return
+    if path.name in MIPS:  # no independent reader: the points against bstcodec's reading, the bytes by cmp
+        out = cli_round_trip(path, tmp_path, 1.0)
+        assert out.stat().st_size == path.stat().st_size
+        assert rmse(bstcodec.read(path).points, bstcodec.read(out).points) <= 1.0
         return
     out = cli_round_trip(path, tmp_path, 1.0)
     check_decoded(path, out, 1.0)
@@ -100,7 +107,7 @@ def test_format_variants(path, tmp_path):
 @pytest.mark.parametrize(
     "reference, variants",
     [
-        ("pc_real.c3d", ("pc_int.c3d", "dec_int.c3d", "dec_real.c3d")),
+        ("pc_real.c3d", ("pc_int.c3d", "dec_int.c3d", "dec_real.c3d", "sgi_int.c3d", "sgi_real.c3d")),
         ("Eb015pr.c3d", ("Eb015pi.c3d", "Eb015vi.c3d", "Eb015vr.c3d", "EB015PI.c3d", "TESTAPI.c3d", "TESTDPI.c3d")),
     ],
 )
@@ -118,7 +125,8 @@ def test_format_variants_hold_the_same_points(shared_mocap, reference, variants)
 
 @pytest.mark.parametrize(
     "path",
-    [p for p in TOP + FORMATS if p.name not in UNREADABLE] or [pytest.param(None, marks=pytest.mark.skip("no shared"))],
+    [p for p in TOP + FORMATS if p.name not in UNREADABLE | MIPS]
+    or [pytest.param(None, marks=pytest.mark.skip("no shared"))],
     ids=lambda p: p.name if p else "none",
 )
 def test_nothing_lost_through_bst_and_back_to_c3d(path, tmp_path):

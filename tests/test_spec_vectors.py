@@ -83,9 +83,15 @@ def _library_extras(motion: bstcodec.Motion) -> dict:
     return out
 
 
+#: Extras a C3D layout vector holds as CLAY fields (the C3D's 4th words), not in PMET.
+LAYOUT_HELD = ("residuals", "camera_masks")
+
+
 def _check_extras(found: dict, exp: dict) -> None:
     """Present exactly when expected; bit-exact arrays, equal parameters."""
     for key in EXTRA_KEYS:
+        if key in LAYOUT_HELD and "source_c3d_sha256" in exp:
+            continue  # CLAY's fields: checked in the written C3D (test_layout_vector_gives_its_c3d_back)
         assert (key in found) == (key in exp), key
         if key in exp:
             _bit_exact(np.asarray(found[key]), exp[key], _dtype(key))
@@ -118,6 +124,9 @@ def test_reference_decoder_decodes_vector(entry):
     assert out["first_frame"] == exp["first_frame"]
     assert out["rate"] == exp["rate"]
     assert out["units"] == exp["units"]
+    if "source_c3d_sha256" in exp:  # its parameters and 4th words are CLAY's prefix and fields, read as bytes
+        assert "source_layout" in out and "parameters" not in out
+        return
     _check_extras(out, exp)
 
 
@@ -201,3 +210,23 @@ def test_a_2x_file_decodes_as_before(name):
     assert info.summary(data)["format_version"] == "2.0"
     np.testing.assert_allclose(bstcodec.decode(data).points, expected, atol=TOLERANCE_MM)
     np.testing.assert_allclose(reference_decoder.decode(data)["points"], expected, atol=TOLERANCE_MM)
+
+
+@pytest.mark.parametrize("entry", [e for e in VALID if "source_c3d_sha256" in _expected(e["expected"])])
+def test_layout_vector_gives_its_c3d_back(entry, tmp_path):
+    """CLAY (§18): the library writes the source C3D back byte for byte; the reference decoder reads
+    the chunk's stored parts (the prediction of the other words needs a C3D writer)."""
+    import warnings
+
+    from bstcodec.io import c3d
+
+    exp = _expected(entry["expected"])
+    data = (VECTORS / entry["file"]).read_bytes()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c3d.write_c3d(bstcodec.decode(data), tmp_path / "out.c3d")
+    written = (tmp_path / "out.c3d").read_bytes()
+    assert len(written) == exp["source_c3d_bytes"]
+    assert hashlib.sha256(written).hexdigest() == exp["source_c3d_sha256"]
+    layout = reference_decoder.decode(data)["source_layout"]
+    assert layout["flags"] & 1 and layout["tail"].endswith(b"tail\x01\x02")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import json
 import struct
 import sys
@@ -706,6 +707,52 @@ def _shared_source(data: bytes) -> bytes:
     return bstcodec.format.bitstream.write(coded)
 
 
+def _escaped(data: bytes) -> bytes:
+    """lossless-float32 with marker p's source moved across zero, about 2000 times as far (~1 km):
+    its residuals exceed a symbol (2^31 - 1), EXAC kind bit 7 escapes them (§14)."""
+    chunks = _chunk_list(data)
+    layer = bstcodec.decode(container.assemble([(t, p) for t, p in chunks if t != exact.EXACT])).points
+    valid = np.isfinite(layer).all(axis=-1)
+    source = np.where(valid[..., None], bstcodec.decode(data).points, np.nan)
+    source[:, 0] = (source[:, 0] * -2.0).astype(np.float32).astype(np.float64) * 1000.0  # metres, as stored
+    payload = exact.lossless_payload(source, layer, valid, 1000.0, exact.KIND_FLOAT32, 0.0)
+    if not payload[0] & exact.ESCAPES:
+        raise RuntimeError("lossless-escapes: no residual escaped")
+    return _replace(data, exact.EXACT, payload)
+
+
+def _c3d_layout_file() -> tuple[bytes, bytes]:
+    """A small float C3D (3 markers, 12 frames, a gap, residual words the writer would not choose,
+    7 bytes after the data) read and encoded --lossless: CLAY holds its layout (§18)."""
+    import tempfile
+    import warnings
+
+    from bstcodec.io import c3d
+
+    rng = _rng(990)
+    pts = _walk(12, 3, rng)
+    pts[4, 1] = np.nan
+    residuals = np.round(rng.uniform(0, 2, (12, 3)), 2) * np.where(np.isnan(pts[..., 0]), -1, 1)
+    motion = bstcodec.Motion(pts, ["a", "b", "c"], 100.0, extras=Extras(residuals=residuals))
+    with tempfile.TemporaryDirectory() as folder, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        path = Path(folder) / "layout.c3d"
+        c3d.write_c3d(motion, path)
+        path.write_bytes(path.read_bytes() + b"\x00tail\x01\x02")
+        source = c3d.read_c3d(path)
+        data = bstcodec.encode(source, lossless=True)
+        out = Path(folder) / "out.c3d"
+        c3d.write_c3d(bstcodec.decode(data), out)
+        if out.read_bytes() != path.read_bytes():
+            raise RuntimeError("c3d-layout: the decoded C3D is not the source byte for byte")
+        return data, path.read_bytes()
+
+
+#: Valid vectors built from another: (name, base vector, make, about).
+DERIVED = (
+    ("lossless-escapes", "lossless-float32", _escaped, "EXAC kind 1 with escapes (bit 7): a source ~1 km across zero"),
+)
+
 #: Invalid vectors built from a valid one: (name, base vector, make, why).
 INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
@@ -821,6 +868,21 @@ def build() -> dict[str, bytes | str]:
         entries.append(
             {"file": f"{case['name']}.bst", "valid": True, "about": case["about"], "expected": f"{case['name']}.json"}
         )
+    for name, base, make, about in DERIVED:
+        data = make(valid[base])
+        files[f"{name}.bst"] = data
+        files[f"{name}.json"] = json.dumps(_expected(bstcodec.decode(data), True), indent=1) + "\n"
+        entries.append({"file": f"{name}.bst", "valid": True, "about": about, "expected": f"{name}.json"})
+    data, c3d_bytes = _c3d_layout_file()
+    files["c3d-layout.bst"] = data
+    expected = _expected(bstcodec.decode(data), True)
+    for key in ("residuals", "camera_masks"):  # the C3D's 4th words, held by CLAY's fields (checked in the C3D)
+        expected.pop(key, None)
+    expected["source_c3d_sha256"] = hashlib.sha256(c3d_bytes).hexdigest()
+    expected["source_c3d_bytes"] = len(c3d_bytes)
+    files["c3d-layout.json"] = json.dumps(expected, indent=1) + "\n"
+    about = "CLAY (§18): a float C3D with a gap, chosen residual words and 7 bytes after its data, byte for byte"
+    entries.append({"file": "c3d-layout.bst", "valid": True, "about": about, "expected": "c3d-layout.json"})
     files["ancillary-skip.bst"] = _ancillary(valid["pca-segments"])
     ancillary = {
         "file": "ancillary-skip.bst",

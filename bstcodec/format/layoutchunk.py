@@ -113,12 +113,15 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
     fields, odd = fourth_fields(layout)
     _pack(w, _planes(np.ascontiguousarray(fields.T)))
     missing = ~np.isfinite(points_mm).all(axis=-1)
+    predicted = _predicted(layout, points_mm, analogs, fields, missing)
     stored = layout.xyz_words()
     series = np.transpose(stored, (1, 2, 0))  # (P, 3, F)
     hidden = np.repeat(missing.T[:, None, :], XYZ, axis=1)
     delta = series.astype(np.int64) - np.concatenate([np.zeros_like(series[..., :1]), series[..., :-1]], axis=-1)
     delta = (delta % (1 << (8 * stored.dtype.itemsize))).astype(stored.dtype)
-    options = [(HIDDEN_RAW, series[hidden]), (HIDDEN_DELTA, delta[hidden])]
+    # Differences run from the previous frame's word as decoded: known here only when every word is
+    # the source's (lossless); a lossy decode's valid words come from values not yet coded.
+    options = [(HIDDEN_RAW, series[hidden])] + ([(HIDDEN_DELTA, delta[hidden])] if exact else [])
     best = None
     for mode, values in options:
         trial = ByteWriter()
@@ -127,7 +130,6 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
             best = (mode, trial.getvalue())
     w.u8(best[0])
     w.raw(best[1])
-    predicted = _predicted(layout, points_mm, analogs, fields, missing)
     differs = predicted != layout.words
     differs[:, : POINT_WORDS * layout.n_points].reshape(layout.n_frames, layout.n_points, POINT_WORDS)[..., :XYZ][
         missing

@@ -94,9 +94,12 @@ def read_c3d(path: str | os.PathLike) -> Motion:
             stacklevel=2,
         )
     motion = motion_of(c, image)
-    motion.extras.layout = c3dlayout.capture(
+    layout = c3dlayout.capture(
         data, motion.extras.parameters, motion.points, motion.extras.analogs, mm_per_unit(motion.units)
     )
+    if layout is not None:
+        layout.context = c3dlayout.context_key(motion)
+    motion.extras.layout = layout
     return motion
 
 
@@ -173,7 +176,7 @@ def write_c3d(motion: Motion, path: str | os.PathLike) -> None:
     (NaN, or a negative stored residual) get a negative residual.
     """
     extras = motion.extras if isinstance(motion.extras, Extras) else None
-    if extras is not None and extras.layout is not None:
+    if extras is not None and extras.layout is not None and extras.layout.context == c3dlayout.context_key(motion):
         data = c3dlayout.render(extras.layout, motion.points, extras.analogs)
         if data is not None:
             with open(path, "wb") as f:

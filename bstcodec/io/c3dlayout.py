@@ -70,6 +70,9 @@ class SourceLayout:
     scale: float
     mm_per_unit: float
     analog_scaling: tuple[np.ndarray, np.ndarray, float]
+    #: :func:`context_key` of the recording the layout belongs to: a recording whose labels, rate,
+    #: parameters, residuals, camera masks or events were changed since is written anew, not rendered.
+    context: bytes = b""
 
     @property
     def n_frames(self) -> int:
@@ -93,6 +96,37 @@ class SourceLayout:
 
 
 # --------------------------------------------------------------------------- values <-> words
+
+
+def context_key(motion) -> bytes:
+    """A digest of everything a C3D holds besides the point coordinates and analog values (and the
+    validity of each sample): what must not have changed for :func:`render` to apply."""
+    import hashlib
+
+    h = hashlib.sha256()
+
+    def add(value) -> None:
+        if isinstance(value, dict):
+            h.update(b"{")
+            for key in sorted(value, key=str):
+                add(str(key))
+                add(value[key])
+            h.update(b"}")
+        elif isinstance(value, (list, tuple)):
+            h.update(b"[%d" % len(value))
+            for item in value:
+                add(item)
+        elif isinstance(value, np.ndarray):
+            h.update(f"a{value.dtype.str}{value.shape}".encode())
+            h.update(np.ascontiguousarray(value).tobytes() if value.dtype != object else repr(value.tolist()).encode())
+        else:
+            h.update(repr(value).encode())
+
+    ex = motion.extras
+    add([motion.labels, motion.rate, motion.first_frame, motion.units, np.isfinite(motion.points).all(axis=-1)])
+    if ex is not None:
+        add([ex.parameters, ex.residuals, ex.camera_masks, repr(ex.events), ex.analogs is None])
+    return h.digest()
 
 
 def point_words(layout: SourceLayout, points_mm: np.ndarray) -> np.ndarray:
