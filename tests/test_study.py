@@ -5,7 +5,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import matplotlib
 
@@ -285,6 +288,41 @@ def test_command_aggregates_several_recordings(tmp_path, small_sample, monkeypat
     assert [s["recording"] for s in summary["per_recording"]] == ["optotrak", "synthetic", "optotrak-2"]
     stats = summary["alpha_opt_stats"]["pca-dct"]["4"]
     assert stats["recordings"] == 3 and stats["min"] <= summary["alpha_opt"]["pca-dct"]["4"] <= stats["max"]
+
+
+#: ``bstc`` in a process where matplotlib cannot be imported, as after the README's first command
+#: (``pip install .``, no extras): ``None`` in sys.modules makes every ``import matplotlib...`` fail.
+_NO_MATPLOTLIB = (
+    "import sys; sys.modules['matplotlib'] = None; from bstcodec.apps.cli import main; raise SystemExit(main())"
+)
+
+
+def test_command_without_matplotlib_writes_the_tables_and_says_how_to_get_the_figures(tmp_path, small_sample):
+    """Without matplotlib: the tables, one line saying how to get the figures, exit 0 (issue 25)."""
+    tomllib = pytest.importorskip("tomllib")
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-c", _NO_MATPLOTLIB, "study", str(small_sample), "--out", str(out), "--no-codec"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    rec = out / small_sample.stem
+    tables = [rec / f for f in study.RECORDING_FILES] + [out / f for f in study.REPORT_FILES]
+    tables = [p for p in tables if p.suffix != ".png"]
+    assert {p.suffix for p in tables} == {".csv", ".json", ".md"}
+    for path in tables:
+        assert path.stat().st_size > 0, path
+    assert len(_read_csv(rec / "grid.csv")) == 4 * 20 * 20
+    assert json.loads((out / "summary.json").read_text())["recordings"] == 1
+    assert not list(out.rglob("*.png"))
+    assert done.stdout.startswith(f"{small_sample.stem}: 29 frames x ")
+    hint = [line for line in done.stderr.splitlines() if "matplotlib" in line or "figures" in line]
+    assert len(hint) == 1, done.stderr  # (the sample's own truncation warning may stand beside it)
+    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    extras = pyproject["project"]["optional-dependencies"]
+    named = [e for e in extras if f"pip install 'bstcodec[{e}]'" in hint[0]]
+    assert len(named) == 1 and any(d.startswith("matplotlib") for d in extras[named[0]]), hint
+    # a second run without -f is refused on the tables the first one wrote
+    again = subprocess.run(cmd + ["-q"], capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 4 and "already exists" in again.stderr, again.stderr
 
 
 def test_command_errors_are_one_line(tmp_path, capsys):

@@ -12,6 +12,9 @@ For each recording (paper §3, with the codec's 3D RMSE over the valid samples):
    (``bytes.csv``, ``bytes.png``), and the real ``.bst`` size of PCA-DCT at α_opt.
 5. ``summary.json`` / ``summary.md``, per recording and aggregated.
 
+The figures need matplotlib (the ``plot`` extra of pyproject.toml); without it the
+tables (CSV, JSON, Markdown) are written alone and a warning says how to get the figures.
+
 The model is the codec's: S (F x 3P, markers with a valid sample, gaps filled by
 linear interpolation, :func:`bstcodec.model.bilinear.analyse` with ``smooth=False``, so that
 the study does not move with the codec's own fill) minus its mean shape, bases fitted on the centred
@@ -100,6 +103,11 @@ SUMMARY_JSON, SUMMARY_MD = "summary.json", "summary.md"
 ALPHA_FIGURE, FIG4_FIGURE = "alpha_opt.png", "fig4.png"
 RECORDING_FILES = (GRID_FILE, GRID_FIGURE, SWEEP_FILE, SWEEP_FIGURE, BYTES_FILE, BYTES_FIGURE, SUMMARY_JSON)
 REPORT_FILES = (SUMMARY_JSON, SUMMARY_MD, ALPHA_FIGURE, FIG4_FIGURE)
+#: The figures among those files: drawn only when matplotlib is installed (the tables are written without it).
+FIGURE_FILES = frozenset((GRID_FIGURE, SWEEP_FIGURE, BYTES_FIGURE, ALPHA_FIGURE, FIG4_FIGURE))
+#: The pip extra that installs matplotlib (pyproject.toml's ``plot``), named in the hint when it is missing.
+FIGURES_EXTRA = "bstcodec[plot]"
+NO_FIGURES_HINT = f"no figures: they need matplotlib (pip install '{FIGURES_EXTRA}'); the tables are written"
 
 
 # --------------------------------------------------------------------------- data
@@ -1216,15 +1224,25 @@ def _names(inputs: list[str]) -> list[str]:
     return names
 
 
-def _planned(out: Path, names: list[str]) -> list[Path]:
-    return [out / f for f in REPORT_FILES] + [out / n / f for n in names for f in RECORDING_FILES]
+def figures_available() -> bool:
+    """Whether matplotlib can be imported (the figures need it; the tables do not)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
-def _check_outputs(out: Path, names: list[str], force: bool) -> None:
+def _planned(out: Path, names: list[str], figures: bool = True) -> list[Path]:
+    planned = [out / f for f in REPORT_FILES] + [out / n / f for n in names for f in RECORDING_FILES]
+    return planned if figures else [p for p in planned if p.name not in FIGURE_FILES]
+
+
+def _check_outputs(out: Path, names: list[str], force: bool, figures: bool = True) -> None:
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a directory")
     if not force:
-        existing = [p for p in _planned(out, names) if p.exists()]
+        existing = [p for p in _planned(out, names, figures) if p.exists()]
         if existing:
             more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise OutputError(f"{existing[0]}: already exists{more} (use -f/--force to overwrite)")
@@ -1254,15 +1272,16 @@ def _read(path: str) -> Motion:
         return read(path)
 
 
-def _write_recording(folder: Path, study: RecordingStudy, summary: dict, force: bool) -> float:
-    """Write a recording's files; return the seconds spent on figures."""
+def _write_recording(folder: Path, study: RecordingStudy, summary: dict, force: bool, figures: bool = True) -> float:
+    """Write a recording's files (its figures only when ``figures``); return the seconds spent on figures."""
     folder.mkdir(parents=True, exist_ok=True)
     _write_text(folder / GRID_FILE, grid_csv(study), force)
     _write_text(folder / SWEEP_FILE, sweep_csv(study), force)
     _write_text(folder / BYTES_FILE, bytes_csv(study), force)
     start = time.perf_counter()
-    for name, make in ((GRID_FIGURE, grid_figure), (SWEEP_FIGURE, sweep_figure), (BYTES_FIGURE, bytes_figure)):
-        _write_figure(folder / name, make(study), force)
+    if figures:
+        for name, make in ((GRID_FIGURE, grid_figure), (SWEEP_FIGURE, sweep_figure), (BYTES_FIGURE, bytes_figure)):
+            _write_figure(folder / name, make(study), force)
     seconds = time.perf_counter() - start
     summary["timings_s"]["figures"] = _round(seconds)
     summary["timings_s"]["total"] = _round(sum(v for k, v in summary["timings_s"].items() if k != "total"))
@@ -1278,6 +1297,7 @@ def run_study(
     codec: bool = True,
     command: str = "bstc study",
     report=None,
+    figures: bool | None = None,
 ) -> dict:
     """Run the whole study and write the report; return the top-level summary.
 
@@ -1295,12 +1315,19 @@ def run_study(
         Command line recorded in ``summary.md``.
     report
         Optional callable receiving each recording's summary as it completes.
+    figures
+        Draw the figures (PNG); None: when matplotlib is installed, else the tables alone,
+        with a warning (:data:`NO_FIGURES_HINT`) saying how to get them.
     """
     if not inputs:
         raise UsageError("give at least one recording")
+    if figures is None:
+        figures = figures_available()
+        if not figures:
+            warnings.warn(NO_FIGURES_HINT, UserWarning, stacklevel=2)
     out = Path(out)
     names = _names(inputs)
-    _check_outputs(out, names, force)
+    _check_outputs(out, names, force, figures)
     summaries = []
     for path, name in zip(inputs, names, strict=True):
         start = time.perf_counter()
@@ -1312,7 +1339,7 @@ def run_study(
             raise InputError(f"{path}: {exc}") from exc
         study.timings = {"read": read_s, **study.timings}
         summary = recording_summary(study)
-        _write_recording(out / name, study, summary, force)
+        _write_recording(out / name, study, summary, force, figures)
         summaries.append(summary)
         if report is not None:
             report(summary)
@@ -1320,8 +1347,9 @@ def run_study(
     top = {**agg, "per_recording": summaries}
     _write_text(out / SUMMARY_JSON, json.dumps(top, indent=2, ensure_ascii=False) + "\n", force)
     _write_text(out / SUMMARY_MD, summary_md(summaries, agg, command), force)
-    _write_figure(out / ALPHA_FIGURE, alpha_figure(summaries), force)
-    _write_figure(out / FIG4_FIGURE, fig4_figure(summaries, agg), force)
+    if figures:
+        _write_figure(out / ALPHA_FIGURE, alpha_figure(summaries), force)
+        _write_figure(out / FIG4_FIGURE, fig4_figure(summaries, agg), force)
     return top
 
 
