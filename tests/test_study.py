@@ -17,7 +17,8 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 
-from bstcodec.apps import study
+from bstcodec.apps import study, study_report
+from bstcodec.apps import study_experiments as experiments
 from bstcodec.apps.cli import main
 from bstcodec.errors import DataLossWarning, InputError
 from bstcodec.io import read
@@ -100,9 +101,9 @@ def small_points() -> np.ndarray:
 
 
 def _check_grid(points: np.ndarray, step: int = 1) -> None:
-    result = study.study_recording(motion_of(points), "t", "t", with_codec=False)
+    result = experiments.study_recording(motion_of(points), "t", "t", with_codec=False)
     direct = Direct(points)
-    for pair in study.PAIRS + study.BLOCKED_PAIRS:
+    for pair in experiments.PAIRS + experiments.BLOCKED_PAIRS:
         grid = result.grid[pair] if pair in result.grid else result.blocked_grid[pair]
         for kt in range(1, grid.shape[0] + 1, step):
             for ks in range(1, grid.shape[1] + 1, step):
@@ -125,24 +126,24 @@ def test_grid_matches_direct_reconstruction_on_synthetic(gaps):
 
 def test_grid_is_capped_by_frames_and_coordinates():
     points = synthetic(frames=12, markers=3, gaps=False)  # F = 12, 3P = 9
-    result = study.study_recording(motion_of(points), "t", "t", with_codec=False)
+    result = experiments.study_recording(motion_of(points), "t", "t", with_codec=False)
     assert result.grid["pca-dct"].shape == (12, 9)
     # the full DCT in time and the full shape space reproduce the data
     assert result.grid["dct-dct"][-1, -1] < ATOL_MM
 
 
 def test_pca_pca_is_the_truncated_svd_of_rank_min_ks_kt():
-    prep = study.prepare(synthetic())
-    table = study.coefficient_table(prep, "pca-pca")
-    grid = study.grid_errors(prep, "pca-pca", table)
-    ranked = study.rank_errors(prep, prep.rank)
+    prep = experiments.prepare(synthetic())
+    table = experiments.coefficient_table(prep, "pca-pca")
+    grid = experiments.grid_errors(prep, "pca-pca", table)
+    ranked = experiments.rank_errors(prep, prep.rank)
     k = np.arange(grid.shape[0])[:, None], np.arange(grid.shape[1])[None, :]
     np.testing.assert_allclose(grid, ranked[np.minimum(*k) + 1], rtol=1e-9)
     np.testing.assert_allclose(grid, grid.T, rtol=1e-12)
 
 
 def test_dual_trajectory_pca_spans_the_f_by_f_eigenvectors():
-    prep = study.prepare(synthetic(gaps=False))
+    prep = experiments.prepare(synthetic(gaps=False))
     energy, vectors = np.linalg.eigh(prep.xc @ prep.xc.T)
     top = vectors[:, np.argsort(energy)[::-1][: prep.rank]]
     np.testing.assert_allclose(prep.u.T @ prep.u, np.eye(prep.rank), atol=1e-9)
@@ -153,21 +154,21 @@ def test_dual_trajectory_pca_spans_the_f_by_f_eigenvectors():
 
 
 def test_sweep_configurations_follow_section_3_3():
-    ks, kt = study.sweep_configs(1024, 300, 60)
+    ks, kt = experiments.sweep_configs(1024, 300, 60)
     assert (ks[0], ks[-1]) == (math.ceil(1024 / 300), 60)
     np.testing.assert_array_equal(kt, np.floor(1024 / ks + 0.5))
-    ks, kt = study.sweep_configs(4, 300, 60)
+    ks, kt = experiments.sweep_configs(4, 300, 60)
     np.testing.assert_array_equal(ks, [1, 2, 3, 4])
     np.testing.assert_array_equal(kt, [4, 2, 1, 1])
-    assert study.sweep_ns(100, 30) == [4, 32, 1024]
-    assert study.rule_config(1024, 300, 60, 0.2) == (16, 64)  # eq. 11: round(sqrt(1024/4)) = 16
+    assert experiments.sweep_ns(100, 30) == [4, 32, 1024]
+    assert experiments.rule_config(1024, 300, 60, 0.2) == (16, 64)  # eq. 11: round(sqrt(1024/4)) = 16
 
 
 def test_sweep_matches_direct_reconstruction():
     points = synthetic(frames=80, markers=8)
-    result = study.study_recording(motion_of(points), "t", "t", with_codec=False)
+    result = experiments.study_recording(motion_of(points), "t", "t", with_codec=False)
     direct = Direct(points)
-    for pair in study.SWEEP_PAIRS:
+    for pair in experiments.SWEEP_PAIRS:
         for s in result.sweeps[pair]:
             for i in range(0, len(s.ks), 4):
                 ref = direct.rmse(pair, int(s.ks[i]), int(s.kt[i]))
@@ -176,16 +177,16 @@ def test_sweep_matches_direct_reconstruction():
 
 def test_sweep_properties():
     points = synthetic(frames=200, markers=12, gaps=False)  # 3P = 36 >= sqrt(1024)
-    result = study.study_recording(motion_of(points), "t", "t", with_codec=False)
+    result = experiments.study_recording(motion_of(points), "t", "t", with_codec=False)
     assert result.ns == [4, 32, 1024]
-    for pair in study.SWEEP_PAIRS:
+    for pair in experiments.SWEEP_PAIRS:
         for s in result.sweeps[pair]:
             assert np.all((s.alpha > 0) & (s.alpha < 1))
             opt = s.optimum()
             assert opt["rmse_mm"] == pytest.approx(s.rmse.min())
             lo, hi = opt["near_optimal_alpha"]
             assert lo <= opt["alpha"] <= hi
-            rule = s.at(study.rule_config(s.n, result.n_frames, result.dim, study.ALPHA_2080)[0])
+            rule = s.at(experiments.rule_config(s.n, result.n_frames, result.dim, experiments.ALPHA_2080)[0])
             assert opt["rmse_mm"] <= rule["rmse_mm"]
     # PCA-PCA on gap-free data is Eckart-Young: the optimum is Ks = Kt = sqrt(N)
     for n in (4, 1024):
@@ -198,33 +199,33 @@ def test_sweep_properties():
 
 def test_fig4_ratios_and_bytes_model():
     points = synthetic(frames=200, markers=12)
-    result = study.study_recording(motion_of(points), "t", "t", with_codec=False)
-    f4 = study.fig4_ratios(result)
+    result = experiments.study_recording(motion_of(points), "t", "t", with_codec=False)
+    f4 = study_report.fig4_ratios(result)
     for n in result.ns:
         assert f4[str(n)]["20-80"] >= f4[str(n)]["opt"] > 0  # 20-80 is never better than α_opt
     f, d = 200, 36
-    assert study.stored_numbers("pca-pca", 3, 5, f, d) == (15, d + d * 3 + f * 5)
-    assert study.stored_numbers("pca-dct", 3, 5, f, d) == (15, d + d * 3)
-    assert study.stored_numbers("dct-pca", 3, 5, f, d) == (15, d + f * 5)
-    assert study.stored_numbers("dct-dct", 3, 5, f, d) == (15, d)
-    assert study.float32_bytes("dct-dct", 3, 5, f, d) == 4 * (15 + d)
+    assert experiments.stored_numbers("pca-pca", 3, 5, f, d) == (15, d + d * 3 + f * 5)
+    assert experiments.stored_numbers("pca-dct", 3, 5, f, d) == (15, d + d * 3)
+    assert experiments.stored_numbers("dct-pca", 3, 5, f, d) == (15, d + f * 5)
+    assert experiments.stored_numbers("dct-dct", 3, 5, f, d) == (15, d)
+    assert experiments.float32_bytes("dct-dct", 3, 5, f, d) == 4 * (15 + d)
 
 
 def test_codec_bytes_measure_a_real_file():
     motion = motion_of(synthetic(frames=120, markers=8))
-    prep = study.prepare(motion.points)
-    table = study.coefficient_table(prep, "pca-dct")
-    model = float(prep.rmse(study.config_errors(prep, "pca-dct", table, np.array([4]), np.array([20]))[0]))
-    result = study.codec_bytes(motion, 4, 20, model)
+    prep = experiments.prepare(motion.points)
+    table = experiments.coefficient_table(prep, "pca-dct")
+    model = float(prep.rmse(experiments.config_errors(prep, "pca-dct", table, np.array([4]), np.array([20]))[0]))
+    result = experiments.codec_bytes(motion, 4, 20, model)
     assert result["bytes"] > 0
     assert model <= result["rmse_mm"] <= result["target_rmse_mm"]
 
 
 def test_too_short_recording_is_an_input_error():
     with pytest.raises(InputError, match="at least"):
-        study.prepare(synthetic(frames=1, markers=3, gaps=False))
+        experiments.prepare(synthetic(frames=1, markers=3, gaps=False))
     with pytest.raises(InputError, match="valid sample"):
-        study.prepare(np.full((10, 2, 3), np.nan))
+        experiments.prepare(np.full((10, 2, 3), np.nan))
 
 
 # --------------------------------------------------------------------------- command
@@ -250,7 +251,7 @@ def test_command_writes_the_report_and_refuses_to_overwrite(tmp_path, small_samp
         assert (out / name).stat().st_size > 0, name
     grid = _read_csv(rec / "grid.csv")
     assert list(grid[0]) == ["basis", "Ks", "Kt", "rmse_mm"]
-    assert {r["basis"] for r in grid} == set(study.PAIRS)
+    assert {r["basis"] for r in grid} == set(experiments.PAIRS)
     assert len(grid) == 4 * 20 * 20
     sweep = _read_csv(rec / "sweep.csv")
     assert {r["basis"] for r in sweep} == {"pca-pca", "pca-dct"}
@@ -342,11 +343,11 @@ def test_shared_recording_with_gaps_matches_direct_reconstruction(shared_mocap):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DataLossWarning)
         motion = read(path)
-    result = study.study_recording(motion, path.stem, str(path), with_codec=False)
+    result = experiments.study_recording(motion, path.stem, str(path), with_codec=False)
     assert result.missing > 0.5
     direct = Direct(motion.points)
     rng = np.random.default_rng(1)
-    for pair in study.PAIRS:
+    for pair in experiments.PAIRS:
         for kt, ks in rng.integers(1, 21, (3, 2)):
             ref = direct.rmse(pair, int(ks), int(kt))
             assert result.grid[pair][kt - 1, ks - 1] == pytest.approx(ref, rel=RTOL), (pair, ks, kt)
