@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import bstcodec
-from bstcodec.apps import batch, cli, info
+from bstcodec.apps import batch, batch_plan, batch_report, cli, info
 from bstcodec.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_IO, EXIT_OK, EXIT_USAGE
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
@@ -200,7 +200,7 @@ def test_progress_bar_on_a_terminal(encoded, recordings, monkeypatch, capsys):
     monkeypatch.setattr(sys, "stderr", terminal)
     cli.main(["encode", str(recordings), "--out", str(out), "--rmse", "2mm"])
     text = terminal.getvalue()
-    assert "\r[" + "#" * batch.PROGRESS_WIDTH + "] 3/3 files" in text
+    assert "\r[" + "#" * batch_report.PROGRESS_WIDTH + "] 3/3 files" in text
     assert "bstc: " + str(recordings / "bad.c3d") + ": error: " in text
     assert summary_row(capsys.readouterr().out, "skipped")[1] == "2"
 
@@ -255,14 +255,14 @@ def test_find_inputs(tmp_path):
     for name in ("a.c3d", "b.TRC", "c.bst", ".hidden.c3d", "sub/d.c3d", "notes.md"):
         (tmp_path / name).write_bytes(b"")
     suffixes = batch.RECORDING_SUFFIXES
-    files, missing = batch.find_inputs([str(tmp_path), str(tmp_path / "a.c3d"), "nope.c3d"], suffixes)
+    files, missing = batch_plan.find_inputs([str(tmp_path), str(tmp_path / "a.c3d"), "nope.c3d"], suffixes)
     assert [Path(f).name for f, _ in files] == ["a.c3d", "b.TRC"] and missing == ["nope.c3d"]
-    files, _ = batch.find_inputs([str(tmp_path)], suffixes, recursive=True)
+    files, _ = batch_plan.find_inputs([str(tmp_path)], suffixes, recursive=True)
     assert [(Path(f).name, str(folder)) for f, folder in files] == [("a.c3d", "."), ("b.TRC", "."), ("d.c3d", "sub")]
-    files, _ = batch.find_inputs([str(tmp_path / "*"), str(tmp_path / "notes.md")], suffixes)
+    files, _ = batch_plan.find_inputs([str(tmp_path / "*"), str(tmp_path / "notes.md")], suffixes)
     names = [Path(f).name for f, _ in files]
     assert names == ["a.c3d", "b.TRC", "d.c3d", "notes.md"], "a glob's directories are scanned; named files are kept"
-    files, _ = batch.find_inputs([str(tmp_path / "**" / "*.c3d")], suffixes, recursive=True)
+    files, _ = batch_plan.find_inputs([str(tmp_path / "**" / "*.c3d")], suffixes, recursive=True)
     assert sorted(Path(f).name for f, _ in files) == ["a.c3d", "d.c3d"]
 
 

@@ -39,6 +39,10 @@ Library use
     :func:`encode_file` and :func:`decode_file` do one file with the same resume
     rules, never raise for a bad file and return a picklable :class:`FileResult`:
     map them over :func:`plan` with any engine (``docs/cluster.md``).
+
+This module does the files (one file's work and resume, the worker processes, the commands);
+:mod:`.batch_plan` finds the inputs and pairs them with outputs, :mod:`.batch_report` holds
+:class:`FileResult` and what a batch prints. The library API is importable from here (``__all__``).
 """
 
 from __future__ import annotations
@@ -46,40 +50,60 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import functools
-import glob
 import math
 import multiprocessing
 import os
 import signal
 import sys
-import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
 
 from .. import threads
 from ..codec import DEFAULT_RMSE_MM, check_options
 from ..errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK, BstError, FormatError, OutputError, UsageError
 from ..format import bitstream
-from ..io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, safe_files, split_dataset_path
+from ..io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, split_dataset_path
 from ..units import parse_length, parse_size
 from . import PROG, allocator
+from .batch_plan import plan
+from .batch_report import (
+    STATUS_DONE,
+    STATUS_FAILED,
+    STATUS_SKIPPED,
+    FileResult,
+    Progress,
+    file_table,
+    report_lines,
+    summary_table,
+)
 from .jobs import decode_path, encode_options, encode_path, parse_frames
 
-STATUS_DONE = "done"
-STATUS_SKIPPED = "skipped"
-STATUS_FAILED = "failed"
-#: Characters that make an input argument a glob pattern.
-GLOB_CHARACTERS = frozenset("*?[")
+#: The library API of batch mode (some of it defined in :mod:`.batch_plan` and :mod:`.batch_report`).
+__all__ = [
+    "BST_SUFFIXES",
+    "OUTPUT_SUFFIXES",
+    "RECORDING_SUFFIXES",
+    "STATUS_DONE",
+    "STATUS_FAILED",
+    "STATUS_SKIPPED",
+    "FileResult",
+    "budget_of",
+    "decode_file",
+    "encode_file",
+    "exit_status",
+    "file_table",
+    "plan",
+    "report_lines",
+    "run_files",
+    "summary_table",
+]
+
 #: Start method of the worker processes: the same on every platform, and safe
 #: in a parent that already runs threads (BLAS), unlike ``fork``.
 START_METHOD = "spawn"
-#: Width of the progress bar in characters.
-PROGRESS_WIDTH = 30
 #: Relative tolerance when comparing a requested RMSE budget with the float32 one recorded in a file.
 BUDGET_RTOL = 1e-6
 
@@ -94,49 +118,6 @@ OUTPUT_SUFFIXES = frozenset({*WRITERS, *HDF5_EXTENSIONS})
 
 
 # --------------------------------------------------------------------------- one file
-
-
-@dataclass
-class FileResult:
-    """What became of one file of a batch.
-
-    Attributes
-    ----------
-    path
-        The input, as given.
-    output
-        The output path.
-    status
-        ``"done"``, ``"skipped"`` (the output already existed) or ``"failed"``.
-    bytes_in, bytes_out
-        Sizes of the input and output files (0 when unknown or not written).
-    rmse
-        3D RMSE in mm recorded by the encoder in the ``.bst`` file (``None`` if unknown).
-    message
-        Why the file failed (without the input path), else ``""``.
-    exit_code
-        Exit status of the failure (:mod:`bstcodec.errors`), 0 when not failed.
-    warnings
-        Warning messages raised while doing the file (without the input path).
-    seconds
-        Wall time spent on the file.
-    """
-
-    path: str
-    output: str
-    status: str
-    bytes_in: int = 0
-    bytes_out: int = 0
-    rmse: float | None = None
-    message: str = ""
-    exit_code: int = EXIT_OK
-    warnings: list[str] = field(default_factory=list)
-    seconds: float = 0.0
-
-    @property
-    def ok(self) -> bool:
-        """True when the file was done or skipped."""
-        return self.status != STATUS_FAILED
 
 
 def encode_file(
@@ -318,142 +299,6 @@ def _unique(messages: Iterable[str]) -> list[str]:
     return list(dict.fromkeys(messages))
 
 
-# --------------------------------------------------------------------------- planning
-
-
-def find_inputs(
-    patterns: Sequence[str], suffixes: Iterable[str], *, recursive: bool = False
-) -> tuple[list[tuple[str, Path]], list[str]]:
-    """Expand input arguments into files.
-
-    Parameters
-    ----------
-    patterns
-        Files, directories and glob patterns.
-    suffixes
-        Extensions (lower case, with the dot) selected in directories and glob matches.
-    recursive
-        Look into sub-directories of directories, and let ``**`` in a glob match them.
-
-    Returns
-    -------
-    files
-        ``(file, folder)`` in argument order, each file once; ``folder`` is the file's
-        directory relative to the directory argument that found it (``Path()`` otherwise).
-    unmatched
-        The arguments that name nothing.
-    """
-    wanted = frozenset(suffixes)
-    found: dict[str, tuple[str, Path]] = {}
-    unmatched = []
-    for pattern in patterns:
-        files = list(_expand(pattern, wanted, recursive))
-        if not files and not Path(pattern).is_dir():
-            unmatched.append(pattern)
-        for file, folder in files:
-            found.setdefault(os.path.realpath(file), (file, folder))
-    return list(found.values()), unmatched
-
-
-def _expand(pattern: str, suffixes: frozenset[str], recursive: bool) -> Iterator[tuple[str, Path]]:
-    path = Path(pattern)
-    if path.is_dir():
-        yield from _scan(path, suffixes, recursive)
-    elif path.is_file() or _is_dataset_path(pattern):
-        yield pattern, Path()
-    elif GLOB_CHARACTERS & set(pattern):
-        for match in sorted(glob.glob(pattern, recursive=recursive)):
-            if Path(match).is_dir():
-                yield from _scan(Path(match), suffixes, recursive)
-            elif Path(match).suffix.lower() in suffixes and not Path(match).name.startswith("."):
-                yield match, Path()
-
-
-def _is_dataset_path(pattern: str) -> bool:
-    """``file.h5:/dataset`` of an existing file."""
-    try:
-        file, dataset = split_dataset_path(pattern)
-    except UsageError:
-        return False
-    return dataset is not None and file.is_file()
-
-
-def _scan(directory: Path, suffixes: frozenset[str], recursive: bool) -> Iterator[tuple[str, Path]]:
-    """Files of ``directory`` with one of ``suffixes``, sorted; hidden files and folders excluded."""
-    for entry in sorted(directory.iterdir(), key=lambda p: p.name):
-        if entry.name.startswith("."):
-            continue
-        if entry.is_dir() and recursive:
-            for file, folder in _scan(entry, suffixes, recursive):
-                yield file, Path(entry.name) / folder
-        elif entry.is_file() and entry.suffix.lower() in suffixes:
-            yield str(entry), Path()
-
-
-def plan(
-    patterns: Sequence[str], outdir: str | os.PathLike, to: str, suffixes: Iterable[str], *, recursive: bool = False
-) -> tuple[list[tuple[str, str]], list[str]]:
-    """Pair every input file with its output ``outdir/<folder>/<stem><to>``.
-
-    Parameters
-    ----------
-    patterns, suffixes, recursive
-        As for :func:`find_inputs`.
-    outdir
-        Output directory (created, with the sub-folders the outputs need).
-    to
-        Output extension, e.g. ``".bst"``.
-
-    Returns
-    -------
-    pairs
-        ``(source, output)`` in input order.
-    unmatched
-        The arguments that name nothing.
-
-    Raises
-    ------
-    UsageError
-        When two inputs would write the same output.
-    OutputError
-        When ``outdir`` cannot be created or written.
-    """
-    out = safe_files.make_directory(Path(outdir))
-    files, unmatched = find_inputs(patterns, suffixes, recursive=recursive)
-    pairs = [(src, str(out / folder / (split_dataset_path(src)[0].stem + to))) for src, folder in files]
-    _refuse_collisions(pairs, _case_insensitive(out))
-    for folder in sorted({folder for _, folder in files if folder != Path()}):
-        safe_files.make_directory(out / folder)
-    return pairs, unmatched
-
-
-def _case_insensitive(directory: Path) -> bool:
-    """Whether file names in ``directory`` ignore case (macOS, Windows), probed with a temporary file."""
-    try:
-        fd, name = tempfile.mkstemp(prefix=".bstc-CaseProbe-", dir=directory)
-    except OSError as exc:
-        raise OutputError(f"{directory}: cannot write in the output directory ({exc.strerror or exc})") from exc
-    os.close(fd)
-    try:
-        return os.path.exists(os.path.join(directory, os.path.basename(name).swapcase()))
-    finally:
-        os.unlink(name)
-
-
-def _refuse_collisions(pairs: list[tuple[str, str]], fold_case: bool) -> None:
-    by_output: dict[str, list[str]] = {}
-    for src, dst in pairs:
-        by_output.setdefault(dst.casefold() if fold_case else dst, []).append(src)
-    clashes = [sources for sources in by_output.values() if len(sources) > 1]
-    if clashes:
-        first = clashes[0]
-        target = next(dst for src, dst in pairs if src == first[0])
-        raise UsageError(
-            f"{len(clashes)} output name(s) would be written by several inputs, e.g. {target} by "
-            f"{', '.join(first)}; rename them or give them separate --out directories"
-        )
-
-
 # --------------------------------------------------------------------------- running
 
 
@@ -594,151 +439,6 @@ def _outcome(future: concurrent.futures.Future, src: str, dst: str) -> FileResul
 def exit_status(results: Iterable[FileResult]) -> int:
     """0 when no file failed, else the highest exit status of the failures."""
     return max((r.exit_code for r in results if not r.ok), default=EXIT_OK)
-
-
-class Progress:
-    """A one-line ``[####....] 7/14 files`` bar on a terminal; report lines are printed above it.
-
-    Parameters
-    ----------
-    total
-        Number of files.
-    stream
-        Where to draw (standard error).
-    enabled
-        Draw the bar; when false only the report lines are printed.
-    """
-
-    def __init__(self, total: int, stream: TextIO, enabled: bool):
-        self.total, self.done, self.stream, self.enabled = total, 0, stream, enabled and total > 0
-        self._width = 0
-        self._draw()
-
-    def advance(self) -> None:
-        """Count one more file."""
-        self.done += 1
-        self._draw()
-
-    def note(self, line: str) -> None:
-        """Print one report line without breaking the bar."""
-        self._clear()
-        print(line, file=self.stream, flush=True)
-        self._draw()
-
-    def close(self) -> None:
-        """End the bar's line."""
-        if self.enabled and self._width:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._width = 0
-
-    def _draw(self) -> None:
-        if not self.enabled:
-            return
-        filled = PROGRESS_WIDTH * self.done // self.total
-        text = f"[{'#' * filled}{'.' * (PROGRESS_WIDTH - filled)}] {self.done}/{self.total} files"
-        self.stream.write("\r" + text)
-        self.stream.flush()
-        self._width = len(text)
-
-    def _clear(self) -> None:
-        if self.enabled and self._width:
-            self.stream.write("\r" + " " * self._width + "\r")
-            self._width = 0
-
-
-def report_lines(result: FileResult, *, quiet: bool = False) -> list[str]:
-    """The stderr lines of one result: its warnings (unless ``quiet``) and its failure."""
-    lines = [] if quiet else [f"{PROG}: {result.path}: warning: {w}" for w in result.warnings]
-    if not result.ok:
-        lines.append(f"{PROG}: {result.path}: error: {result.message}")
-    return lines
-
-
-# --------------------------------------------------------------------------- tables
-
-
-def _bytes_text(n: int) -> str:
-    return f"{n:,}"
-
-
-def _ratio(bytes_in: int, bytes_out: int, decoding: bool) -> str:
-    big, small = (bytes_out, bytes_in) if decoding else (bytes_in, bytes_out)
-    return f"{big / small:.1f}x" if small and big else "-"
-
-
-def _rmse_text(rmse: float | None) -> str:
-    return "-" if rmse is None else f"{rmse:.3f} mm"
-
-
-def _worst(results: Sequence[FileResult]) -> FileResult | None:
-    rated = [r for r in results if r.ok and r.rmse is not None]
-    return max(rated, key=lambda r: r.rmse) if rated else None
-
-
-def summary_table(results: Sequence[FileResult], *, decoding: bool = False) -> str:
-    """Rows done / skipped / failed / outputs (done + skipped) with files, bytes, ratio and worst RMSE.
-
-    The ratio is source size over ``.bst`` size: bytes in / bytes out when encoding, out / in
-    when ``decoding``. The RMSE is the one each encoder recorded in its ``.bst`` file.
-    """
-    header = ("", "files", "bytes in", "bytes out", "ratio", "worst RMSE")
-    groups = [
-        ("decoded" if decoding else "encoded", [r for r in results if r.status == STATUS_DONE]),
-        ("skipped", [r for r in results if r.status == STATUS_SKIPPED]),
-        ("failed", [r for r in results if r.status == STATUS_FAILED]),
-        ("outputs", [r for r in results if r.ok]),
-    ]
-    rows = [header] + [_summary_row(name, group, decoding) for name, group in groups]
-    lines = _align(rows)
-    worst = _worst(results)
-    if worst is not None:
-        lines.append(f"worst RMSE {_rmse_text(worst.rmse)}: {worst.path}")
-    return "\n".join(lines)
-
-
-def _summary_row(name: str, group: Sequence[FileResult], decoding: bool) -> tuple[str, ...]:
-    if not group:
-        return (name, "0", "-", "-", "-", "-")
-    bytes_in, bytes_out = sum(r.bytes_in for r in group), sum(r.bytes_out for r in group)
-    worst = _worst(group)
-    return (
-        name,
-        str(len(group)),
-        _bytes_text(bytes_in) if bytes_in else "-",
-        _bytes_text(bytes_out) if bytes_out else "-",
-        _ratio(bytes_in, bytes_out, decoding),
-        _rmse_text(worst.rmse if worst else None),
-    )
-
-
-def file_table(results: Sequence[FileResult], *, decoding: bool = False) -> str:
-    """One row per file: name, status, bytes in and out, ratio, RMSE, seconds."""
-    rows = [("file", "status", "bytes in", "bytes out", "ratio", "RMSE", "seconds")]
-    for r in results:
-        rows.append(
-            (
-                r.path,
-                r.status,
-                _bytes_text(r.bytes_in),
-                _bytes_text(r.bytes_out),
-                _ratio(r.bytes_in, r.bytes_out, decoding) if r.ok else "-",
-                _rmse_text(r.rmse),
-                f"{r.seconds:.2f}",
-            )
-        )
-    return "\n".join(_align(rows))
-
-
-def _align(rows: Sequence[tuple[str, ...]]) -> list[str]:
-    """First column left-aligned, the others right-aligned."""
-    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    return [
-        "  ".join(
-            cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths, strict=True))
-        ).rstrip()
-        for row in rows
-    ]
 
 
 # --------------------------------------------------------------------------- commands
