@@ -24,11 +24,11 @@ import pytest
 import bstcodec
 from bstcodec import InputError, TruncatedInputWarning
 from bstcodec.io import c3dcheck
-from bstcodec.io.c3dwriter import (
+from bstcodec.io.c3ddata import POINT_VALUES
+from bstcodec.io.c3dlayout import (
     BLOCK_BYTES,
     H_DATA_START,
     PARAMETER_BLOCK,
-    POINT_VALUES,
     PROCESSOR_INTEL,
     SECTION_HEADER_BYTES,
     SIGNATURE,

@@ -48,50 +48,43 @@ from __future__ import annotations
 import copy
 import os
 import re
-import struct
 import warnings
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..coding import channels
 from ..errors import DataLossWarning
-from ..extras import MAX_HEADER_EVENTS, METADATA, TYPE_BYTE, TYPE_CHAR, TYPE_FLOAT, TYPE_INT, U16_MAX
+from ..extras import METADATA, TYPE_FLOAT, TYPE_INT
+from .c3ddata import CAMERA_MASK, _AnalogLayout, _float_data, _integer_data
+from .c3dlayout import (
+    _F4,
+    _I2,
+    BLOCK_BYTES,
+    H_EVENT_COUNT,
+    H_EVENT_DISPLAY,
+    H_EVENT_LABELS,
+    H_FOUR_CHAR,
+    PARAMETER_BLOCK,
+    _header,
+    _pad,
+    _parameter_section,
+    _with_events,
+)
 
-#: Bytes per C3D block.
-BLOCK_BYTES = 512
-#: Bytes per C3D word.
-WORD_BYTES = 2
-#: Block (1-based) where the parameter section starts.
-PARAMETER_BLOCK = 2
-#: Signature byte of the header and of the parameter section.
-SIGNATURE = 0x50
-#: Processor type byte of the parameter section: 84 = Intel (83 + 1).
-PROCESSOR_INTEL = 84
-#: Parameter section byte 0: the first record starts right after the 4-byte section header.
-FIRST_RECORD = 1
-#: Header word 150 (1-based): 12345 says "four-character event labels".
-FOUR_CHAR_LABELS = 0x3039
-#: Header word 6: maximum interpolation gap (ezc3d's default).
-MAX_INTERPOLATION_GAP = 10
+#: The names :mod:`.c3d` (the reader) takes from here; most are defined in :mod:`.c3dlayout`.
+__all__ = [
+    "BLOCK_BYTES",
+    "FLOAT_SCALE",
+    "H_EVENT_COUNT",
+    "H_EVENT_DISPLAY",
+    "H_EVENT_LABELS",
+    "H_FOUR_CHAR",
+    "LAYOUT_PARAMETERS",
+    "MAX_FRAMES",
+    "PER_PARAMETER",
+    "write",
+]
 
-# Header fields: byte offsets of the 16-bit words (0-based word index * 2).
-H_POINTS = 1 * WORD_BYTES
-H_ANALOG_SAMPLES = 2 * WORD_BYTES
-H_FIRST_FRAME = 3 * WORD_BYTES
-H_LAST_FRAME = 4 * WORD_BYTES
-H_INTERPOLATION_GAP = 5 * WORD_BYTES
-H_SCALE = 6 * WORD_BYTES
-H_DATA_START = 8 * WORD_BYTES
-H_ANALOG_PER_FRAME = 9 * WORD_BYTES
-H_FRAME_RATE = 10 * WORD_BYTES
-H_FOUR_CHAR = 149 * WORD_BYTES
-#: The event block: key (word 150, H_FOUR_CHAR), count (word 151), 18 float times
-#: (words 153-188), 18 display flag bytes (words 189-197), 18 four-byte labels (words 199-234).
-H_EVENT_COUNT = 150 * WORD_BYTES
-H_EVENT_TIMES = 152 * WORD_BYTES
-H_EVENT_DISPLAY = 188 * WORD_BYTES
-H_EVENT_LABELS = 198 * WORD_BYTES
 
 #: Most frames ezc3d reads back (POINT:FRAMES is a 16-bit word, 0xFFFF means "see the header").
 MAX_FRAMES = 0xFFFE
@@ -99,51 +92,11 @@ MAX_FRAMES = 0xFFFE
 LAYOUT_PARAMETERS = frozenset(
     {("POINT", "DATA_START"), ("POINT", "FRAMES"), ("POINT", "USED"), ("ANALOG", "USED"), ("ROTATION", "DATA_START")}
 )
-INT16_MIN, INT16_MAX = -(1 << 15), (1 << 15) - 1
-INT8_MIN, INT8_MAX = -(1 << 7), (1 << 7) - 1
-U8_MAX = 0xFF
-#: Longest name or description (its length is a signed byte).
-MAX_TEXT = 127
-#: Largest parameter dimension and number of dimensions (bytes).
-MAX_DIMENSION = 255
-#: Largest offset between two parameter records (unsigned 16-bit).
-MAX_RECORD_BYTES = 0xFFFF
-#: Bytes before the first record of the parameter section.
-SECTION_HEADER_BYTES = 4
-#: Largest parameter section (its block count is a byte).
-MAX_PARAMETER_BLOCKS = 255
 #: Entries per LABELS, SCALE, ... parameter before LABELS2, SCALE2, ... continue it.
 PER_PARAMETER = 255
 
-#: Values per point and frame: x, y, z, camera/residual word.
-POINT_VALUES = 4
-#: Camera bits ezc3d reads (bit 7 and up are ignored).
-CAMERA_MASK = 0x7F
-#: Float format, missing sample: a negative fourth value.
-MISSING_FLOAT = -1.0
-#: Integer format, missing sample: residual byte -1.
-MISSING_INT_RESIDUAL = -1
-#: The camera/residual word: residual (in units of |scale|) above the camera byte.
-RESIDUAL_SHIFT = 8
-#: Largest residual, in units of |scale|: a signed byte (integer format), an unsigned one (float format).
-INT_RESIDUAL_MAX, FLOAT_RESIDUAL_MAX = INT8_MAX, U8_MAX
 #: Default POINT:SCALE (float format, unit scale).
 FLOAT_SCALE = -1.0
-
-_I1, _I2, _U2, _F4 = np.dtype("<i1"), np.dtype("<i2"), np.dtype("<u2"), np.dtype("<f4")
-_U4 = np.dtype("<u4")
-_NUMERIC = {TYPE_BYTE: _I1, TYPE_INT: _I2, TYPE_FLOAT: _F4}
-_TEXT_ENCODING = "utf-8"
-
-
-@dataclass
-class _AnalogLayout:
-    """Per-channel reproduction parameters, as ezc3d applies them, and the representation found for each."""
-
-    scales: np.ndarray  # (C,) float64
-    offsets: np.ndarray  # (C,) int64, absolute values
-    gen: float
-    fits: list[channels.Channel] = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -419,179 +372,6 @@ def _set_scalar(params: dict, group: str, name: str, value: float, kind: int) ->
     target[name]["value"] = np.array([value], dtype=dtype)
 
 
-# --------------------------------------------------------------------------- data section
-
-
-def _integer_data(
-    points: np.ndarray,
-    present: np.ndarray,
-    residuals: np.ndarray | None,
-    cameras: np.ndarray | None,
-    analogs: np.ndarray,
-    scales: np.ndarray,
-    layout: _AnalogLayout,
-) -> np.ndarray | None:
-    """(F, values) int16 frames, or None when something is not exactly representable as integers."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        r = np.rint(points / scales[None, :, None])
-    ok = (np.abs(r) <= INT16_MAX) & (r * scales[None, :, None] == points)
-    if not ok.all(axis=2)[present].all():
-        return None
-    words, exact = _residual_units(residuals, present, scales, INT_RESIDUAL_MAX)
-    if not exact:
-        return None
-    samples = _integer_analogs(analogs, layout)
-    if samples is None:
-        return None
-    n_frames, n_points = present.shape
-    block = np.zeros((n_frames, n_points, POINT_VALUES), dtype=_I2)
-    block[..., :3] = np.where(present[..., None], r, 0).astype(_I2)
-    words = np.where(present, words, MISSING_INT_RESIDUAL) & U8_MAX
-    packed = (words << RESIDUAL_SHIFT) | _camera_bits(cameras, present.shape)
-    block[..., 3] = packed.astype(_U2).view(_I2)
-    return np.concatenate([block.reshape(n_frames, -1), _frame_major(samples, n_frames)], axis=1)
-
-
-def _float_data(
-    points: np.ndarray,
-    present: np.ndarray,
-    residuals: np.ndarray | None,
-    cameras: np.ndarray | None,
-    analogs: np.ndarray,
-    scales: np.ndarray,
-    layout: _AnalogLayout,
-    lost: list[str],
-) -> np.ndarray:
-    """(F, values) float32 frames; what float32 cannot reproduce goes to ``lost``."""
-    n_frames, n_points = present.shape
-    words, exact = _residual_units(residuals, present, scales, FLOAT_RESIDUAL_MAX)
-    if not exact:
-        lost.append(f"some residuals are not whole multiples (0 to {FLOAT_RESIDUAL_MAX}) of |POINT:SCALE|: rounded")
-    cameras = _camera_bits(cameras, present.shape)
-    if cameras[~present].any():
-        lost.append("the float format has no camera masks for missing samples")
-    block = np.zeros((n_frames, n_points, POINT_VALUES), dtype=_F4)
-    with np.errstate(over="ignore"):
-        block[..., :3] = np.where(present[..., None], points, 0.0).astype(_F4)
-    fourth = (words << RESIDUAL_SHIFT) | cameras  # below 2**16: exact in float32
-    block[..., 3] = np.where(present, fourth, MISSING_FLOAT).astype(_F4)
-    samples = _float_analogs(analogs, layout, lost)
-    return np.concatenate([block.reshape(n_frames, -1), _frame_major(samples, n_frames)], axis=1)
-
-
-def _camera_bits(cameras: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
-    """The 7 camera bits ezc3d reads, as int64 (0 when no masks are given)."""
-    if cameras is None:
-        return np.zeros(shape, dtype=np.int64)
-    return cameras & CAMERA_MASK
-
-
-def _residual_units(
-    residuals: np.ndarray | None, present: np.ndarray, scales: np.ndarray, limit: int
-) -> tuple[np.ndarray, bool]:
-    """(F, P) int64 residuals of present samples in units of |scale| (0 to ``limit``) and whether they are exact."""
-    if residuals is None:
-        return np.zeros(present.shape, dtype=np.int64), True
-    with np.errstate(divide="ignore", invalid="ignore"):
-        units = np.rint(residuals / scales[None, :])
-    ok = (units >= 0) & (units <= limit) & (units * scales[None, :] == residuals)
-    units = np.where(present, np.clip(np.nan_to_num(units), 0, limit), 0).astype(np.int64)
-    return units, bool(ok[present].all())
-
-
-def _frame_major(samples: np.ndarray, n_frames: int) -> np.ndarray:
-    """(C, F * spf) samples as (F, spf * C): per frame, sample by sample, channel by channel."""
-    n_channels = samples.shape[0]
-    if not n_channels:
-        return np.zeros((n_frames, 0), dtype=samples.dtype)
-    spf = samples.shape[1] // n_frames
-    return samples.reshape(n_channels, n_frames, spf).transpose(1, 2, 0).reshape(n_frames, spf * n_channels)
-
-
-def _reproduce(stored: np.ndarray, scale: float, offset: int, gen: float) -> np.ndarray:
-    """The float64 values ezc3d reads from stored samples of one channel."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        shifted = stored.astype(_F4) - np.float32(offset)  # float32 arithmetic, as in ezc3d
-        return (shifted.astype(np.float64) * scale) * gen
-
-
-def _same_bits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Element-wise bit identity of float64 arrays (any NaN matches any NaN)."""
-    a, b = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
-    return (a.view(np.uint64) == b.view(np.uint64)) | (np.isnan(a) & np.isnan(b))
-
-
-def _integer_analogs(analogs: np.ndarray, layout: _AnalogLayout) -> np.ndarray | None:
-    """(C, N) int16 samples reproducing every channel exactly, or None."""
-    out = np.zeros(analogs.shape, dtype=_I2)
-    for i, (v, ch) in enumerate(zip(analogs, layout.fits, strict=True)):
-        if ch.mode != channels.MODE_LATTICE or ch.ints.min() < INT16_MIN or ch.ints.max() > INT16_MAX:
-            return None
-        stored = ch.ints.astype(_I2)
-        if not _same_bits(_reproduce(stored, layout.scales[i], layout.offsets[i], layout.gen), v).all():
-            return None  # e.g. +0.0 where the lattice gives -0.0
-        out[i] = stored
-    return out
-
-
-def _float_analogs(analogs: np.ndarray, layout: _AnalogLayout, lost: list[str]) -> np.ndarray:
-    """(C, N) float32 samples; channels (or samples) float32 cannot reproduce are reported."""
-    out = np.zeros(analogs.shape, dtype=_F4)
-    inexact, worst = 0, 0.0
-    for i, (v, ch) in enumerate(zip(analogs, layout.fits, strict=True)):
-        scale, offset, gen = float(layout.scales[i]), int(layout.offsets[i]), layout.gen
-        stored = _stored_floats(v, ch, scale, offset, gen)
-        got = _reproduce(stored, scale, offset, gen)
-        bad = ~_same_bits(got, v)
-        if bad.any():
-            fallback = _with_offset(_direct_float32(v[bad], scale, gen), offset)
-            stored[bad] = fallback
-            got[bad] = _reproduce(fallback, scale, offset, gen)
-            bad = ~_same_bits(got, v)
-        if bad.any():
-            inexact += 1
-            with np.errstate(invalid="ignore"):
-                worst = max(worst, float(np.nan_to_num(np.abs(got[bad] - v[bad]), nan=np.inf).max()))
-        out[i] = stored
-    if inexact:
-        lost.append(
-            f"{inexact} analog channels cannot be stored exactly with their ANALOG:SCALE/OFFSET/GEN_SCALE "
-            f"(largest error {worst:.3g})"
-        )
-    return out
-
-
-def _stored_floats(v: np.ndarray, ch: channels.Channel, scale: float, offset: int, gen: float) -> np.ndarray:
-    """float32 samples s with float32(s - offset) the representation ``fit_channel`` found."""
-    if ch.mode == channels.MODE_LATTICE:
-        with np.errstate(over="ignore"):
-            return (ch.ints - offset).astype(_F4) + np.float32(offset)
-    if ch.mode == channels.MODE_FLOAT32:
-        return _with_offset(channels.ordered_to_float32(ch.ints), offset)
-    return _with_offset(_direct_float32(v, scale, gen), offset)
-
-
-def _direct_float32(v: np.ndarray, scale: float, gen: float) -> np.ndarray:
-    """float32 nearest to ``(v / gen) / scale`` (0 where that is not finite but v is)."""
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        f = ((v / gen) / scale).astype(_F4)
-    return np.where(~np.isfinite(f) & np.isfinite(v), np.float32(0), f)
-
-
-def _with_offset(f: np.ndarray, offset: int) -> np.ndarray:
-    """float32 s with ``float32(s - offset) == f`` where one exists next to ``f + offset``."""
-    f = np.asarray(f, dtype=_F4)
-    if not offset:
-        return f.copy()
-    off = np.float32(offset)
-    with np.errstate(over="ignore", invalid="ignore"):
-        s = f + off
-        for direction in (np.float32(np.inf), np.float32(-np.inf)):
-            miss = (s - off) != f
-            s = np.where(miss & ((np.nextafter(s, direction) - off) == f), np.nextafter(s, direction), s)
-    return s.astype(_F4)
-
-
 # --------------------------------------------------------------------------- file sections
 
 
@@ -616,136 +396,3 @@ def _sections(
     scale = _first(params, "POINT", "SCALE", FLOAT_SCALE)
     header = _header(counts, first_frame, data.shape[0], scale, data_start, rate)
     return [header, parameter_bytes, data_bytes]
-
-
-def _pad(blob: bytes) -> bytes:
-    return blob + bytes(-len(blob) % BLOCK_BYTES)
-
-
-def _header(
-    counts: tuple[int, int, int], first_frame: int, n_frames: int, scale: float, data_start: int, rate: float
-) -> bytes:
-    """The 512-byte header block (frame numbers 1-based; ``counts``: points, channels, samples per frame)."""
-    n_points, n_channels, spf = counts
-    if not 0 <= first_frame < U16_MAX:
-        raise ValueError(f"the first frame {first_frame} does not fit the C3D header (0 to {U16_MAX - 1})")
-    if n_points > U16_MAX:
-        raise ValueError(f"{n_points} points do not fit the C3D header")
-    header = bytearray(BLOCK_BYTES)
-    header[0], header[1] = PARAMETER_BLOCK, SIGNATURE
-    struct.pack_into("<H", header, H_POINTS, n_points)
-    struct.pack_into("<H", header, H_ANALOG_SAMPLES, min(n_channels * spf, U16_MAX))
-    struct.pack_into("<H", header, H_FIRST_FRAME, first_frame + 1)
-    struct.pack_into("<H", header, H_LAST_FRAME, min(first_frame + n_frames, U16_MAX))
-    struct.pack_into("<H", header, H_INTERPOLATION_GAP, MAX_INTERPOLATION_GAP)
-    struct.pack_into("<f", header, H_SCALE, scale)
-    struct.pack_into("<H", header, H_DATA_START, data_start)
-    struct.pack_into("<H", header, H_ANALOG_PER_FRAME, min(spf, U16_MAX))
-    struct.pack_into("<f", header, H_FRAME_RATE, rate)
-    struct.pack_into("<H", header, H_FOUR_CHAR, FOUR_CHAR_LABELS)
-    return bytes(header)
-
-
-def _with_events(header: bytes, events) -> bytes:
-    """``header`` with the event block of ``events`` (a :class:`~bstcodec.extras.HeaderEvents`), verbatim."""
-    out = bytearray(header)
-    struct.pack_into("<H", out, H_FOUR_CHAR, events.key)
-    struct.pack_into("<H", out, H_EVENT_COUNT, events.count)
-    out[H_EVENT_TIMES : H_EVENT_TIMES + 4 * MAX_HEADER_EVENTS] = np.asarray(events.times, dtype="<f4").tobytes()
-    out[H_EVENT_DISPLAY : H_EVENT_DISPLAY + MAX_HEADER_EVENTS] = np.asarray(events.display, dtype=np.uint8).tobytes()
-    out[H_EVENT_LABELS : H_EVENT_LABELS + 4 * MAX_HEADER_EVENTS] = b"".join(events.labels)
-    return bytes(out)
-
-
-def _parameter_section(params: dict, lost: list[str]) -> bytes:
-    """The parameter section: section header, then the records of every group, padded to blocks."""
-    records = []
-    for index, (group, content) in enumerate(params.items(), start=1):
-        meta = content.get(METADATA, {})
-        if group:  # ezc3d reads a nameless group for an unused group id: keep the id, write no record
-            records.append(_record(-index, group, bool(meta.get("IS_LOCKED")), b"", meta.get("DESCRIPTION", ""), lost))
-        for name in (n for n in content if n != METADATA):
-            records.append(_parameter_record(index, group, name, content[name], lost))
-    body = b"".join(records) + bytes(1)  # a zero name length ends the section
-    n_blocks = -(-(len(body) + SECTION_HEADER_BYTES) // BLOCK_BYTES)
-    if n_blocks > MAX_PARAMETER_BLOCKS:
-        raise ValueError(f"the parameters need {n_blocks} blocks; a C3D parameter section holds {MAX_PARAMETER_BLOCKS}")
-    return _pad(bytes([FIRST_RECORD, SIGNATURE, n_blocks, PROCESSOR_INTEL]) + body)
-
-
-def _parameter_record(index: int, group: str, name: str, p: dict, lost: list[str]) -> bytes:
-    kind = int(p["type"])
-    dims, data = _encode_value(kind, p["value"], f"{group}:{name}")
-    content = struct.pack("<bB", kind, len(dims)) + bytes(dims) + data
-    return _record(index, name, bool(p.get("is_locked", False)), content, p.get("description", ""), lost)
-
-
-def _record(index: int, name: str, locked: bool, content: bytes, description: str, lost: list[str]) -> bytes:
-    """A group (negative ``index``) or parameter record: name, offset to the next record, content, description."""
-    raw = _encode_text(name)
-    if not 0 < len(raw) <= MAX_TEXT:
-        raise ValueError(f"C3D names have 1 to {MAX_TEXT} bytes, got {name!r}")
-    desc = _encode_text(description)
-    if len(desc) > MAX_TEXT:
-        lost.append(f"the description of {name} is cut to {MAX_TEXT} bytes")
-        desc = desc[:MAX_TEXT]
-    tail = content + bytes([len(desc)]) + desc
-    if WORD_BYTES + len(tail) > MAX_RECORD_BYTES:
-        raise ValueError(f"{name} holds {len(content)} bytes: more than a C3D parameter record can")
-    head = struct.pack("<bb", -len(raw) if locked else len(raw), index) + raw
-    return head + struct.pack("<H", WORD_BYTES + len(tail)) + tail
-
-
-def _encode_text(text: str) -> bytes:
-    return str(text).encode(_TEXT_ENCODING, errors="surrogateescape")
-
-
-def _encode_value(kind: int, value, what: str) -> tuple[list[int], bytes]:
-    """C3D dimensions and value bytes of a parameter."""
-    if kind == TYPE_CHAR:
-        return _encode_strings([str(v) for v in value], what)
-    if kind not in _NUMERIC:
-        raise ValueError(f"{what} has the unknown type {kind}")
-    array = np.asarray(value)
-    dims = list(array.shape) if array.ndim else [1]
-    _check_dimensions(dims, what)
-    flat = array.ravel(order="F")
-    if kind == TYPE_FLOAT:
-        return dims, flat.astype(_F4).tobytes()
-    return dims, _integers(flat, kind, what).tobytes()
-
-
-def _integers(flat: np.ndarray, kind: int, what: str) -> np.ndarray:
-    """BYTE/INT values as signed bytes/words; unsigned values up to 255/65535 are accepted (and wrap)."""
-    dtype = _NUMERIC[kind]
-    low, high = (INT8_MIN, U8_MAX) if kind == TYPE_BYTE else (INT16_MIN, U16_MAX)
-    ints = np.asarray(flat, dtype=np.int64)
-    if ints.size and (ints.min() < low or ints.max() > high):
-        raise ValueError(f"{what} holds values outside {low}..{high}")
-    return (ints & ((1 << (8 * dtype.itemsize)) - 1)).astype(dtype.str.replace("i", "u")).view(dtype)
-
-
-def _encode_strings(strings: list[str], what: str) -> tuple[list[int], bytes]:
-    """CHAR dimensions [length, count...] and the space-padded strings (ezc3d trims trailing spaces)."""
-    raw = [_encode_text(s) for s in strings]
-    length = max([len(r) for r in raw] + [1])  # one column at least: ezc3d reads 0-wide strings as none
-    if not raw:
-        return [0], b""
-    dims = [length] if len(raw) == 1 else [length] + _count_dimensions(len(raw), what)
-    _check_dimensions(dims, what)
-    return dims, b"".join(r.ljust(length, b" ") for r in raw)
-
-
-def _count_dimensions(count: int, what: str) -> list[int]:
-    """Dimensions (each at most 255) whose product is ``count``."""
-    if count <= MAX_DIMENSION:
-        return [count]
-    for a in range(MAX_DIMENSION, 1, -1):
-        if count % a == 0 and count // a <= MAX_DIMENSION:
-            return [a, count // a]
-    raise ValueError(f"{what} holds {count} strings, which do not fit two C3D dimensions of at most 255")
-
-
-def _check_dimensions(dims: list[int], what: str) -> None:
-    if len(dims) > MAX_DIMENSION or any(d > MAX_DIMENSION for d in dims):
-        raise ValueError(f"{what} has dimensions {dims}: C3D dimensions are at most {MAX_DIMENSION}")
