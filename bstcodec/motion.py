@@ -95,7 +95,7 @@ def _all_xyz(flags: np.ndarray) -> np.ndarray:
 
 def squared_distances(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Squared Euclidean distance of each valid (frame, marker) sample of ``reference`` (F, P, 3)."""
-    from .coding.kernels import point_distances
+    from .model.kernels import point_distances
 
     reference = np.asarray(reference)
     if reference.ndim != 3 or reference.shape[2] != XYZ:

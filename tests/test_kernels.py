@@ -1,4 +1,4 @@
-"""The compiled loops (bstcodec.coding.kernels) against what they replace.
+"""The compiled loops (bstcodec.coding.kernels, bstcodec.model.kernels) against what they replace.
 
 The rANS coder against constriction's ``AnsCoder``, whose streams the format
 specifies (spec §3.3): constriction is a test dependency only, the reference.
@@ -19,6 +19,7 @@ import bstcodec
 from bstcodec.coding import entropy, kernels
 from bstcodec.format.binary import ByteReader
 from bstcodec.model import copies
+from bstcodec.model import kernels as model_kernels
 from bstcodec.model.quantisation import quantise, quantise_basis
 
 seeds = st.integers(0, 2**31 - 1)
@@ -394,7 +395,7 @@ def test_copy_stretches_are_the_numpy_stretches(seed, n, noise):
     most = n // copies.MIN_FRAMES + 1
     starts, counts, offsets = (np.empty(most, np.int64), np.empty(most, np.int64), np.empty((most, 3), np.int64))
     args = (copies.TOLERANCE_MM**2, copies.MIN_FRAMES, copies.OFFSET_STEP_MM, copies.MAX_OFFSET)
-    found = kernels.copy_stretches(d, *args, starts, counts, offsets)
+    found = model_kernels.copy_stretches(d, *args, starts, counts, offsets)
     want = []
     finite = np.isfinite(d).all(axis=1)
     if finite.sum() >= copies.MIN_FRAMES:
@@ -452,7 +453,7 @@ def test_quantisation_error_is_the_quantiser_error(seed, n, step, rounding):
     """The summed squared error of sign(c) floor(|c| / step + rounding) step, as quantise makes it."""
     c = np.random.default_rng(seed).laplace(0, 10, n)
     want = np.sum((c - quantise(c, step, rounding) * step) ** 2)
-    assert np.isclose(kernels.quantisation_error(np.abs(c), step, rounding), want, rtol=1e-12, atol=0)
+    assert np.isclose(model_kernels.quantisation_error(np.abs(c), step, rounding), want, rtol=1e-12, atol=0)
 
 
 def test_kernels_compile_without_a_writable_cache(monkeypatch):
@@ -508,7 +509,7 @@ def test_radix_order_is_a_stable_argsort(seed, n, bits):
         if bits < 64
         else rng.integers(0, 2**64 - 1, size=n, dtype=np.uint64, endpoint=True)
     )
-    np.testing.assert_array_equal(kernels.radix_order(keys), np.argsort(keys, kind="stable"))
+    np.testing.assert_array_equal(model_kernels.radix_order(keys), np.argsort(keys, kind="stable"))
 
 
 @given(seed=seeds, n=st.integers(1, 3000), spread=st.floats(0.0, 60.0))

@@ -1,4 +1,4 @@
-"""What the compiled loops (bstcodec/coding/kernels.py) cost a fresh process: compiled, then loaded from cache.
+"""What the compiled loops (coding/ and model/kernels.py) cost a fresh process: compiled, then loaded from cache.
 
 Copies the package to a temporary folder (so that numba's cache there starts
 empty) and runs, twice, a new Python process in that folder (so that it imports

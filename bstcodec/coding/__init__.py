@@ -8,7 +8,8 @@ module              holds
 ``channels``        lossless or bounded-error coding of sampled channels:
                     analogs, point residuals, camera masks
 ``kernels``         the compiled (numba) loops of the above, loaded only on
-                    the paths that run them
+                    the paths that run them; ``compiled``, numba's cache
+                    for every kernel (the model's too)
 ==================  ===========================================================
 
 It knows nothing of the model beyond the integers it is handed, and nothing of

@@ -12,6 +12,8 @@ module              holds
 ``encoder``         from an analysis and a plan to the values a file stores
 ``exact``           lossless residuals and a bound on every sample's error
 ``stream``          long recordings in bounded memory, block by block
+``kernels``         the compiled (numba) loops of the above, loaded only on
+                    the paths that run them (compiled as the coder's)
 ==================  ===========================================================
 
 Data flows reader → model → coding → format. The model fills the value types

@@ -145,9 +145,9 @@ def _window_hashes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
     A window is kept by the content of its first frame (1 in HASH_SAMPLING), so
     a window and its copy are kept or dropped together, and only kept windows
-    are hashed (:func:`bstcodec.coding.kernels.window_hashes`).
+    are hashed (:func:`bstcodec.model.kernels.window_hashes`).
     """
-    from ..coding.kernels import window_hashes
+    from .kernels import window_hashes
 
     n = max(points.shape[0] - HASH_WINDOW, 0) * points.shape[1]
     frame, marker, h = (np.empty(n, dtype=np.int64) for _ in range(3))
@@ -164,7 +164,8 @@ def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
     frame, marker, h = _window_hashes(points)
     if len(h) < 2:
         return []
-    from ..coding.kernels import radix_order, unique_counts
+    from ..coding.kernels import unique_counts
+    from .kernels import radix_order
 
     order = radix_order(h.view(np.uint64))  # equal hashes together (every pair inside a bucket is formed)
     h, frame, marker = h[order], frame[order], marker[order]
@@ -195,7 +196,7 @@ def _candidates(points: np.ndarray) -> list[tuple[int, int, int]]:
 
 def _matches(points: np.ndarray, dst: int, src: int, lag: int) -> list[tuple[int, int, np.ndarray]]:
     """(start, count, offset integers) of the stretches where ``dst`` copies ``src`` at ``lag``."""
-    from ..coding.kernels import copy_stretches
+    from .kernels import copy_stretches
 
     n_frames = points.shape[0]
     lo, hi = max(0, -lag), min(n_frames, n_frames - lag)

@@ -301,7 +301,7 @@ def useful_components(full: np.ndarray, energy: np.ndarray, step: float, plan: P
     already ``stored`` for another group); the prefix with the largest total
     (removed error - RD_SLOPE * step² * bits) wins.
     """
-    from ..coding.kernels import component_gains
+    from .kernels import component_gains
 
     d = full.shape[1]
     if d == 0:
@@ -323,7 +323,7 @@ def coef_error(stage: Stage, step: float) -> float:
     The error of sign(c) floor(|c| / step + r) step is that of |c|: the
     magnitudes are taken once per stage, and no integers are formed.
     """
-    from ..coding.kernels import quantisation_error
+    from .kernels import quantisation_error
 
     a, peak = stage.magnitudes
     rounding = stage.plan.rounding

@@ -72,8 +72,8 @@ def quantise_basis(vectors: np.ndarray, steps: np.ndarray) -> tuple[list[np.ndar
     coords, basis
         The integer coordinates of each column (D - j of them) and the decoded basis.
     """
-    from ..coding.kernels import householder_coordinates
     from .bases import householder_basis
+    from .kernels import householder_coordinates
 
     dim, ks = vectors.shape
     sizes = dim - np.arange(ks)

@@ -83,7 +83,7 @@ class Layout:
 
 def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
     """The layout of the segments of ``lengths`` covering the (sum(lengths), Pm) validity ``mask``."""
-    from ..coding.kernels import run_layout
+    from .kernels import run_layout
 
     lengths = np.asarray(lengths, dtype=np.int64)
     mask = np.ascontiguousarray(mask, dtype=np.bool_)
@@ -97,7 +97,7 @@ def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
     return Layout(col, frame, band, run_start[:n_runs].copy(), run_length[:n_runs].copy(), counts)
 
 
-#: Runs up to this length are transformed by direct sums (:func:`bstcodec.coding.kernels.dct_runs`), all
+#: Runs up to this length are transformed by direct sums (:func:`bstcodec.model.kernels.dct_runs`), all
 #: lengths in one call; longer ones by scipy's FFT-based DCT, one call per length.
 SHORT_RUN = 32
 
@@ -105,7 +105,7 @@ SHORT_RUN = 32
 @functools.cache
 def _cosines() -> tuple[np.ndarray, np.ndarray]:
     """cos(pi k / (2 n)) for k < 4 n, n = 1 .. SHORT_RUN, one length after the other, and where
-    each length's entries start (:func:`bstcodec.coding.kernels.dct_runs`)."""
+    each length's entries start (:func:`bstcodec.model.kernels.dct_runs`)."""
     sizes = 4 * np.arange(SHORT_RUN + 1)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     n = np.repeat(np.arange(SHORT_RUN + 1), sizes)
@@ -139,7 +139,7 @@ def synthesize_into(x: np.ndarray, q: np.ndarray, step: float, lay: Layout) -> N
 def _transform_grouped(grouped: np.ndarray, lay: Layout, inverse: bool) -> None:
     """Transform, in place, the runs of ``grouped`` (in :meth:`Layout.by_length` order): the short
     runs in one call, the others one length at a time (in parts on the codec's threads, by work)."""
-    from ..coding.kernels import dct_runs
+    from .kernels import dct_runs
 
     groups = lay.by_length()[1]
     short = [g for g in groups if g[0] <= SHORT_RUN]
