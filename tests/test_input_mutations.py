@@ -25,7 +25,7 @@ import bstcodec
 from bstcodec import InputError, TruncatedInputWarning
 from bstcodec.io import c3dcheck
 from bstcodec.io.c3ddata import POINT_VALUES
-from bstcodec.io.c3dlayout import (
+from bstcodec.io.c3dheader import (
     BLOCK_BYTES,
     H_DATA_START,
     PARAMETER_BLOCK,

@@ -15,7 +15,7 @@ An HDF5 path may name a dataset inside the file: ``trial.h5:/subject1/walk``
 (see :func:`split_dataset_path`).
 
 C3D in four modules: :mod:`.c3d` reads (with ezc3d) and :mod:`.c3dcheck` checks the
-file's structure first; :mod:`.c3dwriter` writes natively, with :mod:`.c3dlayout` (the header
+file's structure first; :mod:`.c3dwriter` writes natively, with :mod:`.c3dheader` (the header
 and parameter section bytes) and :mod:`.c3ddata` (the data section, bit for bit).
 """
 

@@ -19,12 +19,12 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..extras import TYPE_CHAR, TYPE_FLOAT, TYPE_INT
-from . import c3dlayout
+from . import c3dheader
 
 #: Parameter section bytes 2 and 3: its length in blocks, and its processor type.
 SECTION_BLOCKS, SECTION_PROCESSOR = 2, 3
 #: Processor type of DEC files (Intel's is 84; ezc3d refuses MIPS, 86, whose words are big-endian).
-PROCESSOR_DEC = c3dlayout.PROCESSOR_INTEL + 1
+PROCESSOR_DEC = c3dheader.PROCESSOR_INTEL + 1
 #: A DEC float is an IEEE float32 with its two 16-bit words swapped, four times too large.
 DEC_FLOAT_FACTOR = 4
 #: An integer POINT:FRAMES of -1 (0xFFFF unsigned): more than 65535 frames, counted elsewhere (ezc3d writes it).
@@ -59,7 +59,7 @@ def declared_frames(p: Path) -> int | None:
         When the parameter section is cut short or declares what ezc3d cannot read safely.
     """
     section = _parameter_section(p)
-    if section is None or section[SECTION_PROCESSOR] not in (c3dlayout.PROCESSOR_INTEL, PROCESSOR_DEC):
+    if section is None or section[SECTION_PROCESSOR] not in (c3dheader.PROCESSOR_INTEL, PROCESSOR_DEC):
         return None
     records = _records(section, p)
     for (group, name), (kind, values) in records.items():
@@ -88,15 +88,15 @@ def _parameter_section(p: Path) -> bytes | None:
         When the file ends inside the section.
     """
     with open(p, "rb") as f:
-        header = f.read(c3dlayout.BLOCK_BYTES)
-        if len(header) < c3dlayout.BLOCK_BYTES or header[1] != c3dlayout.SIGNATURE or header[0] < 1:
+        header = f.read(c3dheader.BLOCK_BYTES)
+        if len(header) < c3dheader.BLOCK_BYTES or header[1] != c3dheader.SIGNATURE or header[0] < 1:
             return None
-        f.seek((header[0] - 1) * c3dlayout.BLOCK_BYTES)
-        section = f.read(c3dlayout.SECTION_HEADER_BYTES)
-        if len(section) == c3dlayout.SECTION_HEADER_BYTES:
-            size = max(section[SECTION_BLOCKS] * c3dlayout.BLOCK_BYTES, c3dlayout.SECTION_HEADER_BYTES)
+        f.seek((header[0] - 1) * c3dheader.BLOCK_BYTES)
+        section = f.read(c3dheader.SECTION_HEADER_BYTES)
+        if len(section) == c3dheader.SECTION_HEADER_BYTES:
+            size = max(section[SECTION_BLOCKS] * c3dheader.BLOCK_BYTES, c3dheader.SECTION_HEADER_BYTES)
             section += f.read(size - len(section))
-    if len(section) < c3dlayout.SECTION_HEADER_BYTES or len(section) < section[SECTION_BLOCKS] * c3dlayout.BLOCK_BYTES:
+    if len(section) < c3dheader.SECTION_HEADER_BYTES or len(section) < section[SECTION_BLOCKS] * c3dheader.BLOCK_BYTES:
         raise InputError(f"{p}: truncated C3D file: it ends inside its parameter section")
     return section
 
@@ -124,7 +124,7 @@ def _records(section: bytes, p: Path) -> dict[tuple[str, str], tuple[int, bytes]
     """
     groups: dict[int, str] = {}
     found: dict[tuple[int, str], tuple[int, bytes]] = {}
-    at = c3dlayout.SECTION_HEADER_BYTES
+    at = c3dheader.SECTION_HEADER_BYTES
     try:
         while at < len(section):
             length, group = struct.unpack_from("<bb", section, at)
@@ -132,7 +132,7 @@ def _records(section: bytes, p: Path) -> dict[tuple[str, str], tuple[int, bytes]
                 break
             name = section[at + 2 : at + 2 + abs(length)].decode("latin-1").upper()
             link = at + 2 + abs(length)
-            described = link + c3dlayout.WORD_BYTES
+            described = link + c3dheader.WORD_BYTES
             if group < 0:
                 groups[-group] = name
             else:

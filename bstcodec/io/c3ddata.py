@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..coding import channels
-from .c3dlayout import _F4, _I2, _U2, INT8_MAX, INT16_MAX, INT16_MIN, U8_MAX
+from .c3dheader import _F4, _I2, _U2, INT8_MAX, INT16_MAX, INT16_MIN, U8_MAX
 
 #: Values per point and frame: x, y, z, camera/residual word.
 POINT_VALUES = 4

@@ -56,7 +56,7 @@ from ..coding import channels
 from ..errors import DataLossWarning
 from ..extras import METADATA, TYPE_FLOAT, TYPE_INT
 from .c3ddata import CAMERA_MASK, _AnalogLayout, _float_data, _integer_data
-from .c3dlayout import (
+from .c3dheader import (
     _F4,
     _I2,
     BLOCK_BYTES,
@@ -71,7 +71,7 @@ from .c3dlayout import (
     _with_events,
 )
 
-#: The names :mod:`.c3d` (the reader) takes from here; most are defined in :mod:`.c3dlayout`.
+#: The names :mod:`.c3d` (the reader) takes from here; most are defined in :mod:`.c3dheader`.
 __all__ = [
     "BLOCK_BYTES",
     "FLOAT_SCALE",
