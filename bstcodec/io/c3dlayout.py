@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..motion import XYZ
-from . import c3dcheck, c3draw, c3dwriter
+from . import c3dcheck, c3ddata, c3dheader, c3draw, c3dwriter
 from .c3draw import POINT_WORDS, PROCESSOR_MIPS
 
 #: The canonical residual/camera word of a missing sample: residual byte -1, no camera (integer
@@ -137,7 +137,7 @@ def point_words(layout: SourceLayout, points_mm: np.ndarray) -> np.ndarray:
         finite = np.isfinite(units).all(axis=-1, keepdims=True)
         units = np.where(finite, units, 0.0)
         if layout.integer:
-            r = np.clip(np.rint(units / abs(layout.scale)), c3dwriter.INT16_MIN, c3dwriter.INT16_MAX)
+            r = np.clip(np.rint(units / abs(layout.scale)), c3dheader.INT16_MIN, c3dheader.INT16_MAX)
             return r.astype(np.int16).view(np.uint16)
         return c3draw.float32_to_words(units.astype(np.float32), layout.processor)
 
@@ -175,10 +175,10 @@ def analog_words(layout: SourceLayout, analogs: np.ndarray) -> np.ndarray:
             else:
                 with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
                     stored[i] = np.nan_to_num(np.rint(v / gen / scales[i] + offsets[i]))
-        words = np.clip(stored, c3dwriter.INT16_MIN, c3dwriter.INT16_MAX).astype(np.int16).view(np.uint16)
+        words = np.clip(stored, c3dheader.INT16_MIN, c3dheader.INT16_MAX).astype(np.int16).view(np.uint16)
     else:
-        words = c3draw.float32_to_words(c3dwriter._float_analogs(analogs, fits, []), layout.processor)
-    return c3dwriter._frame_major(words, n_frames)
+        words = c3draw.float32_to_words(c3ddata._float_analogs(analogs, fits, []), layout.processor)
+    return c3ddata._frame_major(words, n_frames)
 
 
 def fourth_fields(layout: SourceLayout) -> tuple[np.ndarray, np.ndarray]:
@@ -289,7 +289,7 @@ def render(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | No
         block[..., 3][idx] = fourth_words(layout, np.where(valid[flip], 0, MISSING_FIELD).astype(np.uint16))
     if analogs.size and not _same(analogs, layout.analogs).all():
         fresh = analog_words(layout, analogs)
-        keep = c3dwriter._frame_major(_same(analogs, layout.analogs), layout.n_frames)
+        keep = c3ddata._frame_major(_same(analogs, layout.analogs), layout.n_frames)
         words[:, POINT_WORDS * layout.n_points :] = np.where(keep, words[:, POINT_WORDS * layout.n_points :], fresh)
     out = SourceLayout(**{**layout.__dict__, "words": words})
     return out.file_bytes()
