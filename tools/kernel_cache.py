@@ -1,7 +1,8 @@
 """What the compiled loops (bstcodec/kernels.py) cost a fresh process: compiled, then loaded from cache.
 
-Copies the package to a temporary folder (so that numba's cache there starts
-empty) and runs, twice, a new Python process in that folder (so that it imports
+Copies the package to a temporary folder and points numba's cache at an empty
+temporary folder (``NUMBA_CACHE_DIR``, so that the user's cache is neither used nor
+filled) and runs, twice, a new Python process in that folder (so that it imports
 the copy) that imports bstcodec and encodes
 and decodes a small synthetic recording (500 frames x 10 markers, 1 mm):
 
@@ -15,6 +16,7 @@ second loads them. Both print the import time, the first encode and decode
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -51,8 +53,11 @@ def main() -> int:
     argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copytree(ROOT / "bstcodec", Path(tmp) / "bstcodec", ignore=shutil.ignore_patterns("__pycache__"))
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}
         for label in ("compiled (empty cache)", "loaded from cache"):  # run in the copy's folder: it is imported
-            out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, cwd=tmp, check=True)
+            out = subprocess.run(
+                [sys.executable, "-c", PROBE], capture_output=True, text=True, cwd=tmp, env=env, check=True
+            )
             print(f"{label}: {out.stdout.strip()}")
     return 0
 

@@ -47,10 +47,18 @@
   keys (the copy search's window hashes), likewise.
 
 Importing this module imports numba (a fraction of a second): the codec imports
-it only where a kernel runs. Compiled code is cached next to the module (:func:`compiled`).
+it only where a kernel runs. Compiled code is cached in the user's cache folder, never
+in the package's own folder (:func:`cache_folder`, :func:`compiled`).
 """
 
 from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -82,16 +90,69 @@ RADIX_BITS = 11
 DIRECT_COUNT_SPACE_PER_CODE = 2
 
 
-def compiled(fn):
-    """``numba.njit`` with the on-disk cache, or without it where no cache folder is writable.
+#: The user's choice of numba's cache folder, which the loops' cache honours.
+NUMBA_CACHE_ENV = "NUMBA_CACHE_DIR"
+#: The compiled loops' cache inside the user's cache folder ($XDG_CACHE_HOME, else ~/.cache).
+CACHE_SUBFOLDER = ("bstcodec", "numba")
 
-    numba caches next to this module, else in its user cache folder; with neither
-    writable it refuses to cache, and each process compiles the loops again.
+
+def cache_folder() -> Path | None:
+    """Where the compiled loops are cached: ``$NUMBA_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/bstcodec/numba`` (``~/.cache/bstcodec/numba`` without it, or on
+    Windows ``%LOCALAPPDATA%\\bstcodec\\numba``); None where that folder cannot be
+    made or written.
+
+    Never the package's own folder (numba's default, ``__pycache__`` next to this
+    module): a cache there outlives ``pip uninstall`` and leaves a folder that shadows
+    a later (editable) install as an empty namespace package.
     """
+    chosen = os.environ.get(NUMBA_CACHE_ENV)
+    if chosen:
+        folder = Path(chosen)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME", "")
+        if not os.path.isabs(base):  # (the XDG spec: a relative value is ignored)
+            base = os.environ.get("LOCALAPPDATA", "") if sys.platform == "win32" else ""
+        try:
+            root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"
+        except RuntimeError:  # no home folder to be found
+            return None
+        folder = root.joinpath(*CACHE_SUBFOLDER)
     try:
-        return numba.njit(cache=True, nogil=True)(fn)
-    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()  # (numba's own test of a writable folder)
+    except OSError:
+        return None
+    return folder
+
+
+#: The folder :func:`compiled` caches in (None: the loops compile again in each process).
+CACHE_FOLDER = cache_folder()
+
+
+@contextlib.contextmanager
+def _numba_cache_dir(folder: Path) -> Iterator[None]:
+    """numba's cache folder set to ``folder`` while a loop is decorated (where numba picks
+    the loop's cache file), and restored after: other numba users of the process keep theirs."""
+    config = numba.config
+    saved = config.CACHE_DIR
+    config.CACHE_DIR = str(folder)
+    try:
+        yield
+    finally:
+        config.CACHE_DIR = saved
+
+
+def compiled(fn):
+    """``numba.njit`` with the on-disk cache in :data:`CACHE_FOLDER`, or without a cache
+    where no folder is writable (each process then compiles the loops again)."""
+    if CACHE_FOLDER is None:
         return numba.njit(nogil=True)(fn)
+    with _numba_cache_dir(CACHE_FOLDER):
+        try:
+            return numba.njit(cache=True, nogil=True)(fn)
+        except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+            return numba.njit(nogil=True)(fn)
 
 
 def initial_state(words: np.ndarray) -> np.ndarray:
