@@ -89,13 +89,20 @@ def atomic_output(path: str, force: bool, suffix: str = "") -> Iterator[Path]:
     and the rename is atomic). For ``-`` the finished file is copied to standard
     output. On any failure the temporary directory is removed, so no partial
     output is ever left behind.
+
+    A write that fails (a full disk, a lost mount: an :class:`OSError` in the block, or the
+    writer's :class:`OutputError` naming the temporary file) is an :class:`OutputError` that
+    names ``path``, the output the user asked for, not the staging file.
     """
     check_output(path, force)
     if path == STDIO:
         directory, name = Path(tempfile.gettempdir()), f"stdout{suffix}"
     else:
         directory, name = Path(path).resolve().parent, Path(path).name
-    tmpdir = Path(tempfile.mkdtemp(prefix=".bstc-", dir=directory))
+    try:
+        tmpdir = Path(tempfile.mkdtemp(prefix=".bstc-", dir=directory))
+    except OSError as exc:
+        raise _cannot_write(path, exc) from exc
     tmp = tmpdir / name
     try:
         yield tmp
@@ -107,8 +114,26 @@ def atomic_output(path: str, force: bool, suffix: str = "") -> Iterator[Path]:
             if Path(path).exists() and not force:
                 raise OutputError(f"{path}: appeared while writing (use -f/--force to overwrite)")
             os.replace(tmp, path)
+    except BrokenPipeError:  # (a reader that stopped early: the command line's quiet exit, not a write error)
+        raise
+    except OSError as exc:
+        raise _cannot_write(path, exc) from exc
+    except OutputError as exc:
+        if str(tmpdir) not in str(exc):
+            raise
+        raise OutputError(str(exc).replace(str(tmp), _shown(path)).replace(str(tmpdir), str(directory))) from exc
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+def _shown(path: str) -> str:
+    """An output's name in messages."""
+    return "standard output" if path == STDIO else path
+
+
+def _cannot_write(path: str, exc: OSError) -> OutputError:
+    """The one-line error of an output that could not be written (exit status 4)."""
+    return OutputError(f"{_shown(path)}: cannot write ({exc.strerror or exc})")
 
 
 def write_output_bytes(path: str, data: bytes, force: bool) -> None:
