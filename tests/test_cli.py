@@ -147,7 +147,7 @@ def test_help_imports_neither_scipy_nor_numba():
     second): they happen where a transform or a kernel first runs."""
     script = (
         "import sys\n"
-        "from bstcodec import cli\n"
+        "from bstcodec.apps import cli\n"
         "try:\n"
         "    cli.main(['--help'])\n"
         "except SystemExit:\n"

@@ -236,6 +236,13 @@ def cmd_decode(args) -> int:
 
 
 def cmd_info(args) -> int:
+    from ..coding.entropy import interpreted
+
+    with interpreted():  # a file's head: a few symbols, decoded without numba (half a second less)
+        return _describe(args)
+
+
+def _describe(args) -> int:
     from ..io import safe_files
     from .info import render, summary
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..format import bitstream, container
@@ -14,14 +16,16 @@ FLOAT32_BYTES = 4
 
 
 def summary(data: bytes) -> dict:
-    """Return a JSON-ready description of a file (parses and decodes every chunk)."""
-    parsed = bitstream.read(data)
+    """Return a JSON-ready description of a file (parses and checks every chunk; reads the segments'
+    heads, not their coefficients)."""
+    parsed = bitstream.read(data, coefficients=False)
     coded = parsed.coded
     h = coded.header
     adaptive = bool(coded.flags & bitstream.FLAG_RUNS)
+    shapes = parsed.coefficient_shapes
     # With mask-adaptive runs, a segment's coefficients are one per valid coordinate: Kt is its length.
-    kts = np.array([seg.length if adaptive else seg.q.shape[0] for seg in coded.segments], dtype=np.int64)
-    n_coefs = sum(seg.q.size for seg in coded.segments)
+    kts = np.array([seg.length if adaptive else q[0] for seg, q in zip(coded.segments, shapes, strict=True)], np.int64)
+    n_coefs = sum(math.prod(q) for q in shapes)
     n_samples = h.n_frames * h.n_markers
     chunk_bytes: dict[str, int] = {}
     for chunk in parsed.chunks:

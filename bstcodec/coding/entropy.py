@@ -375,6 +375,40 @@ def charge(count: int, reader: ByteReader, what: str) -> None:
     left[0] -= count
 
 
+_interpreted: contextvars.ContextVar[bool] = contextvars.ContextVar("interpreted", default=False)
+
+
+@contextlib.contextmanager
+def interpreted():
+    """Inside the block, :class:`SymbolReader` decodes in plain Python (:mod:`bstcodec.coding.interpreted`)
+    instead of the compiled kernels, except a segment's coefficients (:meth:`SymbolReader.read_bands`):
+    for a command that reads only a file's head (``bstc info``), which then neither imports numba nor
+    loads the kernels from their cache, half a second of a short command."""
+    token = _interpreted.set(True)
+    try:
+        yield
+    finally:
+        _interpreted.reset(token)
+
+
+@functools.cache
+def interpreted_tables() -> tuple[list, ...]:
+    """What :mod:`bstcodec.coding.interpreted` decodes with: :func:`coding_tables` as Python lists
+    (the zero-flag frequencies, the non-zero tokens' frequencies and cumulative sums, per token its
+    value without extra bits, its sign and its number of extra bits), without the kernels' lookup."""
+    freq = nonzero_frequencies()
+    cum = np.zeros((N_TABLES, freq.shape[1] + 1), dtype=np.int64)
+    np.cumsum(freq, axis=1, out=cum[:, 1:])
+    return (
+        zero_frequencies().tolist(),
+        freq.tolist(),
+        cum.tolist(),
+        _SIGNED_BASE.tolist(),
+        _TOKEN_SIGN.tolist(),
+        EXTRA_BITS.tolist(),
+    )
+
+
 class BudgetShare:
     """A copy of the current symbol budget, for reads in another thread (:class:`bstcodec.threads.Background`).
 
@@ -410,9 +444,15 @@ class SymbolReader:
     """
 
     def __init__(self, reader: ByteReader | list[ByteReader]):
-        from . import kernels
+        if _interpreted.get():
+            from . import interpreted as kernels
 
-        self._kernels = kernels  # imported here, not at module level: numba is imported only when decoding
+            self._tables = interpreted_tables
+        else:
+            from . import kernels  # imported here, not at module level: numba is imported only when decoding
+
+            self._tables = coding_tables
+        self._kernels = kernels
         self._readers = [reader] if isinstance(reader, ByteReader) else list(reader)
         words, raws = [], []
         for r in self._readers:
@@ -448,7 +488,7 @@ class SymbolReader:
             raise ValueError(f"{what}: expected one table index, or one per value")
         values = np.empty(count, dtype=np.int64)  # the kernel writes every entry
         k = self._kernels
-        status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, coding_tables(), values)
+        status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, self._tables(), values)
         if status != k.READ_OK:
             raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
         return values
@@ -472,7 +512,8 @@ class SymbolReader:
         total = int(counts.sum())
         charge(total, self._readers[0], what)
         values = np.empty(total, dtype=np.int32)  # the kernel writes every entry
-        k = self._kernels
+        from . import kernels as k  # (the coefficients: compiled, even in interpreted())
+
         block = 0
         if n == 1:  # one block: without the per-block bookkeeping
             state, bits = self._state, self._bits
@@ -502,7 +543,7 @@ class SymbolReader:
         values = np.empty(int(value_start[-1]), dtype=np.int64)
         k = self._kernels
         status, _ = k.decode_reads(
-            self._words, self._state, self._raw, self._bits, counts, tables, coding_tables(), values, value_start
+            self._words, self._state, self._raw, self._bits, counts, tables, self._tables(), values, value_start
         )
         if status != k.READ_OK:
             raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
@@ -534,7 +575,7 @@ class SymbolReader:
         state, bits = self._state.reshape(-1, 2), self._bits.reshape(-1, 2)  # views: one row per block
         status, block = k.decode_streams(
             self._words, self._word_start, state, self._raw, self._raw_start, bits,
-            counts, tables, table_start, coding_tables(), values, value_start,
+            counts, tables, table_start, self._tables(), values, value_start,
         )  # fmt: skip
         if status != k.READ_OK:
             raise self._readers[block].error(f"{what}: {k.READ_ERRORS[status]}")

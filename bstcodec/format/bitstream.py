@@ -527,6 +527,9 @@ class ParsedFile:
     unknown: list[str]
     segments: range
     t_gain: int = FIXED_TABLE
+    #: With ``read(..., coefficients=False)``: the shape each segment's ``q`` would have (Kt x Ks, or
+    #: with mask-adaptive runs its number of coefficients), their coefficients not decoded.
+    coefficient_shapes: list[tuple[int, ...]] | None = None
 
 
 #: Chunk types handled by other modules (each at most once): copies, C3D parameters, analogs,
@@ -548,13 +551,18 @@ def segment_range(lengths: np.ndarray, frames: slice) -> tuple[range, int, int]:
     return range(first, last + 1), start, stop
 
 
-def read(data: bytes, *, frames: slice | None = None) -> ParsedFile:
-    """Parse and check a whole file; decode the coefficients of the segments ``frames`` needs."""
+def read(data: bytes, *, frames: slice | None = None, coefficients: bool = True) -> ParsedFile:
+    """Parse and check a whole file; decode the coefficients of the segments ``frames`` needs.
+
+    ``coefficients=False`` reads every segment's head (Kt, gains) but decodes no coefficient
+    (``bstc info``: a few symbols, which :func:`bstcodec.coding.entropy.interpreted` decodes without
+    the compiled kernels): ``q`` is None and :attr:`ParsedFile.coefficient_shapes` gives their shapes.
+    """
     with symbol_budget(len(data)):
-        return _read(data, frames)
+        return _read(data, frames, coefficients)
 
 
-def _read(data: bytes, frames: slice | None) -> ParsedFile:
+def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> ParsedFile:
     chunks = list(container.iter_chunks(data))
     if chunks[0].type != container.HEAD:
         raise FormatError(f"first chunk is {chunks[0].type}, expected HEAD", offset=chunks[0].offset - 8)
@@ -582,8 +590,11 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
     # Without mask-adaptive runs the coefficients need only MODL: they are decoded while another
     # thread reads the mask and shape (and builds the basis the synthesis needs).
     coef_bytes = sum(len(c.payload) for c in coef_chunks)
-    beside = not mdl["flags"] & FLAG_RUNS and coef_bytes >= BACKGROUND_SEGMENT_BYTES * max(len(wanted), 1)
+    beside = (
+        coefficients and not mdl["flags"] & FLAG_RUNS and coef_bytes >= BACKGROUND_SEGMENT_BYTES * max(len(wanted), 1)
+    )
     mdl["cells"] = None
+    shapes: dict[int, tuple[int, ...]] | None = None if coefficients else {}
 
     def mask_and_shape() -> tuple[np.ndarray, Shape, np.ndarray | None]:
         mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
@@ -600,9 +611,14 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
         mask, shape, basis = _coef_beside(coef_chunks, mdl, segments, wanted, mask_and_shape)
     else:
         mask, shape, basis = mask_and_shape()
-        layout = runs.layout(mask, lengths) if mdl["flags"] & FLAG_RUNS else None
-        mdl["cells"] = run_cells(layout) if layout is not None else None
-        _read_coef_chunks(coef_chunks, mdl, segments, wanted)
+        if shapes is not None and mdl["flags"] & FLAG_RUNS:  # (heads only: no layout, a count per segment)
+            starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+            valid = np.add.reduceat(mask.sum(axis=1), starts) if len(mask) else np.zeros(len(lengths), np.int64)
+            mdl["run_counts"] = XYZ * np.asarray(valid, dtype=np.int64)
+        else:
+            layout = runs.layout(mask, lengths) if mdl["flags"] & FLAG_RUNS else None
+            mdl["cells"] = run_cells(layout) if layout is not None else None
+        _read_coef_chunks(coef_chunks, mdl, segments, wanted, shapes)
     missing = [i for i, s in enumerate(segments) if s is None]
     if missing:
         raise FormatError(f"no COEF data for segment {missing[0]} (of {len(lengths)})")
@@ -623,7 +639,10 @@ def _read(data: bytes, frames: slice | None) -> ParsedFile:
         basis_cache=basis,
     )
     unknown = [c.type for c in chunks if c.type not in known]
-    return ParsedFile(coded, chunks, unknown, wanted, mdl["t_gain"])
+    parsed = ParsedFile(coded, chunks, unknown, wanted, mdl["t_gain"])
+    if shapes is not None:
+        parsed.coefficient_shapes = [shapes.get(i, (0,)) for i in range(len(lengths))]
+    return parsed
 
 
 def decode_segments(parsed: ParsedFile, wanted: range) -> None:
@@ -840,11 +859,22 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
         shape.group_source = source
 
 
-def _read_coef_chunks(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range) -> None:
+def _read_coef_chunks(
+    chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range, shapes: dict | None = None
+) -> None:
+    """Decode the wanted segments of ``chunks``; with ``shapes`` (a dict) only their heads, and the
+    shape of each one's coefficients into ``shapes``."""
     for chunk in chunks:
         pending = _read_coef(chunk, mdl, segments, wanted)
-        if pending is not None:
+        if pending is None:
+            continue
+        if shapes is None:
             pending.read(segments)
+            continue
+        for i, (s, _) in enumerate(pending.blocks):
+            rows = pending.rows
+            shapes[s] = (int(pending.counts[i]),) if rows is None else (int(rows[i]), pending.ks)
+            segments[s] = Segment(int(pending.lengths[i]), pending.gains[i], None)
 
 
 def _coef_beside(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range, side: Callable[[], T]) -> T:
@@ -950,6 +980,8 @@ def _read_heads(blocks: list[tuple[int, ByteReader]], mdl: dict) -> PendingSegme
     gains = sym.read_each(np.full(len(blocks), tables.n_g), mdl["t_gain"], "segment gains").reshape(-1, tables.n_g)
     for i in np.flatnonzero(np.abs(gains).max(axis=1, initial=0) > 4 * N_TABLES)[:1]:
         raise readers[i].error("segment gain out of range")
+    if adaptive and mdl["cells"] is None:  # heads only (read(..., coefficients=False))
+        return PendingSegments(sym, blocks, lengths, gains, None, mdl["ks"], mdl["run_counts"][index], np.zeros(0))
     if adaptive:
         cells = [mdl["cells"][s] for s in index]
         counts = np.array([len(col) for col, _ in cells], dtype=np.int64)

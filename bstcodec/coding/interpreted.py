@@ -1,0 +1,161 @@
+"""The rANS decoder of :mod:`bstcodec.coding.kernels` in plain Python, for the few symbols of a file's head.
+
+``bstc info`` reads a file's mask, shape, segment heads and copies: a few thousand symbols at
+most, which plain Python decodes in milliseconds, where importing numba and loading the
+compiled decoder from its cache costs about half a second (issue 25). The functions here
+take the arguments of the kernels of the same names and write the same values and states
+(tests/test_interpreted.py checks them against the kernels), so that
+:class:`bstcodec.coding.entropy.SymbolReader` runs either (:func:`bstcodec.coding.entropy.interpreted`).
+The ``coding`` tables are :func:`bstcodec.coding.entropy.interpreted_tables` (Python lists).
+
+Only the reads of one table per value or one for all are here (spec §3.5); a segment's
+coefficients (:func:`bstcodec.coding.kernels.decode_bands`) are millions of symbols: the
+compiled decoder's work.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+
+import numpy as np
+
+#: As in :mod:`bstcodec.coding.kernels` (tests/test_interpreted.py checks that they agree).
+PRECISION_BITS = 24
+WORD_BITS = 32
+READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG = 0, 1, 2, 3
+MAX_READ = 1 << 31
+READ_ERRORS = {
+    READ_BAD_TABLE: "table index out of range",
+    READ_TOO_LONG: f"a read of {MAX_READ} values or more",
+    READ_BITS_PAST_END: "extra bits run past the end of the block",
+}
+
+_MASK = (1 << PRECISION_BITS) - 1
+_LOW = 1 << WORD_BITS
+
+
+def initial_state(words: np.ndarray) -> np.ndarray:
+    """[head, stack size] of a stream of 32-bit ``words`` (spec §3.3, step 1)."""
+    n = len(words)
+    if n >= 2:
+        return np.array([(int(words[-1]) << WORD_BITS) | int(words[-2]), n - 2], dtype=np.uint64)
+    return np.array([int(words[0]) if n else 0, 0], dtype=np.uint64)
+
+
+def decode_read(words, state, raw, bits, count, tables, coding, values) -> int:
+    """:func:`bstcodec.coding.kernels.decode_read`: one read of ``count`` values into ``values``."""
+    zero, freq, cum, token_value, token_sign, token_bits = coding
+    n_tables = len(zero)
+    if count >= MAX_READ:
+        return READ_TOO_LONG
+    table_list = [int(t) for t in tables]
+    single = len(table_list) == 1
+    if any(t < 0 or t >= n_tables for t in table_list):
+        return READ_BAD_TABLE
+    runs = [0] * n_tables
+    if single:
+        runs[table_list[0]] = count
+    else:
+        for t in table_list[:count]:
+            runs[t] += 1
+    head, stack = int(state[0]), int(state[1])
+    word = words.tolist() if isinstance(words, np.ndarray) else words
+    rank = []  # decoding order: 1 + index among the non-zero values, or 0
+    tokens = []  # the non-zero values' tokens, decoding order
+    for t in range(n_tables):  # step 2: per run, its zero flags, then its non-zero tokens
+        if not runs[t]:
+            continue
+        f0, f1 = zero[t]
+        found = len(tokens)
+        n_nonzero = 0
+        for _ in range(runs[t]):
+            x = head & _MASK
+            if x >= f0:
+                head = (head >> PRECISION_BITS) * f1 + x - f0
+                n_nonzero += 1
+                rank.append(found + n_nonzero)
+            else:
+                head = (head >> PRECISION_BITS) * f0 + x
+                rank.append(0)
+            if head < _LOW and stack > 0:
+                stack -= 1
+                head = (head << WORD_BITS) | word[stack]
+        ft, ct = freq[t], cum[t]
+        for _ in range(n_nonzero):
+            x = head & _MASK
+            s = bisect_right(ct, x) - 1
+            head = (head >> PRECISION_BITS) * ft[s] + x - ct[s]
+            tokens.append(s + 1)
+            if head < _LOW and stack > 0:
+                stack -= 1
+                head = (head << WORD_BITS) | word[stack]
+    state[0], state[1] = head, stack
+    raw = raw.tobytes() if isinstance(raw, np.ndarray) else raw
+    decoded = _token_values(tokens, raw, bits, token_value, token_sign, token_bits)  # step 3
+    if decoded is None:
+        return READ_BITS_PAST_END
+    if single:
+        values[:count] = [decoded[r] for r in rank]
+        return READ_OK
+    next_of, total = [0] * n_tables, 0  # where each table's run starts, then its cursor
+    for t in range(n_tables):
+        next_of[t] = total
+        total += runs[t]
+    out = []
+    for t in table_list[:count]:  # step 4: value order; value i is the next of its table's run
+        out.append(decoded[rank[next_of[t]]])
+        next_of[t] += 1
+    values[:count] = out
+    return READ_OK
+
+
+def _token_values(tokens, raw, bits, token_value, token_sign, token_bits) -> list[int] | None:
+    """0, then the values of ``tokens``, their extra bits read most significant first (§3.4);
+    advances ``bits``. None if the bits run past the end of ``raw``."""
+    pos, end = int(bits[0]), int(bits[1])
+    held = (8 - (pos & 7)) & 7
+    window = raw[pos >> 3] & (0xFF >> (pos & 7)) if held else 0
+    next_byte = (pos + 7) >> 3
+    decoded = [0]
+    for tok in tokens:
+        value = token_value[tok]
+        width = token_bits[tok]
+        if width:
+            if pos + width > end:
+                return None
+            while held < width:
+                window = ((window << 8) | raw[next_byte]) & ((1 << 64) - 1)
+                next_byte += 1
+                held += 8
+            held -= width
+            value += token_sign[tok] * ((window >> held) & ((1 << width) - 1))
+            pos += width
+        decoded.append(value)
+    bits[0] = pos
+    return decoded
+
+
+def decode_reads(words, state, raw, bits, counts, tables, coding, values, value_start) -> tuple[int, int]:
+    """:func:`bstcodec.coding.kernels.decode_reads`: consecutive reads of one stream."""
+    for j in range(len(counts)):
+        start, n = int(value_start[j]), int(counts[j])
+        status = decode_read(words, state, raw, bits, n, tables[j : j + 1], coding, values[start : start + n])
+        if status != READ_OK:
+            return status, j
+    return READ_OK, -1
+
+
+def decode_streams(
+    words, word_start, state, raw, raw_start, bits, counts, tables, table_start, coding, values, value_start
+) -> tuple[int, int]:
+    """:func:`bstcodec.coding.kernels.decode_streams`: one read in each of several streams."""
+    for b in range(len(counts)):
+        w0, w1 = int(word_start[b]), int(word_start[b + 1])
+        r0, r1 = int(raw_start[b]), int(raw_start[b + 1])
+        t0, t1 = int(table_start[b]), int(table_start[b + 1])
+        v0 = int(value_start[b])
+        n = int(counts[b])
+        status = decode_read(words[w0:w1], state[b], raw[r0:r1], bits[b], n, tables[t0:t1], coding, values[v0 : v0 + n])
+        if status != READ_OK:
+            return status, b
+    return READ_OK, -1
