@@ -60,8 +60,41 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-import numba
 import numpy as np
+
+
+@contextlib.contextmanager
+def _scipy_hidden() -> Iterator[None]:
+    """Inside the block, ``import scipy`` (or ``scipy.linalg``, when scipy is imported) fails.
+
+    Importing numba imports scipy for a version check, and numba's NumPy support (which it
+    imports when its first compiled function is called) imports scipy.linalg to see whether
+    BLAS is there: together about a fifth of a second, most of what a short command's decode
+    waits for (issue 25). No kernel here calls BLAS (no ``np.dot``, ``@`` or ``np.linalg``):
+    numba then uses its own loop for the inner products of ``np.convolve`` and
+    ``np.correlate``, the only code that asks; any other numba code of the process can still
+    use np.dot and np.linalg, which import scipy.linalg themselves when compiled.
+    """
+    if "scipy.linalg" in sys.modules:
+        yield
+        return
+    hidden = "scipy.linalg" if "scipy" in sys.modules else "scipy"
+    sys.modules[hidden] = None  # (what makes an import raise ImportError)
+    try:
+        yield
+    finally:
+        del sys.modules[hidden]
+
+
+def _import_numba():
+    """numba and its NumPy support, without their scipy imports (:func:`_scipy_hidden`)."""
+    with _scipy_hidden():
+        import numba
+        import numba.np.arraymath  # noqa: F401 - (what numba imports at the first call, probing BLAS)
+    return numba
+
+
+numba = _import_numba()
 
 #: Probabilities are integers out of 2**PRECISION_BITS; the state is refilled below 2**WORD_BITS.
 PRECISION_BITS = 24

@@ -45,23 +45,59 @@ def _pocketfft() -> Callable | None:
     """The DCT of the pocketfft that ``scipy.fft`` calls, called directly: scipy.fft's dispatch costs
     about 20 us a call, as much as the transform of a marker's run (a gappy recording has a hundred
     run lengths). None, and scipy.fft is used, when this scipy has no such module or it does not
-    give scipy.fft's results bit for bit on a probe."""
-    import scipy.fft
+    give the orthonormal DCT-II and its inverse on a probe.
 
+    The module is loaded from its file when scipy.fft is not imported yet (:func:`_load_pocketfft`):
+    scipy.fft's own imports (scipy.special, the array API layer) are most of a fifth of a second,
+    which a command line's decode would otherwise wait for (issue 25). It is the module scipy.fft
+    calls with the same arguments: the same values, bit for bit.
+    """
     try:
-        from scipy.fft._pocketfft import pypocketfft
-
+        pypocketfft = _load_pocketfft()
         probe = np.cos(np.arange(14.0)).reshape(2, 7)
-        same = all(
-            np.array_equal(
-                pypocketfft.dct(probe, kind, (1,), POCKETFFT_ORTHO, None, 1, None),
-                public(probe, type=2, norm="ortho", axis=1),
-            )
-            for kind, public in ((POCKETFFT_DCT_II, scipy.fft.dct), (POCKETFFT_DCT_III, scipy.fft.idct))
+        n = probe.shape[1]
+        k = np.arange(n)
+        theta = np.sqrt(2.0 / n) * np.cos(np.pi * (2 * k[None, :] + 1) * k[:, None] / (2 * n))
+        theta[0] /= np.sqrt(2.0)  # the orthonormal DCT-II matrix (row u: frequency u)
+        forward = pypocketfft.dct(probe, POCKETFFT_DCT_II, (1,), POCKETFFT_ORTHO, None, 1, None)
+        inverse = pypocketfft.dct(forward, POCKETFFT_DCT_III, (1,), POCKETFFT_ORTHO, None, 1, None)
+        same = np.allclose(forward, probe @ theta.T, rtol=0, atol=1e-12) and np.allclose(
+            inverse, probe, rtol=0, atol=1e-12
         )
     except Exception:  # noqa: BLE001 - any failure of a private module: scipy.fft's public functions instead
         return None
     return pypocketfft.dct if same else None
+
+
+#: The module behind scipy.fft's DCT.
+POCKETFFT_MODULE = "scipy.fft._pocketfft.pypocketfft"
+
+
+def _load_pocketfft():
+    """scipy's pocketfft extension module: scipy.fft's own if scipy.fft is imported, else loaded from
+    its file (and registered under its name, so that a later ``import scipy.fft`` uses it too)."""
+    import sys
+
+    if POCKETFFT_MODULE in sys.modules or "scipy.fft" in sys.modules:
+        from scipy.fft._pocketfft import pypocketfft
+
+        return pypocketfft
+    import importlib.machinery
+    import importlib.util
+    from pathlib import Path
+
+    scipy_spec = importlib.util.find_spec("scipy")  # (finds, does not import, the package)
+    folder = Path(scipy_spec.submodule_search_locations[0]) / "fft" / "_pocketfft"
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = folder / f"pypocketfft{suffix}"
+        if path.is_file():
+            loader = importlib.machinery.ExtensionFileLoader(POCKETFFT_MODULE, str(path))
+            spec = importlib.util.spec_from_file_location(POCKETFFT_MODULE, path, loader=loader)
+            module = importlib.util.module_from_spec(spec)
+            loader.exec_module(module)
+            sys.modules[POCKETFFT_MODULE] = module
+            return module
+    raise ImportError(f"no pypocketfft extension in {folder}")
 
 
 def _transform(x: np.ndarray, inverse: bool, axis: int, out: np.ndarray | None = None) -> np.ndarray:
