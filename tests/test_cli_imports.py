@@ -49,3 +49,30 @@ def test_pocketfft_loaded_alone_is_scipy_fft_bit_for_bit():
     proc = subprocess.run([sys.executable, "-c", POCKETFFT], capture_output=True, timeout=300)
     assert proc.returncode == 0, proc.stderr.decode()
     assert proc.stdout.decode().split() == ["ok"]
+
+
+def test_scipy_is_hidden_from_the_importing_thread_only():
+    """While numba is imported, this thread's scipy imports fail; another thread's work as ever."""
+    import importlib
+    import threading
+
+    from bstcodec.coding import kernels
+
+    sys.modules.pop("scipy.constants", None)
+    finder = kernels._ScipyHidden()
+    sys.meta_path.insert(0, finder)
+    try:
+        try:
+            importlib.import_module("scipy.constants")
+        except ImportError as exc:
+            assert "hidden" in str(exc)
+        else:
+            raise AssertionError("scipy.constants imported in the hiding thread")
+        imported = []
+        other = threading.Thread(target=lambda: imported.append(importlib.import_module("scipy.constants")))
+        other.start()
+        other.join()
+        assert imported and imported[0].__name__ == "scipy.constants"
+    finally:
+        sys.meta_path.remove(finder)
+    assert importlib.import_module("scipy.constants").__name__ == "scipy.constants"

@@ -54,18 +54,32 @@ in the package's own folder (:func:`cache_folder`, :func:`compiled`).
 from __future__ import annotations
 
 import contextlib
+import importlib.abc
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 
+class _ScipyHidden(importlib.abc.MetaPathFinder):
+    """An import finder that refuses scipy and its modules to one thread (the one importing numba)."""
+
+    def __init__(self) -> None:
+        self.thread = threading.get_ident()
+
+    def find_spec(self, name, path=None, target=None):
+        if threading.get_ident() == self.thread and name.split(".")[0] == "scipy":
+            raise ImportError(f"{name}: hidden from numba's probes by bstcodec.coding.kernels")
+        return None
+
+
 @contextlib.contextmanager
 def _scipy_hidden() -> Iterator[None]:
-    """Inside the block, ``import scipy`` (or ``scipy.linalg``, when scipy is imported) fails.
+    """Inside the block, this thread's imports of scipy modules not imported yet fail.
 
     Importing numba imports scipy for a version check, and numba's NumPy support (which it
     imports when its first compiled function is called) imports scipy.linalg to see whether
@@ -73,17 +87,18 @@ def _scipy_hidden() -> Iterator[None]:
     waits for (issue 25). No kernel here calls BLAS (no ``np.dot``, ``@`` or ``np.linalg``):
     numba then uses its own loop for the inner products of ``np.convolve`` and
     ``np.correlate``, the only code that asks; any other numba code of the process can still
-    use np.dot and np.linalg, which import scipy.linalg themselves when compiled.
+    use np.dot and np.linalg, which import scipy.linalg themselves when compiled. Other
+    threads import scipy meanwhile as ever (the finder refuses this thread only).
     """
-    if "scipy.linalg" in sys.modules:
+    if "scipy.linalg" in sys.modules:  # (then the probe costs nothing)
         yield
         return
-    hidden = "scipy.linalg" if "scipy" in sys.modules else "scipy"
-    sys.modules[hidden] = None  # (what makes an import raise ImportError)
+    finder = _ScipyHidden()
+    sys.meta_path.insert(0, finder)
     try:
         yield
     finally:
-        del sys.modules[hidden]
+        sys.meta_path.remove(finder)
 
 
 def _import_numba():
