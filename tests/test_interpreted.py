@@ -153,3 +153,27 @@ def test_info_imports_neither_numba_nor_scipy(tmp_path, small_sample):
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
     assert proc.returncode == 0, proc.stderr.decode()
     assert proc.stdout.decode().splitlines()[-1] == "[]"
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=seeds, n_reads=st.integers(0, 6))
+def test_interpreted_read_many_is_the_kernels(seed, n_reads):
+    """Consecutive reads in one call (a channel block's): the same values and the same final state."""
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(0, 150, n_reads)
+    tables = rng.integers(0, entropy.N_TABLES, n_reads)
+    writer = entropy.SymbolWriter()
+    for n, t in zip(counts, tables, strict=True):
+        writer.add(np.round(rng.laplace(0.0, float(rng.uniform(0.1, 5000)), n)).astype(np.int64), int(t))
+    data = writer.getvalue()
+    got = []
+    for use_python in (True, False):
+        with entropy.symbol_budget(len(data) + (1 << 20)):
+            if use_python:
+                with entropy.interpreted():
+                    reader = entropy.SymbolReader(ByteReader(data))
+            else:
+                reader = entropy.SymbolReader(ByteReader(data))
+            got.append(reader.read_many(counts, tables))
+            reader.finish()
+    np.testing.assert_array_equal(got[0], got[1])
