@@ -105,10 +105,11 @@ def test_cache_folder_choice(monkeypatch, tmp_path):
     assert (tmp_path / "numba").is_dir()
 
 
-def test_decorating_restores_numba_cache_dir():
+def test_decorating_restores_numba_cache_dir(monkeypatch, tmp_path):
     """The cache folder is numba's only while a loop is decorated: the process's other numba code keeps its own."""
     import numba
 
+    monkeypatch.setattr(kernels, "CACHE_FOLDER", tmp_path)  # (this test's loop: not in the user's cache)
     before = numba.config.CACHE_DIR
 
     @kernels.compiled
@@ -118,3 +119,4 @@ def test_decorating_restores_numba_cache_dir():
     assert thrice(14) == 42
     after = numba.config.CACHE_DIR
     assert after == before
+    assert _cache_files(tmp_path), "the loop was not cached in the chosen folder"
