@@ -23,8 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PROBE = """
 import numpy as np
 from bstcodec.coding import kernels
+from bstcodec.model import kernels as model_kernels
 out = np.zeros((2, 1))
-kernels.point_distances(np.zeros((2, 1, 3)), np.ones((2, 1, 3)), out)
+model_kernels.point_distances(np.zeros((2, 1, 3)), np.ones((2, 1, 3)), out)
 assert (out == 3.0).all()
 print(kernels.__file__)
 print(kernels.CACHE_FOLDER)
