@@ -7,6 +7,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "bstcodec"
 LAYERS = ("io", "model", "coding", "format", "apps")
+#: The README's length limit (issue 26).
+README_MAX_LINES = 250
 
 
 def _module_name(path: Path) -> str:
@@ -95,3 +97,9 @@ def test_tools_readme_lists_every_tool():
     scripts = [p.name for p in tools.glob("*.py") if p.name != "__init__.py"]
     assert scripts and all(f"`{name}`" in listed for name in scripts), scripts
     assert "`fuzz/`" in listed
+
+
+def test_the_readme_is_short():
+    """A user's document (issue 26): at most README_MAX_LINES lines; the history lives in docs/."""
+    readme = PACKAGE.parent / "README.md"
+    assert len(readme.read_text(encoding="utf-8").splitlines()) <= README_MAX_LINES

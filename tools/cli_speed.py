@@ -154,10 +154,16 @@ def _verdict(ratio: float, target: float) -> str:
     return "holds" if ratio <= target else "misses"
 
 
+#: The report's title (tools/readme_results.py copies what follows it into the README).
+CLI_TITLE = "# The command line's wall times"
+
+
 def render(r: dict) -> str:
     """The markdown table of :func:`measure`'s result."""
     info, dec, batch = r["info"], r["decode"], r["batch"]
     lines = [
+        CLI_TITLE,
+        "",
         f"`{r['command'].strip()}` — {r['machine']}; wall times of fresh processes, median of {r['runs']} runs,",
         "each ratio's two sides run in turn.",
         "",

@@ -1,11 +1,12 @@
 """Copy the benchmark results of ``docs/bench`` into README.md (or check that they agree).
 
 The README's results are generated text: each block between ``<!-- bench:NAME -->``
-and ``<!-- /bench:NAME -->`` is a section of ``docs/bench/bench.md`` or
-``docs/bench/speed.md``, as written by ``tools/bench.py``:
+and ``<!-- /bench:NAME -->`` is a section of a report in ``docs/bench``, as written by:
 
-    python tools/bench.py --curves --out docs/bench
-    python tools/bench.py --speed --out docs/bench
+    python tools/bench.py --curves --out docs/bench          # bench.md
+    python tools/bench.py --speed --out docs/bench           # speed.md
+    python tools/lossless_bench.py --out docs/bench/lossless.md
+    python tools/cli_speed.py --runs 3 --out docs/bench       # cli.md
     python tools/readme_results.py            # rewrite the README blocks
     python tools/readme_results.py --check    # exit 1 if they differ
 """
@@ -29,8 +30,8 @@ BLOCKS = {
     "run": ("bench.md", None, None),
     "size": ("bench.md", "## Summary", "## Achieved 3D RMSE (mm)"),
     "size-table": ("bench.md", "## Size at a target 3D RMSE: bytes (ratio)", "## Summary"),
-    "lossless": ("bench.md", "## Lossless references: bytes (ratio)", "## Peer settings found"),
-    "speed": ("speed.md", "# Speed", None),
+    "lossless-peer": ("lossless.md", "# bstcodec --lossless against the per-stream peer (issue 27)", "Where the"),
+    "cli": ("cli.md", "# The command line's wall times", None),
 }
 
 
