@@ -254,9 +254,12 @@ def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
     solver = Solver(analyse(copies.without(motion.points, found)), header, motion.labels, choice)
     chunks = extra if found is None else [(copies.COPY, copies.payload(found)), *extra]
     if target_bytes is not None:
-        reserve = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
-        reserve += sum(len(container.frame(t, p)) for t, p in chunks)
-        return solver.solve_bytes(target_bytes, overhead=reserve).coded, chunks, valid
+        stat = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
+        reserve = sum(len(container.frame(t, p)) for t, p in chunks)
+        try:
+            return solver.solve_bytes(target_bytes, overhead=reserve + stat).coded, chunks, valid
+        except BudgetError:  # the ancillary stat chunk goes (encode leaves it out when it does not fit)
+            return solver.solve_bytes(target_bytes, overhead=reserve).coded, chunks, valid
     result = solver.solve_rmse(target_rmse)
     if found is None:
         return result.coded, chunks, valid

@@ -81,8 +81,9 @@ SHAPE_SKIP_MIN_BITS = 2048.0
 #: when at least REFILL_MIN_MISSING of the coordinates are missing.
 FILL_PASSES = 3
 REFILL_MIN_MISSING = 0.02
-#: Byte-budget search: at most BYTES_ITERATIONS solves; it stops when the file
-#: is within BYTES_TOLERANCE of the budget or the RMSE bracket is this tight.
+#: Byte-budget search: at most BYTES_ITERATIONS solves; it stops when the rest of the budget would
+#: tighten the RMSE by less than BYTES_TOLERANCE (the size's slope measured: a flat curve, as in a
+#: short recording dominated by its labels and mask, needs a closer size) or the RMSE bracket is this tight.
 BYTES_ITERATIONS = 12
 BYTES_TOLERANCE = 0.01
 BYTES_RMSE_TOLERANCE = 1.01
@@ -90,6 +91,20 @@ BYTES_RMSE_TOLERANCE = 1.01
 BYTES_SECANT_GUARD = 0.05
 #: First RMSE tried (mm).
 BYTES_FIRST_GUESS_MM = 1.0
+#: Loosest RMSE tried, as a multiple of the RMS of the coordinates themselves (not centred): where
+#: the mean too may be dropped. Above 2x the centred spread (the coarsest target tried before),
+#: the mean's step still grows and files still shrink: kinematics_racing_probing_olecrane_R, still
+#: (0.42 mm spread), 2082 bytes at 10 mm, 2065 from 30 mm on; the bundled samples flat from
+#: about 1.5x (walking_optitrack, raw RMS 658 mm) and 4x (optotrak, 818 mm).
+BYTES_LOOSEST_FACTOR = 8.0
+#: Full solves (:meth:`Solver.solve_rmse`: plan search and refill) that end the byte search, and the
+#: range of the size's slope (d log size / d log RMSE) their extrapolation assumes.
+BYTES_POLISH_SOLVES = 4
+BYTES_SLOPE_RANGE = (-3.0, -0.05)
+#: The largest factor an extrapolation (no miss below the tightest fit yet) divides the RMSE by:
+#: the size need not follow a power law (in a still recording it jumps where the RMSE falls below
+#: the noise).
+BYTES_MAX_MOVE = 4.0
 #: Smallest RMSE the lossy coder accepts, relative to the data's spread.
 MIN_RELATIVE_RMSE = 1e-7
 #: Resolution of the log-energy histogram used for step guesses and rate proxies,
@@ -548,45 +563,103 @@ class Solver:
 
         Searches the RMSE target: file size falls smoothly with it (about a power
         law), so a bracketed secant on (log RMSE, log size) needs few solves. The
-        model kind and segment length are chosen by the first solve and kept.
+        first try is a full :meth:`solve_rmse`; the auto model's secant then keeps
+        its plan (model kind, segment length) and skips the refill, which makes a
+        try cheap but larger than :meth:`solve_rmse`'s at the same target when
+        another plan wins there or gaps are refilled. So the search ends with at
+        most BYTES_POLISH_SOLVES tries as :meth:`solve_rmse` makes them: a full
+        solve at the tightest target that fits, then a secant of their own with
+        the plan it chose, refilled. The sizes :meth:`solve_rmse` produces are
+        thus reachable; the budget is refused only when even a full solve at the
+        loosest target (BYTES_LOOSEST_FACTOR, where the mean too may go) does not fit.
         """
         budget_bytes = size - overhead
         a = self.analysis
-        coarsest = max(float(np.sqrt(np.sum(a.centred**2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
-        loose = self.solve_rmse(coarsest)
-        if loose.size > budget_bytes:
-            smallest = loose.size + overhead
-            raise BudgetError(f"cannot fit in {size} bytes: the smallest file reachable is {smallest} bytes")
-        fits = [(coarsest, loose)]
-        misses: list[tuple[float, Result]] = []
-        rmse = min(coarsest / 2, BYTES_FIRST_GUESS_MM)
-        fixed = None
-        for _ in range(BYTES_ITERATIONS):
+        coarse = max(float(np.sqrt(np.sum(a.centred**2) / max(a.n_valid, 1))) * 2, self.min_rmse * 10, 1e-3)
+        loosest = max(float(np.sqrt(np.sum(a.x**2) / max(a.n_valid, 1))) * BYTES_LOOSEST_FACTOR, coarse)
+        tries: list[_Try] = []
+
+        def attempt(rmse: float, plan: Plan | None, refill: bool = False) -> None:
+            """One try: a full solve (``plan`` None), or one of ``plan``, refilled or not."""
             try:
-                result = self.solve_rmse(rmse) if fixed is None else self._solve_fixed(fixed, rmse)
-            except BudgetError:
-                misses.append((rmse, None))
-                rmse = math.sqrt(rmse * min(r for r, _ in fits))
-                continue
-            if fixed is None and self.choice.kind == "auto":
-                fixed = result.plan
-            (fits if result.size <= budget_bytes else misses).append((rmse, result))
-            best_fit = min(fits, key=lambda x: x[0])
-            if best_fit[1].size >= budget_bytes * (1 - BYTES_TOLERANCE):
+                if plan is None:
+                    result = self.solve_rmse(rmse)
+                else:
+                    result = self._solve_fixed(plan, rmse, refill)
+            except BudgetError:  # (below the tightest target the model reaches)
+                result = None
+            tries.append(_Try(rmse, result, plan is None, plan is None or refill))
+
+        attempt(min(coarse / 2, BYTES_FIRST_GUESS_MM), None)
+        first = tries[0].result
+        kept = first.plan if first is not None and self.choice.kind == "auto" and a.dim else None
+        # Nothing fits yet: a loose end for the secant. Coarse, every coefficient goes and the
+        # identity basis of one segment is the smallest model (what solve_rmse chooses there);
+        # the loosest full solve is the last resort before a refusal.
+        loose = Plan(segment=a.n_frames, shape=SHAPE_IDENTITY) if kept is not None else None
+        for rmse, plan in ((coarse, loose), (loosest, None)):
+            if _split(tries, budget_bytes)[0]:
                 break
-            rmse = self._next_rmse(fits, misses, budget_bytes)
+            attempt(rmse, plan)
+        fits, misses = _split(tries, budget_bytes)
+        if not fits:
+            sizes = [t.result.size for t in tries if t.result is not None]
+            smallest = f"the smallest file reachable is {min(sizes) + overhead} bytes" if sizes else "no model fits"
+            raise BudgetError(f"cannot fit in {size} bytes: {smallest}")
+        while len(tries) < BYTES_ITERATIONS:
+            fits, misses = _split(tries, budget_bytes)
+            slope = _slope(tries, budget_bytes)
+            if _close_enough(min(fits, key=lambda x: x[0])[1].size, budget_bytes, slope):
+                break
+            rmse = self._next_rmse(fits, misses, _aim(budget_bytes, slope), slope)
             if rmse is None:
                 break
-        return min(fits, key=lambda x: x[0])[1]
+            attempt(rmse, kept)
+        polish = None  # the plan of the first full solve here
+        for _ in range(BYTES_POLISH_SOLVES if kept is not None else 0):
+            rmse = self._polish_rmse(tries, budget_bytes)
+            if rmse is None:
+                break
+            attempt(rmse, polish, refill=True)
+            if polish is None and tries[-1].result is not None:
+                polish = tries[-1].result.plan
+        return min(_split(tries, budget_bytes)[0], key=lambda x: x[1].sq_error)[1]
 
-    def _solve_fixed(self, plan: Plan, rmse: float) -> Result:
+    def _polish_rmse(self, tries: list[_Try], budget_bytes: float) -> float | None:
+        """Target of :meth:`solve_bytes`'s next refilled try; None when those are close enough.
+
+        First the tightest target that fits, if only the kept plan was solved there; then the secant
+        of the refilled tries, extrapolated (while none misses below) with the slope that they
+        show, or else the kept plan's tries.
+        """
+        fits, _ = _split(tries, budget_bytes)
+        tightest = min(r for r, _ in fits)
+        refilled = [t for t in tries if t.refilled]
+        if not any(t.rmse == tightest for t in refilled):
+            return tightest
+        fits, misses = _split(refilled, budget_bytes)
+        slope = _slope(refilled, budget_bytes, None)
+        if slope is None:
+            slope = _slope([t for t in tries if not t.refilled], budget_bytes)
+        if not fits or _close_enough(min(fits, key=lambda x: x[0])[1].size, budget_bytes, slope):
+            return None
+        rmse = self._next_rmse(fits, misses, _aim(budget_bytes, slope), slope)
+        return None if rmse is None or any(t.rmse == rmse for t in refilled) else rmse
+
+    def _solve_fixed(self, plan: Plan, rmse: float, refill: bool = False) -> Result:
+        """The step of ``plan`` for an ``rmse`` budget; with ``refill``, refilled as :meth:`solve_rmse` does."""
         target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
         guess = self.histogram(plan.shape, plan.segment).step_for(target / self._valid_share)
-        return self._solve(plan, target, guess)
+        result = self._solve(plan, target, guess)
+        return self._finish(result, target) if refill else result
 
     @staticmethod
-    def _next_rmse(fits, misses, budget_bytes: float) -> float | None:
-        """Secant (in log-log) between the tightest fitting and the closest missing target."""
+    def _next_rmse(fits, misses, budget_bytes: float, slope: float = -1.0) -> float | None:
+        """Secant (in log-log) between the tightest fitting and the closest missing target.
+
+        Without a miss below, an extrapolation from the tightest fit with ``slope``
+        (d log size / d log RMSE).
+        """
         lo_r, lo = min(fits, key=lambda x: x[0])  # smallest RMSE that fits
         sized = [(r, m) for r, m in misses if m is not None and r < lo_r]
         if sized:
@@ -600,9 +673,62 @@ class Solver:
             return math.exp(min(max(x, x0 + margin), x1 - margin))
         failed = [r for r, m in misses if m is None and r < lo_r]
         floor = max(failed) if failed else 0.0
-        # No miss below yet: extrapolate with the usual slope (size ~ rmse ** -1).
-        guess = lo_r * (lo.size / budget_bytes)
+        # No miss below yet: extrapolate (by default with the usual slope, size ~ rmse ** -1).
+        guess = max(lo_r * (lo.size / budget_bytes) ** (-1 / slope), lo_r / BYTES_MAX_MOVE)
         return max(guess, math.sqrt(floor * lo_r)) if floor else guess
+
+
+@dataclass
+class _Try:
+    """One solve of :meth:`Solver.solve_bytes`: its target RMSE, its result (None: the target cannot
+    be met), whether it was a full :meth:`Solver.solve_rmse` and whether it was refilled as those are
+    (a full one, or one plan's)."""
+
+    rmse: float
+    result: Result | None
+    full: bool
+    refilled: bool
+
+
+def _split(tries: list[_Try], budget_bytes: float) -> tuple[list, list]:
+    """(rmse, result) of the tries that fit in ``budget_bytes``, and of the others (result None: failed)."""
+    fits = [(t.rmse, t.result) for t in tries if t.result is not None and t.result.size <= budget_bytes]
+    return fits, [(t.rmse, t.result) for t in tries if t.result is None or t.result.size > budget_bytes]
+
+
+def _slope(tries: list[_Try], budget_bytes: float, default: float | None = -1.0) -> float | None:
+    """d log size / d log RMSE at the tightest fit of ``tries`` (one kind of try: the sizes of full
+    and kept-plan solves differ), kept within BYTES_SLOPE_RANGE.
+
+    Measured towards the closest miss below it, else the next fit above it; ``default`` without
+    such a pair.
+    """
+    fits, misses = _split(tries, budget_bytes)
+    if not fits:
+        return default
+    lo_r, lo = min(fits, key=lambda x: x[0])
+    below = [(r, m) for r, m in misses if m is not None and r < lo_r / BYTES_RMSE_TOLERANCE]
+    above = [(r, m) for r, m in fits if r > lo_r * BYTES_RMSE_TOLERANCE]
+    if below:
+        r, m = max(below, key=lambda x: x[0])
+    elif above:
+        r, m = min(above, key=lambda x: x[0])
+    else:
+        return default
+    steepest, flattest = BYTES_SLOPE_RANGE
+    return min(max(math.log(m.size / lo.size) / math.log(r / lo_r), steepest), flattest)
+
+
+def _close_enough(size: int, budget_bytes: float, slope: float) -> bool:
+    """Whether a file of ``size`` leaves too little of the budget to tighten its RMSE by BYTES_TOLERANCE,
+    the size changing with ``slope`` (d log size / d log RMSE)."""
+    return size >= budget_bytes * (1 - BYTES_TOLERANCE * -slope)
+
+
+def _aim(budget_bytes: float, slope: float) -> float:
+    """The size the byte search's secant aims at: the middle of the sizes :func:`_close_enough` accepts
+    (aiming at the budget itself, half the tries would miss it)."""
+    return budget_bytes * (1 - BYTES_TOLERANCE * -slope / 2)
 
 
 #: Labels "Subject:Marker" (Vicon, Nexus, Motive) name the subject before this separator.
