@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import math
@@ -18,7 +19,7 @@ from .format.bitstream import Coded, Header
 from .model import bilinear, copies, exact, stream
 from .model.bilinear import analyse
 from .model.budget import PAPER_ALPHA, ModelChoice, Solver
-from .motion import Motion, error_3d, valid_mask
+from .motion import Motion, error_3d, valid_mask, worst_sample
 from .threads import one_blas_thread
 from .units import mm_per_unit, parse_length, parse_size
 
@@ -231,6 +232,9 @@ def encode(
         decoded = _decode_own(data, coded)
         achieved, worst = error_3d(motion.points, decoded.points, valid)
         _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless)
+        where = worst_sample(motion.points, decoded.points, valid) if worst > 0 else None
+        if where is not None:
+            stats.worst_marker, stats.worst_frame, stats.worst_spike = where.marker, where.frame, where.spike
     stats.rmse_mm, stats.max_error_mm = achieved, worst
     coded.stats = stats
     out = bitstream.write(coded, extra)
@@ -254,7 +258,9 @@ def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
     solver = Solver(analyse(copies.without(motion.points, found)), header, motion.labels, choice)
     chunks = extra if found is None else [(copies.COPY, copies.payload(found)), *extra]
     if target_bytes is not None:
-        stat = len(container.frame(bitstream.STATS, bitstream.stats_payload(stats)))
+        # (the stat chunk as large as it can be: its worst sample is not known yet)
+        largest = dataclasses.replace(stats, worst_marker=motion.n_markers - 1, worst_frame=motion.n_frames - 1)
+        stat = len(container.frame(bitstream.STATS, bitstream.stats_payload(largest)))
         reserve = sum(len(container.frame(t, p)) for t, p in chunks)
         try:
             return solver.solve_bytes(target_bytes, overhead=reserve + stat).coded, chunks, valid

@@ -128,3 +128,58 @@ def rmse_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None 
 def max_error_3d(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> float:
     """Largest Euclidean distance over the valid samples of ``reference``."""
     return error_3d(reference, decoded, mask)[1]
+
+
+#: An isolated spike of the source (a one-frame tracking glitch): a valid sample with valid samples
+#: in both neighbouring frames, each of which it is more than SPIKE_RATIO times farther from than
+#: they are from each other. The model (smooth trajectories) does not follow it when the error
+#: there is at least SPIKE_ERROR_SHARE of the smaller of those two distances (the spike's jump).
+#: (The bundled demo sample's Foot_Marker3 at frame 1952: 99 and 92 mm from its neighbours, which
+#: are 9.6 mm apart; the error there at 2 mm RMSE is 93.5 mm.)
+SPIKE_RATIO = 4.0
+SPIKE_ERROR_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class WorstSample:
+    """Where the largest 3D error of a decoded recording is: frame and marker indices, the error (in
+    the unit of the points), and whether the source sample there is an isolated spike that the
+    decoded one does not follow (SPIKE_RATIO, SPIKE_ERROR_SHARE)."""
+
+    frame: int
+    marker: int
+    error: float
+    spike: bool
+
+
+def worst_sample(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> WorstSample | None:
+    """The valid sample of ``reference`` (F, P, 3) farthest from ``decoded`` (the first of equals);
+    None without a valid sample."""
+    from .coding.kernels import point_distances
+
+    reference = np.asarray(reference)
+    if mask is None:
+        mask = valid_mask(reference)
+    d2 = np.empty(reference.shape[:2])
+    point_distances(reference, np.broadcast_to(np.asarray(decoded), reference.shape), d2)
+    d2 = np.where(mask & np.isfinite(d2), d2, -1.0)
+    if not d2.size or d2.max() < 0:
+        return None
+    frame, marker = (int(i) for i in np.unravel_index(int(np.argmax(d2)), d2.shape))
+    error = math.sqrt(d2[frame, marker])
+    jump = spike_jump(reference, frame, marker, mask)
+    return WorstSample(frame, marker, error, jump > 0 and error >= SPIKE_ERROR_SHARE * jump)
+
+
+def spike_jump(points: np.ndarray, frame: int, marker: int, mask: np.ndarray | None = None) -> float:
+    """The distance from sample (``frame``, ``marker``) of ``points`` to the nearer of its neighbouring
+    frames' samples when it is an isolated spike (SPIKE_RATIO), else 0."""
+    if not 0 < frame < points.shape[0] - 1:
+        return 0.0
+    near = np.asarray(points[frame - 1 : frame + 2, marker : marker + 1], dtype=np.float64)
+    valid = valid_mask(near) if mask is None else mask[frame - 1 : frame + 2, marker : marker + 1]
+    if not valid.all():
+        return 0.0
+    before, here, after = near[:, 0]
+    jump = min(float(np.linalg.norm(here - before)), float(np.linalg.norm(here - after)))
+    return jump if jump > SPIKE_RATIO * float(np.linalg.norm(after - before)) else 0.0

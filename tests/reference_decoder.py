@@ -63,6 +63,9 @@ TYPE_FLOAT = 4
 PMET_RESIDUALS, PMET_CAMERAS = 1, 2
 MAX_CAMERA_MASK = 127
 
+# §11 (and HEAD's units, §4).
+MAX_TEXT_BYTES = 64
+
 # §14.
 KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR = 0, 1, 2
 MAX_EXACT_INTEGER = 2**53
@@ -929,6 +932,31 @@ def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int) -> dic
         out["layout"].update(layout)
     if "evnt" in parts:
         out["header_events"] = read_header_events(parts["evnt"][0])
+    if "stat" in parts:
+        out["stats"] = read_stats(parts["stat"][-1])
+    return out
+
+
+def read_stats(payload: bytes) -> dict:
+    """§11 ``stat``: model, rule, four f32, two varints, the encoder's name and (from 4.0) the worst
+    sample: ``worst_marker`` and ``worst_frame`` are -1 when not recorded."""
+    r = Reader(payload)
+    out = {"model": r.unpack("B"), "rule": r.unpack("B")}
+    if out["model"] > 1 or out["rule"] > 3:
+        raise ValueError("unknown model or rule in stat")
+    for name in ("alpha", "rmse_mm", "max_error_mm", "target_rmse_mm"):
+        out[name] = r.unpack("f")
+    out.update(target_bytes=r.varint(), source_bytes=r.varint(), encoder=r.text())
+    if len(out["encoder"].encode()) > MAX_TEXT_BYTES:
+        raise ValueError("encoder name too long")
+    out.update(worst_marker=-1, worst_frame=-1, worst_spike=False)
+    if r.remaining():  # SPEC: absent before 4.0
+        marker, frame, spike = r.varint() - 1, r.varint(), r.unpack("B")
+        if spike > 1 or (marker < 0 and (frame or spike)):
+            raise ValueError("bad worst sample in stat")
+        if marker >= 0:
+            out.update(worst_marker=marker, worst_frame=frame, worst_spike=bool(spike))
+    r.done()
     return out
 
 

@@ -288,6 +288,8 @@ def cmd_demo(args) -> int:
     from ..codec import decode, encode, error_of
     from ..io import read, safe_files, write
     from ..io.samples import DEMO_SAMPLE
+    from ..motion import worst_sample
+    from .info import worst_line
 
     out = safe_files.make_directory(args.out)
     bst, c3d = out / (DEMO_SAMPLE.stem + ".bst"), out / (DEMO_SAMPLE.stem + ".decoded.c3d")
@@ -304,6 +306,9 @@ def cmd_demo(args) -> int:
     print(f"sample    {DEMO_SAMPLE.name}: {motion.n_frames} frames x {motion.n_markers} markers, {source} bytes")
     print(f"encoded   {bst}: {len(data)} bytes ({source / len(data):.1f}x smaller than the C3D)")
     print(f"decoded   {c3d}: 3D RMSE {rmse:.3f} mm (budget {args.rmse}), max error {worst:.2f} mm")
+    where = worst_sample(motion.points, decoded.points)
+    if where is not None and where.error > 0:
+        print(f"worst     {worst_line(motion.labels[where.marker], where.marker, where.frame, where.spike)}")
     return EXIT_OK
 
 

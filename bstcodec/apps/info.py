@@ -74,6 +74,11 @@ def summary(data: bytes) -> dict:
         if st.source_bytes:
             out["source_bytes"] = st.source_bytes
             out["ratio_source"] = st.source_bytes / len(data)
+        if 0 <= st.worst_marker < h.n_markers and 0 <= st.worst_frame < h.n_frames:
+            out["worst_marker"] = st.worst_marker
+            out["worst_label"] = coded.labels[st.worst_marker]
+            out["worst_frame"] = st.worst_frame
+            out["worst_spike"] = st.worst_spike
     if parsed.unknown:
         out["unknown_chunks"] = parsed.unknown
     return out
@@ -116,9 +121,25 @@ def render(info: dict, name: str) -> str:
         if "target_bytes" in info:
             target = f" (target size {info['target_bytes']} bytes)"
         lines.append(f"error     3D RMSE {info['rmse_mm']:.4g} mm, max {info['max_error_mm']:.4g} mm{target}")
+        if "worst_marker" in info:
+            where = worst_line(info["worst_label"], info["worst_marker"], info["worst_frame"], info["worst_spike"])
+            lines.append(f"worst     {where}")
     lines.append("chunks    " + ", ".join(f"{k} {v}" for k, v in info["chunks"].items()))
     ratio = f"ratio     {info['ratio_float32']:.1f}x float32 points"
     if "ratio_source" in info:
         ratio += f", {info['ratio_source']:.1f}x the source file ({info['source_bytes']} bytes)"
     lines.append(ratio)
     return "\n".join(lines)
+
+
+def worst_line(label: str, marker: int, frame: int, spike: bool) -> str:
+    """Where the largest error is (``bstc info``, ``demo``, ``encode -v``; the frame 0-based, as
+    ``--frames`` counts), and why when the source has an isolated spike there
+    (:class:`bstcodec.motion.WorstSample`)."""
+    where = f"{label.strip() or f'marker {marker}'}, frame {frame}"
+    if not spike:
+        return where
+    return (
+        f"{where}: an isolated spike of the source (one frame far from both neighbours: a tracking "
+        "glitch?) that the model does not follow; --max-error (e.g. 5mm) keeps such samples"
+    )

@@ -194,6 +194,13 @@ class Stats:
     target_bytes: int = 0
     source_bytes: int = 0
     encoder: str = ""
+    #: The sample of the largest error: its marker (index in the labels) and frame (0-based, in the
+    #: file's frames), -1 when not recorded (a file before 4.0, or written block by block), and
+    #: whether the source sample there is an isolated spike the decoded one does not follow
+    #: (:class:`bstcodec.motion.WorstSample`).
+    worst_marker: int = -1
+    worst_frame: int = -1
+    worst_spike: bool = False
 
 
 @dataclass
@@ -512,6 +519,10 @@ def stats_payload(st: Stats) -> bytes:
     w.varint(st.target_bytes)
     w.varint(st.source_bytes)
     w.text(st.encoder)
+    located = st.worst_marker >= 0 and st.worst_frame >= 0
+    w.varint(st.worst_marker + 1 if located else 0)
+    w.varint(st.worst_frame if located else 0)
+    w.u8(int(located and st.worst_spike))
     return w.getvalue()
 
 
@@ -976,5 +987,12 @@ def _read_stats(chunk: container.Chunk) -> Stats:
         source_bytes=r.varint("source bytes"),
         encoder=r.text("encoder", limit=MAX_UNITS_BYTES),
     )
+    if r.remaining():  # (a payload that ends here, before 4.0, records no worst sample)
+        marker, frame = r.varint("worst marker") - 1, r.varint("worst frame")
+        spike = r.u8("worst spike")
+        if spike > 1 or (marker < 0 and (frame or spike)):
+            raise r.error("bad worst sample in stats")
+        if marker >= 0:
+            st.worst_marker, st.worst_frame, st.worst_spike = marker, frame, bool(spike)
     r.expect_end("stat chunk")
     return st
