@@ -97,14 +97,19 @@ BYTES_FIRST_GUESS_MM = 1.0
 #: (0.42 mm spread), 2082 bytes at 10 mm, 2065 from 30 mm on; the bundled samples flat from
 #: about 1.5x (walking_optitrack, raw RMS 658 mm) and 4x (optotrak, 818 mm).
 BYTES_LOOSEST_FACTOR = 8.0
-#: Full solves (:meth:`Solver.solve_rmse`: plan search and refill) that end the byte search, and the
-#: range of the size's slope (d log size / d log RMSE) their extrapolation assumes.
+#: Tries made as :meth:`Solver.solve_rmse` makes them (plan search and refill: a full solve, then
+#: its plan refilled) that end the byte search, and the range of the size's slope (d log size /
+#: d log RMSE) the search's extrapolations assume.
 BYTES_POLISH_SOLVES = 4
 BYTES_SLOPE_RANGE = (-3.0, -0.05)
 #: The largest factor an extrapolation (no miss below the tightest fit yet) divides the RMSE by:
 #: the size need not follow a power law (in a still recording it jumps where the RMSE falls below
 #: the noise).
 BYTES_MAX_MOVE = 4.0
+#: The secant stops keeping the first solve's plan when a try of it is this many times larger than
+#: a try at a tighter target (kinematics_racing_static, PCA basis, one segment: 755 bytes at 1 mm,
+#: 16056 at 16 mm) and keeps the one-segment identity basis instead.
+BYTES_PLAN_BLOWUP = 1.5
 #: Smallest RMSE the lossy coder accepts, relative to the data's spread.
 MIN_RELATIVE_RMSE = 1e-7
 #: Resolution of the log-energy histogram used for step guesses and rate proxies,
@@ -588,7 +593,7 @@ class Solver:
                     result = self._solve_fixed(plan, rmse, refill)
             except BudgetError:  # (below the tightest target the model reaches)
                 result = None
-            tries.append(_Try(rmse, result, plan is None, plan is None or refill))
+            tries.append(_Try(rmse, result, plan is None or refill))
 
         attempt(min(coarse / 2, BYTES_FIRST_GUESS_MM), None)
         first = tries[0].result
@@ -596,7 +601,8 @@ class Solver:
         # Nothing fits yet: a loose end for the secant. Coarse, every coefficient goes and the
         # identity basis of one segment is the smallest model (what solve_rmse chooses there);
         # the loosest full solve is the last resort before a refusal.
-        loose = Plan(segment=a.n_frames, shape=SHAPE_IDENTITY) if kept is not None else None
+        loose = Plan(segment=a.n_frames, shape=SHAPE_IDENTITY) if kept is not None else None  # (also kept
+        # instead of a plan whose files grow as the target loosens)
         for rmse, plan in ((coarse, loose), (loosest, None)):
             if _split(tries, budget_bytes)[0]:
                 break
@@ -615,6 +621,17 @@ class Solver:
             if rmse is None:
                 break
             attempt(rmse, kept)
+            new = tries[-1].result
+            if (
+                new is not None
+                and kept != loose
+                and any(
+                    t.rmse < rmse and t.result is not None and new.size > BYTES_PLAN_BLOWUP * t.result.size
+                    for t in tries
+                )
+            ):  # the kept plan grows where the budget loosens (a PCA basis refined over and over)
+                kept = loose
+                tries.pop()  # (its size would mislead the secant)
         polish = None  # the plan of the first full solve here
         for _ in range(BYTES_POLISH_SOLVES if kept is not None else 0):
             rmse = self._polish_rmse(tries, budget_bytes)
@@ -681,12 +698,11 @@ class Solver:
 @dataclass
 class _Try:
     """One solve of :meth:`Solver.solve_bytes`: its target RMSE, its result (None: the target cannot
-    be met), whether it was a full :meth:`Solver.solve_rmse` and whether it was refilled as those are
-    (a full one, or one plan's)."""
+    be met) and whether it was refilled as :meth:`Solver.solve_rmse` does (a full solve, or one
+    plan's refilled)."""
 
     rmse: float
     result: Result | None
-    full: bool
     refilled: bool
 
 
