@@ -7,18 +7,20 @@ For each recording (as ``bstc encode`` reads it, extras included) and RMSE targe
 ``encode(rmse=r)`` gives S bytes, then ``encode(bytes=S)`` must give a file of at most S
 bytes. One line per case: S, the byte-budget file's size, both files' achieved 3D RMSE (mm)
 and the time of each encode (s; one untimed byte budget per recording and tree loads the
-compiled loops first). ``--base REV`` does the same with another revision (``git archive``,
-imported as ``tools/ab_speed.py`` does), in turn with this tree, each with its own S; the
-last lines give the median and largest ratio of the byte budget's RMSE to the RMSE
-budget's (this tree), and the geometric mean of the paired ratios of the byte budget's
-times (where both trees fit). Recordings above STREAM_FRAMES frames (no byte budget there)
-are skipped. Exit 1 if this tree refuses or exceeds a byte budget.
+compiled loops first; ``--rounds N``: the median of N byte budgets, the trees in turn).
+``--base REV`` does the same with another revision (``git archive``, imported as
+``tools/ab_speed.py`` does), in turn with this tree, each with its own S; the last lines
+give the median and largest ratio of the byte budget's RMSE to the RMSE budget's (this
+tree), and the geometric mean of the paired ratios of the byte budget's times (where both
+trees fit). Recordings above STREAM_FRAMES frames (no byte budget there) are skipped. Exit
+1 if this tree refuses or exceeds a byte budget.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import sys
 import tempfile
 import time
@@ -75,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("paths", nargs="*", help=f"recordings or folders (default {DEFAULT})")
     parser.add_argument("--rmse", type=float, nargs="+", default=list(TARGETS_MM), help="RMSE targets in mm")
     parser.add_argument("--base", help="also run this git revision's byte budget, in turn")
+    parser.add_argument("--rounds", type=int, default=1, help="timed byte budgets per case and tree (median)")
     args = parser.parse_args(argv)
     files = recordings(args.paths)
     if not files:
@@ -100,6 +103,13 @@ def main(argv: list[str] | None = None) -> int:
                 if i % 2:  # (the trees take turns going first)
                     runs.reverse()
                 out = {tree: case(tree, m, r, source) for tree, m in runs}
+                times = {tree: [out[tree][1][2]] for tree in out}
+                for _ in range(args.rounds - 1):  # more timed byte budgets, in turn: the median time
+                    for tree, m in runs:
+                        times[tree].append(fit(tree, m, out[tree][0][0], source)[2])
+                out = {
+                    tree: (res, (*fitted[:2], statistics.median(times[tree]))) for tree, (res, fitted) in out.items()
+                }
                 (size, e_rmse, s_rmse), (fitted, e_bytes, s_bytes) = out[bstcodec]
                 failures += not fitted.isdigit()
                 if fitted.isdigit():
