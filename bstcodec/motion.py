@@ -155,18 +155,16 @@ class WorstSample:
 def worst_sample(reference: np.ndarray, decoded: np.ndarray, mask: np.ndarray | None = None) -> WorstSample | None:
     """The valid sample of ``reference`` (F, P, 3) farthest from ``decoded`` (the first of equals);
     None without a valid sample."""
-    from .coding.kernels import point_distances
-
     reference = np.asarray(reference)
     if mask is None:
         mask = valid_mask(reference)
-    d2 = np.empty(reference.shape[:2])
-    point_distances(reference, np.broadcast_to(np.asarray(decoded), reference.shape), d2)
-    d2 = np.where(mask & np.isfinite(d2), d2, -1.0)
+    d2 = squared_distances(reference, decoded, mask)  # (the valid samples in C order)
+    d2 = np.where(np.isfinite(d2), d2, -1.0)
     if not d2.size or d2.max() < 0:
         return None
-    frame, marker = (int(i) for i in np.unravel_index(int(np.argmax(d2)), d2.shape))
-    error = math.sqrt(d2[frame, marker])
+    k = int(np.argmax(d2))
+    frame, marker = (int(i) for i in np.unravel_index(int(np.flatnonzero(mask)[k]), mask.shape))
+    error = math.sqrt(d2[k])
     jump = spike_jump(reference, frame, marker, mask)
     return WorstSample(frame, marker, error, jump > 0 and error >= SPIKE_ERROR_SHARE * jump)
 
