@@ -1033,6 +1033,8 @@ def read_source_layout(payload: bytes, n_frames: int, n_markers: int) -> dict:
     positions = _positions([e.varint() for _ in range(count)], n_words)
     out["exceptions"] = (positions, _planes(e.take(count * width), count, width))
     e.done()
+    r.done()
+    return out
 
 
 def read_stats(payload: bytes) -> dict:
