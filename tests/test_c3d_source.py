@@ -91,7 +91,11 @@ def test_the_c3d_package_reads_the_lossy_file_as_the_source_besides_coordinates(
             reader = c3dpkg.Reader(io.BytesIO(blob))
             return [(p[:, 3:].copy(), a.copy()) for _, p, a in reader.read_frames()]
 
-    for (p1, a1), (p2, a2) in zip(frames(source), frames(out), strict=True):
+    try:
+        theirs = frames(source)
+    except AssertionError as exc:  # (the c3d package cannot read e.g. a scalar ANALOG:SCALE of the source)
+        pytest.skip(f"the c3d package cannot read the source: {exc}")
+    for (p1, a1), (p2, a2) in zip(theirs, frames(out), strict=True):
         assert np.array_equal(p1, p2) and np.array_equal(a1, a2, equal_nan=True)
 
 
