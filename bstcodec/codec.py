@@ -14,9 +14,9 @@ from . import extras, source
 from .coding import entropy
 from .coding.channels import same_bits
 from .errors import BudgetError, DataLossWarning, FormatError, InputError, UsageError
-from .format import bitstream, container
+from .format import bitstream, container, values
 from .format.binary import VARINT_LIMIT
-from .format.bitstream import Coded, Header
+from .format.values import Coded, Header
 from .model import bilinear, copies, exact, stream
 from .model.bilinear import analyse
 from .model.budget import PAPER_ALPHA, ModelChoice, Solver
@@ -69,10 +69,10 @@ def check_motion(motion: Motion) -> None:
     pts = motion.points
     if motion.n_frames == 0:
         raise InputError("the recording has no frames")
-    if motion.n_frames > bitstream.MAX_FRAMES:
-        raise InputError(f"the recording has {motion.n_frames} frames; at most {bitstream.MAX_FRAMES} are supported")
-    if motion.n_markers > bitstream.MAX_MARKERS:
-        raise InputError(f"the recording has {motion.n_markers} markers; at most {bitstream.MAX_MARKERS} are supported")
+    if motion.n_frames > values.MAX_FRAMES:
+        raise InputError(f"the recording has {motion.n_frames} frames; at most {values.MAX_FRAMES} are supported")
+    if motion.n_markers > values.MAX_MARKERS:
+        raise InputError(f"the recording has {motion.n_markers} markers; at most {values.MAX_MARKERS} are supported")
     for a, b in stream.block_bounds(motion.n_frames):
         inf = np.isinf(pts[a:b])
         if inf.any():
@@ -81,8 +81,8 @@ def check_motion(motion: Motion) -> None:
                 f"infinite coordinate at frame {a + f}, marker {p} ({motion.labels[p]!r}); use NaN for missing"
             )
     for label in motion.labels:
-        if len(label.encode("utf-8")) > bitstream.MAX_LABEL_BYTES:
-            raise InputError(f"label longer than {bitstream.MAX_LABEL_BYTES} bytes: {label[:40]!r}...")
+        if len(label.encode("utf-8")) > values.MAX_LABEL_BYTES:
+            raise InputError(f"label longer than {values.MAX_LABEL_BYTES} bytes: {label[:40]!r}...")
     if motion.extras is not None and not isinstance(motion.extras, extras.Extras):
         raise InputError(
             f"the recording's extras must be a bstcodec.extras.Extras or None, not {type(motion.extras).__name__}"
@@ -296,7 +296,7 @@ def _lossy_encoding(motion, header, choice, extra, stats, budgets, find_copies):
     if target_bytes is not None:
         # (the stat chunk as large as it can be: its worst sample is not known yet)
         largest = dataclasses.replace(stats, worst_marker=motion.n_markers - 1, worst_frame=motion.n_frames - 1)
-        stat = len(container.frame(bitstream.STATS, bitstream.stats_payload(largest)))
+        stat = len(container.frame(values.STATS, bitstream.stats_payload(largest)))
         reserve = sum(len(container.frame(t, p)) for t, p in chunks)
         try:
             return solver.solve_bytes(target_bytes, overhead=reserve + stat).coded, chunks, valid
@@ -419,11 +419,11 @@ def extra_chunks(
     return source.with_layout(motion, chunks, analogs, exact_words)
 
 
-def _stats(choice: ModelChoice, rmse: float | None, size: int | None, source_bytes: int | None) -> bitstream.Stats:
+def _stats(choice: ModelChoice, rmse: float | None, size: int | None, source_bytes: int | None) -> values.Stats:
     rule = ""
     if choice.kind == "paper":
         rule = "search" if choice.search else ("fixed" if choice.ks or choice.kt else "alpha")
-    return bitstream.Stats(
+    return values.Stats(
         model=choice.kind,
         rule=rule,
         alpha=choice.alpha if rule == "alpha" else 0.0,
@@ -477,7 +477,7 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
     if frames is not None and types & {copies.COPY, exact.EXACT}:  # they index the whole recording: decode it all
         parsed = bitstream.read(bytes(data))
     coded = parsed.coded
-    if own is not None and own.synthesis is not None and bitstream.same_values(coded, own):
+    if own is not None and own.synthesis is not None and values.same_values(coded, own):
         coded = own
     repeated = copies.of_file(parsed)
     points = bilinear.synthesize(coded, parsed.segments)

@@ -14,8 +14,8 @@ import bstcodec
 from bstcodec import codec
 from bstcodec.apps import info
 from bstcodec.coding import entropy, tablemodel
-from bstcodec.format import bitstream
-from bstcodec.format.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Header
+from bstcodec.format import bitstream, values
+from bstcodec.format.values import SHAPE_IDENTITY, SHAPE_STORED, Header
 from bstcodec.model import bilinear as model
 from bstcodec.model import budget, encoder, runs
 from bstcodec.model.encoder import Plan, coef_error, prepare, sum_of_squares
@@ -314,7 +314,7 @@ def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects
     motion = bstcodec.Motion(pts, labels, 100.0)
     data = bstcodec.encode(motion, rmse=0.5)
     coded = bstcodec.format.bitstream.read(data).coded
-    assert coded.shape.kind == bstcodec.format.bitstream.SHAPE_GROUPED
+    assert coded.shape.kind == bstcodec.format.values.SHAPE_GROUPED
     assert coded.shape.group_markers.tolist() == [6, 5]
     basis = coded.shape.basis(coded.dim)
     k0 = int(coded.shape.group_ks[0])
@@ -323,7 +323,7 @@ def test_a_basis_per_subject_is_block_diagonal_and_pays_for_independent_subjects
     assert bstcodec.rmse_3d(pts, bstcodec.decode(data).points) <= 0.5
     header = Header(n_frames=200, n_markers=11, rate=100.0, first_frame=0, units="mm")
     joint = budget.Solver(model.analyse(pts), header, labels, budget.ModelChoice(groups=False)).solve_rmse(0.5)
-    assert joint.coded.shape.kind != bstcodec.format.bitstream.SHAPE_GROUPED
+    assert joint.coded.shape.kind != bstcodec.format.values.SHAPE_GROUPED
     assert len(data) < joint.size
 
 
@@ -357,7 +357,7 @@ def test_a_subject_absent_for_whole_segments_costs_no_coefficients():
     labels = [f"ann:{i}" for i in range(5)] + [f"bob:{i}" for i in range(4)]
     data = bstcodec.encode(bstcodec.Motion(pts, labels, 100.0), rmse=0.5, segment=32)
     coded = bstcodec.format.bitstream.read(data).coded
-    assert coded.shape.kind == bstcodec.format.bitstream.SHAPE_GROUPED
+    assert coded.shape.kind == bstcodec.format.values.SHAPE_GROUPED
     k0 = int(coded.shape.group_ks[0])
     absent = [s.q for s in coded.segments[:4]]  # frames 0..127
     present = [s.q for s in coded.segments[4:]]
@@ -381,11 +381,11 @@ def test_the_encoders_own_decode_reuses_its_synthesis_only_for_the_same_values(m
     data = bitstream.write(coded)
     parsed = bitstream.read(data).coded
     assert coded.synthesis is not None or coded.dim == 0
-    assert bitstream.same_values(parsed, coded)
+    assert values.same_values(parsed, coded)
     expected = bstcodec.decode(data).points
     np.testing.assert_array_equal(codec._decode_own(data, coded).points, expected)
     other = dataclasses.replace(coded, coef_step=coded.coef_step * 2, chunk_cache=None)
-    assert not bitstream.same_values(parsed, other)
+    assert not values.same_values(parsed, other)
     np.testing.assert_array_equal(codec._decode_own(data, other).points, expected)
 
 

@@ -164,7 +164,7 @@ def test_format_2_model_choices_pay_on_real_recordings(shared_mocap, name, targe
     Copies (format 3.0) are left out on both sides: the comparison is the model's.
     """
     from bstcodec.apps import info
-    from bstcodec.format.bitstream import GROUPED_KINDS, Header
+    from bstcodec.format.values import GROUPED_KINDS, Header
     from bstcodec.model import bilinear as model
     from bstcodec.model import budget
 
@@ -207,7 +207,7 @@ def test_copies_are_found_and_pay_on_the_two_player_recording(shared_mocap):
 
 def test_shared_basis_pays_on_the_two_player_recording(shared_mocap):
     """Both players wear one marker set: the encoder stores one basis for both (kind 3), smaller than two."""
-    from bstcodec.format.bitstream import SHAPE_SHARED, Header
+    from bstcodec.format.values import SHAPE_SHARED, Header
     from bstcodec.model import bilinear as model
     from bstcodec.model import budget, copies
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import bstcodec
 from bstcodec import threads
 from bstcodec.coding import entropy
-from bstcodec.format import bitstream, container
+from bstcodec.format import bitstream, container, values
 from bstcodec.format.binary import ByteReader
 from bstcodec.model import bases, budget
 from bstcodec.model import bilinear as model
@@ -48,9 +48,9 @@ LONG_CHUNKS = list(container.iter_chunks(LONG))
 def test_the_long_file_takes_the_threaded_paths():
     """The fixture exercises what it is for: a split synthesis, a decode on two threads, a ranking on two."""
     coded = bitstream.read(LONG).coded
-    coef = sum(len(c.payload) for c in LONG_CHUNKS if c.type == bitstream.COEFFICIENTS)
-    assert len(coded.segments) == 1 and coef >= bitstream.BACKGROUND_SEGMENT_BYTES
-    assert coded.shape.kind != bitstream.SHAPE_IDENTITY and not coded.flags & bitstream.FLAG_RUNS
+    coef = sum(len(c.payload) for c in LONG_CHUNKS if c.type == values.COEFFICIENTS)
+    assert len(coded.segments) == 1 and coef >= values.BACKGROUND_SEGMENT_BYTES
+    assert coded.shape.kind != values.SHAPE_IDENTITY and not coded.flags & values.FLAG_RUNS
     rows, ks = coded.header.n_frames, coded.ks
     assert threads.parts(rows, rows * (ks + 1) * coded.dim) == threads.MAX_PARTS
     # The encoder's transform of the centred data and its projection on the PCA basis are split too.
@@ -115,9 +115,9 @@ def test_a_coefficient_head_error_comes_after_the_mask_error(n_threads, mask_too
     """The COEF chunk's segment heads are read before the mask (on the calling thread, while the
     coefficients go to the background): an error there still comes after the mask's, as in the file."""
     chunks = {c.type: c.payload for c in LONG_CHUNKS[:-1]}
-    chunks[bitstream.COEFFICIENTS] = b"\x7f" + chunks[bitstream.COEFFICIENTS][1:]  # first segment 127 of 1
+    chunks[values.COEFFICIENTS] = b"\x7f" + chunks[values.COEFFICIENTS][1:]  # first segment 127 of 1
     if mask_too:
-        chunks[bitstream.MASK] = b""
+        chunks[values.MASK] = b""
     damaged = container.assemble(list(chunks.items()))
     outcomes = []
     for count in (1, 2):
@@ -133,12 +133,12 @@ def test_a_coefficient_error_comes_after_the_mask_error(n_threads, count):
     """The coefficients are decoded on the calling thread while another reads the mask: when both
     are damaged, the mask's error still comes first, as in the file."""
     chunks = {c.type: c.payload for c in LONG_CHUNKS[:-1]}
-    coef = bytearray(chunks[bitstream.COEFFICIENTS])
+    coef = bytearray(chunks[values.COEFFICIENTS])
     coef[len(coef) // 3 : len(coef) // 2] = bytes(len(coef) // 2 - len(coef) // 3)  # words of the stream zeroed
-    chunks[bitstream.COEFFICIENTS] = bytes(coef)
+    chunks[values.COEFFICIENTS] = bytes(coef)
     n_threads(count)
     coef_only = _outcome(container.assemble(list(chunks.items())))
-    chunks[bitstream.MASK] = b""
+    chunks[values.MASK] = b""
     both = _outcome(container.assemble(list(chunks.items())))
     # (refused by the coefficients' read itself, after the segment heads)
     assert not isinstance(coef_only, np.ndarray) and "segment symbols" in coef_only[0], coef_only

@@ -13,7 +13,7 @@ import pytest
 
 import bstcodec
 from bstcodec.apps import info
-from bstcodec.format import bitstream, container
+from bstcodec.format import bitstream, container, values
 from bstcodec.io.samples import DEMO_SAMPLE
 from bstcodec.motion import SPIKE_RATIO, spike_jump, worst_sample
 
@@ -24,12 +24,12 @@ BSTC = [sys.executable, "-m", "bstcodec"]
 SPIKE_WORDS = ("isolated spike", "--max-error")
 
 
-def _stat(data: bytes) -> bitstream.Stats:
+def _stat(data: bytes) -> values.Stats:
     return bitstream.read(data).coded.stats
 
 
 def _chunk(payload: bytes) -> container.Chunk:
-    return container.Chunk(bitstream.STATS, payload)
+    return container.Chunk(values.STATS, payload)
 
 
 # ----------------------------------------------------------------------------- the stat fields
@@ -45,7 +45,7 @@ def _chunk(payload: bytes) -> container.Chunk:
     ],
 )
 def test_the_worst_sample_fields_round_trip(worst):
-    st = bitstream.Stats(model="auto", rmse_mm=1.5, max_error_mm=9.0, target_rmse_mm=2.0, encoder="x 1", **worst)
+    st = values.Stats(model="auto", rmse_mm=1.5, max_error_mm=9.0, target_rmse_mm=2.0, encoder="x 1", **worst)
     payload = bitstream.stats_payload(st)
     assert bitstream._read_stats(_chunk(payload)) == st
     ref = reference_decoder.read_stats(payload)
@@ -57,7 +57,7 @@ def test_the_worst_sample_fields_round_trip(worst):
 
 
 def test_a_stat_payload_from_before_the_worst_sample_records_none():
-    st = bitstream.Stats(encoder="old", worst_marker=3, worst_frame=7, worst_spike=True)
+    st = values.Stats(encoder="old", worst_marker=3, worst_frame=7, worst_spike=True)
     payload = bitstream.stats_payload(st)
     old = payload[:-3]  # (marker 4, frame 7 and the spike flag: one byte each)
     got = bitstream._read_stats(_chunk(old))
@@ -67,7 +67,7 @@ def test_a_stat_payload_from_before_the_worst_sample_records_none():
 
 @pytest.mark.parametrize("tail", [b"\x01\x05\x02", b"\x00\x05\x00", b"\x00\x00\x01"])
 def test_malformed_worst_sample_fields_are_refused(tail):
-    payload = bitstream.stats_payload(bitstream.Stats(encoder="x"))[:-3] + tail
+    payload = bitstream.stats_payload(values.Stats(encoder="x"))[:-3] + tail
     with pytest.raises(bstcodec.FormatError):
         bitstream._read_stats(_chunk(payload))
     with pytest.raises(ValueError):

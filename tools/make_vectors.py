@@ -152,7 +152,7 @@ def _v3_cases() -> list[dict]:
         about="SHAP kind 3: subjects ann and bob wear one marker set (a, b, c, d); bob uses ann's basis",
         motion=bstcodec.Motion(twin_subjects(rng, 64, 4), labels, 100.0),
         options=dict(rmse=0.3, segment=16),
-        shape_kind=bstcodec.format.bitstream.SHAPE_SHARED,
+        shape_kind=bstcodec.format.values.SHAPE_SHARED,
     )
     return [copied, shared]
 
@@ -561,7 +561,7 @@ def _unknown_critical(data: bytes) -> bytes:
 def _bad_version(data: bytes) -> bytes:
     chunks = _chunk_list(data)
     head = bytearray(chunks[0][1])
-    head[0:2] = struct.pack("<H", bstcodec.format.bitstream.FORMAT_MAJOR + 1)
+    head[0:2] = struct.pack("<H", bstcodec.format.values.FORMAT_MAJOR + 1)
     return container.assemble([("HEAD", bytes(head))] + chunks[1:])
 
 
@@ -642,7 +642,7 @@ def _runs_with_basis(data: bytes) -> bytes:
     """MODL of a stored-basis file with the mask-adaptive runs flag set."""
     chunks = _chunk_list(data)
     model = next(p for t, p in chunks if t == "MODL")
-    flagged = model[:1] + bytes([model[1] | bstcodec.format.bitstream.FLAG_RUNS]) + model[2:]
+    flagged = model[:1] + bytes([model[1] | bstcodec.format.values.FLAG_RUNS]) + model[2:]
     return _replace(data, "MODL", flagged)
 
 

@@ -64,7 +64,7 @@ from pathlib import Path
 from .. import threads
 from ..codec import DEFAULT_RMSE_MM, check_options
 from ..errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK, BstError, FormatError, OutputError, UsageError
-from ..format import bitstream
+from ..format import bitstream, values
 from ..io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, split_dataset_path
 from ..units import parse_length, parse_size
 from . import PROG, allocator
@@ -222,7 +222,7 @@ def _resume_encoded(src: str, dst: str, options: dict) -> FileResult:
     return FileResult(src, dst, STATUS_SKIPPED, _size(src), len(data), stats.rmse_mm if stats else None)
 
 
-def _stale_reason(stats: bitstream.Stats, source_size: int, options: dict) -> str | None:
+def _stale_reason(stats: values.Stats, source_size: int, options: dict) -> str | None:
     """Why an existing ``.bst`` file does not answer this request (``None`` if it does).
 
     Only what the ``stat`` chunk records is compared: the source size and the RMSE or

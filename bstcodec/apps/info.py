@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from ..format import bitstream, container, layoutchunk
-from ..format.bitstream import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
+from ..format import bitstream, container, layoutchunk, values
+from ..format.values import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
 from ..model import copies
 from ..motion import XYZ
 
@@ -21,7 +21,7 @@ def summary(data: bytes) -> dict:
     parsed = bitstream.read(data, coefficients=False)
     coded = parsed.coded
     h = coded.header
-    adaptive = bool(coded.flags & bitstream.FLAG_RUNS)
+    adaptive = bool(coded.flags & values.FLAG_RUNS)
     shapes = parsed.coefficient_shapes
     # With mask-adaptive runs, a segment's coefficients are one per valid coordinate: Kt is its length.
     kts = np.array([seg.length if adaptive else q[0] for seg, q in zip(coded.segments, shapes, strict=True)], np.int64)
@@ -46,7 +46,7 @@ def summary(data: bytes) -> dict:
         "missing_fraction": 1 - (int(coded.mask.sum()) + n_copied) / n_samples if n_samples else 0.0,
         "copies": len(repeated) if repeated is not None else 0,
         "copied_samples": n_copied,
-        "model": "paper" if coded.flags & bitstream.FLAG_PAPER else "auto",
+        "model": "paper" if coded.flags & values.FLAG_PAPER else "auto",
         "shape_basis": _basis_name(coded.shape),
         "mask_adaptive_runs": adaptive,
         "ks": ks,

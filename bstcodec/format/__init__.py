@@ -5,9 +5,13 @@ module              holds (spec section)
 ==================  ===========================================================
 ``binary``          byte primitives: little-endian words, varints (§1)
 ``container``       the file: magic, version, chunk table, CRCs (§2)
-``bitstream``       the chunk payloads of the points: HEAD, LABL, MODL, MASK,
-                    SHAP, COEF, stat (§4-§11, §15, §16), and the value types
-                    the model fills (``Header``, ``Coded``, ``Segment``)
+``values``          what a file stores about the points: versions, chunk types,
+                    kinds, flags, limits (§4-§11, §15, §16) and the value types
+                    the model fills (``Header``, ``Shape``, ``Coded``, ``Segment``)
+``bitstream``       the file's chunks of the points written and read: HEAD,
+                    LABL, MODL, MASK, SHAP, stat (§4-§8, §10, §11)
+``coefficients``    COEF: the segments' coefficients written and read (§9)
+``layoutchunk``     CLAY: the source C3D's layout (§18)
 ==================  ===========================================================
 
 Elsewhere: symbol blocks (§3) in :mod:`bstcodec.coding.entropy`, channel

@@ -1,305 +1,77 @@
-"""Chunk payloads of the ``.bst`` format and the values they carry.
+"""The points' chunks of a ``.bst`` file, written and read.
 
-:class:`Coded` holds every number a file stores about the points; :func:`write`
-turns it into chunks and :func:`read` back, checking every count against its
-limit before anything is allocated. The byte layout is ``spec/bst-format.md``.
+:class:`~bstcodec.format.values.Coded` holds every number a file stores about the points;
+:func:`write` turns it into chunks and :func:`read` back, checking every count against its
+limit before anything is allocated (``spec/bst-format.md`` §4-§11). The coefficients' chunk is
+:mod:`.coefficients`. About 700 lines, kept in one module on purpose: each chunk's writer beside its
+reader (HEAD, LABL, MODL, MASK, SHAP, stat), sharing the header's limits and the readers' checks.
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass
 from typing import TypeVar
 
 import numpy as np
 
-from .. import threads
-from ..coding import entropy
 from ..coding.entropy import FIXED_TABLE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables, symbol_budget
-from ..coding.tablemodel import N_BANDS, P_START, TableModel, band_rows, band_tables, coef_tables, entry_tables
+from ..coding.tablemodel import N_BANDS, P_START, TableModel
 from ..errors import FormatError, UsageError
 from ..model import runs
-from ..model.bases import block_diagonal, householder_basis
 from ..motion import XYZ
 from . import container
 from .binary import ByteReader, ByteWriter, compress, decompress_exact
+from .coefficients import coef_payload, coefficients_beside, gain_table, read_coef_chunks, run_cells
+from .values import (
+    BACKGROUND_SEGMENT_BYTES,
+    BASIS_WORK_ALLOWANCE,
+    BASIS_WORK_PER_BYTE,
+    COEFFICIENTS,
+    COMPACT_MAJOR,
+    COPY,
+    EXPANSION_ALLOWANCE,
+    FLAG_PAPER,
+    FLAG_RUNS,
+    FORMAT_MAJOR,
+    FORMAT_MINOR,
+    GROUPED_KINDS,
+    HEAD_FIRST_LIMIT,
+    HEAD_FLAGS,
+    HEAD_INTEGER_LIMIT,
+    HEAD_INTEGER_RATE,
+    HEAD_INTEGER_SCALE,
+    HEAD_VARINT_FIRST,
+    LABELS,
+    LAYOUT_MAJOR,
+    MASK,
+    MAX_EXPANSION,
+    MAX_FRAMES,
+    MAX_LABEL_BYTES,
+    MAX_MARKERS,
+    MAX_STEP_EXPONENT,
+    MAX_UNITS_BYTES,
+    MODEL,
+    MODEL_BILINEAR,
+    READABLE_MAJORS,
+    SEGMENTS_PER_CHUNK,
+    SHAPE,
+    SHAPE_IDENTITY,
+    SHAPE_SHARED,
+    SHAPE_STORED,
+    SHARED_MAJOR,
+    STATS,
+    STATS_MODELS,
+    STATS_RULES,
+    Coded,
+    Header,
+    Segment,
+    Shape,
+    Stats,
+)
 
 T = TypeVar("T")
-
-FORMAT_MAJOR = 4
-#: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
-#: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR).
-READABLE_MAJORS = (2, 3, 4)
-FORMAT_MINOR = 0
-#: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
-SHARED_MAJOR = 3
-#: From this major on, HEAD holds varints (HEAD_* flags) and SHAP the mean as differences between markers.
-COMPACT_MAJOR = 4
-#: The first major with CLAY (the source C3D's layout).
-LAYOUT_MAJOR = 4
-#: HEAD flags (major >= COMPACT_MAJOR): the rate, the millimetres per unit are whole numbers stored as
-#: varints (else f64); the first frame is a zigzag varint (else i64).
-HEAD_INTEGER_RATE = 1
-HEAD_INTEGER_SCALE = 2
-HEAD_VARINT_FIRST = 4
-HEAD_FLAGS = HEAD_INTEGER_RATE | HEAD_INTEGER_SCALE | HEAD_VARINT_FIRST
-#: Whole numbers below this are stored as varints in HEAD (exact in f64).
-HEAD_INTEGER_LIMIT = 1 << 32
-#: Zigzag first frames below this magnitude are stored as varints (the varint holds 63 bits).
-HEAD_FIRST_LIMIT = 1 << 62
-
-#: Chunk types (upper-case first letter: critical; lower case: ancillary).
-LABELS = "LABL"
-MODEL = "MODL"
-MASK = "MASK"
-SHAPE = "SHAP"
-COEFFICIENTS = "COEF"
-COPY = "COPY"
-STATS = "stat"
-
-MODEL_BILINEAR = 0
-SHAPE_IDENTITY = 0
-SHAPE_STORED = 1
-#: A stored basis per group of consecutive markers (block diagonal): e.g. one per subject.
-SHAPE_GROUPED = 2
-#: As SHAPE_GROUPED, but a group may reuse an earlier group's basis (subjects with one marker set).
-SHAPE_SHARED = 3
-GROUPED_KINDS = (SHAPE_GROUPED, SHAPE_SHARED)
-#: MODL flag: the coefficients are the paper's rectangular Ks x Kt block (informative).
-FLAG_PAPER = 1
-#: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.model.runs`).
-FLAG_RUNS = 2
-
-#: Largest marker count (C3D stores it in 16 bits).
-MAX_MARKERS = 65535
-#: Largest frame count (the HEAD field is u32).
-MAX_FRAMES = 2**32 - 1
-#: A file may not declare more decoded coordinates than this many per byte it holds...
-MAX_EXPANSION = 1 << 16
-#: ...plus this allowance, so that tiny files of small recordings always decode.
-EXPANSION_ALLOWANCE = 1 << 20
-#: Largest magnitude of a quantiser step exponent (steps are ldexp(step, e)).
-MAX_STEP_EXPONENT = 60
-#: Longest label in UTF-8 bytes.
-MAX_LABEL_BYTES = 1 << 12
-#: Longest unit name.
-MAX_UNITS_BYTES = 64
-#: Rebuilding a D x Ks basis costs D Ks^2 operations: at most this much per byte of the file, plus the allowance.
-BASIS_WORK_PER_BYTE = 1 << 12
-BASIS_WORK_ALLOWANCE = 1 << 28
-#: Segments per COEF chunk written by this encoder (readers accept any split).
-SEGMENTS_PER_CHUNK = 4096
-#: Coefficient bytes per segment from which a reader decodes them while another thread reads the
-#: mask and shape (:func:`_coef_beside`): the decoding kernel (which releases the GIL) then outweighs
-#: the Python work around it, which contends for the GIL. 8 KiB take about a millisecond; a 1092-frame
-#: file of 23 segments, 750 bytes each, decoded 25 % slower with the coefficients in another thread.
-BACKGROUND_SEGMENT_BYTES = 8192
-
-STATS_MODELS = ("auto", "paper")
-STATS_RULES = ("", "alpha", "search", "fixed")
 _STATS_FLOATS = struct.Struct("<ffff")
-
-
-@dataclass
-class Header:
-    """``HEAD``: what the recording is."""
-
-    n_frames: int
-    n_markers: int
-    rate: float
-    first_frame: int = 0
-    units: str = "mm"
-    mm_per_unit: float = 1.0
-    #: The file's format version (an encoder writes FORMAT_MAJOR.FORMAT_MINOR).
-    format_minor: int = FORMAT_MINOR
-    format_major: int = FORMAT_MAJOR
-
-
-@dataclass
-class Shape:
-    """``SHAP``: mean shape and shape basis.
-
-    The mean is ``mean_q * mean_step``; stored basis column j has Householder
-    coordinates ``basis_q[j] * ldexp(basis_step, basis_exp[j])`` (d - j' values,
-    d and j' the dimension and the column index within its group). A
-    ``SHAPE_STORED`` basis is one group of every marker; ``SHAPE_GROUPED`` has
-    ``group_markers[g]`` consecutive markers and ``group_ks[g]`` columns per group.
-    ``SHAPE_SHARED`` adds ``group_source[g]``: 0 when group g stores its basis,
-    s > 0 when it uses the first ``group_ks[g]`` columns of group g - s's.
-    """
-
-    kind: int
-    mean_step: float
-    mean_q: np.ndarray
-    basis_step: float = 1.0
-    basis_exp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    basis_q: list[np.ndarray] = field(default_factory=list)
-    group_markers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    group_ks: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    group_source: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-
-    def mean(self) -> np.ndarray:
-        return self.mean_q * self.mean_step
-
-    def groups(self, dim: int) -> list[tuple[int, int, int, int]]:
-        """(first row, rows, first column, columns) of each block of a stored basis."""
-        if self.kind in GROUPED_KINDS:
-            rows, cols = XYZ * np.asarray(self.group_markers, dtype=np.int64), np.asarray(self.group_ks)
-        else:
-            rows, cols = np.array([dim]), np.array([len(self.basis_exp)])
-        r0 = np.concatenate([[0], np.cumsum(rows)[:-1]])
-        c0 = np.concatenate([[0], np.cumsum(cols)[:-1]])
-        return [(int(a), int(b), int(c), int(d)) for a, b, c, d in zip(r0, rows, c0, cols, strict=True)]
-
-    def sources(self) -> np.ndarray:
-        """Per block, the block whose stored columns it uses (itself unless ``SHAPE_SHARED`` says otherwise)."""
-        n = len(self.group_markers) if self.kind in GROUPED_KINDS else 1
-        own = np.arange(n, dtype=np.int64)
-        return own - self.group_source if self.kind == SHAPE_SHARED else own
-
-    def stored(self, dim: int) -> list[tuple[int, int, int, int]]:
-        """(rows, first stored column, columns, block index) of each block that stores its columns."""
-        out, first = [], 0
-        for i, ((_, rows, _, k), src) in enumerate(zip(self.groups(dim), self.sources(), strict=True)):
-            if src == i:
-                out.append((rows, first, k, i))
-                first += k
-        return out
-
-    def column_sizes(self, dim: int) -> np.ndarray:
-        """Householder coordinates of each stored column: its block's rows minus its index in the block."""
-        parts = [rows - np.arange(k) for rows, _, k, _ in self.stored(dim)]
-        return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
-
-    def basis(self, dim: int) -> np.ndarray:
-        """The D x Ks orthonormal shape basis (identity for ``SHAPE_IDENTITY``, block diagonal when grouped)."""
-        if self.kind == SHAPE_IDENTITY:
-            return np.eye(dim)
-        steps = np.ldexp(self.basis_step, self.basis_exp.astype(np.int64))
-        coords = [q * s for q, s in zip(self.basis_q, steps, strict=True)]
-        if self.kind == SHAPE_STORED:
-            return householder_basis(coords, dim)
-        own = {i: householder_basis(coords[c0 : c0 + k], rows) for rows, c0, k, i in self.stored(dim)}
-        blocks = [own[int(src)][:, :k] for (_, _, _, k), src in zip(self.groups(dim), self.sources(), strict=True)]
-        return block_diagonal(blocks)
-
-
-@dataclass
-class Segment:
-    """One DCT segment: its length, table gains and quantised coefficients.
-
-    ``q`` is Kt x Ks, or with mask-adaptive runs the segment's coefficients in
-    file order (:mod:`bstcodec.model.runs`).
-    """
-
-    length: int
-    gains: np.ndarray
-    q: np.ndarray | None
-
-
-@dataclass
-class Stats:
-    """``stat`` (ancillary): how the file was made and the error it achieves."""
-
-    model: str = "auto"
-    rule: str = ""
-    alpha: float = 0.0
-    rmse_mm: float = 0.0
-    max_error_mm: float = 0.0
-    target_rmse_mm: float = 0.0
-    target_bytes: int = 0
-    source_bytes: int = 0
-    encoder: str = ""
-    #: The sample of the largest error: its marker (index in the labels) and frame (0-based, in the
-    #: file's frames), -1 when not recorded (a file before 4.0, or written block by block), and
-    #: whether the source sample there is an isolated spike the decoded one does not follow
-    #: (:class:`bstcodec.motion.WorstSample`).
-    worst_marker: int = -1
-    worst_frame: int = -1
-    worst_spike: bool = False
-
-
-@dataclass
-class Coded:
-    """Every value a ``.bst`` file stores about the points.
-
-    Segment s has coefficients ``segments[s].q * coef_step`` (Kt_s x Ks); the
-    decoded points of the modelled markers are ``mean + Θ_s C_s Bᵀ`` per segment.
-    """
-
-    header: Header
-    labels: list[str]
-    modelled: np.ndarray
-    mask: np.ndarray
-    coef_step: float
-    ks: int
-    shape: Shape
-    tables: TableModel
-    segments: list[Segment]
-    flags: int = 0
-    stats: Stats | None = None
-    #: Set by a block-wise encoder: the gains table and the already-built COEF payloads.
-    gain_table_index: int | None = None
-    coef_payloads: list[bytes] | None = None
-    #: Set by :func:`write`: the serialised points chunks (``coded`` is not changed after writing).
-    chunk_cache: list[tuple[str, bytes]] | None = field(default=None, repr=False, compare=False)
-    #: Mask-adaptive runs: the layout of all segments (built once, by the encoder or on first use).
-    layout_cache: runs.Layout | None = field(default=None, repr=False, compare=False)
-    #: Set by an encoder: the payloads its candidates share (one mask, one label list), by chunk
-    #: type, filled on first write (:func:`core_chunks`).
-    shared_chunks: dict[str, bytes] | None = field(default=None, repr=False, compare=False)
-    #: Set by an encoder: the decoder's reconstruction of the modelled markers
-    #: (:func:`bstcodec.model.bilinear.synthesize_modelled`, all segments), computed once and not changed.
-    synthesis: np.ndarray | None = field(default=None, repr=False, compare=False)
-    #: The shape basis (:meth:`Shape.basis`), built once, by the reader or on first use.
-    basis_cache: np.ndarray | None = field(default=None, repr=False, compare=False)
-
-    def shape_basis(self) -> np.ndarray:
-        """The D x Ks shape basis (:meth:`Shape.basis`), built once."""
-        if self.basis_cache is None:
-            self.basis_cache = self.shape.basis(self.dim)
-        return self.basis_cache
-
-    def runs_layout(self) -> runs.Layout:
-        """The layout of every segment's coefficients with mask-adaptive runs (:mod:`bstcodec.model.runs`)."""
-        if self.layout_cache is None:
-            self.layout_cache = runs.layout(self.mask, self.segment_lengths)
-        return self.layout_cache
-
-    @property
-    def n_modelled(self) -> int:
-        return len(self.modelled)
-
-    @property
-    def dim(self) -> int:
-        return XYZ * self.n_modelled
-
-    @property
-    def segment_lengths(self) -> np.ndarray:
-        return np.array([s.length for s in self.segments], dtype=np.int64)
-
-    def segment_starts(self) -> np.ndarray:
-        lengths = self.segment_lengths
-        return np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-
-
-def same_values(a: object, b: object) -> bool:
-    """Whether two values built or parsed by this module hold the same numbers.
-
-    Dataclasses compare field by field (the fields marked ``compare=False``, caches, are
-    skipped), arrays by shape and value, lists item by item, numbers and strings with ``==``.
-    """
-    if is_dataclass(a) or is_dataclass(b):
-        return type(a) is type(b) and all(
-            same_values(getattr(a, f.name), getattr(b, f.name)) for f in fields(a) if f.compare
-        )
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
-    if isinstance(a, list) or isinstance(b, list):
-        return type(a) is type(b) and len(a) == len(b) and all(map(same_values, a, b))
-    return bool(a == b)
-
 
 # =========================================================================== writing
 
@@ -522,49 +294,6 @@ def mean_sums(stored: np.ndarray) -> np.ndarray:
     return out
 
 
-def gain_table(coded: Coded) -> int:
-    """The table that codes every segment's gains (stored in MODL)."""
-    if coded.gain_table_index is not None:
-        return coded.gain_table_index
-    return best_table(np.concatenate([s.gains for s in coded.segments]))
-
-
-def run_cells(lay: runs.Layout) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per segment of ``lay``, the (component, band) of each coefficient with mask-adaptive runs."""
-    bounds = np.cumsum(lay.counts)[:-1]
-    return list(zip(np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
-
-
-def coef_payload(
-    tables: TableModel,
-    t_gain: int,
-    first: int,
-    segments: list[Segment],
-    cells: list[tuple[np.ndarray, np.ndarray]] | None = None,
-) -> bytes:
-    """A COEF chunk holding ``segments``, the first being segment number ``first``.
-
-    ``cells`` (mask-adaptive runs) gives each segment's (component, band) per coefficient.
-    """
-    w = ByteWriter()
-    w.varint(first)
-    w.varint(len(segments))
-    for i, seg in enumerate(segments):
-        sym = SymbolWriter()
-        if cells is None:
-            kt = seg.q.shape[0]
-            sym.add([kt], FIXED_TABLE)
-            sym.add(seg.gains, t_gain)
-            sym.add(seg.q, coef_tables(tables, seg.gains, kt, seg.length))
-        else:
-            sym.add(seg.gains, t_gain)
-            sym.add(seg.q, entry_tables(tables, seg.gains, *cells[i]))
-        block = sym.getvalue()
-        w.varint(len(block))
-        w.raw(block)
-    return w.getvalue()
-
-
 def stats_payload(st: Stats) -> bytes:
     w = ByteWriter()
     w.u8(STATS_MODELS.index(st.model))
@@ -675,7 +404,7 @@ def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> Parse
 
     layout = None
     if beside:
-        mask, shape, basis = _coef_beside(coef_chunks, mdl, segments, wanted, mask_and_shape)
+        mask, shape, basis = coefficients_beside(coef_chunks, mdl, segments, wanted, mask_and_shape)
     else:
         mask, shape, basis = mask_and_shape()
         if shapes is not None and mdl["flags"] & FLAG_RUNS:  # (heads only: no layout, a count per segment)
@@ -685,7 +414,7 @@ def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> Parse
         else:
             layout = runs.layout(mask, lengths) if mdl["flags"] & FLAG_RUNS else None
             mdl["cells"] = run_cells(layout) if layout is not None else None
-        _read_coef_chunks(coef_chunks, mdl, segments, wanted, shapes)
+        read_coef_chunks(coef_chunks, mdl, segments, wanted, shapes)
     missing = [i for i, s in enumerate(segments) if s is None]
     if missing:
         raise FormatError(f"no COEF data for segment {missing[0]} (of {len(lengths)})")
@@ -724,7 +453,7 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
         "cells": run_cells(coded.runs_layout()) if coded.flags & FLAG_RUNS else None,
     }
     fresh: list[Segment | None] = [None] * len(coded.segments)
-    _read_coef_chunks([c for c in parsed.chunks if c.type == COEFFICIENTS], mdl, fresh, wanted)
+    read_coef_chunks([c for c in parsed.chunks if c.type == COEFFICIENTS], mdl, fresh, wanted)
     for i in wanted:
         coded.segments[i] = fresh[i]
     for i in range(len(coded.segments)):
@@ -733,12 +462,8 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
     parsed.segments = wanted
 
 
-def _reader(chunk: container.Chunk) -> ByteReader:
-    return ByteReader(chunk.payload, chunk.offset, chunk.type)
-
-
 def _read_head(chunk: container.Chunk) -> Header:
-    r = _reader(chunk)
+    r = chunk.reader()
     major, minor = r.u16("format major version"), r.u16("format minor version")
     if major not in READABLE_MAJORS:
         names = [f"{m}.x" for m in READABLE_MAJORS]
@@ -784,7 +509,7 @@ def _check_expansion(header: Header, file_size: int) -> None:
 
 
 def _read_labels(chunk: container.Chunk, n_markers: int) -> list[str]:
-    r = _reader(chunk)
+    r = chunk.reader()
     size = r.varint("labels size", n_markers * (MAX_LABEL_BYTES + 2))
     blob = decompress_exact(bytes(r.rest()), size, "labels", offset=chunk.offset, chunk=chunk.type)
     lr = ByteReader(blob, chunk.offset, chunk.type)
@@ -800,7 +525,7 @@ def _check_tables(r: ByteReader, values, what: str) -> None:
 
 
 def _read_model(chunk: container.Chunk, header: Header) -> dict:
-    r = _reader(chunk)
+    r = chunk.reader()
     kind = r.u8("model kind")
     if kind != MODEL_BILINEAR:
         raise FormatError(f"model kind {kind} is not supported")
@@ -846,7 +571,7 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
 
 
 def _read_mask(chunk: container.Chunk, n_frames: int, n_modelled: int) -> np.ndarray:
-    r = _reader(chunk)
+    r = chunk.reader()
     s = SymbolReader(r)
     t = [int(v) for v in s.read(3, FIXED_TABLE, "mask header")]
     _check_tables(r, t, "mask header")
@@ -887,7 +612,7 @@ def expand_runs(
 
 
 def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int, major: int = FORMAT_MAJOR) -> Shape:
-    r = _reader(chunk)
+    r = chunk.reader()
     kind = r.u8("shape basis kind")
     if kind not in (SHAPE_IDENTITY, SHAPE_STORED, *GROUPED_KINDS):
         raise FormatError(f"shape basis kind {kind} is not supported")
@@ -945,140 +670,8 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
         shape.group_source = source
 
 
-def _read_coef_chunks(
-    chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range, shapes: dict | None = None
-) -> None:
-    """Decode the wanted segments of ``chunks``; with ``shapes`` (a dict) only their heads, and the
-    shape of each one's coefficients into ``shapes``."""
-    for chunk in chunks:
-        pending = _read_coef(chunk, mdl, segments, wanted)
-        if pending is None:
-            continue
-        if shapes is None:
-            pending.read(segments)
-            continue
-        for i, (s, _) in enumerate(pending.blocks):
-            rows = pending.rows
-            shapes[s] = (int(pending.counts[i]),) if rows is None else (int(rows[i]), pending.ks)
-            segments[s] = Segment(int(pending.lengths[i]), pending.gains[i], None)
-
-
-def _coef_beside(chunks: list[container.Chunk], mdl: dict, segments: list, wanted: range, side: Callable[[], T]) -> T:
-    """Decode the coefficients of ``chunks`` on this thread while another runs ``side`` (the mask and
-    shape reads, :class:`bstcodec.threads.Background`); returns what ``side`` returns.
-
-    The first chunk's Python work (its segments' Kt, gains and tables) is done before ``side``
-    starts: this thread then runs mostly the kernel, which releases the GIL, so that ``side``'s
-    Python runs meanwhile and the kernel starts without waiting for another thread to wake. The
-    reads here spend a share of the symbol budget, charged after ``side``'s reads
-    (:class:`bstcodec.coding.entropy.BudgetShare`), and errors keep the file's order: ``side``'s first.
-    """
-    share = entropy.BudgetShare()
-    try:
-        first = share.run(_read_coef, chunks[0], mdl, segments, wanted)
-    except FormatError:
-        side()  # (its error, if any, first)
-        raise
-    job = threads.Background(side)
-    error = None
-    try:
-        if first is not None:
-            share.run(first.read, segments)
-        share.run(_read_coef_chunks, chunks[1:], mdl, segments, wanted)
-    except FormatError as exc:
-        error = exc
-    finally:
-        job.wait()
-    found = job.result()
-    if error is not None:
-        raise error
-    share.settle(_reader(chunks[0]), "coefficients")
-    return found
-
-
-def _read_coef(chunk: container.Chunk, mdl: dict, segments: list, wanted: range) -> PendingSegments | None:
-    """Parse a COEF chunk and read its wanted segments' heads; their coefficients are left to read."""
-    r = _reader(chunk)
-    lengths = mdl["lengths"]
-    first = r.varint("first segment", len(lengths))
-    count = r.varint("segment count", len(lengths) - first)
-    blocks: list[tuple[int, ByteReader]] = []
-    for s in range(first, first + count):
-        if segments[s] is not None:
-            raise r.error(f"segment {s} appears twice")
-        size = r.varint("segment size", r.remaining())
-        block = ByteReader(r.take(size, "segment"), r.offset - size, chunk.type)
-        if s in wanted:
-            blocks.append((s, block))
-        segments[s] = Segment(int(lengths[s]), None, None)
-    r.expect_end("COEF chunk")
-    return _read_heads(blocks, mdl) if blocks else None
-
-
-@dataclass
-class PendingSegments:
-    """Segments whose Kt and gains are read, side by side (:func:`_read_heads`): their
-    coefficients are one read of every block, left to :meth:`read`."""
-
-    symbols: SymbolReader
-    blocks: list[tuple[int, ByteReader]]
-    lengths: np.ndarray
-    gains: np.ndarray
-    #: Kt of each segment (its coefficients are Kt x Ks); None with mask-adaptive runs (file order).
-    rows: np.ndarray | None
-    ks: int
-    #: The number of coefficients of each segment and their tables: per segment the table of each
-    #: (band, component) and where each DCT band's rows start (``band_rows``, as
-    #: :meth:`SymbolReader.read_bands` takes them), or with mask-adaptive runs one per coefficient.
-    counts: np.ndarray
-    tables: np.ndarray
-    band_rows: np.ndarray | None = None
-
-    def read(self, segments: list) -> None:
-        """Decode the coefficients and set ``segments[s]`` of each block."""
-        if self.band_rows is None:
-            values = self.symbols.read_each(self.counts, self.tables, "coefficients")
-        elif self.counts.any():
-            values = self.symbols.read_bands(self.band_rows, self.tables, "coefficients")
-        else:
-            values = np.zeros(0, dtype=np.int32)  # (as read_bands returns them)
-        q = np.split(values, np.cumsum(self.counts)[:-1])
-        self.symbols.finish("segment symbols")
-        for i, (s, block) in enumerate(self.blocks):
-            block.expect_end("segment")
-            values = q[i] if self.rows is None else q[i].reshape(self.rows[i], self.ks)
-            segments[s] = Segment(int(self.lengths[i]), self.gains[i], values)
-
-
-def _read_heads(blocks: list[tuple[int, ByteReader]], mdl: dict) -> PendingSegments:
-    """The segments of ``blocks`` ((index, bytes) each), side by side: their Kt and gains in one
-    read of every block each, and the tables of their coefficients (§9)."""
-    index = np.array([s for s, _ in blocks], dtype=np.int64)
-    lengths = mdl["lengths"][index]
-    tables: TableModel = mdl["tables"]
-    readers = [b for _, b in blocks]
-    sym = SymbolReader(readers)
-    adaptive = mdl["flags"] & FLAG_RUNS
-    if not adaptive:
-        kt = sym.read_each(np.ones(len(blocks), dtype=np.int64), FIXED_TABLE, "segment header")
-        for i in np.flatnonzero((kt < 0) | (kt > lengths))[:1]:
-            raise readers[i].error(f"Kt = {kt[i]} out of range for a {lengths[i]}-frame segment")
-    gains = sym.read_each(np.full(len(blocks), tables.n_g), mdl["t_gain"], "segment gains").reshape(-1, tables.n_g)
-    for i in np.flatnonzero(np.abs(gains).max(axis=1, initial=0) > 4 * N_TABLES)[:1]:
-        raise readers[i].error("segment gain out of range")
-    if adaptive and mdl["cells"] is None:  # heads only (read(..., coefficients=False))
-        return PendingSegments(sym, blocks, lengths, gains, None, mdl["ks"], mdl["run_counts"][index], np.zeros(0))
-    if adaptive:
-        cells = [mdl["cells"][s] for s in index]
-        counts = np.array([len(col) for col, _ in cells], dtype=np.int64)
-        coef = np.concatenate([entry_tables(tables, g, col, band) for g, (col, band) in zip(gains, cells, strict=True)])
-        return PendingSegments(sym, blocks, lengths, gains, None, mdl["ks"], counts, coef)
-    coef = band_tables(tables, gains)
-    return PendingSegments(sym, blocks, lengths, gains, kt, mdl["ks"], kt * mdl["ks"], coef, band_rows(kt, lengths))
-
-
 def _read_stats(chunk: container.Chunk) -> Stats:
-    r = _reader(chunk)
+    r = chunk.reader()
     model, rule = r.u8("stats model"), r.u8("stats rule")
     if model >= len(STATS_MODELS) or rule >= len(STATS_RULES):
         raise r.error("unknown model or rule in stats")

@@ -18,6 +18,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 from ..errors import FormatError, IntegrityError
+from .binary import ByteReader
 
 SIGNATURE = b"\x89BST\r\n\x1a\n"
 #: Bytes of framing around each payload: length, type, CRC.
@@ -40,6 +41,10 @@ class Chunk:
     @property
     def critical(self) -> bool:
         return is_critical(self.type)
+
+    def reader(self) -> ByteReader:
+        """A reader of the payload whose errors name this chunk and its offsets in the file."""
+        return ByteReader(self.payload, self.offset, self.type)
 
 
 def is_critical(chunk_type: str) -> bool:

@@ -2,7 +2,7 @@
 
 Analysis (encoder): gap filling, PCA shape basis, DCT coefficients and the
 Parseval error tables used to choose model sizes without reconstructing.
-Synthesis (decoder): rebuild the points from a :class:`~bstcodec.format.bitstream.Coded`.
+Synthesis (decoder): rebuild the points from a :class:`~bstcodec.format.values.Coded`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from .. import threads
 from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import FormatError
-from ..format.bitstream import FLAG_RUNS, SHAPE_IDENTITY, Coded
+from ..format.values import FLAG_RUNS, SHAPE_IDENTITY, Coded
 from ..motion import XYZ, valid_mask
 from . import bases, runs
 

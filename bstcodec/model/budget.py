@@ -4,7 +4,8 @@ Model sizes come from Parseval tables (the squared error of dropping a block of
 coefficients is their energy) and the quantiser step from a search in the
 coefficient domain (:func:`encoder.coef_error`); the chosen encoding is then
 reconstructed and its error on the valid samples checked, so every answer is
-verified.
+verified. Its length (over 700 lines) is one class's: :class:`Solver`, the RMSE and byte searches
+over the same candidate plans and caches, which split apart would pass those caches back and forth.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from .. import threads
 from ..errors import BudgetError, UsageError
 from ..format import bitstream
-from ..format.bitstream import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
+from ..format.values import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
 from . import bilinear
 from .encoder import Plan, coef_error, finish, prepare, reconstruct, sum_of_squares
 from .quantisation import ROUND_NEAREST, representable_step

@@ -25,7 +25,7 @@ import numpy as np
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, SymbolReader, SymbolWriter, best_table
 from ..errors import FormatError
 from ..format.binary import ByteReader, ByteWriter
-from ..format.bitstream import COPY
+from ..format.values import COPY
 from ..motion import XYZ, finite_samples, valid_mask
 
 #: Velocity grid (mm per frame) and length (frames) of the windows hashed to find copy candidates.

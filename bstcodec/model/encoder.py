@@ -2,7 +2,7 @@
 
 The data flows one way: :class:`~bstcodec.model.bilinear.Analysis` → shape basis and
 coefficients (model, :func:`prepare`) → integers (quantisation) → table choice
-(entropy coding) → :class:`~bstcodec.format.bitstream.Coded` (:func:`finish`).
+(entropy coding) → :class:`~bstcodec.format.values.Coded` (:func:`finish`).
 
 Because the stored shape basis is exactly orthonormal (Householder coordinates)
 and the DCT is orthonormal, the squared error over all entries of a quantised
@@ -22,7 +22,7 @@ from .. import threads
 from ..coding import tablemodel
 from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import BudgetError
-from ..format.bitstream import (
+from ..format.values import (
     FLAG_PAPER,
     FLAG_RUNS,
     GROUPED_KINDS,

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..coding.entropy import MAX_MAGNITUDE
 from ..errors import BudgetError
-from ..format.bitstream import MAX_STEP_EXPONENT
+from ..format.values import MAX_STEP_EXPONENT
 
 #: Rounding offset of a plain round-to-nearest quantiser.
 ROUND_NEAREST = 0.5

@@ -26,7 +26,7 @@ import numpy as np
 from ..coding.entropy import best_table
 from ..errors import UsageError
 from ..format import bitstream
-from ..format.bitstream import Coded, Header, Segment
+from ..format.values import Coded, Header, Segment
 from ..motion import XYZ, Motion, valid_mask
 from . import bilinear
 from .bases import pca_of_scatter

@@ -24,9 +24,9 @@ sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 from bstcodec import extras  # noqa: E402
 from bstcodec.coding import channels  # noqa: E402
 from bstcodec.coding.tablemodel import N_BANDS, P_START, TableModel  # noqa: E402
-from bstcodec.format import bitstream, container  # noqa: E402
+from bstcodec.format import bitstream, container, values  # noqa: E402
 from bstcodec.format.binary import ByteWriter  # noqa: E402
-from bstcodec.format.bitstream import Coded, Header, Segment, Shape  # noqa: E402
+from bstcodec.format.values import Coded, Header, Segment, Shape  # noqa: E402
 from bstcodec.model import copies  # noqa: E402
 
 REGRESSIONS = ROOT / "tests" / "fuzz_regressions"
@@ -91,7 +91,7 @@ def all_missing(n_markers: int = 65535, n_frames: int = 20) -> bytes:
 def labels_huge_content_size(seed: Path = VECTORS / "identity-gaps.bst") -> bytes:
     """A seed whose LABL zstd frame header declares 1 TiB of content (the real data is a few bytes)."""
     chunks = [(c.type, c.payload) for c in container.iter_chunks(seed.read_bytes()) if c.type != container.END]
-    index = [t for t, _ in chunks].index(bitstream.LABELS)
+    index = [t for t, _ in chunks].index(values.LABELS)
     labels = bitstream.read(seed.read_bytes()).coded.labels
     raw = ByteWriter()
     for label in labels:
@@ -103,7 +103,7 @@ def labels_huge_content_size(seed: Path = VECTORS / "identity-gaps.bst") -> byte
     payload = ByteWriter()
     payload.varint(len(blob))
     payload.raw(hostile)
-    chunks[index] = (bitstream.LABELS, payload.getvalue())
+    chunks[index] = (values.LABELS, payload.getvalue())
     return container.assemble(chunks)
 
 
@@ -165,7 +165,7 @@ def copies_everywhere(n_markers: int = 65535, n_frames: int = 20) -> bytes:
         offset=np.zeros((n, 3), dtype=np.int64),
     )
     chunks = [(c.type, c.payload) for c in container.iter_chunks(all_missing(n_markers, n_frames))]
-    return container.assemble([*chunks[:-1], (bitstream.COPY, copies.payload(found))])
+    return container.assemble([*chunks[:-1], (values.COPY, copies.payload(found))])
 
 
 #: Regression file name -> builder.

@@ -31,8 +31,9 @@ import numpy as np
 
 import bstcodec
 from bstcodec.coding.entropy import MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter
-from bstcodec.format import bitstream, container
+from bstcodec.format import container
 from bstcodec.format.binary import ByteReader, ByteWriter
+from bstcodec.format.values import COEFFICIENTS
 
 #: Integers that sit on the edges of the format's limits (§4-§12 of the spec).
 # fmt: off
@@ -192,7 +193,7 @@ def parse_seed(data: bytes) -> list[SeedChunk]:
         for chunk, seed in zip(chunks, out, strict=False):
             if chunk.offset <= start < chunk.offset + len(chunk.payload) + 1:
                 lo, hi = start - chunk.offset, stop - chunk.offset
-                sized = seed.type == bitstream.COEFFICIENTS and _has_size_prefix(seed.payload, lo, hi)
+                sized = seed.type == COEFFICIENTS and _has_size_prefix(seed.payload, lo, hi)
                 seed.blocks.append(SymbolBlock(lo, hi, groups, sized))
                 break
     return out
