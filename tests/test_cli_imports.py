@@ -56,10 +56,10 @@ def test_scipy_is_hidden_from_the_importing_thread_only():
     import importlib
     import threading
 
-    from bstcodec.coding import kernels
+    from bstcodec.coding import jit
 
     sys.modules.pop("scipy.constants", None)
-    finder = kernels._ScipyHidden()
+    finder = jit._ScipyHidden()
     sys.meta_path.insert(0, finder)
     try:
         try:

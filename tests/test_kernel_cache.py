@@ -15,20 +15,20 @@ from pathlib import Path
 
 import pytest
 
-from bstcodec.coding import kernels
+from bstcodec.coding import jit
 
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Runs one small kernel (which compiles it and writes its cache) and prints where the cache is.
 PROBE = """
 import numpy as np
-from bstcodec.coding import kernels
-from bstcodec.model import kernels as model_kernels
+from bstcodec.coding import jit
+from bstcodec.model import kernels
 out = np.zeros((2, 1))
-model_kernels.point_distances(np.zeros((2, 1, 3)), np.ones((2, 1, 3)), out)
+kernels.point_distances(np.zeros((2, 1, 3)), np.ones((2, 1, 3)), out)
 assert (out == 3.0).all()
-print(kernels.__file__)
-print(kernels.CACHE_FOLDER)
+print(jit.__file__)
+print(jit.CACHE_FOLDER)
 """
 
 #: The files numba's cache writes (index and compiled code).
@@ -98,11 +98,11 @@ def test_cache_folder_choice(monkeypatch, tmp_path):
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")
     if sys.platform != "win32":
-        assert kernels.cache_folder() == tmp_path / "home" / ".cache" / "bstcodec" / "numba"
+        assert jit.cache_folder() == tmp_path / "home" / ".cache" / "bstcodec" / "numba"
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert kernels.cache_folder() == tmp_path / "xdg" / "bstcodec" / "numba"
+    assert jit.cache_folder() == tmp_path / "xdg" / "bstcodec" / "numba"
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
-    assert kernels.cache_folder() == tmp_path / "numba"
+    assert jit.cache_folder() == tmp_path / "numba"
     assert (tmp_path / "numba").is_dir()
 
 
@@ -110,10 +110,10 @@ def test_decorating_restores_numba_cache_dir(monkeypatch, tmp_path):
     """The cache folder is numba's only while a loop is decorated: the process's other numba code keeps its own."""
     import numba
 
-    monkeypatch.setattr(kernels, "CACHE_FOLDER", tmp_path)  # (this test's loop: not in the user's cache)
+    monkeypatch.setattr(jit, "CACHE_FOLDER", tmp_path)  # (this test's loop: not in the user's cache)
     before = numba.config.CACHE_DIR
 
-    @kernels.compiled
+    @jit.compiled
     def thrice(x):
         return 3 * x
 

@@ -8,8 +8,10 @@ module              holds
 ``channels``        lossless or bounded-error coding of sampled channels:
                     analogs, point residuals, camera masks
 ``kernels``         the compiled (numba) loops of the above, loaded only on
-                    the paths that run them; ``compiled``, numba's cache
-                    for every kernel (the model's too)
+                    the paths that run them
+``jit``             numba itself: imported without scipy, ``compiled`` and
+                    its cache in the user's folder, for every kernel (the
+                    model's too)
 ==================  ===========================================================
 
 It knows nothing of the model beyond the integers it is handed, and nothing of

@@ -25,7 +25,7 @@
   and each table's count, by a counting sort (:class:`bstcodec.coding.entropy.SymbolWriter`).
 - The model's loops (the runs' layout and DCT, the copy search, the basis quantisation, the step
   search, the components' gains, the distances of two recordings) are in
-  :mod:`bstcodec.model.kernels`, compiled by :func:`compiled` too.
+  :mod:`bstcodec.model.kernels`, compiled by :func:`bstcodec.coding.jit.compiled` too.
 - :func:`offset_costs`: the coded size of every (key, offset) of the table
   model's coordinate descent (:mod:`bstcodec.coding.tablemodel`), in one pass.
 - :func:`log_bins`: the counts and energies of the budget solver's log-energy histograms
@@ -33,70 +33,15 @@
 - :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
   with their counts, by a radix sort.
 
-Importing this module imports numba (a fraction of a second): the codec imports
-it only where a kernel runs. Compiled code is cached in the user's cache folder, never
-in the package's own folder (:func:`cache_folder`, :func:`compiled`).
+Importing this module imports numba (a fraction of a second, :mod:`.jit`): the codec imports
+it only where a kernel runs.
 """
 
 from __future__ import annotations
 
-import contextlib
-import importlib.abc
-import os
-import sys
-import tempfile
-import threading
-from collections.abc import Iterator
-from pathlib import Path
-
 import numpy as np
 
-
-class _ScipyHidden(importlib.abc.MetaPathFinder):
-    """An import finder that refuses scipy and its modules to one thread (the one importing numba)."""
-
-    def __init__(self) -> None:
-        self.thread = threading.get_ident()
-
-    def find_spec(self, name, path=None, target=None):
-        if threading.get_ident() == self.thread and name.split(".")[0] == "scipy":
-            raise ImportError(f"{name}: hidden from numba's probes by bstcodec.coding.kernels")
-        return None
-
-
-@contextlib.contextmanager
-def _scipy_hidden() -> Iterator[None]:
-    """Inside the block, this thread's imports of scipy modules not imported yet fail.
-
-    Importing numba imports scipy for a version check, and numba's NumPy support (which it
-    imports when its first compiled function is called) imports scipy.linalg to see whether
-    BLAS is there: together about a fifth of a second, most of what a short command's decode
-    waits for (issue 25). No kernel here calls BLAS (no ``np.dot``, ``@`` or ``np.linalg``):
-    numba then uses its own loop for the inner products of ``np.convolve`` and
-    ``np.correlate``, the only code that asks; any other numba code of the process can still
-    use np.dot and np.linalg, which import scipy.linalg themselves when compiled. Other
-    threads import scipy meanwhile as ever (the finder refuses this thread only).
-    """
-    if "scipy.linalg" in sys.modules:  # (then the probe costs nothing)
-        yield
-        return
-    finder = _ScipyHidden()
-    sys.meta_path.insert(0, finder)
-    try:
-        yield
-    finally:
-        sys.meta_path.remove(finder)
-
-
-def _import_numba():
-    """numba and its NumPy support, without their scipy imports (:func:`_scipy_hidden`)."""
-    with _scipy_hidden():
-        import numba
-        import numba.np.arraymath  # noqa: F401 - (what numba imports at the first call, probing BLAS)
-    return numba
-
-
-numba = _import_numba()
+from .jit import compiled
 
 #: Probabilities are integers out of 2**PRECISION_BITS; the state is refilled below 2**WORD_BITS.
 PRECISION_BITS = 24
@@ -121,71 +66,6 @@ LOOKUP_BITS = 12
 #: 2**bits entries when that is at most DIRECT_COUNT_SPACE_PER_CODE entries per code.
 RADIX_BITS = 11
 DIRECT_COUNT_SPACE_PER_CODE = 2
-
-
-#: The user's choice of numba's cache folder, which the loops' cache honours.
-NUMBA_CACHE_ENV = "NUMBA_CACHE_DIR"
-#: The compiled loops' cache inside the user's cache folder ($XDG_CACHE_HOME, else ~/.cache).
-CACHE_SUBFOLDER = ("bstcodec", "numba")
-
-
-def cache_folder() -> Path | None:
-    """Where the compiled loops are cached: ``$NUMBA_CACHE_DIR`` if set, else
-    ``$XDG_CACHE_HOME/bstcodec/numba`` (``~/.cache/bstcodec/numba`` without it, or on
-    Windows ``%LOCALAPPDATA%\\bstcodec\\numba``); None where that folder cannot be
-    made or written.
-
-    Never the package's own folder (numba's default, ``__pycache__`` next to this
-    module): a cache there outlives ``pip uninstall`` and leaves a folder that shadows
-    a later (editable) install as an empty namespace package.
-    """
-    chosen = os.environ.get(NUMBA_CACHE_ENV)
-    if chosen:
-        folder = Path(chosen)
-    else:
-        base = os.environ.get("XDG_CACHE_HOME", "")
-        if not os.path.isabs(base):  # (the XDG spec: a relative value is ignored)
-            base = os.environ.get("LOCALAPPDATA", "") if sys.platform == "win32" else ""
-        try:
-            root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"
-        except RuntimeError:  # no home folder to be found
-            return None
-        folder = root.joinpath(*CACHE_SUBFOLDER)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=folder).close()  # (numba's own test of a writable folder)
-    except OSError:
-        return None
-    return folder
-
-
-#: The folder :func:`compiled` caches in (None: the loops compile again in each process).
-CACHE_FOLDER = cache_folder()
-
-
-@contextlib.contextmanager
-def _numba_cache_dir(folder: Path) -> Iterator[None]:
-    """numba's cache folder set to ``folder`` while a loop is decorated (where numba picks
-    the loop's cache file), and restored after: other numba users of the process keep theirs."""
-    config = numba.config
-    saved = config.CACHE_DIR
-    config.CACHE_DIR = str(folder)
-    try:
-        yield
-    finally:
-        config.CACHE_DIR = saved
-
-
-def compiled(fn):
-    """``numba.njit`` with the on-disk cache in :data:`CACHE_FOLDER`, or without a cache
-    where no folder is writable (each process then compiles the loops again)."""
-    if CACHE_FOLDER is None:
-        return numba.njit(nogil=True)(fn)
-    with _numba_cache_dir(CACHE_FOLDER):
-        try:
-            return numba.njit(cache=True, nogil=True)(fn)
-        except RuntimeError:  # numba: "cannot cache function ...: no locator available"
-            return numba.njit(nogil=True)(fn)
 
 
 def initial_state(words: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@
 - :func:`radix_order`: the order that sorts 64-bit keys (the copy search's window hashes), by a
   radix sort.
 
-They are compiled and cached as the entropy coder's (:func:`bstcodec.coding.kernels.compiled`,
+They are compiled and cached as the entropy coder's (:func:`bstcodec.coding.jit.compiled`,
 the one place that decides where numba caches). Importing this module imports numba (a fraction
 of a second): the codec imports it only where a kernel runs.
 """
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..coding.kernels import compiled
+from ..coding.jit import compiled
 
 #: :func:`radix_order` sorts 64-bit keys by digits of this many bits.
 ORDER_RADIX_BITS = 16
