@@ -148,7 +148,7 @@ def check(motion: Motion, decoded: Motion, exact: bool) -> str | None:
     word = source.words.dtype.itemsize
     positions = np.zeros(source.words.shape, dtype=bool)
     block = positions[:, : POINT_WORDS * source.n_points].reshape(source.n_frames, source.n_points, POINT_WORDS)
-    block[..., :XYZ] = np.isfinite(decoded.points).all(axis=-1)[..., None]
+    block[..., :XYZ] = True  # (a lossy file writes a missing sample's coordinates as NaN or 0 words)
     keep[start : start + source.words.nbytes] = ~np.repeat(positions.ravel(), word)
     a, b = np.frombuffer(got, dtype=np.uint8), np.frombuffer(want, dtype=np.uint8)
     return None if np.array_equal(a[keep], b[keep]) else "the decoded C3D changes bytes besides the points' coordinates"

@@ -1019,9 +1019,9 @@ def read_source_layout(payload: bytes, n_frames: int, n_markers: int) -> dict:
         raise ValueError("float field above 0xFF00")
     out["fields"] = fields.astype(np.uint16)
     out["hidden_mode"] = r.unpack("B")
-    if out["hidden_mode"] not in (0, 1):
+    if out["hidden_mode"] not in (0, 1, 2) or (out["hidden_mode"] == 2 and out["flags"] & 1):
         raise ValueError("bad hidden mode")
-    hidden = _packed(r)
+    hidden = _packed(r) if out["hidden_mode"] != 2 else b""
     if len(hidden) % (3 * width):
         raise ValueError("hidden words are not three per missing sample")
     out["hidden"] = _planes(hidden, len(hidden) // width, width)

@@ -158,3 +158,19 @@ def test_an_edited_recording_is_not_written_from_its_stale_layout(small_sample, 
         assert info.summary(data)["source_c3d"] == "none"
         c3d.write_c3d(codec.decode(data), tmp_path / "out.c3d")
         assert c3d.read_c3d(tmp_path / "out.c3d").labels == motion.labels
+
+
+def test_a_lossy_layout_stores_no_coordinates_of_missing_samples(demo_sample, tmp_path):
+    """Hidden mode 2 (spec §18): the bundled recording's 9,380 missing-sample words are not kept at
+    2 mm (they were 6.7 kB); they read back missing, and the reference decoder reads the mode."""
+    from . import reference_decoder
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        motion = c3d.read_c3d(demo_sample)
+        data = codec.encode(motion, rmse=2)
+        c3d.write_c3d(codec.decode(data), tmp_path / "out.c3d")
+        written = c3d.read_c3d(tmp_path / "out.c3d")
+    assert reference_decoder.decode(data)["source_layout"]["hidden_mode"] == 2
+    assert np.array_equal(written.valid(), motion.valid()) and not motion.valid().all()
+    assert info.summary(data)["source_c3d"] == "layout"

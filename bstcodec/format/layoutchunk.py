@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..io.c3dlayout import MISSING_FIELD, POINT_WORDS, SourceLayout, fourth_fields, fourth_words, predicted_words
-from ..io.c3draw import PROCESSORS
+from ..io.c3draw import PROCESSORS, float32_to_words
 from ..motion import XYZ
 from .binary import VARINT_LIMIT, ByteReader, ByteWriter, compress, decompress_exact
 
@@ -34,7 +34,8 @@ _LZMA_ENCODE = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "di
 MAX_PREFIX_BYTES = 1 << 18
 MAX_TAIL_BYTES = 1 << 28
 #: The missing samples' coordinate words: as stored, or as differences from the previous frame's word.
-HIDDEN_RAW, HIDDEN_DELTA = 0, 1
+#: Hidden words mode: the words, their differences along time, or none stored (lossy: NaN or 0 words).
+HIDDEN_RAW, HIDDEN_DELTA, HIDDEN_ZERO = 0, 1, 2
 STORAGE_INTEGER, STORAGE_FLOAT = 0, 1
 
 
@@ -119,14 +120,14 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
     hidden = np.repeat(missing.T[:, None, :], XYZ, axis=1)
     delta = series.astype(np.int64) - np.concatenate([np.zeros_like(series[..., :1]), series[..., :-1]], axis=-1)
     delta = (delta % (1 << (8 * stored.dtype.itemsize))).astype(stored.dtype)
-    # Differences run from the previous frame's word as decoded: known here only when every word is
-    # the source's (lossless); a lossy decode's valid words come from values not yet coded.
-    options = [(HIDDEN_RAW, series[hidden])] + ([(HIDDEN_DELTA, delta[hidden])] if exact else [])
-    best = None
-    for mode, values in options:
+    # A lossy file keeps no coordinate word of a missing sample (they decode as NaN words, 0 in an
+    # integer file): readers ignore them, and a lossy decode's valid words, from which differences
+    # would run, are not known here. A lossless file keeps them, as words or as differences.
+    best = (HIDDEN_ZERO, b"")
+    for mode, values in ((HIDDEN_RAW, series[hidden]), (HIDDEN_DELTA, delta[hidden])) if exact else ():
         trial = ByteWriter()
         _pack(trial, _planes(values))
-        if best is None or len(trial.getvalue()) < len(best[1]):
+        if best[0] == HIDDEN_ZERO or len(trial.getvalue()) < len(best[1]):
             best = (mode, trial.getvalue())
     w.u8(best[0])
     w.raw(best[1])
@@ -197,13 +198,17 @@ def read(payload_bytes: bytes, offset: int, template: dict, points_mm: np.ndarra
         raise r.error("a float residual/camera field above the missing field")
     missing = ~np.isfinite(points_mm).all(axis=-1)
     mode = r.u8("hidden words mode")
-    if mode not in (HIDDEN_RAW, HIDDEN_DELTA):
-        raise r.error(f"unknown hidden words mode {mode}")
+    if mode not in (HIDDEN_RAW, HIDDEN_DELTA, HIDDEN_ZERO) or (mode == HIDDEN_ZERO and flags & FLAG_EXACT):
+        raise r.error(f"unknown hidden words mode {mode}" + (" in a lossless layout" if mode == HIDDEN_ZERO else ""))
     n_hidden = XYZ * int(missing.sum())
-    hidden_blob = _unpack(r, n_hidden * dtype.itemsize, "hidden coordinate words")
-    if len(hidden_blob) != n_hidden * dtype.itemsize:
-        raise r.error("the hidden coordinate words are not three per missing sample")
-    hidden = _unplanes(hidden_blob, dtype, n_hidden)
+    if mode == HIDDEN_ZERO:  # (a float file: NaN words, so that a missing sample reads as missing)
+        word = 0 if integer else int(float32_to_words(np.array([np.nan], dtype=np.float32), processor)[0])
+        hidden, mode = np.full(n_hidden, word, dtype=dtype), HIDDEN_RAW
+    else:
+        hidden_blob = _unpack(r, n_hidden * dtype.itemsize, "hidden coordinate words")
+        if len(hidden_blob) != n_hidden * dtype.itemsize:
+            raise r.error("the hidden coordinate words are not three per missing sample")
+        hidden = _unplanes(hidden_blob, dtype, n_hidden)
     words = _predicted(layout, points_mm, analogs, fields, missing)
     exceptions = ByteReader(_unpack(r, 9 * words.size + 16, "exceptions"), r.offset, LAYOUT)
     count = exceptions.varint("exception count", words.size)
