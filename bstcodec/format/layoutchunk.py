@@ -115,20 +115,23 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
     _pack(w, _planes(np.ascontiguousarray(fields.T)))
     missing = ~np.isfinite(points_mm).all(axis=-1)
     predicted = _predicted(layout, points_mm, analogs, fields, missing)
-    stored = layout.xyz_words()
-    series = np.transpose(stored, (1, 2, 0))  # (P, 3, F)
-    hidden = np.repeat(missing.T[:, None, :], XYZ, axis=1)
-    delta = series.astype(np.int64) - np.concatenate([np.zeros_like(series[..., :1]), series[..., :-1]], axis=-1)
-    delta = (delta % (1 << (8 * stored.dtype.itemsize))).astype(stored.dtype)
     # A lossy file keeps no coordinate word of a missing sample (they decode as NaN words, 0 in an
     # integer file): readers ignore them, and a lossy decode's valid words, from which differences
     # would run, are not known here. A lossless file keeps them, as words or as differences.
     best = (HIDDEN_ZERO, b"")
-    for mode, values in ((HIDDEN_RAW, series[hidden]), (HIDDEN_DELTA, delta[hidden])) if exact else ():
-        trial = ByteWriter()
-        _pack(trial, _planes(values))
-        if best[0] == HIDDEN_ZERO or len(trial.getvalue()) < len(best[1]):
-            best = (mode, trial.getvalue())
+    if exact:
+        stored = layout.xyz_words()
+        series = np.transpose(stored, (1, 2, 0))  # (P, 3, F)
+        hidden = np.repeat(missing.T[:, None, :], XYZ, axis=1)
+        delta = series.astype(np.int64) - np.concatenate([np.zeros_like(series[..., :1]), series[..., :-1]], axis=-1)
+        delta = (delta % (1 << (8 * stored.dtype.itemsize))).astype(stored.dtype)
+        packed = []
+        for mode, values in ((HIDDEN_RAW, series[hidden]), (HIDDEN_DELTA, delta[hidden])):
+            trial = ByteWriter()
+            _pack(trial, _planes(values))
+            packed.append((len(trial.getvalue()), mode, trial.getvalue()))
+        _, mode, blob = min(packed)  # (the stored words on a tie)
+        best = (mode, blob)
     w.u8(best[0])
     w.raw(best[1])
     differs = predicted != layout.words
