@@ -118,6 +118,18 @@ def test_lossless_lattice_motion_is_exact(motion, scale):
     _assert_lossless(source, decoded)
 
 
+def test_lossless_mean_at_the_symbol_limit_is_exact():
+    """Means of +-peak quantised at the finest step: their differences (what SHAP stores) still fit a symbol.
+
+    Hypothesis found this one: the mean step made 500 mm into 2**30 and -500 into -2**30, whose
+    difference 2**31 was one more than the largest symbol.
+    """
+    pts = np.array([[[0.0, 0.0, 500.0], [0.0, -500.0, 0.0], [500.0, 500.0, -500.0]]])
+    params = {"POINT": {"SCALE": {"type": 4, "description": "", "is_locked": False, "value": np.array([0.5])}}}
+    source = bstcodec.Motion(pts, ["a", "b", "c"], 30.0, units="m", extras=Extras(params))
+    _assert_lossless(source, bstcodec.decode(bstcodec.encode(source, lossless=True)))
+
+
 def test_lossless_refuses_a_negative_zero_it_cannot_store():
     """-0.0 on an integer lattice is no integer C3D's value: refused, not silently made +0.0."""
     pts = np.array([[[100.0, -0.0, 300.0], [300.0, -400.0, 200.0]]])

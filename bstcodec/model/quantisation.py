@@ -10,8 +10,9 @@ from ..format.values import MAX_STEP_EXPONENT
 
 #: Rounding offset of a plain round-to-nearest quantiser.
 ROUND_NEAREST = 0.5
-#: Quantised magnitudes stay below MAX_MAGNITUDE / 2 when steps come from representable_step.
-STEP_HEADROOM = MAX_MAGNITUDE / 2
+#: Quantised magnitudes stay below MAX_MAGNITUDE / 2 when steps come from representable_step, rounding
+#: included, so that the difference of two of them (SHAP stores the mean's) is still a symbol.
+STEP_HEADROOM = MAX_MAGNITUDE // 2 - 1
 
 
 def quantise(x: np.ndarray, step: float, rounding: float = ROUND_NEAREST) -> np.ndarray:
