@@ -337,7 +337,7 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
             value = np.asarray(ex.parameter("POINT", "SCALE", [0.0]), dtype=np.float64)
             scale = float(value[0]) if value.size else None
         kind, q = exact.source_storage(motion.points, valid, factor, scale)
-        if kind == exact.KIND_LATTICE:
+        if kind in exact.LATTICE_KINDS:
             layers = [q * factor * n for n in LOSSLESS_LATTICE_QUANTA]
         else:
             layers = [_float32_spacing(motion.points[valid] / factor) * factor * n for n in LOSSLESS_FLOAT32_QUANTA]
@@ -369,7 +369,8 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
 def _float32_spacing(coords: np.ndarray) -> float:
     """Spacing of float32 values at the median coordinate magnitude (mm)."""
     typical = float(np.median(np.abs(coords))) if coords.size else 1.0
-    return float(np.spacing(np.float32(max(typical, 1e-3))))
+    value = np.float32(min(max(typical, 1e-3), float(np.finfo(np.float32).max)))
+    return float(value - np.nextafter(value, np.float32(0)))  # (the spacing below: finite at float32's largest)
 
 
 def _check(motion, decoded, valid, achieved, worst, target_rmse, bound, lossless) -> None:
@@ -487,7 +488,8 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
         exactness = next(c for c in parsed.chunks if c.type == exact.EXACT)
         valid_all = np.zeros(points.shape[:2], dtype=bool)
         valid_all[:, coded.modelled] = coded.mask
-        points = exact.apply(exactness.payload, exactness.offset, points, valid_all, coded.header.mm_per_unit)
+        h = coded.header
+        points = exact.apply(exactness.payload, exactness.offset, points, valid_all, h.mm_per_unit, h.format_major)
     f0 = int(coded.segment_starts()[parsed.segments.start])
     start, stop = 0, coded.header.n_frames
     if frames is not None:

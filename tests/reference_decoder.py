@@ -38,8 +38,10 @@ ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
 AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
 CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "CLAY", "COEF", "BEND"}
 #: §4: majors read; §16: what major 2 may not hold; from major 4, HEAD's varints and SHAP's mean differences.
-MAJORS = (2, 3, 4)
+MAJORS = (2, 3, 4, 5)
 COMPACT = 4
+#: §16: EXAC kind 3 from major 5 on.
+FLOAT32_LATTICE = 5
 HEAD_NUMBER_LIMIT = 2**32
 #: §17: the fields of a copy.
 COPY_FIELDS = 8
@@ -70,7 +72,7 @@ MAX_CAMERA_MASK = 127
 MAX_TEXT_BYTES = 64
 
 # §14.
-KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR = 0, 1, 2
+KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR, KIND_FLOAT32_LATTICE = 0, 1, 2, 3
 MAX_EXACT_INTEGER = 2**53
 
 
@@ -566,16 +568,18 @@ def apply_copies(payload: bytes, points: np.ndarray, valid: np.ndarray) -> tuple
 
 
 def apply_exact(
-    payload: bytes, points: np.ndarray, valid: np.ndarray, mm_per_unit: float
+    payload: bytes, points: np.ndarray, valid: np.ndarray, mm_per_unit: float, major: int = MAJORS[-1]
 ) -> tuple[np.ndarray, tuple[int, int]]:
     """§14: the points (F, P, 3 mm) with ``EXAC`` applied, and (kind, n positions listed).
 
-    ``valid`` is the (F, P) mask of §7.
+    ``valid`` is the (F, P) mask of §7; ``major`` the file's format major (§16).
     """
     r = Reader(payload)
     kind = r.unpack("B")
     escapes, kind = kind >= 0x80, kind & 0x7F  # §14: bit 7, residuals escaped after the symbol block
-    if kind not in (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR) or (escapes and kind == KIND_MAX_ERROR):
+    if kind not in (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR, KIND_FLOAT32_LATTICE):
+        raise ValueError("bad EXAC kind")
+    if (escapes and kind == KIND_MAX_ERROR) or (kind == KIND_FLOAT32_LATTICE and major < FLOAT32_LATTICE):
         raise ValueError("bad EXAC kind")
     q = r.finite()
     if kind != KIND_FLOAT32 and not q > 0:
@@ -636,8 +640,8 @@ def _positions(gaps: list[int], limit: int) -> np.ndarray:
 
 
 def _lossless(kind: int, x: np.ndarray, q: float, ties: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """Kinds 0 and 1: prediction (rounded down at ties) plus the integer residuals."""
-    if kind == KIND_LATTICE:
+    """Kinds 0, 1 and 3: prediction (rounded down at ties) plus the integer residuals."""
+    if kind in (KIND_LATTICE, KIND_FLOAT32_LATTICE):
         nearest = np.floor(x / q + 0.5)
         down = np.floor(x / q)
         prediction = np.where(ties, down, nearest)
@@ -645,7 +649,11 @@ def _lossless(kind: int, x: np.ndarray, q: float, ties: np.ndarray, e: np.ndarra
         # (and a tiny q overflows int64): refused here.
         if not (np.abs(prediction) < MAX_EXACT_INTEGER).all():
             raise ValueError("lattice prediction out of range")
-        return (prediction.astype(np.int64) + e).astype(np.float64) * q
+        lattice = (prediction.astype(np.int64) + e).astype(np.float64) * q
+        if kind == KIND_LATTICE:
+            return lattice
+        with np.errstate(over="ignore"):  # (beyond float32: inf, which the caller refuses)
+            return lattice.astype(np.float32).astype(np.float64)  # IEEE round-half-even
     with np.errstate(over="ignore"):  # SPEC: x beyond the float32 range is not covered
         nearest = x.astype(np.float32)  # IEEE round-half-even
     down = np.where(nearest.astype(np.float64) > x, np.nextafter(nearest, np.float32(-np.inf)), nearest)
@@ -886,7 +894,7 @@ def decode(data: bytes) -> dict:
         points, valid = apply_copies(parts["COPY"][0], points, valid)
     exact = None
     if "EXAC" in parts:  # §14
-        points, exact = apply_exact(parts["EXAC"][0], points, valid, mm_per_unit)
+        points, exact = apply_exact(parts["EXAC"][0], points, valid, mm_per_unit, major)
     if not np.isfinite(points[valid]).all():
         raise ValueError("not finite")
     out = {

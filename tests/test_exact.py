@@ -8,6 +8,8 @@ valid sample, alone or with an RMSE budget.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -24,7 +26,7 @@ from .conftest import shared_recordings
 from .strategies import motions
 
 #: EXAC kinds (spec §14): what a lossless file of each bundled sample must use.
-KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR = 0, 1, 2
+KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR, KIND_FLOAT32_LATTICE = 0, 1, 2, 3
 SAMPLE_KINDS = [(DEMO_SAMPLE, KIND_LATTICE), (SMALL_SAMPLE, KIND_FLOAT32)]
 #: Small generated motions (the encoder tries several layers per lossless or max-error
 #: file); the number of examples is the hypothesis profile's (tests/conftest.py).
@@ -32,6 +34,8 @@ MAX_FRAMES, MAX_MARKERS = 150, 8
 #: C3D-like point scales (mm per integer step); float32 values as a C3D stores them.
 POINT_SCALES = [0.1, float(np.float32(1 / 12)), 0.5, float(np.float32(0.14490029))]
 BOUNDS_MM = [0.05, 0.3, 1.0, 5.0]
+#: The spec's vector of EXAC kind 3 (format 5.0).
+VECTOR_FLOAT32_LATTICE = Path(__file__).resolve().parents[1] / "spec" / "vectors" / "lossless-float32-lattice.bst"
 #: Slack for comparing our own distance computation with the encoder's (last-bit rounding).
 DISTANCE_SLACK = 1 + 1e-12
 
@@ -116,6 +120,50 @@ def test_lossless_lattice_motion_is_exact(motion, scale):
     source = bstcodec.Motion(pts, motion.labels, motion.rate, motion.first_frame, motion.units, Extras(params))
     decoded = bstcodec.decode(bstcodec.encode(source, lossless=True))
     _assert_lossless(source, decoded)
+
+
+@given(motion=motions(max_frames=MAX_FRAMES, max_markers=MAX_MARKERS), scale=st.sampled_from(POINT_SCALES))
+def test_lossless_float32_lattice_motion_is_exact(motion, scale):
+    """float32 of integers times |POINT:SCALE|, SCALE negative, as a float C3D converted from an integer one."""
+    factor = 1000.0 if motion.units == "m" else 1.0
+    lattice = (np.round(motion.points / factor / scale) + 0.0) * scale
+    pts = lattice.astype(np.float32).astype(np.float64) * factor
+    params = {"POINT": {"SCALE": {"type": 4, "description": "", "is_locked": False, "value": np.array([-scale])}}}
+    source = bstcodec.Motion(pts, motion.labels, motion.rate, motion.first_frame, motion.units, Extras(params))
+    data = bstcodec.encode(source, lossless=True)
+    _assert_lossless(source, bstcodec.decode(data))
+    if source.valid().any():
+        kind = _exact_kind(data) & 0x7F
+        assert kind == KIND_FLOAT32_LATTICE
+        decoded = reference_decoder.decode(data)
+        assert np.array_equal(decoded["points"][source.valid()], source.points[source.valid()])
+
+
+def test_float32_lattice_beats_float32_residuals():
+    """Kind 3 codes a float C3D's lattice in lattice steps: far fewer bytes than float32 steps (kind 1)."""
+    rng = np.random.default_rng(3)
+    scale = float(np.float32(1 / 12))
+    walk = np.cumsum(rng.normal(0, 2, (200, 6, 3)), axis=0) + rng.normal(0, 300, (1, 6, 3))
+    pts = (np.round(walk / scale) * scale).astype(np.float32).astype(np.float64)
+    labels = [f"m{i}" for i in range(6)]
+    negative = {"type": 4, "description": "", "is_locked": False, "value": np.array([-scale])}
+    as_lattice = Extras({"POINT": {"SCALE": negative}})
+    lattice = bstcodec.encode(bstcodec.Motion(pts, labels, 100.0, extras=as_lattice), lossless=True)
+    plain = bstcodec.encode(bstcodec.Motion(pts, labels, 100.0), lossless=True)
+    assert _exact_kind(lattice) == KIND_FLOAT32_LATTICE and _exact_kind(plain) == KIND_FLOAT32
+    assert len(lattice) < 0.7 * len(plain)
+
+
+def test_float32_lattice_is_refused_in_a_major_4_file():
+    """EXAC kind 3 came with format 5.0: in a 4.x file both decoders refuse it."""
+    chunks = [(c.type, c.payload) for c in container.iter_chunks(VECTOR_FLOAT32_LATTICE.read_bytes())]
+    assert chunks[0][0] == "HEAD" and chunks[-1][0] == "BEND"
+    chunks[0] = ("HEAD", (4).to_bytes(2, "little") + chunks[0][1][2:])
+    data = container.assemble(chunks[:-1])
+    with pytest.raises(bstcodec.FormatError, match="kind 3"):
+        bstcodec.decode(data)
+    with pytest.raises(ValueError):
+        reference_decoder.decode(data)
 
 
 def test_lossless_mean_at_the_symbol_limit_is_exact():
@@ -219,7 +267,8 @@ def _bits(a: np.ndarray) -> np.ndarray:
 
 @given(words=ANY_FLOAT32)
 def test_lossless_never_refuses_float32_values(words):
-    values = words.view(np.float32).astype(np.float64)
+    with np.errstate(invalid="ignore"):  # (a signalling NaN's cast warns)
+        values = words.view(np.float32).astype(np.float64)
     values[~np.isfinite(values).all(axis=-1)] = np.nan
     source = bstcodec.Motion(values, [f"m{i}" for i in range(values.shape[1])], 100.0)
     data = bstcodec.encode(source, lossless=True)

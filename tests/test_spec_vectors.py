@@ -29,7 +29,7 @@ EXTRA_KEYS = ("analogs", "residuals", "camera_masks")
 ALL_MODES = {0, 1, 2, 3}
 ALL_CODINGS = {0, 1}
 ALL_ORDERS = {0, 1, 2}
-ALL_EXACT_KINDS = {0, 1, 2}
+ALL_EXACT_KINDS = {0, 1, 2, 3}
 
 
 def _expected(name: str) -> dict:

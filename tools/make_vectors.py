@@ -58,6 +58,7 @@ SEED = 20261213
 #: an encoder change moves the vector to another recording instead of leaving it without a tie.
 TIE_SEARCH = 200
 LATTICE_TIE_CASE = 118
+FLOAT32_LATTICE_TIE_CASE = 1100
 FLOAT32_TIE_CASE = 222
 MAX_ERROR_TIE_CASE = 643
 MAX_ERROR_METRES_TIE_CASE = 700
@@ -486,6 +487,15 @@ def _lattice_motion(rng: np.random.Generator) -> bstcodec.Motion:
     return bstcodec.Motion(pts, ["p", "q", "r"], 100.0, extras=Extras(parameters=params))
 
 
+def _float32_lattice_motion(rng: np.random.Generator) -> bstcodec.Motion:
+    """float32 of integers times |POINT:SCALE| (mm, SCALE < 0), with a gap: a float C3D made from an integer one."""
+    lattice = np.round(_walk(10, 3, rng) / LATTICE_SCALE) * LATTICE_SCALE
+    pts = lattice.astype(np.float32).astype(np.float64)
+    pts[2:4, 1] = np.nan
+    params = {"POINT": _group(SCALE=_param(TYPE_FLOAT, np.array([-LATTICE_SCALE]), "a float C3D's scale"))}
+    return bstcodec.Motion(pts, ["p", "q", "r"], 100.0, extras=Extras(parameters=params))
+
+
 def _float32_motion(rng: np.random.Generator) -> bstcodec.Motion:
     """float32 values in metres (a float C3D in m), with a gap."""
     metres = np.float32(_walk(10, 3, rng) / 1000.0)
@@ -511,6 +521,14 @@ def _exact_cases() -> list[dict]:
             name="lossless-lattice",
             about="EXAC kind 0: integers times POINT:SCALE = float32(1/12) in mm, exact, ties listed",
             motion=_tie_motion(_lattice_motion, LATTICE_TIE_CASE, dict(lossless=True)),
+            options=dict(lossless=True),
+            exact=True,
+            ties=True,
+        ),
+        dict(
+            name="lossless-float32-lattice",
+            about="EXAC kind 3 (5.0): float32 of integers times |POINT:SCALE| = float32(1/12) mm, exact, ties listed",
+            motion=_tie_motion(_float32_lattice_motion, FLOAT32_LATTICE_TIE_CASE, dict(lossless=True)),
             options=dict(lossless=True),
             exact=True,
             ties=True,
@@ -758,7 +776,7 @@ INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
     ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
     ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-    ("bad-version", "pca-segments", _bad_version, "format major version 5 (this decoder reads 2.x, 3.x and 4.x)"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 6 (this decoder reads 2.x, 3.x, 4.x and 5.x)"),
     ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
     ("empty", "pca-segments", lambda d: b"", "an empty file"),
     ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),

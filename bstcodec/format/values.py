@@ -17,10 +17,11 @@ from ..model import runs
 from ..model.bases import block_diagonal, householder_basis
 from ..motion import XYZ
 
-FORMAT_MAJOR = 4
+FORMAT_MAJOR = 5
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
-#: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR).
-READABLE_MAJORS = (2, 3, 4)
+#: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR);
+#: 5.0 adds EXAC kind 3 (FLOAT32_LATTICE_MAJOR).
+READABLE_MAJORS = (2, 3, 4, 5)
 FORMAT_MINOR = 0
 #: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
 SHARED_MAJOR = 3
@@ -28,6 +29,8 @@ SHARED_MAJOR = 3
 COMPACT_MAJOR = 4
 #: The first major with CLAY (the source C3D's layout).
 LAYOUT_MAJOR = 4
+#: The first major with EXAC kind 3 (float32 values of integers times a quantum).
+FLOAT32_LATTICE_MAJOR = 5
 #: HEAD flags (major >= COMPACT_MAJOR): the rate, the millimetres per unit are whole numbers stored as
 #: varints (else f64); the first frame is a zigzag varint (else i64).
 HEAD_INTEGER_RATE = 1

@@ -8,7 +8,10 @@ samples against the decoded bilinear model, in the source's own units:
 - kind 1, lossless float32: the source stored float32 values (float C3D);
   the model predicts the nearest float32 of x̂ (as an order-preserving integer);
 - kind 2, maximum error: only the samples farther than a bound from the
-  original get a correction of a few steps of ``2 bound / sqrt(3)`` per axis.
+  original get a correction of a few steps of ``2 bound / sqrt(3)`` per axis;
+- kind 3, lossless float32 lattice: the source stored the float32 nearest to
+  integers r times q (a float C3D written from integers times POINT:SCALE):
+  predicted as kind 0, stored as ``float32(r q)``.
 
 Decoders may compute x̂ with different floating-point rounding; where a
 prediction's rounding could go either way (x̂ within TIE_EPS of a rounding
@@ -26,14 +29,18 @@ from ..coding.channels import float32_to_ordered, ordered_to_float32, same_bits
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables
 from ..errors import InputError
 from ..format.binary import ByteReader, ByteWriter
+from ..format.values import FLOAT32_LATTICE_MAJOR, FORMAT_MAJOR
 from ..motion import XYZ
 
 EXACT = "EXAC"
 KIND_LATTICE = 0
 KIND_FLOAT32 = 1
 KIND_MAX_ERROR = 2
-KINDS = (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR)
-#: Kind byte flag (kinds 0 and 1, format 4.0): residuals too large for a symbol follow the symbol
+KIND_FLOAT32_LATTICE = 3
+KINDS = (KIND_LATTICE, KIND_FLOAT32, KIND_MAX_ERROR, KIND_FLOAT32_LATTICE)
+#: The kinds whose prediction is the integer nearest x / q.
+LATTICE_KINDS = (KIND_LATTICE, KIND_FLOAT32_LATTICE)
+#: Kind byte flag (kinds 0, 1 and 3, format 4.0): residuals too large for a symbol follow the symbol
 #: block as escapes (a float32 coordinate whose prediction lies across zero is billions of steps away).
 ESCAPES = 0x80
 #: An escaped residual's magnitude (two ordered float32 values, or two lattice integers, differ by less).
@@ -60,19 +67,26 @@ def _valid_coords(points: np.ndarray, valid: np.ndarray) -> np.ndarray:
 def source_storage(points_mm: np.ndarray, valid: np.ndarray, mm_per_unit: float, scale: float | None):
     """(kind, quantum) that reproduces the source's stored values exactly.
 
-    Raises :class:`InputError` when the points are neither integers times the
-    C3D point scale nor float32 values in the source units.
+    An integer C3D's points are integers times POINT:SCALE (kind 0); a float C3D's
+    (negative POINT:SCALE) may be the float32 values of such integers times its
+    magnitude (kind 3, as a float C3D converted from an integer one holds), else any
+    float32 values (kind 1). Raises :class:`InputError` when the points are none of these.
     """
-    units = _valid_coords(points_mm, valid) / mm_per_unit
-    if scale is not None and scale > 0:
-        r = np.round(units / scale)
+    coords = _valid_coords(points_mm, valid)
+    units = coords / mm_per_unit
+    if scale is not None and scale != 0 and math.isfinite(scale):
+        q = abs(scale)
+        r = np.round(units / q)
         r = np.where(np.abs(r) < LATTICE_LIMIT, r, 0).astype(np.int64).astype(np.float64)  # as decoded: no -0
-        if np.abs(r).max(initial=0) < LATTICE_LIMIT and same_bits(
-            r * scale * mm_per_unit, _valid_coords(points_mm, valid)
-        ):
-            return KIND_LATTICE, float(scale)
+        if np.abs(r).max(initial=0) < LATTICE_LIMIT:
+            if scale > 0 and same_bits(r * q * mm_per_unit, coords):
+                return KIND_LATTICE, float(q)
+            with np.errstate(over="ignore"):
+                on_float32_lattice = same_bits(_values(KIND_FLOAT32_LATTICE, r, q) * mm_per_unit, coords)
+            if on_float32_lattice:
+                return KIND_FLOAT32_LATTICE, float(q)
     f32 = units.astype(np.float32)
-    if same_bits(f32.astype(np.float64) * mm_per_unit, _valid_coords(points_mm, valid)):
+    if same_bits(f32.astype(np.float64) * mm_per_unit, coords):
         return KIND_FLOAT32, 0.0
     raise InputError(
         "--lossless needs points stored as integers times POINT:SCALE or as float32 values "
@@ -113,7 +127,7 @@ def _float32_rounded_down(x: np.ndarray) -> np.ndarray:
 
 def _predict(kind: int, x: np.ndarray, q: float, ties: np.ndarray) -> np.ndarray:
     """The decoder's prediction: nearest, except at the listed ties (rounded down)."""
-    if kind == KIND_LATTICE:
+    if kind in LATTICE_KINDS:
         p = np.floor(x / q + 0.5).astype(np.int64)
         p[ties] = _lattice_rounded_down(x[ties], q)
     else:
@@ -123,17 +137,22 @@ def _predict(kind: int, x: np.ndarray, q: float, ties: np.ndarray) -> np.ndarray
 
 
 def _values(kind: int, r: np.ndarray, q: float) -> np.ndarray:
-    return r * q if kind == KIND_LATTICE else ordered_to_float32(r).astype(np.float64)
+    """The stored values (source units) of the integers ``r`` of a lossless kind."""
+    if kind == KIND_LATTICE:
+        return r * q
+    if kind == KIND_FLOAT32_LATTICE:
+        return (r * q).astype(np.float32).astype(np.float64)
+    return ordered_to_float32(r).astype(np.float64)
 
 
 # --------------------------------------------------------------------------- payloads
 
 
 def lossless_payload(original_mm, decoded_mm, valid, mm_per_unit: float, kind: int, q: float) -> bytes:
-    """EXAC kind 0/1: residuals of every valid coordinate against the decoded model."""
+    """EXAC kind 0/1/3: residuals of every valid coordinate against the decoded model."""
     x = _valid_coords(decoded_mm, valid).ravel() / mm_per_unit
     u = _valid_coords(original_mm, valid).ravel() / mm_per_unit
-    if kind == KIND_LATTICE:
+    if kind in LATTICE_KINDS:
         r = np.round(u / q).astype(np.int64)
         _, tie = _lattice_prediction(x, q)
     else:
@@ -210,13 +229,25 @@ def _read_escapes(r: ByteReader, n_values: int) -> tuple[np.ndarray, np.ndarray]
     return where, values
 
 
-def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray, mm_per_unit: float) -> np.ndarray:
-    """Return ``decoded_mm`` made exact (kinds 0, 1) or corrected (kind 2), for valid samples."""
+def apply(
+    payload: bytes,
+    offset: int,
+    decoded_mm: np.ndarray,
+    valid: np.ndarray,
+    mm_per_unit: float,
+    major: int = FORMAT_MAJOR,
+) -> np.ndarray:
+    """Return ``decoded_mm`` made exact (kinds 0, 1, 3) or corrected (kind 2), for valid samples.
+
+    ``major`` is the file's format major (kind 3 is refused before FLOAT32_LATTICE_MAJOR).
+    """
     r = ByteReader(payload, offset, EXACT)
     kind = r.u8("exactness kind")
     escapes, kind = bool(kind & ESCAPES), kind & ~ESCAPES
     if kind not in KINDS or (escapes and kind == KIND_MAX_ERROR):
         raise r.error(f"unknown exactness kind {kind | (ESCAPES if escapes else 0)}")
+    if kind == KIND_FLOAT32_LATTICE and major < FLOAT32_LATTICE_MAJOR:
+        raise r.error(f"a {major}.x file cannot hold exactness kind 3 (added in {FLOAT32_LATTICE_MAJOR}.0)")
     q = r.finite("exactness step", positive=kind != KIND_FLOAT32)
     n_valid = int(valid.sum())
     s = SymbolReader(r)
@@ -246,7 +277,7 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
         groups = np.repeat(markers, XYZ) * XYZ + np.tile(np.arange(XYZ), len(markers))
         e = s.read(n_valid * XYZ, tables[groups], "lossless residuals")
         x = coords.ravel() / mm_per_unit
-        if kind == KIND_LATTICE and not np.all(np.abs(x / q) < PREDICTION_LIMIT):
+        if kind in LATTICE_KINDS and not np.all(np.abs(x / q) < PREDICTION_LIMIT):
             raise r.error("lossless predictions out of range (corrupt quantum)")
         tie = np.zeros(len(x), dtype=bool)
         tie[positions] = True
@@ -260,7 +291,8 @@ def apply(payload: bytes, offset: int, decoded_mm: np.ndarray, valid: np.ndarray
         total = _predict(kind, x, q, tie) + e
         if kind == KIND_FLOAT32 and total.size and (total.min() < -(2**31) or total.max() >= 2**31):
             raise r.error("lossless float32 values out of range")
-        coords = (_values(kind, total, q) * mm_per_unit).reshape(-1, XYZ)
+        with np.errstate(over="ignore"):  # (a float32 lattice value beyond float32: refused below)
+            coords = (_values(kind, total, q) * mm_per_unit).reshape(-1, XYZ)
     r.expect_end("EXAC chunk")
     if not np.isfinite(coords).all():
         raise r.error("the exact reconstruction is not finite")
