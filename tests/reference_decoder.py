@@ -52,7 +52,9 @@ EVENT_SLOTS = 18
 MAX_CHANNELS = 65536
 MAX_CHANNEL_SAMPLES = 2**31
 MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY = 0, 1, 2, 3
-CODING_TOKENS, CODING_ZSTD = 0, 1
+CODING_TOKENS, CODING_ZSTD, CODING_PCODEC = 0, 1, 2
+#: §12: coding 2 (a Pco standalone file) from major 5 on.
+PCODEC_MAJOR = 5
 MAX_ORDER = 2
 WORD = 2**32
 HALF_WORD = 2**31
@@ -358,8 +360,8 @@ class ChannelBlock:
         self.layout = layout
 
 
-def read_channel_block(r: Reader) -> ChannelBlock:
-    """§12: a channel block from ``r`` (which goes on after it)."""
+def read_channel_block(r: Reader, major: int = MAJORS[-1]) -> ChannelBlock:
+    """§12: a channel block from ``r`` (which goes on after it), of a file of format ``major``."""
     n_channels, n_samples = r.varint(), r.varint()
     # SPEC: no bound ties C x N to the file size (§15): a few kB of rANS zeros can declare
     # 2^31 samples. This decoder only checks the limits the spec states.
@@ -373,7 +375,7 @@ def read_channel_block(r: Reader) -> ChannelBlock:
     codings = sb.read(n_channels, FIXED)
     tabs = sb.read(n_channels, FIXED)
     dsizes = sb.read(n_channels, FIXED)
-    _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples)
+    _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples, major)
     dict_channels = [c for c, h in enumerate(heads) if h.mode == MODE_DICTIONARY]
     dtables = table_indices(sb.read(len(dict_channels), FIXED))
     dictionaries = {c: integrate(sb.read(dsizes[c], t), 1) for c, t in zip(dict_channels, dtables, strict=True)}
@@ -389,18 +391,40 @@ def read_channel_block(r: Reader) -> ChannelBlock:
             continue
         if codings[c] == CODING_ZSTD:
             ints[c] = integrate(_zstd_values(r, n_samples, "<i4"), orders[c])
+        elif codings[c] == CODING_PCODEC:
+            ints[c] = _pcodec_ints(r, n_samples, h.mode)
         out[c] = _samples(h, ints[c], dictionaries.get(c))
     return ChannelBlock(out, [(h.mode, codings[c], orders[c]) for c, h in enumerate(heads)])
 
 
-def _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples: int) -> None:
+def _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples: int, major: int) -> None:
     for h, order, coding, table, dsize in zip(heads, orders, codings, tabs, dsizes, strict=True):
-        if not 0 <= order <= MAX_ORDER or coding not in (CODING_TOKENS, CODING_ZSTD):
+        if not 0 <= order <= MAX_ORDER or coding not in (CODING_TOKENS, CODING_ZSTD, CODING_PCODEC):
             raise ValueError("bad channel order or coding")
+        pcodec_misused = major < PCODEC_MAJOR or h.mode not in (MODE_LATTICE, MODE_FLOAT32) or order != 0
+        if coding == CODING_PCODEC and h.mode != MODE_RAW and pcodec_misused:  # (a raw channel's coding: unused)
+            raise ValueError("pcodec codes lattice or float32 channels at order 0, from format 5.0")
         if not 0 <= table < N_TABLES or not 0 <= dsize <= n_samples:
             raise ValueError("bad channel table or dictionary size")
         if (dsize > 0) != (h.mode == MODE_DICTIONARY):
             raise ValueError("dictionary size > 0 exactly for mode 3")
+
+
+def _pcodec_ints(r: Reader, n: int, mode: int) -> np.ndarray:
+    """§12 coding 2: a Pco standalone file of exactly n int32 (mode 0) or float32 numbers (mode 1)."""
+    import pcodec.standalone  # (Pco's own decoder: its format is Pco's specification)
+
+    blob = r.take(r.varint())
+    numbers = np.empty(n, dtype=np.int32 if mode == MODE_LATTICE else np.float32)
+    try:
+        progress = pcodec.standalone.simple_decompress_into(bytes(blob), numbers)
+    except BaseException as exc:  # (a Rust panic is a BaseException)
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise ValueError(f"bad pcodec file: {exc}") from exc
+    if progress.n_processed != n or not progress.finished:
+        raise ValueError("pcodec file does not hold exactly N numbers")
+    return numbers.astype(np.int64) if mode == MODE_LATTICE else float32_to_ordered(numbers)
 
 
 def _zstd_values(r: Reader, n: int, dtype: str) -> np.ndarray:
@@ -478,17 +502,17 @@ def _read_parameter(r: Reader) -> dict:
     return out
 
 
-def read_analogs(payload: bytes, n_frames: int) -> ChannelBlock:
+def read_analogs(payload: bytes, n_frames: int, major: int = MAJORS[-1]) -> ChannelBlock:
     """§13 ``ANLG``: (channels, samples), samples a multiple of F."""
     r = Reader(payload)
-    out = read_channel_block(r)
+    out = read_channel_block(r, major)
     r.done()
     if out.values.shape[1] % n_frames:
         raise ValueError("analog samples are not a multiple of F")
     return out
 
 
-def read_point_meta(payload: bytes, n_frames: int, n_markers: int) -> tuple[dict, dict]:
+def read_point_meta(payload: bytes, n_frames: int, n_markers: int, major: int = MAJORS[-1]) -> tuple[dict, dict]:
     """§13 ``PMET``: ``residuals`` (F, P) float64 and/or ``camera_masks`` (F, P) uint8, when present.
 
     Also returns the layout (§12) of each part's channel block.
@@ -503,7 +527,7 @@ def read_point_meta(payload: bytes, n_frames: int, n_markers: int) -> tuple[dict
     for bit, key in ((PMET_RESIDUALS, "residuals"), (PMET_CAMERAS, "camera_masks")):
         if contents & bit:
             br = Reader(r.take(r.varint()))
-            block = read_channel_block(br)
+            block = read_channel_block(br, major)
             br.done()
             if block.values.shape != (n_markers, n_frames):
                 raise ValueError("PMET block is not P channels of F samples")
@@ -905,7 +929,7 @@ def decode(data: bytes) -> dict:
         "units": units,
         "mm_per_unit": mm_per_unit,
     }
-    out.update(_extras(parts, n_frames, n_markers))
+    out.update(_extras(parts, n_frames, n_markers, major))
     if exact is not None:
         out["layout"]["exact"] = exact
     return out
@@ -968,17 +992,17 @@ def _chunk_parts(data: bytes) -> dict[str, list[bytes]]:
     return parts
 
 
-def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int) -> dict:
+def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int, major: int) -> dict:
     """The §13 chunks present in the file, and the layout of their channel blocks."""
     out: dict = {"layout": {}}
     if "PARM" in parts:
         out["parameters"] = read_parameters(parts["PARM"][0])
     if "ANLG" in parts:
-        block = read_analogs(parts["ANLG"][0], n_frames)
+        block = read_analogs(parts["ANLG"][0], n_frames, major)
         out["analogs"] = block.values
         out["layout"]["analogs"] = block.layout
     if "PMET" in parts:
-        meta, layout = read_point_meta(parts["PMET"][0], n_frames, n_markers)
+        meta, layout = read_point_meta(parts["PMET"][0], n_frames, n_markers, major)
         out.update(meta)
         out["layout"].update(layout)
     if "evnt" in parts:

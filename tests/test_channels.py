@@ -91,3 +91,43 @@ def test_each_zstd_trial_is_compressed_once(monkeypatch):
     assert ch.mode == channels.MODE_LATTICE and ch.plan.coding == channels.CODING_ZSTD
     got = channels.block_values(_read(block), len(repeated))[0]
     assert np.array_equal(got, repeated * 0.5)
+
+
+def _adc_block(seed: int) -> tuple[bytes, np.ndarray]:
+    """One float32 channel of ADC counts scaled to volts with a non-integer offset: pcodec's (coding 2)."""
+    rng = np.random.default_rng(seed)
+    v = np.float32((rng.integers(-30000, 30000, 4 * N) + 0.47) * (10 / 2**16)).astype(np.float64)
+    ch = channels.coded_channel(v, [(1.0, 1.0, 0)])
+    assert channels._best_coding(ch).coding == channels.CODING_PCODEC
+    return channels.write_block([ch], len(v)), v
+
+
+def test_pcodec_coding_reads_back_bit_for_bit():
+    block, v = _adc_block(1)
+    (ch,) = _read(block)
+    assert np.array_equal(channels.values(ch).view(np.uint64), v.view(np.uint64))
+
+
+def test_pcodec_coding_is_refused_before_format_5():
+    """Coding 2 came with format 5.0: a 4.x file's channel block may not use it."""
+    block, _ = _adc_block(2)
+    with entropy.symbol_budget(len(block)), pytest.raises(bstcodec.FormatError, match="coding"):
+        channels.read_block(ByteReader(block, 0, "ANLG"), codings=channels.codings_of(4))
+
+
+@given(data=st.data())
+def test_damaged_pcodec_data_is_refused_or_exact_in_size(data):
+    """Any byte of the pcodec file changed, cut or extended: a FormatError, or N samples (never a crash)."""
+    block, v = _adc_block(3)
+    payload = bytearray(block)
+    tail = data.draw(st.integers(1, 200))  # (the pcodec file is the block's last bytes)
+    kind = data.draw(st.sampled_from(["byte", "truncate"]))
+    if kind == "byte":
+        payload[len(payload) - tail] = data.draw(st.integers(0, 255))
+    else:
+        payload = payload[: len(payload) - tail]
+    try:
+        chans = _read(bytes(payload))
+    except bstcodec.FormatError:
+        return
+    assert channels.values(chans[0]).shape == v.shape

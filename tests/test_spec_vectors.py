@@ -27,7 +27,7 @@ SPEC_TABLE_SHA256 = "69901843149aab7041ff0f8b596651a7cff69ac04e3032815e54dc2e044
 EXTRA_KEYS = ("analogs", "residuals", "camera_masks")
 #: Channel modes (§12) and EXAC kinds (§14) the vectors must exercise.
 ALL_MODES = {0, 1, 2, 3}
-ALL_CODINGS = {0, 1}
+ALL_CODINGS = {0, 1, 2}
 ALL_ORDERS = {0, 1, 2}
 ALL_EXACT_KINDS = {0, 1, 2, 3}
 

@@ -59,6 +59,8 @@ SEED = 20261213
 TIE_SEARCH = 200
 LATTICE_TIE_CASE = 118
 FLOAT32_LATTICE_TIE_CASE = 1100
+#: Frames of the pcodec vector: its channels need at least channels.PCODEC_MIN_SAMPLES samples.
+PCODEC_FRAMES = 40
 FLOAT32_TIE_CASE = 222
 MAX_ERROR_TIE_CASE = 643
 MAX_ERROR_METRES_TIE_CASE = 700
@@ -346,6 +348,16 @@ def _analog_channels(n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict
     return np.vstack(rows), _analog_parameters(len(rows), scales, offsets, gen)
 
 
+def _adc_volts(frames: int, rng: np.random.Generator) -> np.ndarray:
+    """Two float32 channels of 16-bit ADC counts scaled to volts with a non-integer offset (as
+    qualisys.c3d's analogs): a lattice no other coding of §12 sees, which pcodec's float modes find."""
+    t = np.arange(frames * ANALOG_PER_FRAME)
+    counts = np.vstack(
+        [rng.integers(-30000, 30000, t.size), np.round(2000 * np.sin(t / 9.0))]
+    )  # (pcodec wins the first)
+    return np.float32((counts + 0.47) * (10 / 2**16)).astype(np.float64)
+
+
 def point_meta(pts: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """float32 residuals (-1 where missing) and 7-camera masks (0 where missing)."""
     missing = np.isnan(pts).any(axis=2)
@@ -381,6 +393,17 @@ def _extras_cases() -> list[dict]:
             name="analog-channels",
             about="ANLG: lattice (offset, gen scale), float32, raw float64, float32 dictionary; tokens and zstd",
             motion=bstcodec.Motion(pts, ["m1", "m2"], 100.0, extras=Extras(parameters=params, analogs=analogs)),
+            options=dict(rmse=1.0),
+        )
+    )
+
+    rng = _rng(4)
+    pts = _walk(PCODEC_FRAMES, 2, rng)
+    out.append(
+        dict(
+            name="analogs-pcodec",
+            about="ANLG coding 2 (5.0): float32 volts of ADC counts, (k + 0.47) * 10 / 2^16, as a Pco standalone file",
+            motion=bstcodec.Motion(pts, ["m1", "m2"], 100.0, extras=Extras(analogs=_adc_volts(PCODEC_FRAMES, rng))),
             options=dict(rmse=1.0),
         )
     )

@@ -13,7 +13,10 @@ for bit (``spec/bst-format.md`` §12):
 
 The integers are predicted in time (order 0, 1 or 2) and the residuals, wrapped
 to 32 bits, are either entropy coded with the token tables or byte-plane
-shuffled and zstd-compressed, whichever is smaller for the channel.
+shuffled and zstd-compressed; or (format 5.0, modes 0 and 1) the channel's int32
+integers or float32 values are a pcodec standalone file, whose float modes find
+the lattices (values near k times a quantum, plus an offset) that ADC counts
+scaled to volts make. Whichever is smallest codes the channel.
 """
 
 from __future__ import annotations
@@ -33,6 +36,15 @@ MODE_DICTIONARY = 3
 MODES = (MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY)
 CODING_TOKENS = 0
 CODING_ZSTD = 1
+CODING_PCODEC = 2
+CODINGS = (CODING_TOKENS, CODING_ZSTD, CODING_PCODEC)
+#: The format major that added CODING_PCODEC (spec §16): a block of an earlier file may not use it.
+PCODEC_MAJOR = 5
+#: The modes pcodec may code (their integers as int32, or their float32 values), the level it
+#: compresses at (its highest), and the fewest samples worth a try (its header is about 30 bytes).
+PCODEC_MODES = (0, 1)
+PCODEC_LEVEL = 12
+PCODEC_MIN_SAMPLES = 64
 #: Temporal prediction orders tried per channel.
 ORDERS = (0, 1, 2)
 #: A float32 channel is tried as a dictionary when it has at most this share of distinct values.
@@ -258,7 +270,7 @@ def _best_coding(ch: Channel) -> Coding:
     if ch.plan is not None:
         return ch.plan
     trials = [(order, residuals(ch.ints, order)) for order in ORDERS]
-    best = None
+    best = _pcodec_coding(ch)
     for order, e in trials:
         if np.abs(e).max(initial=0) > MAX_MAGNITUDE:
             continue
@@ -274,6 +286,37 @@ def _best_coding(ch: Channel) -> Coding:
         best = Coding(order, CODING_ZSTD, e, len(frame), FIXED_TABLE, frame)
     ch.plan = best
     return best
+
+
+def codings_of(major: int) -> tuple[int, ...]:
+    """The codings a channel block of a file of format ``major`` may use."""
+    return CODINGS if major >= PCODEC_MAJOR else (CODING_TOKENS, CODING_ZSTD)
+
+
+def _pcodec_words(ch: Channel) -> np.ndarray:
+    """What pcodec codes of a mode 0 or 1 channel: its integers as int32, or its float32 values."""
+    if ch.mode == MODE_LATTICE:
+        return ch.ints.astype(np.int32)
+    return ordered_to_float32(ch.ints)
+
+
+def _pcodec_coding(ch: Channel) -> Coding | None:
+    """The channel as a pcodec standalone file, or None (another mode, too few samples, or values
+    pcodec would not give back bit for bit)."""
+    if ch.mode not in PCODEC_MODES or len(ch.ints) < PCODEC_MIN_SAMPLES:
+        return None
+    if ch.mode == MODE_LATTICE and np.abs(ch.ints).max() >= 1 << 31:
+        return None
+    import pcodec  # (imported where a channel is coded: a decode of other files never loads it)
+    import pcodec.standalone
+
+    words = _pcodec_words(ch)
+    frame = pcodec.standalone.simple_compress(words, pcodec.ChunkConfig(compression_level=PCODEC_LEVEL))
+    again = np.empty_like(words)
+    progress = pcodec.standalone.simple_decompress_into(frame, again)
+    if progress.n_processed != len(words) or again.view(np.uint32).tobytes() != words.view(np.uint32).tobytes():
+        return None
+    return Coding(0, CODING_PCODEC, ch.ints, len(frame), FIXED_TABLE, frame)
 
 
 def _dictionary_bits(unique: np.ndarray) -> float:
@@ -309,7 +352,7 @@ def write_block(channels: list[Channel], n_samples: int) -> bytes:
     for ch, p in zip(channels, plans, strict=True):
         if p is None:
             blob = compress(_shuffle(ch.raw.astype(_F64)))
-        elif p.coding == CODING_ZSTD:
+        elif p.coding in (CODING_ZSTD, CODING_PCODEC):
             blob = p.frame  # the frame the comparison compressed
         else:
             continue
@@ -319,9 +362,14 @@ def write_block(channels: list[Channel], n_samples: int) -> bytes:
 
 
 def read_block(
-    r: ByteReader, expected_channels: int | None = None, expected_samples: int | None = None, file_size: int = 0
+    r: ByteReader,
+    expected_channels: int | None = None,
+    expected_samples: int | None = None,
+    file_size: int = 0,
+    codings: tuple[int, ...] = CODINGS,
 ) -> list[Channel]:
-    """Parse a channel block written by :func:`write_block`.
+    """Parse a channel block written by :func:`write_block`, whose channels may use ``codings``
+    (:func:`codings_of` the file's major).
 
     Its samples are charged to the decode's symbol budget (:func:`entropy.symbol_budget`).
     """
@@ -334,6 +382,7 @@ def read_block(
         raise r.error(f"{n_samples} samples per channel, expected {expected_samples}")
     channels = _read_headers(r, n_ch)
     s = SymbolReader(r)
+    allowed = np.array(codings, dtype=np.int64)
     orders = s.read(n_ch, FIXED_TABLE, "prediction orders")
     codings = s.read(n_ch, FIXED_TABLE, "channel codings")
     tables = s.read(n_ch, FIXED_TABLE, "channel tables")
@@ -341,8 +390,7 @@ def read_block(
     if n_ch and (
         orders.min() < 0
         or orders.max() > max(ORDERS)
-        or codings.min() < 0
-        or codings.max() > CODING_ZSTD
+        or not np.isin(codings, allowed).all()
         or tables.min() < 0
         or tables.max() >= N_TABLES
         or dict_sizes.min() < 0
@@ -350,6 +398,9 @@ def read_block(
     ):
         raise r.error("bad channel order, coding, table or dictionary size")
     modes = np.array([ch.mode for ch in channels], dtype=np.int64)
+    by_pcodec = (codings == CODING_PCODEC) & (modes != MODE_RAW)
+    if (by_pcodec & ~np.isin(modes, PCODEC_MODES)).any() or (orders[by_pcodec] != 0).any():
+        raise r.error("pcodec codes a lattice or float32 channel at prediction order 0 only")
     is_dict = modes == MODE_DICTIONARY
     if (is_dict != (dict_sizes > 0)).any():
         raise r.error("dictionary size given for a channel that is not a dictionary (or missing)")
@@ -374,6 +425,8 @@ def read_block(
             channels[i].raw = _read_zstd(r, _F64, n_samples)
         elif codings[i] == CODING_ZSTD:
             next(row)[:] = _read_zstd(r, _I32, n_samples)
+        elif codings[i] == CODING_PCODEC:
+            channels[i].ints = _read_pcodec(r, modes[i], n_samples)
     r.expect_end("channel block")
     for index, rows in ((coded, residuals), (zstd_coded, zstd_rows)):
         for order in ORDERS:  # every channel of one prediction order integrated at once
@@ -406,6 +459,26 @@ def _read_header(r: ByteReader) -> Channel:
     if mode not in MODES:
         raise r.error(f"unknown channel mode {mode}")
     return Channel(mode, r.finite("channel scale"), r.finite("channel gen scale"), r.i64("channel offset"))
+
+
+def _read_pcodec(r: ByteReader, mode: int, n: int) -> np.ndarray:
+    """A pcodec-coded channel's integers: exactly ``n`` int32 (mode 0) or float32 values (mode 1)."""
+    size = r.varint("compressed channel size", r.remaining())
+    offset = r.offset
+    blob = bytes(r.take(size, "channel data"))
+    import pcodec.standalone
+
+    words = np.empty(n, dtype=np.int32 if mode == MODE_LATTICE else np.float32)  # (pcodec writes into it: bounded)
+    try:
+        progress = pcodec.standalone.simple_decompress_into(blob, words)
+        complete = progress.n_processed == n and progress.finished
+    except BaseException as exc:  # RuntimeError, TypeError, or a Rust panic (pyo3's PanicException)
+        if isinstance(exc, (KeyboardInterrupt, SystemExit, GeneratorExit)):
+            raise
+        raise r.error(f"pcodec channel data at byte {offset}: {exc}") from exc
+    if not complete:
+        raise r.error(f"pcodec channel data at byte {offset} does not hold exactly {n} values")
+    return words.astype(np.int64) if mode == MODE_LATTICE else float32_to_ordered(words)
 
 
 def _read_zstd(r: ByteReader, dtype: np.dtype, n: int) -> np.ndarray:
