@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 
 from . import extras, source
-from .coding import channels, entropy
+from .coding import entropy
 from .coding.channels import same_bits
 from .errors import BudgetError, DataLossWarning, FormatError, InputError, UsageError
 from .format import bitstream, container, values
@@ -515,7 +515,6 @@ def _decode_parsed(data: bytes, frames: slice | None, own: Coded | None) -> Moti
 def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size: int) -> extras.Extras | None:
     """The PARM/ANLG/PMET/evnt chunks of a file, cut to frames [start, stop) (events are kept whole)."""
     h = parsed.coded.header
-    codings = channels.codings_of(h.format_major)
     found = {c.type: c for c in parsed.chunks if c.type in extras.CHUNK_TYPES}
     if not found:
         return None
@@ -525,14 +524,15 @@ def _read_extras(parsed: bitstream.ParsedFile, start: int, stop: int, file_size:
         ex.parameters = extras.read_parameters(c.payload, c.offset)
     if extras.ANALOGS in found:
         c = found[extras.ANALOGS]
-        data = extras.read_analogs(c.payload, c.offset, file_size, codings)
+        data = extras.read_analogs(c.payload, c.offset, file_size, h.format_major)
         if data.shape[1] % h.n_frames:
             raise FormatError("analog samples are not a whole number per frame", offset=c.offset, chunk=c.type)
         per_frame = data.shape[1] // h.n_frames
         ex.analogs = data[:, start * per_frame : stop * per_frame]
     if extras.POINT_META in found:
         c = found[extras.POINT_META]
-        residuals, cameras = extras.read_point_meta(c.payload, c.offset, h.n_frames, h.n_markers, file_size, codings)
+        major = h.format_major
+        residuals, cameras = extras.read_point_meta(c.payload, c.offset, h.n_frames, h.n_markers, file_size, major)
         if residuals is not None:
             valid = np.zeros((h.n_frames, h.n_markers), dtype=bool)
             valid[:, parsed.coded.modelled] = parsed.coded.mask

@@ -313,11 +313,9 @@ def analogs_payload(extras: Extras) -> bytes:
     return channels.write_block(analog_channels(extras), extras.analogs.shape[1])
 
 
-def read_analogs(
-    payload: bytes, offset: int, file_size: int, codings: tuple[int, ...] = channels.CODINGS
-) -> np.ndarray:
-    """The analogs of an ANLG payload (its channel block may use ``codings``)."""
-    chans = channels.read_block(ByteReader(payload, offset, ANALOGS), file_size=file_size, codings=codings)
+def read_analogs(payload: bytes, offset: int, file_size: int, major: int = channels.HOLD_MAJOR) -> np.ndarray:
+    """The analogs of an ANLG payload (its channel block of format ``major``)."""
+    chans = channels.read_block(ByteReader(payload, offset, ANALOGS), file_size=file_size, major=major)
     if not chans:
         return np.zeros((0, 0))
     return channels.block_values(chans, chans[0].n_samples)
@@ -348,18 +346,18 @@ def read_point_meta(
     n_frames: int,
     n_markers: int,
     file_size: int,
-    codings: tuple[int, ...] = channels.CODINGS,
+    major: int = channels.HOLD_MAJOR,
 ) -> tuple:
-    """(residuals, camera masks) of a PMET payload (its channel blocks may use ``codings``)."""
+    """(residuals, camera masks) of a PMET payload (its channel blocks of format ``major``)."""
     r = ByteReader(payload, offset, POINT_META)
     flags = r.u8("point meta contents")
     if flags & ~3:
         raise r.error(f"unknown point meta contents {flags:#x}")
     residuals = cameras = None
     if flags & 1:
-        residuals = _read_columns(r, n_frames, n_markers, file_size, codings)
+        residuals = _read_columns(r, n_frames, n_markers, file_size, major)
     if flags & 2:
-        cameras = _read_columns(r, n_frames, n_markers, file_size, codings)
+        cameras = _read_columns(r, n_frames, n_markers, file_size, major)
         ok = np.isfinite(cameras) & (cameras == np.round(cameras)) & (cameras >= 0) & (cameras < 1 << CAMERA_BITS)
         if not ok.all():
             raise r.error("camera masks must be integers 0..127")
@@ -368,11 +366,11 @@ def read_point_meta(
     return residuals, cameras
 
 
-def _read_columns(r: ByteReader, n_frames: int, n_markers: int, file_size: int, codings: tuple[int, ...]) -> np.ndarray:
+def _read_columns(r: ByteReader, n_frames: int, n_markers: int, file_size: int, major: int) -> np.ndarray:
     """Read one channel block (stored as its own length-delimited part) of n_markers columns."""
     size = r.varint("channel block size", r.remaining())
     block = ByteReader(r.take(size, "channel block"), r.offset - size, r.chunk)
-    chans = channels.read_block(block, n_markers, n_frames, file_size, codings)
+    chans = channels.read_block(block, n_markers, n_frames, file_size, major)
     if not chans:
         return np.zeros((n_frames, 0))
     return np.ascontiguousarray(channels.block_values(chans, n_frames).T)  # frames x markers, C order as before

@@ -8,7 +8,7 @@ file holds them, ``parameters`` (§13, see :func:`read_parameters`),
 ``analogs`` (channels x samples float64), ``residuals`` (F x P float64) and
 ``camera_masks`` (F x P uint8); ``COPY`` (§17) and ``EXAC`` (§14) are applied to the points.
 ``layout`` tells how the file was coded (for the coverage checks of the
-tests): (mode, coding, order) per channel of ``analogs``, ``residuals`` and
+tests): (mode, coding, order, hold) per channel of ``analogs``, ``residuals`` and
 ``camera_masks``, and ``exact`` = (kind, positions listed). It raises
 ``ValueError`` for anything the spec says a decoder must refuse.
 
@@ -53,6 +53,8 @@ MAX_CHANNELS = 65536
 MAX_CHANNEL_SAMPLES = 2**31
 MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY = 0, 1, 2, 3
 CODING_TOKENS, CODING_ZSTD, CODING_PCODEC = 0, 1, 2
+#: §12: the largest hold of a channel.
+MAX_HOLD = 16
 #: §12: coding 2 (a Pco standalone file) from major 5 on.
 PCODEC_MAJOR = 5
 MAX_ORDER = 2
@@ -356,7 +358,7 @@ class ChannelBlock:
 
     def __init__(self, values: np.ndarray, layout: list[tuple[int, int, int]]):
         self.values = values
-        #: (mode, coding, prediction order) per channel.
+        #: (mode, coding, prediction order, hold) per channel.
         self.layout = layout
 
 
@@ -376,13 +378,23 @@ def read_channel_block(r: Reader, major: int = MAJORS[-1]) -> ChannelBlock:
     tabs = sb.read(n_channels, FIXED)
     dsizes = sb.read(n_channels, FIXED)
     _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples, major)
+    holds, phases = [1] * n_channels, [0] * n_channels
+    if major >= PCODEC_MAJOR:  # §12: the holds, from 5.0
+        (t_hold,) = table_indices(sb.read(1, FIXED))
+        holds = [h + 1 for h in sb.read(n_channels, t_hold)]
+        phases = sb.read(n_channels, t_hold)
+        for h, hold, phase in zip(heads, holds, phases, strict=True):
+            if not 1 <= hold <= MAX_HOLD or not 0 <= phase < hold or (h.mode == MODE_RAW and hold != 1):
+                raise ValueError("bad channel hold")
+    # G[c]: the integers a channel stores (one per group of held samples)
+    stored = [0 if n_samples == 0 else (n_samples - 1 + p) // h + 1 for h, p in zip(holds, phases, strict=True)]
     dict_channels = [c for c, h in enumerate(heads) if h.mode == MODE_DICTIONARY]
     dtables = table_indices(sb.read(len(dict_channels), FIXED))
     dictionaries = {c: integrate(sb.read(dsizes[c], t), 1) for c, t in zip(dict_channels, dtables, strict=True)}
     ints: dict[int, np.ndarray] = {}
     for c, h in enumerate(heads):
         if h.mode != MODE_RAW and codings[c] == CODING_TOKENS:
-            ints[c] = integrate(sb.read(n_samples, tabs[c]), orders[c])
+            ints[c] = integrate(sb.read(stored[c], tabs[c]), orders[c])
     sb.finish()
     out = np.empty((n_channels, n_samples), dtype=np.float64)
     for c, h in enumerate(heads):
@@ -390,11 +402,12 @@ def read_channel_block(r: Reader, major: int = MAJORS[-1]) -> ChannelBlock:
             out[c] = _zstd_values(r, n_samples, "<f8")
             continue
         if codings[c] == CODING_ZSTD:
-            ints[c] = integrate(_zstd_values(r, n_samples, "<i4"), orders[c])
+            ints[c] = integrate(_zstd_values(r, stored[c], "<i4"), orders[c])
         elif codings[c] == CODING_PCODEC:
-            ints[c] = _pcodec_ints(r, n_samples, h.mode)
-        out[c] = _samples(h, ints[c], dictionaries.get(c))
-    return ChannelBlock(out, [(h.mode, codings[c], orders[c]) for c, h in enumerate(heads)])
+            ints[c] = _pcodec_ints(r, stored[c], h.mode)
+        per_sample = ints[c][(np.arange(n_samples) + phases[c]) // holds[c]]  # r[g(i)]
+        out[c] = _samples(h, per_sample, dictionaries.get(c))
+    return ChannelBlock(out, [(h.mode, codings[c], orders[c], holds[c]) for c, h in enumerate(heads)])
 
 
 def _check_channel_fields(heads, orders, codings, tabs, dsizes, n_samples: int, major: int) -> None:

@@ -112,7 +112,7 @@ def test_pcodec_coding_is_refused_before_format_5():
     """Coding 2 came with format 5.0: a 4.x file's channel block may not use it."""
     block, _ = _adc_block(2)
     with entropy.symbol_budget(len(block)), pytest.raises(bstcodec.FormatError, match="coding"):
-        channels.read_block(ByteReader(block, 0, "ANLG"), codings=channels.codings_of(4))
+        channels.read_block(ByteReader(block, 0, "ANLG"), major=4)
 
 
 @given(data=st.data())
@@ -131,3 +131,40 @@ def test_damaged_pcodec_data_is_refused_or_exact_in_size(data):
     except bstcodec.FormatError:
         return
     assert channels.values(chans[0]).shape == v.shape
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    hold=st.sampled_from(channels.HOLDS),
+    phase=st.integers(0, 3),
+    n=st.integers(2 * max(channels.HOLDS), 300),
+)
+def test_a_held_channel_is_found_and_reads_back_bit_for_bit(seed, hold, phase, n):
+    """Samples repeated in groups of h (sample and hold, any phase): stored once per group, exact."""
+    phase %= hold
+    rng = np.random.default_rng(seed)
+    values = np.float32(rng.normal(0, 3, n // hold + 2)).astype(np.float64)
+    v = values[channels.groups(n, hold, phase)]
+    ch = channels.coded_channel(v, [(1.0, 1.0, 0)])
+    assert (ch.hold, ch.phase) == channels.find_hold(ch.ints)
+    assert len(channels.held_ints(ch)) == channels.group_count(n, ch.hold, ch.phase)
+    if len(np.unique(values)) == len(values):  # (no accidental repeats: the hold found is the one made)
+        assert (ch.hold, ch.phase) == (hold, phase)
+    (back,) = _read(channels.write_block([ch], n))
+    assert np.array_equal(channels.values(back).view(np.uint64), v.view(np.uint64))
+
+
+def test_a_channel_that_breaks_its_groups_once_is_not_held():
+    v = np.repeat(np.arange(50, dtype=np.float64), 2)
+    v[37] += 0.5
+    assert channels.find_hold(channels.fit_channel(v, [(1.0, 1.0, 0)]).ints) == (1, 0)
+
+
+def test_a_bad_hold_is_refused():
+    """h - 1 above 15, a phase not below h, or a raw channel held: FormatErrors."""
+    v = np.repeat(np.float32(np.arange(40) * 0.25).astype(np.float64), 2)
+    ch = channels.coded_channel(v, [(1.0, 1.0, 0)])
+    for hold, phase in ((channels.MAX_HOLD + 1, 0), (2, 2)):
+        ch.hold, ch.phase, ch.plan = hold, phase, None
+        with pytest.raises((bstcodec.FormatError, ValueError)):
+            _read(channels.write_block([ch], len(v)))

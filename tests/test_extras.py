@@ -158,7 +158,7 @@ def test_lossless_analogs_use_every_channel_mode():
     """The four channels are coded lattice, float32, raw and dictionary (read by the reference decoder)."""
     data = bstcodec.encode(_recording(), rmse=POINT_RMSE)
     layout = reference_decoder.decode(data)["layout"]["analogs"]
-    assert [mode for mode, _, _ in layout] == [MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY]
+    assert [mode for mode, *_ in layout] == [MODE_LATTICE, MODE_FLOAT32, MODE_RAW, MODE_DICTIONARY]
 
 
 @st.composite

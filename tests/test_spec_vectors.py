@@ -143,15 +143,16 @@ def test_reference_decoder_refuses_invalid_vector(entry):
 
 
 def test_vectors_cover_every_channel_mode_and_exact_kind():
-    """Every channel mode, coding and prediction order, and every EXAC kind with positions listed."""
+    """Every channel mode, coding and prediction order, a held channel, and every EXAC kind with positions listed."""
     channels, exact = [], []
     for entry in VALID:
         layout = reference_decoder.decode((VECTORS / entry["file"]).read_bytes())["layout"]
         channels += [c for key in EXTRA_KEYS for c in layout.get(key, [])]
         exact += [layout["exact"]] if "exact" in layout else []
-    assert {mode for mode, _, _ in channels} == ALL_MODES
-    assert {coding for mode, coding, _ in channels if mode != 2} == ALL_CODINGS
-    assert {order for mode, _, order in channels if mode != 2} == ALL_ORDERS
+    assert {mode for mode, _, _, _ in channels} == ALL_MODES
+    assert {coding for mode, coding, _, _ in channels if mode != 2} == ALL_CODINGS
+    assert {order for mode, _, order, _ in channels if mode != 2} == ALL_ORDERS
+    assert any(hold > 1 for _, _, _, hold in channels)
     assert {kind for kind, n in exact if n > 0} == ALL_EXACT_KINDS
 
 

@@ -349,12 +349,13 @@ def _analog_channels(n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict
 
 
 def _adc_volts(frames: int, rng: np.random.Generator) -> np.ndarray:
-    """Two float32 channels of 16-bit ADC counts scaled to volts with a non-integer offset (as
-    qualisys.c3d's analogs): a lattice no other coding of §12 sees, which pcodec's float modes find."""
+    """Three float32 channels of 16-bit ADC counts scaled to volts with a non-integer offset (as
+    qualisys.c3d's analogs): a lattice no other coding of §12 sees, which pcodec's float modes find
+    (the first); the third is held (§12): resampled by sample and hold, pairs from sample 1 on
+    (h = 2, phase 1, as six channels of vicon_analogs.c3d)."""
     t = np.arange(frames * ANALOG_PER_FRAME)
-    counts = np.vstack(
-        [rng.integers(-30000, 30000, t.size), np.round(2000 * np.sin(t / 9.0))]
-    )  # (pcodec wins the first)
+    pairs = np.repeat(np.round(1500 * np.sin(t / 5.0) + rng.normal(0, 40, t.size)), 2)[1 : t.size + 1]
+    counts = np.vstack([rng.integers(-30000, 30000, t.size), np.round(2000 * np.sin(t / 9.0)), pairs])
     return np.float32((counts + 0.47) * (10 / 2**16)).astype(np.float64)
 
 
@@ -402,7 +403,7 @@ def _extras_cases() -> list[dict]:
     out.append(
         dict(
             name="analogs-pcodec",
-            about="ANLG coding 2 (5.0): float32 volts of ADC counts, (k + 0.47) * 10 / 2^16, as a Pco standalone file",
+            about="ANLG coding 2 and a held channel (5.0): float32 volts of ADC counts, (k + 0.47) * 10 / 2^16",
             motion=bstcodec.Motion(pts, ["m1", "m2"], 100.0, extras=Extras(analogs=_adc_volts(PCODEC_FRAMES, rng))),
             options=dict(rmse=1.0),
         )

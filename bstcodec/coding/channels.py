@@ -38,8 +38,13 @@ CODING_TOKENS = 0
 CODING_ZSTD = 1
 CODING_PCODEC = 2
 CODINGS = (CODING_TOKENS, CODING_ZSTD, CODING_PCODEC)
-#: The format major that added CODING_PCODEC (spec §16): a block of an earlier file may not use it.
-PCODEC_MAJOR = 5
+#: The format major that added CODING_PCODEC and held channels (spec §12): blocks of earlier files
+#: hold neither (and no hold reads).
+HOLD_MAJOR = 5
+#: Held channels (5.0): each integer stands for h consecutive samples, h = 2 .. MAX_HOLD (sample
+#: and hold at a multiple of the channel's own rate); the encoder looks for the holds of HOLDS.
+MAX_HOLD = 16
+HOLDS = (4, 3, 2)  # (the largest first: groups of 4 are groups of 2 too)
 #: The modes pcodec may code (their integers as int32, or their float32 values), the level it
 #: compresses at (its highest), and the fewest samples worth a try (its header is about 30 bytes).
 PCODEC_MODES = (0, 1)
@@ -81,7 +86,11 @@ class Channel:
     ints: np.ndarray | None = None  # lattice integers, ordered float32s, or dictionary indices
     dictionary: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     raw: np.ndarray | None = None  # mode 2
-    #: The cheapest coding of ``ints`` (:func:`_best_coding`), found once.
+    #: Samples i and j share an integer when (i + phase) // hold == (j + phase) // hold (5.0): ``ints``
+    #: holds every sample's, the block one per group (:func:`held_ints`).
+    hold: int = 1
+    phase: int = 0
+    #: The cheapest coding of :func:`held_ints` (:func:`_best_coding`), found once.
     plan: Coding | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -148,17 +157,63 @@ def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def coded_channel(v: np.ndarray, candidates: list[tuple[float, float, int]]) -> Channel:
-    """The channel the encoder writes for ``v``: :func:`fit_channel`'s representation, or for a
-    float32 channel with few distinct values its dictionary form when that codes smaller."""
+    """The channel the encoder writes for ``v``: :func:`fit_channel`'s representation, held where
+    its samples come in groups (:func:`find_hold`), or for a float32 channel with few distinct
+    values its dictionary form when that codes smaller."""
     ch = fit_channel(v, candidates)
+    if ch.mode == MODE_RAW:
+        return ch
+    ch.hold, ch.phase = find_hold(ch.ints)
     if ch.mode != MODE_FLOAT32:
         return ch
     unique, index = np.unique(ch.ints, return_inverse=True)
     if len(unique) <= DICTIONARY_SHARE * len(v):
-        as_dict = Channel(MODE_DICTIONARY, ch.scale, ch.gen, 0, index.astype(np.int64), unique)
+        as_dict = Channel(MODE_DICTIONARY, ch.scale, ch.gen, 0, index.astype(np.int64), unique, hold=ch.hold)
+        as_dict.phase = ch.phase
         if _best_coding(as_dict).size + _dictionary_bits(unique) < _best_coding(ch).size:
             return as_dict
     return ch
+
+
+def groups(n: int, hold: int, phase: int) -> np.ndarray:
+    """The group of each of ``n`` samples held ``hold`` at ``phase``: (i + phase) // hold."""
+    return (np.arange(n, dtype=np.int64) + phase) // hold
+
+
+def group_count(n: int, hold: int, phase: int) -> int:
+    """How many integers a held channel of ``n`` samples stores."""
+    return 0 if n == 0 else (n - 1 + phase) // hold + 1
+
+
+def find_hold(ints: np.ndarray) -> tuple[int, int]:
+    """(hold, phase) of the first of HOLDS at which ``ints`` come in equal groups, else (1, 0).
+
+    A channel resampled by sample and hold repeats each sample h times; a constant channel
+    is not held (it costs nothing as it is).
+    """
+    n = len(ints)
+    same = ints[1:] == ints[:-1]
+    if n < 2 * max(HOLDS) or same.all():
+        return 1, 0
+    for h in HOLDS:
+        if same.mean() < (h - 1) / h - 1 / n:  # (too few repeats for groups of h)
+            continue
+        for p in range(h):
+            starts = np.flatnonzero(np.diff(groups(n, h, p))) + 1  # where each group but the first begins
+            inside = np.ones(n - 1, dtype=bool)
+            inside[starts - 1] = False  # sample i - 1 -> i crosses into a new group
+            if same[inside].all():
+                return h, p
+    return 1, 0
+
+
+def held_ints(ch: Channel) -> np.ndarray:
+    """The integers the block stores of ``ch``: one per group of held samples."""
+    if ch.hold == 1:
+        return ch.ints
+    n = len(ch.ints)
+    first = np.concatenate([[0], np.flatnonzero(np.diff(groups(n, ch.hold, ch.phase))) + 1])
+    return ch.ints[first]
 
 
 def fit_channel(v: np.ndarray, candidates: list[tuple[float, float, int]]) -> Channel:
@@ -269,8 +324,9 @@ def _best_coding(ch: Channel) -> Coding:
     finds best), kept on the channel: a channel compared as a dictionary is coded later."""
     if ch.plan is not None:
         return ch.plan
-    trials = [(order, residuals(ch.ints, order)) for order in ORDERS]
-    best = _pcodec_coding(ch)
+    ints = held_ints(ch)
+    trials = [(order, residuals(ints, order)) for order in ORDERS]
+    best = _pcodec_coding(ch.mode, ints)
     for order, e in trials:
         if np.abs(e).max(initial=0) > MAX_MAGNITUDE:
             continue
@@ -288,35 +344,24 @@ def _best_coding(ch: Channel) -> Coding:
     return best
 
 
-def codings_of(major: int) -> tuple[int, ...]:
-    """The codings a channel block of a file of format ``major`` may use."""
-    return CODINGS if major >= PCODEC_MAJOR else (CODING_TOKENS, CODING_ZSTD)
-
-
-def _pcodec_words(ch: Channel) -> np.ndarray:
-    """What pcodec codes of a mode 0 or 1 channel: its integers as int32, or its float32 values."""
-    if ch.mode == MODE_LATTICE:
-        return ch.ints.astype(np.int32)
-    return ordered_to_float32(ch.ints)
-
-
-def _pcodec_coding(ch: Channel) -> Coding | None:
-    """The channel as a pcodec standalone file, or None (another mode, too few samples, or values
-    pcodec would not give back bit for bit)."""
-    if ch.mode not in PCODEC_MODES or len(ch.ints) < PCODEC_MIN_SAMPLES:
+def _pcodec_coding(mode: int, ints: np.ndarray) -> Coding | None:
+    """A channel's (held) integers as a pcodec standalone file: int32 (mode 0) or their float32
+    values (mode 1); None for another mode, too few samples, or values pcodec would not give back
+    bit for bit."""
+    if mode not in PCODEC_MODES or len(ints) < PCODEC_MIN_SAMPLES:
         return None
-    if ch.mode == MODE_LATTICE and np.abs(ch.ints).max() >= 1 << 31:
+    if mode == MODE_LATTICE and np.abs(ints).max() >= 1 << 31:
         return None
     import pcodec  # (imported where a channel is coded: a decode of other files never loads it)
     import pcodec.standalone
 
-    words = _pcodec_words(ch)
+    words = ints.astype(np.int32) if mode == MODE_LATTICE else ordered_to_float32(ints)
     frame = pcodec.standalone.simple_compress(words, pcodec.ChunkConfig(compression_level=PCODEC_LEVEL))
     again = np.empty_like(words)
     progress = pcodec.standalone.simple_decompress_into(frame, again)
     if progress.n_processed != len(words) or again.view(np.uint32).tobytes() != words.view(np.uint32).tobytes():
         return None
-    return Coding(0, CODING_PCODEC, ch.ints, len(frame), FIXED_TABLE, frame)
+    return Coding(0, CODING_PCODEC, ints, len(frame), FIXED_TABLE, frame)
 
 
 def _dictionary_bits(unique: np.ndarray) -> float:
@@ -341,6 +386,12 @@ def write_block(channels: list[Channel], n_samples: int) -> bytes:
     s.add([p.coding if p else CODING_ZSTD for p in plans], FIXED_TABLE)
     s.add([p.table if p else FIXED_TABLE for p in plans], FIXED_TABLE)
     s.add([len(ch.dictionary) for ch in channels], FIXED_TABLE)
+    holds = np.array([ch.hold - 1 for ch in channels], dtype=np.int64)
+    phases = np.array([ch.phase for ch in channels], dtype=np.int64)
+    t_hold = best_table(np.concatenate([holds, phases]))
+    s.add([t_hold], FIXED_TABLE)
+    s.add(holds, t_hold)
+    s.add(phases, t_hold)
     dict_deltas = [np.diff(ch.dictionary, prepend=0) for ch in channels if ch.mode == MODE_DICTIONARY]
     s.add([best_table(d) for d in dict_deltas], FIXED_TABLE)
     for d in dict_deltas:
@@ -366,10 +417,10 @@ def read_block(
     expected_channels: int | None = None,
     expected_samples: int | None = None,
     file_size: int = 0,
-    codings: tuple[int, ...] = CODINGS,
+    major: int = HOLD_MAJOR,
 ) -> list[Channel]:
-    """Parse a channel block written by :func:`write_block`, whose channels may use ``codings``
-    (:func:`codings_of` the file's major).
+    """Parse a channel block written by :func:`write_block`, of a file of format ``major`` (before
+    HOLD_MAJOR: no hold reads, no pcodec). The channels come back unheld (``ints`` per sample).
 
     Its samples are charged to the decode's symbol budget (:func:`entropy.symbol_budget`).
     """
@@ -382,11 +433,11 @@ def read_block(
         raise r.error(f"{n_samples} samples per channel, expected {expected_samples}")
     channels = _read_headers(r, n_ch)
     s = SymbolReader(r)
-    allowed = np.array(codings, dtype=np.int64)
     orders = s.read(n_ch, FIXED_TABLE, "prediction orders")
     codings = s.read(n_ch, FIXED_TABLE, "channel codings")
     tables = s.read(n_ch, FIXED_TABLE, "channel tables")
     dict_sizes = s.read(n_ch, FIXED_TABLE, "dictionary sizes")
+    allowed = CODINGS if major >= HOLD_MAJOR else (CODING_TOKENS, CODING_ZSTD)
     if n_ch and (
         orders.min() < 0
         or orders.max() > max(ORDERS)
@@ -397,48 +448,69 @@ def read_block(
         or dict_sizes.max() > n_samples
     ):
         raise r.error("bad channel order, coding, table or dictionary size")
+    holds, phases = np.ones(n_ch, dtype=np.int64), np.zeros(n_ch, dtype=np.int64)
+    if major >= HOLD_MAJOR:
+        t_hold = int(s.read(1, FIXED_TABLE, "channel hold table")[0])
+        if not 0 <= t_hold < N_TABLES:
+            raise r.error("bad channel hold table")
+        holds = s.read(n_ch, t_hold, "channel holds") + 1
+        phases = s.read(n_ch, t_hold, "channel hold phases")
+        if n_ch and (holds.min() < 1 or holds.max() > MAX_HOLD or phases.min() < 0 or (phases >= holds).any()):
+            raise r.error(f"bad channel hold (1 .. {MAX_HOLD}) or phase (below the hold)")
     modes = np.array([ch.mode for ch in channels], dtype=np.int64)
+    if ((modes == MODE_RAW) & (holds > 1)).any():
+        raise r.error("a raw channel cannot be held")
     by_pcodec = (codings == CODING_PCODEC) & (modes != MODE_RAW)
     if (by_pcodec & ~np.isin(modes, PCODEC_MODES)).any() or (orders[by_pcodec] != 0).any():
         raise r.error("pcodec codes a lattice or float32 channel at prediction order 0 only")
     is_dict = modes == MODE_DICTIONARY
     if (is_dict != (dict_sizes > 0)).any():
         raise r.error("dictionary size given for a channel that is not a dictionary (or missing)")
+    stored = np.array([group_count(n_samples, int(h), int(p)) for h, p in zip(holds, phases, strict=True)])
     dict_tables = s.read(int(is_dict.sum()), FIXED_TABLE, "dictionary tables")
     dicts = np.flatnonzero(is_dict)
     coded = np.flatnonzero((modes != MODE_RAW) & (codings == CODING_TOKENS))
     # The dictionaries, then the token-coded channels' residuals: consecutive reads, one kernel call.
-    counts = np.concatenate([dict_sizes[dicts], np.full(len(coded), n_samples)]).astype(np.int64)
+    counts = np.concatenate([dict_sizes[dicts], stored[coded]]).astype(np.int64)
     read = s.read_many(counts, np.concatenate([dict_tables, tables[coded]]), "dictionaries and channel residuals")
     dict_total = int(dict_sizes[dicts].sum())
     if len(dicts):
         deltas = np.split(read[:dict_total], np.cumsum(dict_sizes[dicts])[:-1])
         for i, d in zip(dicts, deltas, strict=True):
             channels[i].dictionary = integrate(d, 1)
-    residuals = read[dict_total:].reshape(len(coded), n_samples)
+    split = np.split(read[dict_total:], np.cumsum(stored[coded])[:-1]) if len(coded) else []
+    rows = dict(zip(coded, split, strict=True))
     s.finish("channel symbols")
-    zstd_coded = np.flatnonzero((modes != MODE_RAW) & (codings == CODING_ZSTD))
-    zstd_rows = np.empty((len(zstd_coded), n_samples), dtype=np.int64)
-    row = iter(zstd_rows)
     for i in range(n_ch):
         if modes[i] == MODE_RAW:
             channels[i].raw = _read_zstd(r, _F64, n_samples)
         elif codings[i] == CODING_ZSTD:
-            next(row)[:] = _read_zstd(r, _I32, n_samples)
+            rows[i] = _read_zstd(r, _I32, int(stored[i]))
         elif codings[i] == CODING_PCODEC:
-            channels[i].ints = _read_pcodec(r, modes[i], n_samples)
+            channels[i].ints = _read_pcodec(r, modes[i], int(stored[i]))
     r.expect_end("channel block")
-    for index, rows in ((coded, residuals), (zstd_coded, zstd_rows)):
-        for order in ORDERS:  # every channel of one prediction order integrated at once
-            picked = np.flatnonzero(orders[index] == order)
-            chosen = rows if len(picked) == len(index) else rows[picked]
-            for i, ints in zip(index[picked], integrate(chosen, order), strict=True):
-                channels[i].ints = ints
+    _integrate_rows(channels, rows, orders, stored)
+    for i in np.flatnonzero(holds > 1):
+        channels[i].ints = channels[i].ints[groups(n_samples, int(holds[i]), int(phases[i]))]
     for i in dicts:
         ch = channels[i]
         if ch.ints.size and (ch.ints.min() < 0 or ch.ints.max() >= len(ch.dictionary)):
             raise r.error("dictionary index out of range")
     return channels
+
+
+def _integrate_rows(channels: list[Channel], rows: dict, orders: np.ndarray, stored: np.ndarray) -> None:
+    """Each channel's integers from its residuals in ``rows``: the channels of one prediction order
+    and one length integrated at once (usually all of a recording's)."""
+    index = np.array(sorted(rows), dtype=np.int64)
+    for order in ORDERS:
+        for length in np.unique(stored[index]) if index.size else ():
+            picked = index[(orders[index] == order) & (stored[index] == length)]
+            if not picked.size:
+                continue
+            ints = integrate(np.stack([rows[i] for i in picked]).reshape(len(picked), int(length)), order)
+            for i, row in zip(picked, ints, strict=True):
+                channels[i].ints = row
 
 
 def _read_headers(r: ByteReader, n_ch: int) -> list[Channel]:
