@@ -248,6 +248,8 @@ def test_runs_cover_each_valid_coordinate_once_and_are_orthonormal(seed, missing
         (int(f), int(k)) for f, k in zip(*np.nonzero(np.repeat(mask, 3, axis=1)), strict=True)
     )
     segment_of = np.searchsorted(starts, lay.frame, side="right") - 1
+    key = (segment_of * 3 * markers + lay.col) * frames + lay.frame  # file order: segment, column, frame
+    assert (np.diff(key) > 0).all()
     for start, n in zip(lay.run_start, lay.run_length, strict=True):
         frames_of_run = lay.frame[start : start + n]
         assert (np.diff(frames_of_run) == 1).all() and (lay.col[start : start + n] == lay.col[start]).all()

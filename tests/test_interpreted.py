@@ -52,12 +52,9 @@ def _read_all(blocks, groups, use_python: bool):
     readers = [ByteReader(data[a:b], int(a)) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
     out = []
     with entropy.symbol_budget(len(data) + (1 << 20)):
-        if use_python:
-            with entropy.interpreted():
-                reader = entropy.SymbolReader(readers if len(readers) > 1 else readers[0])
-        else:
+        with entropy.interpreted() if use_python else entropy.compiled():
             reader = entropy.SymbolReader(readers if len(readers) > 1 else readers[0])
-        assert (reader._kernels is interpreted) is use_python
+        assert (reader._pick(1)[0] is interpreted) is use_python
         for g in range(3):
             counts = np.array([len(group[g][0]) for group in groups])
             tables = [group[g][1] for group in groups]
@@ -177,3 +174,34 @@ def test_interpreted_read_many_is_the_kernels(seed, n_reads):
             got.append(reader.read_many(counts, tables))
             reader.finish()
     np.testing.assert_array_equal(got[0], got[1])
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=seeds, n_blocks=st.integers(1, 3))
+def test_interpreted_bands_read_what_the_kernels_read(seed, n_blocks):
+    """A segment's coefficients (read_bands): the same values, states and bit positions either way."""
+    rng = np.random.default_rng(seed)
+    n_bands, width = int(rng.integers(1, 5)), int(rng.integers(1, 6))
+    layouts, blocks = [], []
+    for _ in range(n_blocks):
+        rows = np.concatenate([[0], np.cumsum(rng.integers(0, 30, n_bands))])
+        tables = rng.integers(0, entropy.N_TABLES, (n_bands, width))
+        per_value = np.repeat(tables, np.diff(rows), axis=0).ravel()
+        values = np.where(rng.random(per_value.size) < 0.7, 0, rng.integers(-300, 300, per_value.size))
+        writer = entropy.SymbolWriter()
+        writer.add(values, per_value)
+        layouts.append((rows, tables, values))
+        blocks.append(writer.getvalue())
+    data = b"".join(blocks)
+    offsets = np.cumsum([0] + [len(b) for b in blocks])
+    results = []
+    for decoder in (entropy.interpreted, entropy.compiled):
+        readers = [ByteReader(data[a:b], int(a)) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+        with entropy.symbol_budget(len(data) + (1 << 20)), decoder():
+            reader = entropy.SymbolReader(readers if n_blocks > 1 else readers[0])
+            got = reader.read_bands(np.stack([r for r, _, _ in layouts]), np.stack([t for _, t, _ in layouts]))
+            reader.finish()
+        results.append((got, reader._state.copy(), reader._bits.copy()))
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(results[0][0], np.concatenate([v for _, _, v in layouts]))

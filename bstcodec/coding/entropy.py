@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import functools
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -375,7 +376,14 @@ def charge(count: int, reader: ByteReader, what: str) -> None:
     left[0] -= count
 
 
-_interpreted: contextvars.ContextVar[bool] = contextvars.ContextVar("interpreted", default=False)
+#: The decoder every read uses: "python" (:func:`interpreted`), "compiled" (:func:`compiled`), or
+#: None: chosen per read (:meth:`SymbolReader._pick`).
+_decoder: contextvars.ContextVar[str | None] = contextvars.ContextVar("decoder", default=None)
+#: The compiled decoder's module: once imported (numba loaded), every read uses it.
+_COMPILED = f"{__package__}.kernels"
+#: Reads of at most this many values are decoded in plain Python while numba is not loaded: about
+#: the values plain Python decodes in the time numba takes to import and load its decoder.
+INTERPRETED_VALUES = 400_000
 
 
 @contextlib.contextmanager
@@ -384,11 +392,22 @@ def interpreted():
     instead of the compiled kernels, except a segment's coefficients (:meth:`SymbolReader.read_bands`):
     for a command that reads only a file's head (``bstc info``), which then neither imports numba nor
     loads the kernels from their cache, half a second of a short command."""
-    token = _interpreted.set(True)
+    token = _decoder.set("python")
     try:
         yield
     finally:
-        _interpreted.reset(token)
+        _decoder.reset(token)
+
+
+@contextlib.contextmanager
+def compiled():
+    """Inside the block, every read of :class:`SymbolReader` uses the compiled kernels (for tests
+    and timings that compare the two decoders)."""
+    token = _decoder.set("compiled")
+    try:
+        yield
+    finally:
+        _decoder.reset(token)
 
 
 @functools.cache
@@ -444,14 +463,10 @@ class SymbolReader:
     """
 
     def __init__(self, reader: ByteReader | list[ByteReader]):
-        if _interpreted.get():
-            from . import interpreted as kernels
+        from . import interpreted as kernels  # (its initial states and error codes are the kernels')
 
-            self._tables = interpreted_tables
-        else:
-            from . import kernels  # imported here, not at module level: numba is imported only when decoding
-
-            self._tables = coding_tables
+        #: The decoder chosen for every read (:data:`_decoder`), or None: :meth:`_pick` chooses.
+        self._forced = _decoder.get()
         self._kernels = kernels
         self._readers = [reader] if isinstance(reader, ByteReader) else list(reader)
         words, raws = [], []
@@ -487,8 +502,8 @@ class SymbolReader:
         if tables.size not in (1, count):
             raise ValueError(f"{what}: expected one table index, or one per value")
         values = np.empty(count, dtype=np.int64)  # the kernel writes every entry
-        k = self._kernels
-        status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, self._tables(), values)
+        k, coding = self._pick(count)
+        status = k.decode_read(self._words, self._state, self._raw, self._bits, count, tables, coding, values)
         if status != k.READ_OK:
             raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
         return values
@@ -512,17 +527,17 @@ class SymbolReader:
         total = int(counts.sum())
         charge(total, self._readers[0], what)
         values = np.empty(total, dtype=np.int32)  # the kernel writes every entry
-        from . import kernels as k  # (the coefficients: compiled, even in interpreted())
+        k, coding = self._pick(total, bands=True)
 
         block = 0
         if n == 1:  # one block: without the per-block bookkeeping
             state, bits = self._state, self._bits
-            status = k.decode_bands(self._words, state, self._raw, bits, rows[0], tables[0], coding_tables(), values)
+            status = k.decode_bands(self._words, state, self._raw, bits, rows[0], tables[0], coding, values)
         else:
             state, bits = self._state.reshape(-1, 2), self._bits.reshape(-1, 2)  # views: one row per block
             status, block = k.decode_band_streams(
                 self._words, self._word_start, state, self._raw, self._raw_start, bits,
-                rows, tables, coding_tables(), values, _starts(counts),
+                rows, tables, coding, values, _starts(counts),
             )  # fmt: skip
         if status != k.READ_OK:
             raise self._readers[block].error(f"{what}: {k.READ_ERRORS[status]}")
@@ -541,9 +556,9 @@ class SymbolReader:
         tables = self._table_bytes(np.asarray(tables), what)
         value_start = _starts(counts)
         values = np.empty(int(value_start[-1]), dtype=np.int64)
-        k = self._kernels
+        k, coding = self._pick(int(value_start[-1]))
         status, _ = k.decode_reads(
-            self._words, self._state, self._raw, self._bits, counts, tables, self._tables(), values, value_start
+            self._words, self._state, self._raw, self._bits, counts, tables, coding, values, value_start
         )
         if status != k.READ_OK:
             raise self._readers[0].error(f"{what}: {k.READ_ERRORS[status]}")
@@ -571,15 +586,35 @@ class SymbolReader:
         else:
             raise ValueError(f"{what}: expected one table index, or one per value")
         values = np.empty(total, dtype=np.int64)
-        k = self._kernels
+        k, coding = self._pick(total)
         state, bits = self._state.reshape(-1, 2), self._bits.reshape(-1, 2)  # views: one row per block
         status, block = k.decode_streams(
             self._words, self._word_start, state, self._raw, self._raw_start, bits,
-            counts, tables, table_start, self._tables(), values, value_start,
+            counts, tables, table_start, coding, values, value_start,
         )  # fmt: skip
         if status != k.READ_OK:
             raise self._readers[block].error(f"{what}: {k.READ_ERRORS[status]}")
         return values
+
+    def _pick(self, count: int, bands: bool = False):
+        """(decoder module, its coding tables) for a read of ``count`` values: plain Python
+        (:mod:`.interpreted`) while numba is not loaded and the read is at most INTERPRETED_VALUES
+        (or in :func:`interpreted`, except coefficients beyond that), else the compiled kernels.
+
+        Both write the same values and states, so that reads of one block may use either. Importing
+        numba and loading a kernel from its cache takes about half a second: a short command's
+        decode of a small file is done before that in plain Python (issue 25).
+        """
+        small = count <= INTERPRETED_VALUES
+        if self._forced == "python":
+            python = small or not bands
+        else:
+            python = self._forced is None and small and _COMPILED not in sys.modules
+        if python:
+            return self._kernels, interpreted_tables()
+        from . import kernels  # imported here, not at module level: numba is imported only where it pays
+
+        return kernels, coding_tables()
 
     def _table_bytes(self, tables: np.ndarray | int, what: str) -> np.ndarray:
         """``tables`` as contiguous uint8, what the kernels are fastest on (they check them again)."""

@@ -1,16 +1,16 @@
-"""The rANS decoder of :mod:`bstcodec.coding.kernels` in plain Python, for the few symbols of a file's head.
+"""The rANS decoder of :mod:`bstcodec.coding.kernels` in plain Python, for reads of few symbols.
 
 ``bstc info`` reads a file's mask, shape, segment heads and copies: a few thousand symbols at
-most, which plain Python decodes in milliseconds, where importing numba and loading the
-compiled decoder from its cache costs about half a second (issue 25). The functions here
-take the arguments of the kernels of the same names and write the same values and states
-(tests/test_interpreted.py checks them against the kernels), so that
-:class:`bstcodec.coding.entropy.SymbolReader` runs either (:func:`bstcodec.coding.entropy.interpreted`).
-The ``coding`` tables are :func:`bstcodec.coding.entropy.interpreted_tables` (Python lists).
+most; a small file's coefficients are a few hundred thousand, mostly zeros. Plain Python decodes
+them in a fraction of a second, where importing numba and loading the compiled decoder from its
+cache costs about half a second (issue 25). The functions here take the arguments of the kernels
+of the same names and write the same values and states (tests/test_interpreted.py checks them
+against the kernels), so that :class:`bstcodec.coding.entropy.SymbolReader` runs either, read by
+read (:meth:`bstcodec.coding.entropy.SymbolReader._pick`). The ``coding`` tables are
+:func:`bstcodec.coding.entropy.interpreted_tables` (Python lists).
 
-Only the reads of one table per value or one for all are here (spec §3.5); a segment's
-coefficients (:func:`bstcodec.coding.kernels.decode_bands`) are millions of symbols: the
-compiled decoder's work.
+A segment's coefficients (:func:`decode_bands`) are read here as :func:`decode_read` with one
+table per value, which they are; the compiled kernel's shortcut past the zeros is its own.
 """
 
 from __future__ import annotations
@@ -22,12 +22,13 @@ import numpy as np
 #: As in :mod:`bstcodec.coding.kernels` (tests/test_interpreted.py checks that they agree).
 PRECISION_BITS = 24
 WORD_BITS = 32
-READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG = 0, 1, 2, 3
+READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG, READ_BAD_LAYOUT = 0, 1, 2, 3, 4
 MAX_READ = 1 << 31
 READ_ERRORS = {
     READ_BAD_TABLE: "table index out of range",
     READ_TOO_LONG: f"a read of {MAX_READ} values or more",
     READ_BITS_PAST_END: "extra bits run past the end of the block",
+    READ_BAD_LAYOUT: "band rows not from 0 upwards, or tables or values that do not fit them (the caller's error)",
 }
 
 _MASK = (1 << PRECISION_BITS) - 1
@@ -156,6 +157,36 @@ def decode_streams(
         v0 = int(value_start[b])
         n = int(counts[b])
         status = decode_read(words[w0:w1], state[b], raw[r0:r1], bits[b], n, tables[t0:t1], coding, values[v0 : v0 + n])
+        if status != READ_OK:
+            return status, b
+    return READ_OK, -1
+
+
+def decode_bands(words, state, raw, bits, rows, tables, coding, values) -> int:
+    """:func:`bstcodec.coding.kernels.decode_bands`: the same values as :func:`decode_read` with
+    one table per value (column k of band b's rows: ``tables[b, k]``), which it is here."""
+    rows = np.asarray(rows, dtype=np.int64)
+    n_bands, width = tables.shape
+    if rows.size != n_bands + 1 or rows[0] != 0 or (np.diff(rows) < 0).any():
+        return READ_BAD_LAYOUT
+    count = int(rows[-1]) * width
+    if count >= MAX_READ:
+        return READ_TOO_LONG
+    if values.size < count:
+        return READ_BAD_LAYOUT
+    per_value = np.repeat(np.asarray(tables), np.diff(rows), axis=0).ravel()
+    return decode_read(words, state, raw, bits, count, per_value, coding, values)
+
+
+def decode_band_streams(
+    words, word_start, state, raw, raw_start, bits, rows, tables, coding, values, value_start
+) -> tuple[int, int]:
+    """:func:`bstcodec.coding.kernels.decode_band_streams`: :func:`decode_bands` in each of several streams."""
+    for b in range(len(rows)):
+        w0, w1 = int(word_start[b]), int(word_start[b + 1])
+        r0, r1 = int(raw_start[b]), int(raw_start[b + 1])
+        v0, v1 = int(value_start[b]), int(value_start[b + 1])
+        status = decode_bands(words[w0:w1], state[b], raw[r0:r1], bits[b], rows[b], tables[b], coding, values[v0:v1])
         if status != READ_OK:
             return status, b
     return READ_OK, -1

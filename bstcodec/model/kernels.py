@@ -1,8 +1,5 @@
 """The model's compiled loops (numba), for the work that does not vectorise.
 
-- :func:`run_layout`: where the coefficients of mask-adaptive runs sit (spec §9.2,
-  :mod:`bstcodec.model.runs`), one pass over the mask; :func:`dct_runs`: the DCT of the short
-  runs, all lengths in one call.
 - :func:`window_hashes` and :func:`copy_stretches`: where one marker copies another at one lag
   (:mod:`bstcodec.model.copies`): the hashed velocity windows that propose candidates, and
   the check of one candidate, in one pass each.
@@ -31,97 +28,6 @@ from ..coding.jit import compiled
 
 #: :func:`radix_order` sorts 64-bit keys by digits of this many bits.
 ORDER_RADIX_BITS = 16
-
-
-@compiled
-def dct_runs(x, lengths, firsts, stops, cosines, offsets, inverse):  # pragma: no cover
-    """The orthonormal DCT-II (eq. 10) of runs, or its inverse, in place, by direct sums.
-
-    ``x[firsts[g]:stops[g]]`` holds consecutive runs of ``lengths[g]`` values each;
-    ``cosines[offsets[n] + k]`` is cos(pi k / (2 n)) for k < 4 n, so that
-    Θ_n[f][u] = c_u cos(pi (2 f + 1) u / (2 n)) is c_u times the entry at (2 f + 1) u mod 4 n,
-    stepped through without a division. n^2 multiply-adds a run: for short runs, cheaper
-    than a library call per length. (Compiled: coverage cannot see it.)
-    """
-    longest = 0
-    for g in range(lengths.size):
-        longest = max(longest, lengths[g])
-    held = np.empty(longest)
-    for g in range(lengths.size):
-        n = lengths[g]
-        base = offsets[n]
-        period = 4 * n
-        first_weight = 1.0 / np.sqrt(n)
-        weight = np.sqrt(2.0 / n)
-        for start in range(firsts[g], stops[g], n):
-            for i in range(n):
-                held[i] = x[start + i]
-            if inverse:  # x[f] = c_0 q[0] + sum over u >= 1 of c_u q[u] Θ
-                for f in range(n):
-                    step = 2 * f + 1
-                    k = 0
-                    acc = 0.0
-                    for u in range(1, n):
-                        k += step
-                        if k >= period:
-                            k -= period
-                        acc += held[u] * cosines[base + k]
-                    x[start + f] = first_weight * held[0] + weight * acc
-            else:  # q[u] = c_u sum over f of x[f] Θ
-                total = 0.0
-                for f in range(n):
-                    total += held[f]
-                x[start] = first_weight * total
-                for u in range(1, n):
-                    step = 2 * u
-                    k = u
-                    acc = 0.0
-                    for f in range(n):
-                        acc += held[f] * cosines[base + k]
-                        k += step
-                        if k >= period:
-                            k -= period
-                    x[start + u] = weight * acc
-
-
-@compiled
-def run_layout(  # pragma: no cover
-    mask, lengths, band_of_ratio, ratio_bits, col, frame, band, run_start, run_length, counts
-):
-    """Fill the per-coefficient and per-run arrays of :class:`bstcodec.model.runs.Layout`; returns the number of runs.
-
-    ``mask`` is (sum(lengths), Pm); the per-coefficient outputs hold 3 x its valid samples, the
-    per-run ones at least as many runs. A coefficient u > 0 of a run of n has band
-    ``band_of_ratio[(u << ratio_bits) // n]``, u = 0 band 0. (Compiled: coverage cannot see it.)
-    """
-    n_coef = 0
-    n_runs = 0
-    first = 0
-    for s in range(lengths.size):
-        stop = first + lengths[s]
-        segment_start = n_coef
-        for k in range(3 * mask.shape[1]):
-            marker = k // 3
-            f = first
-            while f < stop:
-                if not mask[f, marker]:
-                    f += 1
-                    continue
-                start = f
-                while f < stop and mask[f, marker]:
-                    f += 1
-                n = f - start
-                run_start[n_runs] = n_coef
-                run_length[n_runs] = n
-                n_runs += 1
-                for u in range(n):
-                    col[n_coef] = k
-                    frame[n_coef] = start + u
-                    band[n_coef] = 0 if u == 0 else band_of_ratio[(u << ratio_bits) // n]
-                    n_coef += 1
-        counts[s] = n_coef - segment_start
-        first = stop
-    return n_runs
 
 
 @compiled

@@ -82,30 +82,55 @@ class Layout:
 
 
 def layout(mask: np.ndarray, lengths: np.ndarray) -> Layout:
-    """The layout of the segments of ``lengths`` covering the (sum(lengths), Pm) validity ``mask``."""
-    from .kernels import run_layout
+    """The layout of the segments of ``lengths`` covering the (sum(lengths), Pm) validity ``mask``.
 
+    Vectorised per segment: the runs of every marker (where its mask column rises and falls),
+    listed for each of its three columns, then expanded to one entry per coefficient.
+    """
     lengths = np.asarray(lengths, dtype=np.int64)
-    mask = np.ascontiguousarray(mask, dtype=np.bool_)
+    mask = np.asarray(mask, dtype=np.bool_)
     if int(lengths.sum()) != mask.shape[0] or (lengths < 0).any():
         raise ValueError("the segment lengths do not cover the mask")
-    n_coef = XYZ * int(np.count_nonzero(mask))
-    col, frame, band, run_start, run_length = (np.empty(n_coef, dtype=np.int64) for _ in range(5))
-    counts = np.empty(len(lengths), dtype=np.int64)
-    coefficients = (col, frame, band, run_start, run_length, counts)
-    n_runs = run_layout(mask, lengths, BAND_OF_RATIO, BAND_RESOLUTION_BITS, *coefficients)
-    return Layout(col, frame, band, run_start[:n_runs].copy(), run_length[:n_runs].copy(), counts)
+    n_markers = mask.shape[1]
+    column_marker = np.arange(XYZ * n_markers) // XYZ
+    parts, counts, first, n_coef = [], np.zeros(len(lengths), dtype=np.int64), 0, 0
+    for s, length in enumerate(lengths.tolist()):
+        edges = np.zeros((n_markers, length + 2), dtype=np.int8)
+        edges[:, 1:-1] = mask[first : first + length].T
+        rise = np.diff(edges, axis=1)
+        marker, start = np.nonzero(rise == 1)  # the runs, marker after marker, each in frame order
+        stop = np.nonzero(rise == -1)[1]
+        per_column = np.bincount(marker, minlength=n_markers)[column_marker]
+        column_first = np.cumsum(per_column) - per_column  # where column k's runs start
+        marker_first = np.cumsum(per_column[::XYZ]) - per_column[::XYZ]  # and marker m's
+        col = np.repeat(np.arange(XYZ * n_markers), per_column)  # each (column, run) in file order
+        run = marker_first[col // XYZ] + np.arange(len(col)) - column_first[col]
+        n, run_first = stop[run] - start[run], start[run] + first
+        run_start = (np.cumsum(n) - n).astype(np.int64)
+        u = np.arange(int(n.sum())) - np.repeat(run_start, n)  # each coefficient's index in its run
+        band = np.zeros(len(u), dtype=np.int64)
+        inner = u > 0
+        band[inner] = BAND_OF_RATIO[(u[inner] << BAND_RESOLUTION_BITS) // np.repeat(n, n)[inner]]
+        parts.append((np.repeat(col, n), np.repeat(run_first, n) + u, band, run_start + n_coef, n))
+        counts[s] = len(u)
+        n_coef += len(u)
+        first += length
+    col, frame, band, run_start, run_length = (
+        np.concatenate([p[i] for p in parts]).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
+        for i in range(5)
+    )
+    return Layout(col, frame, band, run_start, run_length, counts)
 
 
-#: Runs up to this length are transformed by direct sums (:func:`bstcodec.model.kernels.dct_runs`), all
-#: lengths in one call; longer ones by scipy's FFT-based DCT, one call per length.
+#: Runs up to this length are transformed by direct sums (:func:`_dct_short_runs`), each length in a
+#: few array operations; longer ones by scipy's FFT-based DCT, one call per length.
 SHORT_RUN = 32
 
 
 @functools.cache
 def _cosines() -> tuple[np.ndarray, np.ndarray]:
     """cos(pi k / (2 n)) for k < 4 n, n = 1 .. SHORT_RUN, one length after the other, and where
-    each length's entries start (:func:`bstcodec.model.kernels.dct_runs`)."""
+    each length's entries start (:func:`_dct_short_runs`)."""
     sizes = 4 * np.arange(SHORT_RUN + 1)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     n = np.repeat(np.arange(SHORT_RUN + 1), sizes)
@@ -136,16 +161,44 @@ def synthesize_into(x: np.ndarray, q: np.ndarray, step: float, lay: Layout) -> N
     x.reshape(-1)[lay.positions(x.shape[1])] = grouped
 
 
+def _dct_short_runs(runs: np.ndarray, inverse: bool) -> None:
+    """The orthonormal DCT-II (eq. 10) of each row of ``runs`` (runs of one length n), or its
+    inverse, in place, by direct sums: n^2 multiply-adds a run, cheaper for short runs than a
+    library call per length.
+
+    Θ_n[f][u] = c_u cos(pi (2 f + 1) u / (2 n)) is c_u times the entry (2 f + 1) u mod 4 n of the
+    length's cosines (:func:`_cosines`). Each sum runs in index order (u, or f, ascending) from
+    0.0, with c_u applied last, the same rounding wherever it runs.
+    """
+    n = runs.shape[1]
+    cosines, offsets = _cosines()
+    table = cosines[offsets[n] : offsets[n] + 4 * n]
+    first_weight, weight = 1.0 / np.sqrt(n), np.sqrt(2.0 / n)
+    held = runs.copy()
+    index = np.arange(n)
+    if inverse:  # x[f] = c_0 q[0] + sum over u >= 1 of c_u q[u] Θ
+        acc = np.zeros_like(held)
+        for u in range(1, n):
+            acc += held[:, u : u + 1] * table[(2 * index + 1) * u % (4 * n)]
+        runs[:] = first_weight * held[:, :1] + weight * acc
+        return
+    total = np.zeros(len(held))  # q[u] = c_u sum over f of x[f] Θ
+    for f in range(n):
+        total += held[:, f]
+    runs[:, 0] = first_weight * total
+    acc = np.zeros((len(held), n - 1))
+    for f in range(n):
+        acc += held[:, f : f + 1] * table[index[1:] * (2 * f + 1) % (4 * n)]
+    runs[:, 1:] = weight * acc
+
+
 def _transform_grouped(grouped: np.ndarray, lay: Layout, inverse: bool) -> None:
     """Transform, in place, the runs of ``grouped`` (in :meth:`Layout.by_length` order): the short
     runs in one call, the others one length at a time (in parts on the codec's threads, by work)."""
-    from .kernels import dct_runs
-
     groups = lay.by_length()[1]
     short = [g for g in groups if g[0] <= SHORT_RUN]
-    if short:
-        lengths, firsts, stops = (np.array(column, dtype=np.int64) for column in zip(*short, strict=True))
-        dct_runs(grouped, lengths, firsts, stops, *_cosines(), inverse)
+    for n, first, stop in short:
+        _dct_short_runs(grouped[first:stop].reshape(-1, n), inverse)
     long = groups[len(short) :]  # (the groups ascend by length: the short ones come first)
 
     def part(a: int, b: int) -> None:
