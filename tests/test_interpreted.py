@@ -152,6 +152,27 @@ def test_info_imports_neither_numba_nor_scipy(tmp_path, small_sample):
     assert proc.stdout.decode().splitlines()[-1] == "[]"
 
 
+def test_decoding_a_small_file_does_not_import_numba(tmp_path, small_sample):
+    """``bstc decode`` of a small recording decodes in plain Python (entropy.INTERPRETED_VALUES): the
+    same C3D as the compiled decoder writes, without numba's half second. (scipy comes for the
+    stored PCA basis, LAPACK's Householder product; an identity-basis file needs neither.)"""
+    bst = tmp_path / "s.bst"
+    bst.write_bytes(bstcodec.encode(bstcodec.read(small_sample), rmse="2mm"))
+    script = (
+        "import sys\n"
+        "from bstcodec.apps import cli\n"
+        f"status = cli.main(['decode', {str(bst)!r}, {str(tmp_path / 'python.c3d')!r}])\n"
+        "assert status == 0\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'numba'}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert proc.stdout.decode().splitlines()[-1] == "[]"
+    with entropy.compiled():
+        bstcodec.write(bstcodec.decode(bst.read_bytes()), tmp_path / "compiled.c3d")
+    assert (tmp_path / "python.c3d").read_bytes() == (tmp_path / "compiled.c3d").read_bytes()
+
+
 @settings(max_examples=20, deadline=None)
 @given(seed=seeds, n_reads=st.integers(0, 6))
 def test_interpreted_read_many_is_the_kernels(seed, n_reads):

@@ -381,9 +381,11 @@ def charge(count: int, reader: ByteReader, what: str) -> None:
 _decoder: contextvars.ContextVar[str | None] = contextvars.ContextVar("decoder", default=None)
 #: The compiled decoder's module: once imported (numba loaded), every read uses it.
 _COMPILED = f"{__package__}.kernels"
-#: Reads of at most this many values are decoded in plain Python while numba is not loaded: about
-#: the values plain Python decodes in the time numba takes to import and load its decoder.
+#: Reads are decoded in plain Python while numba is not loaded, until they total this many values in
+#: the process: about what plain Python decodes in the time numba takes to import and load its decoder.
 INTERPRETED_VALUES = 400_000
+#: The values decoded in plain Python so far by :meth:`SymbolReader._pick`'s choice (a list: shared).
+_interpreted_spent = [0]
 
 
 @contextlib.contextmanager
@@ -598,18 +600,21 @@ class SymbolReader:
 
     def _pick(self, count: int, bands: bool = False):
         """(decoder module, its coding tables) for a read of ``count`` values: plain Python
-        (:mod:`.interpreted`) while numba is not loaded and the read is at most INTERPRETED_VALUES
-        (or in :func:`interpreted`, except coefficients beyond that), else the compiled kernels.
+        (:mod:`.interpreted`) while numba is not loaded and the process's plain-Python reads stay
+        within INTERPRETED_VALUES (in :func:`interpreted`: every read but coefficients beyond that),
+        else the compiled kernels.
 
         Both write the same values and states, so that reads of one block may use either. Importing
         numba and loading a kernel from its cache takes about half a second: a short command's
         decode of a small file is done before that in plain Python (issue 25).
         """
-        small = count <= INTERPRETED_VALUES
         if self._forced == "python":
-            python = small or not bands
+            python = count <= INTERPRETED_VALUES or not bands
         else:
-            python = self._forced is None and small and _COMPILED not in sys.modules
+            spent = _interpreted_spent[0] + count
+            python = self._forced is None and spent <= INTERPRETED_VALUES and _COMPILED not in sys.modules
+            if python:
+                _interpreted_spent[0] = spent  # (a race between threads only shifts when numba loads)
         if python:
             return self._kernels, interpreted_tables()
         from . import kernels  # imported here, not at module level: numba is imported only where it pays
