@@ -63,6 +63,8 @@ def decode_read(words, state, raw, bits, count, tables, coding, values) -> int:
     word = words.tolist() if isinstance(words, np.ndarray) else words
     rank = []  # decoding order: 1 + index among the non-zero values, or 0
     tokens = []  # the non-zero values' tokens, decoding order
+    mask, shift, low, word_bits = _MASK, PRECISION_BITS, _LOW, WORD_BITS  # (locals: the loops' hot names)
+    add_rank, add_token = rank.append, tokens.append
     for t in range(n_tables):  # step 2: per run, its zero flags, then its non-zero tokens
         if not runs[t]:
             continue
@@ -70,26 +72,26 @@ def decode_read(words, state, raw, bits, count, tables, coding, values) -> int:
         found = len(tokens)
         n_nonzero = 0
         for _ in range(runs[t]):
-            x = head & _MASK
+            x = head & mask
             if x >= f0:
-                head = (head >> PRECISION_BITS) * f1 + x - f0
+                head = (head >> shift) * f1 + x - f0
                 n_nonzero += 1
-                rank.append(found + n_nonzero)
+                add_rank(found + n_nonzero)
             else:
-                head = (head >> PRECISION_BITS) * f0 + x
-                rank.append(0)
-            if head < _LOW and stack > 0:
+                head = (head >> shift) * f0 + x
+                add_rank(0)
+            if head < low and stack > 0:
                 stack -= 1
-                head = (head << WORD_BITS) | word[stack]
+                head = (head << word_bits) | word[stack]
         ft, ct = freq[t], cum[t]
         for _ in range(n_nonzero):
-            x = head & _MASK
+            x = head & mask
             s = bisect_right(ct, x) - 1
-            head = (head >> PRECISION_BITS) * ft[s] + x - ct[s]
-            tokens.append(s + 1)
-            if head < _LOW and stack > 0:
+            head = (head >> shift) * ft[s] + x - ct[s]
+            add_token(s + 1)
+            if head < low and stack > 0:
                 stack -= 1
-                head = (head << WORD_BITS) | word[stack]
+                head = (head << word_bits) | word[stack]
     state[0], state[1] = head, stack
     raw = raw.tobytes() if isinstance(raw, np.ndarray) else raw
     decoded = _token_values(tokens, raw, bits, token_value, token_sign, token_bits)  # step 3
