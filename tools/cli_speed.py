@@ -20,7 +20,10 @@ machine's load hits both:
 Writes ``cli.md`` (markdown) and ``cli.json`` into ``--out`` and prints the table. Needs ``xz``
 on the PATH and bstcodec installed (``bstc`` beside this Python, else ``python -m bstcodec``).
 The compiled loops' cache is warmed first (one encode and decode): the times are a user's
-second run, not the first one after installing.
+second run, not the first one after installing. Every command runs without
+``PYTHONDONTWRITEBYTECODE`` (the warm-up writes bstcodec's bytecode, as ``pip install`` does for
+an installed package; with it set, as on some CI machines, an editable checkout recompiles its
+modules in every process, about 0.2 s that no installed copy pays).
 """
 
 from __future__ import annotations
@@ -57,10 +60,14 @@ def bstc_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "bstcodec"]
 
 
+#: The environment of every command: this one, bytecode written and read (see the module's docstring).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def wall(cmd: Sequence[str], *, stdout=subprocess.DEVNULL) -> float:
     """Wall time of one run of ``cmd`` (it must succeed)."""
     start = time.perf_counter()
-    proc = subprocess.run(list(cmd), stdout=stdout, stderr=subprocess.PIPE)
+    proc = subprocess.run(list(cmd), stdout=stdout, stderr=subprocess.PIPE, env=ENV)
     elapsed = time.perf_counter() - start
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)}: exit {proc.returncode}: {proc.stderr.decode(errors='replace').strip()}")
@@ -164,8 +171,8 @@ def render(r: dict) -> str:
     lines = [
         CLI_TITLE,
         "",
-        f"`{r['command'].strip()}` — {r['machine']}; wall times of fresh processes, median of {r['runs']} runs,",
-        "each ratio's two sides run in turn.",
+        f"`{r['command'].strip()}` — {r['machine']}; wall times of fresh processes (bytecode cached, as installed),",
+        f"median of {r['runs']} runs, each ratio's two sides run in turn.",
         "",
         "| command | bstc s | reference | reference s | ratio | target |",
         "|---|---|---|---|---|---|",

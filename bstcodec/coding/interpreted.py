@@ -49,16 +49,16 @@ def decode_read(words, state, raw, bits, count, tables, coding, values) -> int:
     n_tables = len(zero)
     if count >= MAX_READ:
         return READ_TOO_LONG
-    table_list = [int(t) for t in tables]
-    single = len(table_list) == 1
-    if any(t < 0 or t >= n_tables for t in table_list):
+    table_of = np.asarray(tables, dtype=np.int64).ravel()
+    single = table_of.size == 1
+    if table_of.size and (table_of.min() < 0 or table_of.max() >= n_tables):
         return READ_BAD_TABLE
-    runs = [0] * n_tables
     if single:
-        runs[table_list[0]] = count
+        runs = [0] * n_tables
+        runs[int(table_of[0])] = count
     else:
-        for t in table_list[:count]:
-            runs[t] += 1
+        table_of = table_of[:count]
+        runs = np.bincount(table_of, minlength=n_tables).tolist()
     head, stack = int(state[0]), int(state[1])
     word = words.tolist() if isinstance(words, np.ndarray) else words
     rank = []  # decoding order: 1 + index among the non-zero values, or 0
@@ -97,18 +97,15 @@ def decode_read(words, state, raw, bits, count, tables, coding, values) -> int:
     decoded = _token_values(tokens, raw, bits, token_value, token_sign, token_bits)  # step 3
     if decoded is None:
         return READ_BITS_PAST_END
+    by_rank = np.array(decoded, dtype=np.int64)[np.array(rank, dtype=np.int64)]  # decoding order
     if single:
-        values[:count] = [decoded[r] for r in rank]
+        values[:count] = by_rank
         return READ_OK
-    next_of, total = [0] * n_tables, 0  # where each table's run starts, then its cursor
-    for t in range(n_tables):
-        next_of[t] = total
-        total += runs[t]
-    out = []
-    for t in table_list[:count]:  # step 4: value order; value i is the next of its table's run
-        out.append(decoded[rank[next_of[t]]])
-        next_of[t] += 1
-    values[:count] = out
+    # step 4: value order. The runs come table after table, each in value order (a stable sort by
+    # table), so value i is entry position[i] of the decoding order.
+    position = np.empty(count, dtype=np.int64)
+    position[np.argsort(table_of, kind="stable")] = np.arange(count)
+    values[:count] = by_rank[position]
     return READ_OK
 
 
