@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -168,3 +170,19 @@ def test_a_bad_hold_is_refused():
         ch.hold, ch.phase, ch.plan = hold, phase, None
         with pytest.raises((bstcodec.FormatError, ValueError)):
             _read(channels.write_block([ch], len(v)))
+
+
+def test_without_pcodec_encoding_goes_on_and_decoding_says_what_to_install(monkeypatch):
+    """pcodec missing (a broken install): the encoder codes the channel another way; a file that
+    uses it is refused with the package to install, not an ImportError."""
+    block, _ = _adc_block(4)
+    monkeypatch.setitem(sys.modules, "pcodec", None)  # (an import of it now raises ImportError)
+    monkeypatch.setitem(sys.modules, "pcodec.standalone", None)
+    with pytest.raises(bstcodec.UnsupportedError, match="pip install"):
+        _read(block)
+    rng = np.random.default_rng(4)
+    v = np.float32((rng.integers(-30000, 30000, 4 * N) + 0.47) * (10 / 2**16)).astype(np.float64)
+    ch = channels.coded_channel(v, [(1.0, 1.0, 0)])
+    assert channels._best_coding(ch).coding != channels.CODING_PCODEC
+    (back,) = _read(channels.write_block([ch], len(v)))
+    assert np.array_equal(channels.values(back).view(np.uint64), v.view(np.uint64))

@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import UnsupportedError
 from ..format.binary import ByteReader, ByteWriter, compress, decompress_exact
 from .entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, charge, cost_bits
 
@@ -352,9 +353,11 @@ def _pcodec_coding(mode: int, ints: np.ndarray) -> Coding | None:
         return None
     if mode == MODE_LATTICE and np.abs(ints).max() >= 1 << 31:
         return None
-    import pcodec  # (imported where a channel is coded: a decode of other files never loads it)
-    import pcodec.standalone
-
+    try:  # (imported where a channel is coded: a decode of other files never loads it)
+        import pcodec
+        import pcodec.standalone
+    except ImportError:  # (a core dependency; without it the other codings still work)
+        return None
     words = ints.astype(np.int32) if mode == MODE_LATTICE else ordered_to_float32(ints)
     frame = pcodec.standalone.simple_compress(words, pcodec.ChunkConfig(compression_level=PCODEC_LEVEL))
     again = np.empty_like(words)
@@ -538,7 +541,10 @@ def _read_pcodec(r: ByteReader, mode: int, n: int) -> np.ndarray:
     size = r.varint("compressed channel size", r.remaining())
     offset = r.offset
     blob = bytes(r.take(size, "channel data"))
-    import pcodec.standalone
+    try:
+        import pcodec.standalone
+    except ImportError as exc:
+        raise UnsupportedError("this file's analog or point channels need pcodec: pip install 'pcodec>=1.1'") from exc
 
     words = np.empty(n, dtype=np.int32 if mode == MODE_LATTICE else np.float32)  # (pcodec writes into it: bounded)
     try:
