@@ -538,32 +538,33 @@ def _outliers(units: str, rng: np.random.Generator) -> bstcodec.Motion:
     return bstcodec.Motion(pts, ["a", "b", "c"], 100.0, units=units)
 
 
+def _lossless_case(name: str, about: str, make, first_case: int) -> dict:
+    """A --lossless vector of ``make``'s first generator case from ``first_case`` that lists a tie."""
+    options = dict(lossless=True)
+    motion = _tie_motion(make, first_case, options)
+    return dict(name=name, about=about, motion=motion, options=options, exact=True, ties=True)
+
+
 def _exact_cases() -> list[dict]:
-    """Lossless lattice and float32 (each with a listed tie), and maximum-error corrections."""
+    """Lossless lattices and float32 (each with a listed tie), and maximum-error corrections."""
     return [
-        dict(
-            name="lossless-lattice",
-            about="EXAC kind 0: integers times POINT:SCALE = float32(1/12) in mm, exact, ties listed",
-            motion=_tie_motion(_lattice_motion, LATTICE_TIE_CASE, dict(lossless=True)),
-            options=dict(lossless=True),
-            exact=True,
-            ties=True,
+        _lossless_case(
+            "lossless-lattice",
+            "EXAC kind 0: integers times POINT:SCALE = float32(1/12) in mm, exact, ties listed",
+            _lattice_motion,
+            LATTICE_TIE_CASE,
         ),
-        dict(
-            name="lossless-float32-lattice",
-            about="EXAC kind 3 (5.0): float32 of integers times |POINT:SCALE| = float32(1/12) mm, exact, ties listed",
-            motion=_tie_motion(_float32_lattice_motion, FLOAT32_LATTICE_TIE_CASE, dict(lossless=True)),
-            options=dict(lossless=True),
-            exact=True,
-            ties=True,
+        _lossless_case(
+            "lossless-float32-lattice",
+            "EXAC kind 3 (5.0): float32 of integers times |POINT:SCALE| = float32(1/12) mm, exact, ties listed",
+            _float32_lattice_motion,
+            FLOAT32_LATTICE_TIE_CASE,
         ),
-        dict(
-            name="lossless-float32",
-            about="EXAC kind 1: float32 values in metres, exact, ties listed",
-            motion=_tie_motion(_float32_motion, FLOAT32_TIE_CASE, dict(lossless=True)),
-            options=dict(lossless=True),
-            exact=True,
-            ties=True,
+        _lossless_case(
+            "lossless-float32",
+            "EXAC kind 1: float32 values in metres, exact, ties listed",
+            _float32_motion,
+            FLOAT32_TIE_CASE,
         ),
         dict(
             name="max-error",
