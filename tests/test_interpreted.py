@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,11 +16,13 @@ from hypothesis import strategies as st
 import bstcodec
 from bstcodec.apps import info
 from bstcodec.coding import entropy, interpreted, kernels
-from bstcodec.format import bitstream
+from bstcodec.format import bitstream, container
 from bstcodec.format.binary import ByteReader
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
 
 seeds = st.integers(0, 2**31 - 1)
+#: The spec's vectors (spec/vectors/manifest.json).
+VECTORS = Path(__file__).resolve().parents[1] / "spec" / "vectors"
 
 
 def test_constants_agree_with_the_kernels():
@@ -226,3 +230,36 @@ def test_interpreted_bands_read_what_the_kernels_read(seed, n_blocks):
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(results[0][0], np.concatenate([v for _, _, v in layouts]))
+
+
+def _decoded_or_error(data: bytes, decoder) -> tuple:
+    """(points with NaN as a fixed pattern, analogs) of a decode with ``decoder``, or the refusal's message."""
+    try:
+        with decoder():
+            motion = bstcodec.decode(data)
+    except bstcodec.FormatError as exc:
+        return ("refused", str(exc))
+    analogs = None if motion.extras is None or motion.extras.analogs is None else motion.extras.analogs.tobytes()
+    return (np.nan_to_num(motion.points, nan=-1e300).tobytes(), analogs)
+
+
+@pytest.fixture(scope="module")
+def vectors() -> list[bytes]:
+    """The spec's valid vectors: every chunk kind and coding the decoders read."""
+    manifest = json.loads((VECTORS / "manifest.json").read_text())
+    return [(VECTORS / e["file"]).read_bytes() for e in manifest if e["valid"]]
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_damaged_files_decode_or_are_refused_the_same_by_both_decoders(vectors, data):
+    """A payload byte changed (its CRC recomputed): plain Python and the kernels decode the same
+    values or refuse with the same message (a process decodes in either, chosen read by read)."""
+    original = data.draw(st.sampled_from(vectors))
+    chunks = [(c.type, bytearray(c.payload)) for c in container.iter_chunks(original)][:-1]
+    index = data.draw(st.integers(0, len(chunks) - 1))
+    payload = chunks[index][1]
+    if payload:
+        payload[data.draw(st.integers(0, len(payload) - 1))] = data.draw(st.integers(0, 255))
+    damaged = container.assemble([(t, bytes(p)) for t, p in chunks])
+    assert _decoded_or_error(damaged, entropy.interpreted) == _decoded_or_error(damaged, entropy.compiled)
