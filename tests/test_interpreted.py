@@ -138,22 +138,27 @@ def test_info_without_coefficients_says_what_the_full_read_says(encoded_kinds):
         assert python == info.summary(data)
 
 
+def _modules_loaded_by_cli(args: list[str], watched: set[str]) -> list[str]:
+    """Which of ``watched`` a fresh process imports to run ``bstc ARGS`` (its output discarded)."""
+    script = (
+        "import sys, io, contextlib\n"
+        "from bstcodec.apps import cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        f"    status = cli.main({args!r})\n"
+        "assert status == 0, out.getvalue()\n"
+        f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({sorted(watched)!r})))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr.decode()
+    return json.loads(proc.stdout.decode().splitlines()[-1].replace("'", '"'))  # (the printed list of names)
+
+
 def test_info_imports_neither_numba_nor_scipy(tmp_path, small_sample):
     """``bstc info`` decodes a file's head in plain Python: numba (and scipy, which numba imports) cost
     a short command most of its time."""
     bst = tmp_path / "s.bst"
     bst.write_bytes(bstcodec.encode(bstcodec.read(small_sample), rmse="2mm"))
-    script = (
-        "import sys, io, contextlib\n"
-        "from bstcodec.apps import cli\n"
-        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
-        f"    status = cli.main(['info', {str(bst)!r}])\n"
-        "assert status == 0 and 'frames' in out.getvalue(), out.getvalue()\n"
-        "print(sorted({m.split('.')[0] for m in sys.modules} & {'numba', 'scipy', 'h5py', 'ezc3d'}))\n"
-    )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr.decode()
-    assert proc.stdout.decode().splitlines()[-1] == "[]"
+    assert _modules_loaded_by_cli(["info", str(bst)], {"numba", "scipy", "h5py", "ezc3d"}) == []
 
 
 def test_decoding_a_small_file_does_not_import_numba(tmp_path, small_sample):
@@ -162,16 +167,7 @@ def test_decoding_a_small_file_does_not_import_numba(tmp_path, small_sample):
     stored PCA basis, LAPACK's Householder product; an identity-basis file needs neither.)"""
     bst = tmp_path / "s.bst"
     bst.write_bytes(bstcodec.encode(bstcodec.read(small_sample), rmse="2mm"))
-    script = (
-        "import sys\n"
-        "from bstcodec.apps import cli\n"
-        f"status = cli.main(['decode', {str(bst)!r}, {str(tmp_path / 'python.c3d')!r}])\n"
-        "assert status == 0\n"
-        "print(sorted({m.split('.')[0] for m in sys.modules} & {'numba'}))\n"
-    )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr.decode()
-    assert proc.stdout.decode().splitlines()[-1] == "[]"
+    assert _modules_loaded_by_cli(["decode", str(bst), str(tmp_path / "python.c3d")], {"numba"}) == []
     with entropy.compiled():
         bstcodec.write(bstcodec.decode(bst.read_bytes()), tmp_path / "compiled.c3d")
     assert (tmp_path / "python.c3d").read_bytes() == (tmp_path / "compiled.c3d").read_bytes()

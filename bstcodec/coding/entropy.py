@@ -14,8 +14,12 @@ section "Symbol blocks"):
    coefficients are 0;
 4. flags and tokens go through one rANS stream per symbol block (64-bit state,
    32-bit words, 24-bit probabilities: the streams of constriction's ``AnsCoder``,
-   coded by the compiled loops of :mod:`bstcodec.coding.kernels`), extra bits through a
-   plain MSB-first bit stream.
+   coded by the compiled loops of :mod:`bstcodec.coding.kernels`, or for a small file's reads
+   by :mod:`bstcodec.coding.interpreted`), extra bits through a plain MSB-first bit stream.
+
+The module is longer than most (about 650 lines) because it is one idea seen from both sides:
+the tokens and tables, the writer that codes with them and the reader that decodes them, whose
+layouts must agree value for value; split, each half would import the other's private layout.
 """
 
 from __future__ import annotations
