@@ -48,7 +48,7 @@ MAX_HOLD = 16
 HOLDS = (4, 3, 2)  # (the largest first: groups of 4 are groups of 2 too)
 #: The modes pcodec may code (their integers as int32, or their float32 values), the level it
 #: compresses at (its highest), and the fewest samples worth a try (its header is about 30 bytes).
-PCODEC_MODES = (0, 1)
+PCODEC_MODES = (MODE_LATTICE, MODE_FLOAT32)
 PCODEC_LEVEL = 12
 PCODEC_MIN_SAMPLES = 64
 #: Temporal prediction orders tried per channel.

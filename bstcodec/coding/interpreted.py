@@ -19,11 +19,15 @@ from bisect import bisect_right
 
 import numpy as np
 
-#: As in :mod:`bstcodec.coding.kernels` (tests/test_interpreted.py checks that they agree).
+#: Probabilities are integers out of 2**PRECISION_BITS; the state is refilled below 2**WORD_BITS
+#: (the compiled kernels of :mod:`bstcodec.coding.kernels` take these, and the statuses, from here).
 PRECISION_BITS = 24
 WORD_BITS = 32
+#: What :func:`decode_read` returns.
 READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG, READ_BAD_LAYOUT = 0, 1, 2, 3, 4
+#: A read holds fewer values than this (its ranks and positions are int32).
 MAX_READ = 1 << 31
+#: What a refused read says, by status.
 READ_ERRORS = {
     READ_BAD_TABLE: "table index out of range",
     READ_TOO_LONG: f"a read of {MAX_READ} values or more",

@@ -41,22 +41,22 @@ from __future__ import annotations
 
 import numpy as np
 
+# The stream's constants and the reads' statuses, defined once beside the plain-Python decoder
+# (which must not import numba): probabilities out of 2**PRECISION_BITS, the state refilled below
+# 2**WORD_BITS, reads of fewer than MAX_READ values, READ_ERRORS what a refused read says.
+from .interpreted import (  # noqa: F401 - (READ_ERRORS and the statuses: the callers' names)
+    MAX_READ,
+    PRECISION_BITS,
+    READ_BAD_LAYOUT,
+    READ_BAD_TABLE,
+    READ_BITS_PAST_END,
+    READ_ERRORS,
+    READ_OK,
+    READ_TOO_LONG,
+    WORD_BITS,
+)
 from .jit import compiled
 
-#: Probabilities are integers out of 2**PRECISION_BITS; the state is refilled below 2**WORD_BITS.
-PRECISION_BITS = 24
-WORD_BITS = 32
-#: What :func:`decode_read` returns.
-READ_OK, READ_BAD_TABLE, READ_BITS_PAST_END, READ_TOO_LONG, READ_BAD_LAYOUT = 0, 1, 2, 3, 4
-#: A read holds fewer values than this (its ranks and positions are int32).
-MAX_READ = 1 << 31
-#: What a refused read says, by status.
-READ_ERRORS = {
-    READ_BAD_TABLE: "table index out of range",
-    READ_TOO_LONG: f"a read of {MAX_READ} values or more",
-    READ_BITS_PAST_END: "extra bits run past the end of the block",
-    READ_BAD_LAYOUT: "band rows not from 0 upwards, or tables or values that do not fit them (the caller's error)",
-}
 #: :func:`decode_bands` visits the rows of each band when its bands have this many rows on average,
 #: else decodes as :func:`decode_read` with a table per value (listing the columns costs more than it saves).
 BANDED_MIN_ROWS = 8
