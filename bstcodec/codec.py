@@ -14,7 +14,7 @@ from . import extras, source
 from .coding import entropy
 from .coding.channels import same_bits
 from .errors import BudgetError, DataLossWarning, FormatError, InputError, UsageError
-from .format import bitstream, container, values
+from .format import bitstream, container, stored, values
 from .format.binary import VARINT_LIMIT
 from .format.values import Coded, Header
 from .model import bilinear, copies, exact, stream
@@ -155,6 +155,7 @@ def encode(
     analog_error: float | None = None,
     source_bytes: int | None = None,
     find_copies: bool = True,
+    store_source: bool = True,
 ) -> bytes:
     """Compress ``motion`` into ``.bst`` bytes.
 
@@ -190,6 +191,9 @@ def encode(
         Look for samples that repeat another marker's at a time lag (plus a
         constant) and store them as copies (``COPY``) instead of coding them
         twice; RMSE and byte budgets only, up to STREAM_FRAMES frames.
+    store_source
+        Lossless, from a C3D: write the source file itself, LZMA2-coded (a stored file, ``FILE``),
+        when that is smaller than the model's file (a recording too short for the model to pay).
     """
     if not all(hasattr(motion, name) for name in MOTION_FIELDS):  # (duck-typed: another build's Motion will do)
         raise UsageError(f"encode expects a bstcodec.Motion, not {type(motion).__name__}")
@@ -252,7 +256,10 @@ def encode(
             plain.extras.layout = None
             return encode(plain, rmse=rmse, bytes=bytes, model=model, alpha=alpha, search=search, ks=ks, kt=kt,
                           segment=segment, lossless=lossless, max_error=max_error, analogs=analogs,
-                          analog_error=analog_error, source_bytes=source_bytes, find_copies=find_copies)  # fmt: skip
+                          analog_error=analog_error, source_bytes=source_bytes, find_copies=find_copies,
+                          store_source=store_source)  # fmt: skip
+        if lossless and store_source:
+            out = source.smaller_stored(out, header, motion.extras.layout)
     return out
 
 
@@ -464,6 +471,8 @@ def _decode_own(data: bytes, coded: Coded) -> Motion:
 
 
 def _decode(data: bytes, frames: slice | None, own: Coded | None = None) -> Motion:
+    if stored.is_stored(data):
+        return source.read_stored(data, frames)
     # Hostile steps overflow to inf/NaN, which the finiteness checks refuse: no warnings on the way.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"), entropy.symbol_budget(len(data)):
         return _decode_parsed(data, frames, own)

@@ -11,13 +11,19 @@ layout, from which :func:`bstcodec.io.c3d.write_c3d` writes the source's bytes
 
 from __future__ import annotations
 
+import os
+import tempfile
+import warnings
+
 import numpy as np
 
 from . import extras
 from .errors import FormatError, InputError
-from .format import layoutchunk
+from .format import layoutchunk, stored
+from .format.bitstream import segment_range
 from .format.container import Chunk
-from .io.c3d import _plain_parameters, header_events, motion_of
+from .format.values import Header
+from .io.c3d import _plain_parameters, header_events, motion_of, read_c3d
 from .io.c3dlayout import (
     POINT_WORDS,
     SourceLayout,
@@ -152,3 +158,60 @@ def check(motion: Motion, decoded: Motion, exact: bool) -> str | None:
     keep[start : start + source.words.nbytes] = ~np.repeat(positions.ravel(), word)
     a, b = np.frombuffer(got, dtype=np.uint8), np.frombuffer(want, dtype=np.uint8)
     return None if np.array_equal(a[keep], b[keep]) else "the decoded C3D changes bytes besides the points' coordinates"
+
+
+# --------------------------------------------------------------------------- stored files (FILE, §19)
+
+
+def smaller_stored(out: bytes, header: Header, layout: SourceLayout) -> bytes:
+    """``out`` (a lossless file with CLAY), or the stored file of the source when that is smaller."""
+    source = layout.file_bytes()
+    if not stored.worth_trying(source, len(out)):
+        return out
+    chunk = stored.payload(source, len(layout.prefix), layout.words.dtype.itemsize, layout.words.size)
+    data = stored.file(header, chunk)
+    if len(data) >= len(out):
+        return out
+    if stored.open_file(data)[1] != source:  # (the encoder's own check, as for CLAY)
+        raise RuntimeError("the stored file does not give its source back")
+    return data
+
+
+def read_stored(data: bytes, frames: slice | None) -> Motion:
+    """The recording of a stored file: its C3D, read as :func:`bstcodec.io.c3d.read_c3d` reads one
+    (frames ``frames`` only, without layout, when given), checked against its HEAD."""
+    header, source, _ = stored.open_file(data)
+    fd, name = tempfile.mkstemp(suffix=".c3d")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(source)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # (the encoder read the source so, with its warnings, and stored it)
+            motion = read_c3d(name)
+    except (InputError, RuntimeError, OSError, ValueError, IndexError) as exc:
+        raise FormatError(f"the stored file is not a readable C3D ({str(exc).replace(name, 'C3D')})") from exc
+    finally:
+        os.unlink(name)
+    got = (motion.n_frames, motion.n_markers, motion.rate, motion.first_frame, motion.units)
+    if got != (header.n_frames, header.n_markers, header.rate, header.first_frame, header.units):
+        raise FormatError(
+            f"the stored C3D ({got[0]} frames x {got[1]} markers at {got[2]:g} Hz, first frame {got[3]}, "
+            f"units {got[4]!r}) is not the recording HEAD describes",
+            chunk=stored.STORED,
+        )
+    if frames is None:
+        return motion
+    return _frames_of(motion, frames)
+
+
+def _frames_of(motion: Motion, frames: slice) -> Motion:
+    """Frames ``frames`` of ``motion``, without the source layout (which is the whole file's)."""
+    _, start, stop = segment_range(np.array([motion.n_frames]), frames)
+    ex = motion.extras.copy()
+    ex.layout = None
+    if ex.analogs is not None:
+        per_frame = ex.analogs.shape[1] // motion.n_frames
+        ex.analogs = ex.analogs[:, start * per_frame : stop * per_frame]
+    ex.residuals = None if ex.residuals is None else ex.residuals[start:stop]
+    ex.camera_masks = None if ex.camera_masks is None else ex.camera_masks[start:stop]
+    return Motion(motion.points[start:stop], motion.labels, motion.rate, motion.first_frame + start, motion.units, ex)

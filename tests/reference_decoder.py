@@ -6,7 +6,8 @@ is complete. It is slow (pure-Python rANS) and meant for the small files of
 NaN for missing samples, labels, rate, first frame and units, and, when the
 file holds them, ``parameters`` (§13, see :func:`read_parameters`),
 ``analogs`` (channels x samples float64), ``residuals`` (F x P float64) and
-``camera_masks`` (F x P uint8); ``COPY`` (§17) and ``EXAC`` (§14) are applied to the points.
+``camera_masks`` (F x P uint8); ``COPY`` (§17) and ``EXAC`` (§14) are applied to the points. A stored
+file (§19) gives ``stored_source``, the C3D it holds, and the points and labels the ``c3d`` package reads there.
 ``layout`` tells how the file was coded (for the coverage checks of the
 tests): (mode, coding, order, hold) per channel of ``analogs``, ``residuals`` and
 ``camera_masks``, and ``exact`` = (kind, positions listed). It raises
@@ -38,7 +39,9 @@ ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
 AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
 CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "CLAY", "COEF", "BEND"}
 #: §4: majors read; §16: what major 2 may not hold; from major 4, HEAD's varints and SHAP's mean differences.
-MAJORS = (2, 3, 4, 5)
+MAJORS = (2, 3, 4, 5, 6)
+#: §19: the first major with FILE (a stored file).
+STORED_MAJOR = 6
 COMPACT = 4
 #: §16: EXAC kind 3 from major 5 on.
 FLOAT32_LATTICE = 5
@@ -709,17 +712,51 @@ def _head_number(r: Reader) -> float:
     return float(value)
 
 
-def decode(data: bytes) -> dict:
-    parts = _chunk_parts(data)
+def read_labels(payload: bytes, n_markers: int, major: int) -> list[str]:
+    """§5: the P labels, a text list or front codes in a packed string (before 6.0: one zstd frame)."""
+    r = Reader(payload)
+    if major < 6:
+        size = r.varint()
+        blob = zstandard.ZstdDecompressor().decompress(r.take(len(r.data) - r.pos), max_output_size=size)
+        if len(blob) != size:
+            raise ValueError("labels size")
+        coding = 0
+    else:
+        coding = r.unpack("B")
+        blob = _packed(r)
+        r.done()
+    if coding not in (0, 1):
+        raise ValueError("unknown label coding")
+    lr = Reader(blob)
+    labels, prev = [], b""
+    for _ in range(n_markers):
+        if coding == 0:
+            label = lr.take(lr.varint())
+        else:
+            c = lr.varint()
+            if c == 0:
+                digits = len(prev) - len(prev.rstrip(b"0123456789"))
+                if not digits:
+                    raise ValueError("next number after a label without a trailing number")
+                label = prev[:-digits] + str(int(prev[-digits:]) + 1).zfill(digits).encode()
+            else:
+                if c - 1 > len(prev):
+                    raise ValueError("shared prefix longer than the previous label")
+                label = prev[: c - 1] + lr.take(lr.varint())
+        if len(label) > 4096:
+            raise ValueError("label too long")
+        labels.append(label.decode("utf-8"))  # (UnicodeDecodeError is a ValueError)
+        prev = label
+    lr.done()
+    return labels
 
-    r = Reader(parts["HEAD"][0])  # §4
+
+def _head(payload: bytes, file_size: int) -> tuple:
+    """§4 HEAD: (major, F, P, rate, first frame, mm per unit, units)."""
+    r = Reader(payload)
     major, _minor = r.unpack("H"), r.unpack("H")
     if major not in MAJORS:
         raise ValueError("unsupported version")
-    if major == 2 and "COPY" in parts:
-        raise ValueError("COPY in a 2.x file")
-    if "COPY" in parts and "EXAC" in parts:
-        raise ValueError("COPY and EXAC together")
     if major >= COMPACT:
         n_frames, n_markers, flags = r.varint(), r.varint(), r.unpack("B")
         if flags & ~7 or n_frames >= HEAD_NUMBER_LIMIT:
@@ -738,17 +775,24 @@ def decode(data: bytes) -> dict:
         raise ValueError("bad rate or units")
     units = r.text()
     r.done()
-    if n_frames < 1 or n_markers > 65535 or 3 * n_frames * n_markers > 65536 * len(data) + 2**20:
+    if n_frames < 1 or n_markers > 65535 or 3 * n_frames * n_markers > 65536 * file_size + 2**20:
         raise ValueError("bad sizes")
+    return major, n_frames, n_markers, rate, first_frame, mm_per_unit, units
 
-    r = Reader(parts["LABL"][0])  # §5
-    size = r.varint()
-    blob = zstandard.ZstdDecompressor().decompress(r.take(len(r.data) - r.pos), max_output_size=size)
-    if len(blob) != size:
-        raise ValueError("labels size")
-    lr = Reader(blob)
-    labels = [lr.text() for _ in range(n_markers)]
-    lr.done()
+
+def decode(data: bytes) -> dict:
+    listed = list(chunks(data))
+    if len(listed) > 1 and listed[1][0] == "FILE":
+        return decode_stored(listed, len(data))
+    parts = _chunk_parts(data)
+
+    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(parts["HEAD"][0], len(data))
+    if major == 2 and "COPY" in parts:
+        raise ValueError("COPY in a 2.x file")
+    if "COPY" in parts and "EXAC" in parts:
+        raise ValueError("COPY and EXAC together")
+
+    labels = read_labels(parts["LABL"][0], n_markers, major)  # §5
 
     r = Reader(parts["MODL"][0])  # §6
     kind, flags = r.unpack("B"), r.unpack("B")
@@ -934,14 +978,7 @@ def decode(data: bytes) -> dict:
         points, exact = apply_exact(parts["EXAC"][0], points, valid, mm_per_unit, major)
     if not np.isfinite(points[valid]).all():
         raise ValueError("not finite")
-    out = {
-        "points": points,
-        "labels": labels,
-        "rate": rate,
-        "first_frame": first_frame,
-        "units": units,
-        "mm_per_unit": mm_per_unit,
-    }
+    out = _result(points, labels, rate, first_frame, units, mm_per_unit)
     out.update(_extras(parts, n_frames, n_markers, major))
     if exact is not None:
         out["layout"]["exact"] = exact
@@ -1115,3 +1152,73 @@ def read_header_events(payload: bytes) -> dict:
         out["labels"].append(r.take(4).decode("latin-1"))
     r.done()
     return out
+
+
+def _result(points, labels, rate, first_frame, units, mm_per_unit) -> dict:
+    """What :func:`decode` returns of every file."""
+    return {
+        "points": points,
+        "labels": labels,
+        "rate": rate,
+        "first_frame": first_frame,
+        "units": units,
+        "mm_per_unit": mm_per_unit,
+    }
+
+
+def decode_stored(listed: list[tuple[str, bytes]], file_size: int) -> dict:
+    """§19 a stored file: HEAD, FILE, ancillary chunks, BEND. ``stored_source`` is the C3D file; its
+    values are read with the ``c3d`` package (the C3D format defines them, not this one)."""
+    if listed[0][0] != "HEAD" or any(t[0].isupper() for t, _ in listed[2:-1]):
+        raise ValueError("a stored file is HEAD, FILE, ancillary chunks, BEND")
+    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(listed[0][1], file_size)
+    if major < STORED_MAJOR:
+        raise ValueError("FILE before 6.0")
+    r = Reader(listed[1][1])
+    kind = r.unpack("B")
+    if kind == 0:
+        source = _packed(r)
+    elif kind == 1:
+        prefix, width, n = r.varint(), r.unpack("B"), r.varint()
+        if width not in (2, 4):
+            raise ValueError("bad FILE word size")
+        blob = _packed(r)
+        end = prefix + width * n
+        if end > len(blob):
+            raise ValueError("FILE data section past the end")
+        words = _planes(blob[prefix:end], n, width).astype(f"<u{width}")
+        source = blob[:prefix] + words.tobytes() + blob[end:]
+    else:
+        raise ValueError("unknown FILE filter")
+    r.done()
+    points, labels, c3d_rate, c3d_first, c3d_units = _c3d_points(source, mm_per_unit)
+    if (points.shape[:2], c3d_rate, c3d_first, c3d_units) != ((n_frames, n_markers), rate, first_frame, units):
+        raise ValueError("the stored C3D does not hold HEAD's frames, markers, rate, first frame and units")
+    return {**_result(points, labels, rate, first_frame, units, mm_per_unit), "stored_source": source, "layout": {}}
+
+
+def _c3d_points(source: bytes, mm_per_unit: float) -> tuple:
+    """(F, P, 3) points in mm (NaN where the residual is negative), labels, rate, first frame (from 0)
+    and units (POINT:UNITS, "mm" when empty), read by the ``c3d`` package."""
+    import io
+    import warnings
+
+    import c3d
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            reader = c3d.Reader(io.BytesIO(source))
+            frames = [np.asarray(p, dtype=np.float64) for _, p, _ in reader.read_frames()]
+            labels = [str(label).strip() for label in reader.point_labels]
+            units = reader.get("POINT:UNITS")
+            units = (units.string_value.strip() if units is not None else "") or "mm"
+            rate, first = float(reader.point_rate), int(reader.first_frame) - 1  # (header word 4 counts from 1)
+    except Exception as exc:  # noqa: BLE001 - whatever the c3d package cannot read is refused
+        raise ValueError(f"the stored file is not a readable C3D: {exc}") from exc
+    if not frames:
+        raise ValueError("the stored C3D holds no frame")
+    pts = np.stack(frames)
+    xyz = pts[:, :, :3] * mm_per_unit
+    xyz[pts[:, :, 3] < 0] = np.nan
+    return xyz, labels, rate, first, units

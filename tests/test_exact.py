@@ -20,6 +20,7 @@ import bstcodec
 from bstcodec.extras import Extras
 from bstcodec.format import container
 from bstcodec.io.samples import DEMO_SAMPLE, SMALL_SAMPLE
+from tools import make_vectors
 
 from . import reference_decoder
 from .conftest import shared_recordings
@@ -159,6 +160,8 @@ def test_float32_lattice_is_refused_in_a_major_4_file():
     chunks = [(c.type, c.payload) for c in container.iter_chunks(VECTOR_FLOAT32_LATTICE.read_bytes())]
     assert chunks[0][0] == "HEAD" and chunks[-1][0] == "BEND"
     chunks[0] = ("HEAD", (4).to_bytes(2, "little") + chunks[0][1][2:])
+    labels = bstcodec.decode(VECTOR_FLOAT32_LATTICE.read_bytes()).labels
+    chunks = [(t, make_vectors.old_labels(labels) if t == "LABL" else p) for t, p in chunks]  # (4.x labels)
     data = container.assemble(chunks[:-1])
     with pytest.raises(bstcodec.FormatError, match="kind 3"):
         bstcodec.decode(data)

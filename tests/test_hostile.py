@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bstcodec
-from bstcodec.format import container
+from bstcodec.format import container, values
 from bstcodec.format.binary import ByteWriter
 
 #: A decode of these small files must finish well within this (seconds).
@@ -112,9 +112,10 @@ def test_random_bytes(blob):
 
 
 def _head(n_frames: int, n_markers: int, flags: int = 0, rest: bytes = b"") -> bytes:
-    """A major-4 HEAD payload (spec §4): varint F and P, flags; by default f64 rate, i64 first frame, f64 scale."""
+    """A HEAD payload of this format (spec §4): varint F and P, flags; by default f64 rate, i64 first frame,
+    f64 scale."""
     w = ByteWriter()
-    w.u16(4)
+    w.u16(values.FORMAT_MAJOR)
     w.u16(0)
     w.varint(n_frames)
     w.varint(n_markers)

@@ -119,13 +119,18 @@ def test_table_is_consistent(tmp_path, capsys):
         per_stream = n["points: peer"] + n["analogs: peer"] + n["rest: peer"]
         assert n["peer (per stream)"] == min(per_stream, n["xz -9e whole"])
         assert n["points: bst"] + n["ANLG"] + n["rest: bst"] == n["bstcodec --lossless"]
-        assert 0 < n["of which CLAY"] <= n["rest: bst"]
+        assert 0 < n["of which CLAY or FILE"] <= n["rest: bst"]
         ratio = n["peer (per stream)"] / n["bstcodec --lossless"]
         assert float(r["peer / bstcodec"]) == pytest.approx(ratio, abs=5e-4)
         assert r["byte-identical"] == "yes"
         ratios.append(ratio)
     assert rows[0]["analogs: peer"] == "0" and rows[0]["ANLG"] == "0"  # optotrak has no analogs
-    assert int(rows[1]["analogs: peer"]) > 0 and int(rows[1]["ANLG"]) > 0
+    synthetic = rows[1]
+    assert int(synthetic["analogs: peer"]) > 0
+    if synthetic["of which CLAY or FILE"].endswith("(stored)"):  # a stored file: the whole source in FILE
+        assert synthetic["ANLG"] == synthetic["points: bst"] == "0"
+    else:
+        assert int(synthetic["ANLG"]) > 0
 
     (summary,) = [line for line in lines if line.startswith("Geometric mean")]
     geomean = math.exp(sum(map(math.log, ratios)) / len(ratios))

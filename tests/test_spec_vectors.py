@@ -124,6 +124,9 @@ def test_reference_decoder_decodes_vector(entry):
     assert out["first_frame"] == exp["first_frame"]
     assert out["rate"] == exp["rate"]
     assert out["units"] == exp["units"]
+    if "stored_source" in out:  # §19: the C3D itself (its values read by the c3d package)
+        assert hashlib.sha256(out["stored_source"]).hexdigest() == exp["source_c3d_sha256"]
+        return
     if "source_c3d_sha256" in exp:  # its parameters and 4th words are CLAY's prefix and fields, read as bytes
         assert "source_layout" in out and "parameters" not in out
         return
@@ -154,6 +157,21 @@ def test_vectors_cover_every_channel_mode_and_exact_kind():
     assert {order for mode, _, order, _ in channels if mode != 2} == ALL_ORDERS
     assert any(hold > 1 for _, _, _, hold in channels)
     assert {kind for kind, n in exact if n > 0} == ALL_EXACT_KINDS
+
+
+def test_vectors_cover_both_label_codings_and_both_stored_filters():
+    """LABL codings 0 and 1 (§5) and FILE filters 0 and 1 (§19), each in some valid vector."""
+    from bstcodec.format import stored
+
+    label_codings, filters = set(), set()
+    for entry in VALID:
+        data = (VECTORS / entry["file"]).read_bytes()
+        found = {c.type: c.payload for c in bstcodec.format.container.iter_chunks(data)}
+        if stored.is_stored(data):
+            filters.add(found[stored.STORED][0])
+        elif int.from_bytes(found["HEAD"][:2], "little") >= 6:
+            label_codings.add(found["LABL"][0])
+    assert label_codings == {0, 1} and filters == {0, 1}
 
 
 def test_token_tables_are_the_spec_tables():
@@ -229,5 +247,9 @@ def test_layout_vector_gives_its_c3d_back(entry, tmp_path):
     written = (tmp_path / "out.c3d").read_bytes()
     assert len(written) == exp["source_c3d_bytes"]
     assert hashlib.sha256(written).hexdigest() == exp["source_c3d_sha256"]
-    layout = reference_decoder.decode(data)["source_layout"]
+    out = reference_decoder.decode(data)
+    if "stored_source" in out:
+        assert out["stored_source"] == written
+        return
+    layout = out["source_layout"]
     assert layout["flags"] & 1 and layout["tail"].endswith(b"tail\x01\x02")

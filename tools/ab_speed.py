@@ -102,6 +102,15 @@ def _read(tree, path: Path):
         return tree.read(path)
 
 
+def _reads(tree, data: bytes) -> bool:
+    """True when ``tree`` decodes ``data`` (a base before a format bump refuses the new version)."""
+    try:
+        tree.decode(data)
+    except Exception:  # noqa: BLE001 - the base's own error class
+        return False
+    return True
+
+
 def compare(
     base, load: Callable, find_copies: bool, what: str, rounds: int, cold: bool = False
 ) -> tuple[float, float, float, bool]:
@@ -116,8 +125,9 @@ def compare(
             lambda tree=tree, m=m: tree.encode(m, rmse=RMSE_MM, find_copies=find_copies)
             for tree, m in zip(trees, motions, strict=True)
         ]
-    else:
-        calls = [lambda tree=tree: tree.decode(data[1]) for tree in trees]
+    else:  # both decode this tree's file, unless the base cannot read it (a format bump): then their own
+        inputs = [data[1], data[1]] if _reads(base, data[1]) else data
+        calls = [lambda tree=tree, d=d: tree.decode(d) for tree, d in zip(trees, inputs, strict=True)]
     for call in calls:  # compiled loops loaded, caches warm
         call()
     times: list[list[float]] = [[], []]

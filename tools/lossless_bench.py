@@ -49,6 +49,7 @@ import zstandard
 
 import bstcodec
 from bstcodec.format.container import CHUNK_OVERHEAD, SIGNATURE, iter_chunks
+from bstcodec.format.stored import is_stored
 from bstcodec.io import c3d, c3draw
 
 REPO = Path(__file__).resolve().parents[1]
@@ -69,6 +70,8 @@ XZ_MIN_DICT = 4096
 POINT_CHUNKS = frozenset({"MODL", "MASK", "SHAP", "COEF", "COPY", "EXAC"})
 ANALOG_CHUNKS = frozenset({"ANLG"})
 LAYOUT_CHUNK = "CLAY"
+#: A stored file's one chunk besides HEAD and BEND: the source itself (spec §19).
+STORED_CHUNK = "FILE"
 STREAMS = ("points", "analogs", "rest")
 
 
@@ -167,7 +170,8 @@ def peer_of(data: bytes, analog_channels: int) -> Peer:
 
 
 def bst_streams(bst: bytes) -> tuple[dict[str, int], int]:
-    """The .bst's bytes by stream (framing included; the three add up to ``len(bst)``) and CLAY's."""
+    """The .bst's bytes by stream (framing included; the three add up to ``len(bst)``) and CLAY's (or,
+    in a stored file, FILE's: the whole source, in "rest")."""
     sizes = dict.fromkeys(STREAMS, 0)
     sizes["rest"] = len(SIGNATURE)
     clay = 0
@@ -175,7 +179,7 @@ def bst_streams(bst: bytes) -> tuple[dict[str, int], int]:
         size = len(chunk.payload) + CHUNK_OVERHEAD
         stream = "points" if chunk.type in POINT_CHUNKS else "analogs" if chunk.type in ANALOG_CHUNKS else "rest"
         sizes[stream] += size
-        clay += size if chunk.type == LAYOUT_CHUNK else 0
+        clay += size if chunk.type in (LAYOUT_CHUNK, STORED_CHUNK) else 0
     return sizes, clay
 
 
@@ -194,6 +198,7 @@ class Row:
     identical: bool | None
     note: str
     seconds: dict[str, float]
+    stored: bool = False  # the .bst is a stored file (FILE)
 
     @property
     def ratio(self) -> float | None:
@@ -249,7 +254,7 @@ def measure(path: Path, name: str) -> Row:
     return Row(
         name, len(data), raw.n_frames, raw.n_points, analog_channels, raw.integer, peer,
         None if bst is None else len(bst), streams, clay,
-        identical, note, seconds,
+        identical, note, seconds, bst is not None and is_stored(bst),
     )  # fmt: skip
 
 
@@ -277,7 +282,7 @@ def _yes(b: bool | None) -> str:
 HEADER = [
     "recording", "storage", "F x P, analog ch.", "C3D bytes", "xz -9e whole", "zstd -19 whole", "peer (per stream)",
     "bstcodec --lossless", "peer / bstcodec", "byte-identical", "points: peer", "points: bst", "analogs: peer",
-    "ANLG", "rest: peer", "rest: bst", "of which CLAY",
+    "ANLG", "rest: peer", "rest: bst", "of which CLAY or FILE",
 ]  # fmt: skip
 
 
@@ -289,8 +294,15 @@ def table_row(r: Row) -> list[str]:
         r.name, "int16" if r.integer else "float32", f"{r.frames} x {r.markers}, {r.analog_channels}", str(r.c3d_bytes),
         str(r.peer.xz_whole), str(r.peer.zstd_whole), peer, dash if r.bst is None else str(r.bst), _ratio(r.ratio),
         _yes(r.identical), str(r.peer.points.nbytes), str(st.get("points", dash)), str(r.peer.analogs.nbytes),
-        str(st.get("analogs", dash)), str(r.peer.rest), str(st.get("rest", dash)), str(r.clay if r.clay else dash),
+        str(st.get("analogs", dash)), str(r.peer.rest), str(st.get("rest", dash)), _layout_cell(r),
     ]  # fmt: skip
+
+
+def _layout_cell(r: Row) -> str:
+    """CLAY's bytes, or FILE's with "(stored)" when the .bst is a stored file."""
+    if not r.clay:
+        return "-"
+    return f"{r.clay} (stored)" if r.stored else str(r.clay)
 
 
 def summary(rows: list[Row]) -> dict:
@@ -323,7 +335,9 @@ def report(rows: list[Row], skipped: list[str], command: str) -> list[str]:
         "section + the points' 4th words + the bytes after the data by xz -9e as one blob (rest); the smaller of "
         "their sum and xz -9e of the whole file. bstcodec: the whole `--lossless` .bst (`bstc encode --lossless`); "
         "its points = MODL, MASK, SHAP, COEF, COPY, EXAC chunks, analogs = ANLG, rest = every other chunk "
-        "(CLAY: the source layout, header, parameters, 4th words, tail) and the signature. Byte-identical: "
+        "(CLAY: the source layout, header, parameters, 4th words, tail) and the signature; a stored file (FILE, "
+        "spec §19: the source itself, LZMA2-coded, written when smaller than the model's file) is all rest. "
+        "Byte-identical: "
         "decoded and written as C3D, the file equals the source. peer / bstcodec > 1: bstcodec is smaller.",
         "",
         "| " + " | ".join(HEADER) + " |",
@@ -347,9 +361,9 @@ def report(rows: list[Row], skipped: list[str], command: str) -> list[str]:
             f"worst: {w.name} ({w.ratio:.3f}{why})."
         )
     losing = [r for r in rows if r.bst is not None and r.bst > r.peer.total]
+    lines += ["", "Where the .bst is larger than the peer:" + ("" if losing else " nowhere.")]
     if losing:
-        lines += ["", "Where the .bst is larger than the peer:", ""]
-        lines += [f"- {r.name} ({r.ratio:.3f}): {why_larger(r)}" for r in losing]
+        lines += ["", *(f"- {r.name} ({r.ratio:.3f}): {why_larger(r)}" for r in losing)]
     notes = [f"- {r.name}: {r.note}" for r in rows if r.note] + [f"- skipped {line}" for line in skipped]
     if notes:
         lines += ["", *notes]

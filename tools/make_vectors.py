@@ -47,8 +47,8 @@ from bstcodec.extras import (  # noqa: E402
     Extras,
     HeaderEvents,
 )
-from bstcodec.format import bitstream, container  # noqa: E402
-from bstcodec.format.binary import ByteReader, ByteWriter  # noqa: E402
+from bstcodec.format import bitstream, container, stored  # noqa: E402
+from bstcodec.format.binary import ByteReader, ByteWriter, compress  # noqa: E402
 from bstcodec.model import copies, exact  # noqa: E402
 
 OUT = ROOT / "spec" / "vectors"
@@ -608,6 +608,17 @@ def _bad_version(data: bytes) -> bytes:
     return container.assemble([("HEAD", bytes(head))] + chunks[1:])
 
 
+def _stored_in_5(data: bytes) -> bytes:
+    chunks = _chunk_list(data)
+    head = bytearray(chunks[0][1])
+    head[0:2] = struct.pack("<H", stored.STORED_MAJOR - 1)
+    return container.assemble([("HEAD", bytes(head))] + chunks[1:])
+
+
+def _stored_beside_labels(data: bytes) -> bytes:
+    return container.assemble(_chunk_list(data) + [("LABL", b"\x00")])
+
+
 def _bad_crc(data: bytes) -> bytes:
     broken = bytearray(data)
     broken[len(container.SIGNATURE) + 8 + 2] ^= 0x01  # a bit inside the HEAD payload
@@ -716,9 +727,21 @@ def _copy_into_valid(data: bytes) -> bytes:
     return _edit_copies(data, dst=[1])
 
 
+def old_labels(labels: list[str]) -> bytes:
+    """LABL before 6.0 (spec §5): the text list's size, then one zstd frame of it."""
+    text = ByteWriter()
+    for label in labels:
+        text.text(label)
+    w = ByteWriter()
+    w.varint(len(text.getvalue()))
+    w.raw(compress(text.getvalue()))
+    return w.getvalue()
+
+
 def as_major(data: bytes, major: int) -> bytes:
     """``data`` (this encoder's major) as a file of an older ``major`` (2 or 3): HEAD in their layout
-    (u32 counts, f64 rate, i64 first frame, f64 millimetres per unit) and SHAP's mean as coordinates.
+    (u32 counts, f64 rate, i64 first frame, f64 millimetres per unit), LABL as one zstd frame and
+    SHAP's mean as coordinates.
     """
     from unittest import mock
 
@@ -733,7 +756,7 @@ def as_major(data: bytes, major: int) -> bytes:
     head.text(h.units)
     with mock.patch.object(bitstream, "mean_differences", lambda m: np.asarray(m, dtype=np.int64)):
         shape = bitstream.shape_payload(coded)
-    swap = {"HEAD": head.getvalue(), "SHAP": shape}
+    swap = {"HEAD": head.getvalue(), "SHAP": shape, "LABL": old_labels(coded.labels)}
     return container.assemble([(t, swap.get(t, p)) for t, p in _chunk_list(data)])
 
 
@@ -764,9 +787,33 @@ def _escaped(data: bytes) -> bytes:
     return _replace(data, exact.EXACT, payload)
 
 
-def _c3d_layout_file() -> tuple[bytes, bytes]:
+def _stored_entries(files: dict, valid: dict) -> list[dict]:
+    """The stored vectors (FILE, §19): the C3D of c3d-layout stored, with each filter."""
+    data, c3d_bytes = _c3d_layout_file(store=True)
+    layout = bstcodec.decode(data).extras.layout
+    header = bitstream.read_head(next(container.iter_chunks(data)))
+    entries = []
+    for name, kind, how in (
+        ("stored-c3d", stored.FILTER_NONE, "as it is"),
+        ("stored-c3d-planes", stored.FILTER_PLANES, "its data words as byte planes"),
+    ):
+        chunk = stored.payload(c3d_bytes, len(layout.prefix), layout.words.dtype.itemsize, layout.words.size, (kind,))
+        vector = stored.file(header, chunk)
+        valid[name] = vector
+        files[f"{name}.bst"] = vector
+        expected = _expected(bstcodec.decode(vector), True)
+        expected["source_c3d_sha256"] = hashlib.sha256(c3d_bytes).hexdigest()
+        expected["source_c3d_bytes"] = len(c3d_bytes)
+        files[f"{name}.json"] = json.dumps(expected, indent=1) + "\n"
+        about = f"FILE (§19): the C3D of c3d-layout stored, filter {kind} ({how}), byte for byte"
+        entries.append({"file": f"{name}.bst", "valid": True, "about": about, "expected": f"{name}.json"})
+    return entries
+
+
+def _c3d_layout_file(store: bool = False) -> tuple[bytes, bytes]:
     """A small float C3D (3 markers, 12 frames, a gap, residual words the writer would not choose,
-    7 bytes after the data) read and encoded --lossless: CLAY holds its layout (§18)."""
+    7 bytes after the data) read and encoded --lossless: CLAY holds its layout (§18); ``store``, the
+    smaller stored file (FILE, §19)."""
     import tempfile
     import warnings
 
@@ -783,7 +830,9 @@ def _c3d_layout_file() -> tuple[bytes, bytes]:
         c3d.write_c3d(motion, path)
         path.write_bytes(path.read_bytes() + b"\x00tail\x01\x02")
         source = c3d.read_c3d(path)
-        data = bstcodec.encode(source, lossless=True)
+        data = bstcodec.encode(source, lossless=True, store_source=store)
+        if stored.is_stored(data) != store:
+            raise RuntimeError(f"c3d-layout: the file is {'not ' * store}stored")
         out = Path(folder) / "out.c3d"
         c3d.write_c3d(bstcodec.decode(data), out)
         if out.read_bytes() != path.read_bytes():
@@ -801,7 +850,7 @@ INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
     ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
     ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-    ("bad-version", "pca-segments", _bad_version, "format major version 6 (this decoder reads 2.x, 3.x, 4.x and 5.x)"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 7 (this decoder reads 2.x to 6.x)"),
     ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
     ("empty", "pca-segments", lambda d: b"", "an empty file"),
     ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),
@@ -816,6 +865,8 @@ INVALID = (
     ("copy-into-valid", "copies", _copy_into_valid, "COPY into marker q, whose samples are valid in MASK (§17)"),
     ("copy-in-2.0", "copies", _copy_in_version_2, "a COPY chunk in a file of major version 2 (§16)"),
     ("shared-source", "shared-basis", _shared_source, "SHAP kind 3: group 0 uses group -1, group 1 group 0 (§8)"),
+    ("stored-in-5.0", "stored-c3d", _stored_in_5, "a FILE chunk in a file of major version 5 (§16, §19)"),
+    ("stored-beside-labels", "stored-c3d", _stored_beside_labels, "a stored file that holds a LABL chunk (§19)"),
 )
 
 
@@ -926,6 +977,7 @@ def build() -> dict[str, bytes | str]:
     files["c3d-layout.json"] = json.dumps(expected, indent=1) + "\n"
     about = "CLAY (§18): a float C3D with a gap, chosen residual words and 7 bytes after its data, byte for byte"
     entries.append({"file": "c3d-layout.bst", "valid": True, "about": about, "expected": "c3d-layout.json"})
+    entries += _stored_entries(files, valid)
     files["ancillary-skip.bst"] = _ancillary(valid["pca-segments"])
     ancillary = {
         "file": "ancillary-skip.bst",

@@ -64,7 +64,7 @@ from pathlib import Path
 from .. import threads
 from ..codec import DEFAULT_RMSE_MM, check_options
 from ..errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK, BstError, FormatError, OutputError, UsageError
-from ..format import bitstream, values
+from ..format import bitstream, stored, values
 from ..io import BST_EXTENSIONS, HDF5_EXTENSIONS, RECORDING_EXTENSIONS, WRITERS, split_dataset_path
 from ..units import parse_length, parse_size
 from . import PROG, allocator
@@ -213,7 +213,7 @@ def _resume_encoded(src: str, dst: str, options: dict) -> FileResult:
     except OSError as exc:
         raise OutputError(f"{dst}: exists but cannot be read ({exc.strerror or exc})") from exc
     try:
-        stats = bitstream.read(data).coded.stats
+        stats = _file_stats(data)
     except FormatError as exc:
         raise OutputError(f"{dst}: exists but is not a sound .bst file ({exc}); use -f/--force to redo it") from exc
     reason = _stale_reason(stats, _size(src), options) if stats is not None else None
@@ -269,9 +269,17 @@ def _budget_text(rmse: float | None, size: int | None) -> str:
 
 
 def _recorded_rmse(data: bytes) -> float | None:
-    """3D RMSE (mm) in the ``stat`` chunk of ``.bst`` data, ``None`` without one."""
-    stats = bitstream.read(data).coded.stats
+    """3D RMSE (mm) in the ``stat`` chunk of ``.bst`` data (0 for a stored file), ``None`` without one."""
+    stats = _file_stats(data)
     return None if stats is None else float(stats.rmse_mm)
+
+
+def _file_stats(data: bytes) -> values.Stats | None:
+    """The ``stat`` chunk of a sound ``.bst`` file, None without one; a stored file's (lossless, its
+    source's size) from its FILE chunk."""
+    if stored.is_stored(data):
+        return values.Stats(model="stored", source_bytes=len(stored.open_file(data)[1]))
+    return bitstream.read(data).coded.stats
 
 
 def _file_rmse(path: str) -> float | None:

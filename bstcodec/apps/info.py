@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from ..format import bitstream, container, layoutchunk, values
+from .. import source
+from ..format import bitstream, container, layoutchunk, stored, values
 from ..format.values import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
 from ..model import copies
 from ..motion import XYZ
@@ -18,6 +19,8 @@ FLOAT32_BYTES = 4
 def summary(data: bytes) -> dict:
     """Return a JSON-ready description of a file (parses and checks every chunk; reads the segments'
     heads, not their coefficients)."""
+    if stored.is_stored(data):
+        return _stored_summary(data)
     parsed = bitstream.read(data, coefficients=False)
     coded = parsed.coded
     h = coded.header
@@ -35,14 +38,7 @@ def summary(data: bytes) -> dict:
     repeated = copies.of_file(parsed)
     n_copied = int(repeated.count.sum()) if repeated is not None else 0
     out = {
-        "bytes": len(data),
-        "format_version": f"{h.format_major}.{h.format_minor}",
-        "frames": h.n_frames,
-        "markers": h.n_markers,
-        "rate_hz": h.rate,
-        "duration_s": h.n_frames / h.rate,
-        "first_frame": h.first_frame,
-        "units": h.units,
+        **_head_fields(data, h),
         "missing_fraction": 1 - (int(coded.mask.sum()) + n_copied) / n_samples if n_samples else 0.0,
         "copies": len(repeated) if repeated is not None else 0,
         "copied_samples": n_copied,
@@ -89,6 +85,41 @@ def summary(data: bytes) -> dict:
     return out
 
 
+def _head_fields(data: bytes, h: values.Header) -> dict:
+    """The file's size and what its HEAD says."""
+    return {
+        "bytes": len(data),
+        "format_version": f"{h.format_major}.{h.format_minor}",
+        "frames": h.n_frames,
+        "markers": h.n_markers,
+        "rate_hz": h.rate,
+        "duration_s": h.n_frames / h.rate,
+        "first_frame": h.first_frame,
+        "units": h.units,
+    }
+
+
+def _stored_summary(data: bytes) -> dict:
+    """:func:`summary` of a stored file (FILE): its HEAD and what its C3D holds."""
+    motion = source.read_stored(data, None)
+    h = stored.open_file(data)[0]
+    n_samples = h.n_frames * h.n_markers
+    n_source = len(motion.extras.layout.file_bytes()) if motion.extras.layout is not None else 0
+    chunk_bytes = {c.type: len(c.payload) + container.CHUNK_OVERHEAD for c in container.iter_chunks(data)}
+    return {
+        **_head_fields(data, h),
+        "missing_fraction": 1 - int(np.isfinite(motion.points).all(axis=2).sum()) / n_samples,
+        "model": "stored",
+        "rmse_mm": 0.0,
+        "max_error_mm": 0.0,
+        "source_c3d": "byte for byte",
+        "chunks": chunk_bytes,
+        "ratio_float32": n_samples * XYZ * FLOAT32_BYTES / len(data),
+        "source_bytes": n_source,
+        "ratio_source": n_source / len(data),
+    }
+
+
 def _source_c3d(parsed) -> str:
     """What the file gives back of a source C3D: "byte for byte", "layout" (lossy coordinates) or "none"."""
     layout = next((c for c in parsed.chunks if c.type == layoutchunk.LAYOUT), None)
@@ -120,22 +151,14 @@ def render(info: dict, name: str) -> str:
         f"missing   {100 * info['missing_fraction']:.1f} % of samples"
         + (
             f"; {info['copied_samples']} samples copied from other markers or frames ({info['copies']} copies)"
-            if info["copies"]
-            else ""
-        ),
-        f"model     {info['model']}: {info['shape_basis']} shape basis Ks = {info['ks']}, "
-        f"{info['segments']} DCT segment(s) of <= {info['segment_frames']} frames"
-        + (" (DCT of each valid run)" if info["mask_adaptive_runs"] else "")
-        + ", "
-        f"Kt <= {info['kt_max']} (mean {info['kt_mean']:.1f}), alpha = {info['alpha']:.3f}, "
-        f"{info['coefficients']} coefficients",
-        f"steps     coefficients {info['coef_step_mm']:.4g} mm, mean {info['mean_step_mm']:.4g} mm"
-        + (
-            f", basis {info['basis_step_range'][0]:.3g}..{info['basis_step_range'][1]:.3g}"
-            if "basis_step_range" in info
+            if info.get("copies")
             else ""
         ),
     ]
+    if info["model"] == "stored":
+        lines.append("model     none: the source file itself, LZMA2-coded (FILE), smaller than the model's file")
+    else:
+        lines += _model_lines(info)
     if "rmse_mm" in info:
         target = f" (target RMSE {info['target_rmse_mm']:g} mm)" if "target_rmse_mm" in info else ""
         if "target_bytes" in info:
@@ -151,6 +174,24 @@ def render(info: dict, name: str) -> str:
         ratio += f", {info['ratio_source']:.1f}x the source file ({info['source_bytes']} bytes)"
     lines.append(ratio)
     return "\n".join(lines)
+
+
+def _model_lines(info: dict) -> list[str]:
+    """The model and steps lines of :func:`render` (a file coded by the model)."""
+    return [
+        f"model     {info['model']}: {info['shape_basis']} shape basis Ks = {info['ks']}, "
+        f"{info['segments']} DCT segment(s) of <= {info['segment_frames']} frames"
+        + (" (DCT of each valid run)" if info["mask_adaptive_runs"] else "")
+        + ", "
+        f"Kt <= {info['kt_max']} (mean {info['kt_mean']:.1f}), alpha = {info['alpha']:.3f}, "
+        f"{info['coefficients']} coefficients",
+        f"steps     coefficients {info['coef_step_mm']:.4g} mm, mean {info['mean_step_mm']:.4g} mm"
+        + (
+            f", basis {info['basis_step_range'][0]:.3g}..{info['basis_step_range'][1]:.3g}"
+            if "basis_step_range" in info
+            else ""
+        ),
+    ]
 
 
 def worst_line(label: str, marker: int, frame: int, spike: bool) -> str:

@@ -6,9 +6,11 @@ never make the reader allocate or read beyond its input.
 
 from __future__ import annotations
 
+import lzma
 import math
 import struct
 
+import numpy as np
 import zstandard
 
 from ..errors import FormatError
@@ -215,3 +217,82 @@ def decompress_exact(
     if len(out) != size:
         raise FormatError(f"{what}: {len(out)} bytes, expected {size}", offset=offset, chunk=chunk)
     return out
+
+
+# --------------------------------------------------------------------------- packed strings (§18)
+
+#: Packed byte strings: stored, one zstd frame, or one raw LZMA2 stream (dictionary LZMA_DICT bytes).
+PACK_STORED, PACK_ZSTD, PACK_LZMA2 = 0, 1, 2
+LZMA_DICT = 1 << 23
+#: The smallest dictionary liblzma takes.
+LZMA_MIN_DICT = 1 << 12
+#: An LZMA2 stream holds at most this many bytes per packed byte (plus one): a decoder's allocation bound.
+LZMA_MAX_RATIO = 1 << 16
+_LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "dict_size": LZMA_DICT}]
+#: The encoder's LZMA2 settings: xz -9e's; ``pack(..., tuned=True)`` tries these literal and
+#: position contexts too (lc, pb; a stream's chunks carry them, so a decoder needs only the dictionary).
+_LZMA_PRESET = 9 | lzma.PRESET_EXTREME
+_LZMA_DEFAULT = ((3, 2),)
+_LZMA_TUNED = ((3, 2), (3, 0), (0, 0), (4, 0))
+
+
+def _lzma2(blob: bytes, lc: int, pb: int) -> bytes:
+    """A raw LZMA2 stream of ``blob``, its dictionary the power of two that holds it (the same bytes as
+    with LZMA_DICT; liblzma's match finder for 2^23 bytes takes about 100 MB and 15 ms to set up)."""
+    dictionary = min(LZMA_DICT, max(LZMA_MIN_DICT, 1 << max(len(blob) - 1, 0).bit_length()))
+    filters = [{"id": lzma.FILTER_LZMA2, "preset": _LZMA_PRESET, "dict_size": dictionary, "lc": lc, "pb": pb}]
+    return lzma.compress(blob, format=lzma.FORMAT_RAW, filters=filters)
+
+
+def pack(w: ByteWriter, blob: bytes, *, tuned: bool = False) -> None:
+    """u8 method, varint size, varint packed length, packed bytes: the smallest of the three methods
+    (``tuned``: of several LZMA2 settings too)."""
+    candidates = [(PACK_STORED, blob)]
+    if blob:
+        candidates.append((PACK_ZSTD, compress(blob)))
+        candidates += [(PACK_LZMA2, _lzma2(blob, lc, pb)) for lc, pb in (_LZMA_TUNED if tuned else _LZMA_DEFAULT)]
+    method, packed = min(candidates, key=lambda c: (len(c[1]), c[0]))
+    w.u8(method)
+    w.varint(len(blob))
+    w.varint(len(packed))
+    w.raw(packed)
+
+
+def unpack(r: ByteReader, limit: int, what: str) -> bytes:
+    """A packed string of at most ``limit`` bytes (what :func:`pack` writes)."""
+    method = r.u8(f"{what} packing")
+    size = r.varint(f"{what} size", limit)
+    n = r.varint(f"{what} packed length", r.remaining())
+    at = r.offset
+    packed = bytes(r.take(n, what))
+    if method == PACK_STORED:
+        if n != size:
+            raise r.error(f"{what}: stored length {n} is not its size {size}")
+        return packed
+    if method == PACK_ZSTD:
+        return decompress_exact(packed, size, what, offset=at, chunk=r.chunk)
+    if method == PACK_LZMA2:
+        if size > (n + 1) * LZMA_MAX_RATIO:
+            raise FormatError(f"{what}: {size} bytes from {n} packed", offset=at, chunk=r.chunk)
+        d = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=_LZMA_FILTERS)
+        try:
+            out = d.decompress(packed, max_length=size)
+        except lzma.LZMAError as exc:
+            raise FormatError(f"{what} is not an LZMA2 stream: {exc}", offset=at, chunk=r.chunk) from exc
+        if len(out) != size or not d.eof or d.unused_data:
+            raise FormatError(f"{what}: the LZMA2 stream does not hold exactly {size} bytes", offset=at, chunk=r.chunk)
+        return out
+    raise r.error(f"unknown packing {method} of {what}")
+
+
+def byte_planes(words: np.ndarray) -> bytes:
+    """Words as byte planes, least significant byte first (each plane compresses on its own)."""
+    b = np.ascontiguousarray(words).astype(words.dtype.newbyteorder("<")).view(np.uint8)
+    return b.reshape(-1, words.dtype.itemsize).T.tobytes()
+
+
+def from_byte_planes(blob: bytes, dtype: np.dtype, n: int) -> np.ndarray:
+    """The ``n`` words of ``dtype`` that :func:`byte_planes` wrote as ``blob``."""
+    size = np.dtype(dtype).itemsize
+    b = np.frombuffer(blob, dtype=np.uint8).reshape(size, n).T
+    return np.ascontiguousarray(b).view(np.dtype(dtype).newbyteorder("<")).ravel().astype(dtype)

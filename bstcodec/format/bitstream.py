@@ -20,8 +20,8 @@ from ..coding.tablemodel import N_BANDS, P_START, TableModel
 from ..errors import FormatError, UsageError
 from ..model import runs
 from ..motion import XYZ
-from . import container
-from .binary import ByteReader, ByteWriter, compress, decompress_exact
+from . import container, labels
+from .binary import ByteReader, ByteWriter
 from .coefficients import coef_payload, coefficients_beside, gain_table, read_coef_chunks, run_cells
 from .values import (
     BACKGROUND_SEGMENT_BYTES,
@@ -47,7 +47,6 @@ from .values import (
     MASK,
     MAX_EXPANSION,
     MAX_FRAMES,
-    MAX_LABEL_BYTES,
     MAX_MARKERS,
     MAX_STEP_EXPONENT,
     MAX_UNITS_BYTES,
@@ -95,11 +94,11 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
         return coded.chunk_cache
     shared = {} if coded.shared_chunks is None else coded.shared_chunks
     if LABELS not in shared:
-        shared[LABELS] = _labels_payload(coded.labels)
+        shared[LABELS] = labels.payload(coded.labels)
     if MASK not in shared:
         shared[MASK] = _mask_payload(coded.mask)
     chunks = [
-        (container.HEAD, _head_payload(coded.header)),
+        (container.HEAD, head_payload(coded.header)),
         (LABELS, shared[LABELS]),
         (MODEL, _model_payload(coded)),
         (MASK, shared[MASK]),
@@ -118,7 +117,8 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
     return chunks
 
 
-def _head_payload(h: Header) -> bytes:
+def head_payload(h: Header) -> bytes:
+    """HEAD (§4) of ``h``, in this encoder's format version."""
     integer_rate, integer_scale = _head_integer(h.rate), _head_integer(h.mm_per_unit)
     varint_first = abs(h.first_frame) < HEAD_FIRST_LIMIT
     w = ByteWriter()
@@ -147,17 +147,6 @@ def zigzag(n: int) -> int:
 def unzigzag(z: int) -> int:
     """Inverse of :func:`zigzag`."""
     return z // 2 if z % 2 == 0 else -(z + 1) // 2
-
-
-def _labels_payload(labels: list[str]) -> bytes:
-    raw = ByteWriter()
-    for label in labels:
-        raw.text(label)
-    blob = raw.getvalue()
-    w = ByteWriter()
-    w.varint(len(blob))
-    w.raw(compress(blob))
-    return w.getvalue()
 
 
 def _deltas(values: np.ndarray, start: int) -> np.ndarray:
@@ -372,11 +361,11 @@ def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> Parse
     for single in (container.HEAD, LABELS, MODEL, MASK, SHAPE, *sorted(EXTRA_CHUNK_TYPES)):
         if len(by_type.get(single, [])) > 1:
             raise FormatError(f"more than one {single} chunk", offset=by_type[single][1].offset - 8, chunk=single)
-    header = _read_head(by_type[container.HEAD][0])
+    header = read_head(by_type[container.HEAD][0])
     if "CLAY" in by_type and header.format_major < LAYOUT_MAJOR:
         raise FormatError("a file before 4.0 cannot hold CLAY", chunk="CLAY")
     _check_expansion(header, len(data))
-    labels = _read_labels(by_type[LABELS][0], header.n_markers)
+    marker_labels = labels.read(by_type[LABELS][0], header.n_markers, header.format_major)
     mdl = _read_model(by_type[MODEL][0], header)
     n_modelled = len(mdl["modelled"])
     lengths = mdl["lengths"]
@@ -421,7 +410,7 @@ def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> Parse
     stats = _read_stats(by_type[STATS][-1]) if STATS in by_type else None
     coded = Coded(
         header=header,
-        labels=labels,
+        labels=marker_labels,
         modelled=mdl["modelled"],
         mask=mask,
         coef_step=mdl["coef_step"],
@@ -462,7 +451,8 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
     parsed.segments = wanted
 
 
-def _read_head(chunk: container.Chunk) -> Header:
+def read_head(chunk: container.Chunk) -> Header:
+    """The HEAD chunk's header (§4), of any readable major."""
     r = chunk.reader()
     major, minor = r.u16("format major version"), r.u16("format minor version")
     if major not in READABLE_MAJORS:
@@ -506,16 +496,6 @@ def _check_expansion(header: Header, file_size: int) -> None:
             f"HEAD declares {header.n_frames} frames x {header.n_markers} markers, "
             f"implausible for a {file_size}-byte file"
         )
-
-
-def _read_labels(chunk: container.Chunk, n_markers: int) -> list[str]:
-    r = chunk.reader()
-    size = r.varint("labels size", n_markers * (MAX_LABEL_BYTES + 2))
-    blob = decompress_exact(bytes(r.rest()), size, "labels", offset=chunk.offset, chunk=chunk.type)
-    lr = ByteReader(blob, chunk.offset, chunk.type)
-    labels = [lr.text("label", MAX_LABEL_BYTES) for _ in range(n_markers)]
-    lr.expect_end("labels")
-    return labels
 
 
 def _check_tables(r: ByteReader, values, what: str) -> None:

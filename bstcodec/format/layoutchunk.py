@@ -9,27 +9,20 @@ the missing samples, and every other word that differs from its prediction.
 
 from __future__ import annotations
 
-import lzma
 from dataclasses import replace
 
 import numpy as np
 
-from ..errors import FormatError
 from ..io.c3dlayout import MISSING_FIELD, POINT_WORDS, SourceLayout, fourth_fields, fourth_words, predicted_words
 from ..io.c3draw import PROCESSORS, float32_to_words
 from ..motion import XYZ
-from .binary import VARINT_LIMIT, ByteReader, ByteWriter, compress, decompress_exact
+from .binary import VARINT_LIMIT, ByteReader, ByteWriter, byte_planes, from_byte_planes, pack, unpack
 
 LAYOUT = "CLAY"
 #: Flags: bit 0, every word of the source is kept (the file decodes to its source byte for byte);
 #: bit 1, the C3D parameters and header events are read from the prefix (no PARM, no evnt chunk).
 FLAG_EXACT, FLAG_PARAMETERS = 1, 2
 FLAGS = FLAG_EXACT | FLAG_PARAMETERS
-#: Packed byte strings: stored, one zstd frame, or one raw LZMA2 stream (dictionary LZMA_DICT bytes).
-PACK_STORED, PACK_ZSTD, PACK_LZMA2 = 0, 1, 2
-LZMA_DICT = 1 << 23
-_LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "dict_size": LZMA_DICT}]
-_LZMA_ENCODE = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "dict_size": LZMA_DICT}]
 #: Largest prefix (255 blocks of parameters after up to 255 blocks of header and gap) and tail.
 MAX_PREFIX_BYTES = 1 << 18
 MAX_TAIL_BYTES = 1 << 28
@@ -37,60 +30,6 @@ MAX_TAIL_BYTES = 1 << 28
 #: Hidden words mode: the words, their differences along time, or none stored (lossy: NaN or 0 words).
 HIDDEN_RAW, HIDDEN_DELTA, HIDDEN_ZERO = 0, 1, 2
 STORAGE_INTEGER, STORAGE_FLOAT = 0, 1
-
-
-# --------------------------------------------------------------------------- packed strings
-
-
-def _pack(w: ByteWriter, blob: bytes) -> None:
-    """u8 method, varint size, varint packed length, packed bytes: the smallest of the three methods."""
-    candidates = [(PACK_STORED, blob)]
-    if blob:
-        candidates.append((PACK_ZSTD, compress(blob)))
-        candidates.append((PACK_LZMA2, lzma.compress(blob, format=lzma.FORMAT_RAW, filters=_LZMA_ENCODE)))
-    method, packed = min(candidates, key=lambda c: (len(c[1]), c[0]))
-    w.u8(method)
-    w.varint(len(blob))
-    w.varint(len(packed))
-    w.raw(packed)
-
-
-def _unpack(r: ByteReader, limit: int, what: str) -> bytes:
-    method = r.u8(f"{what} packing")
-    size = r.varint(f"{what} size", limit)
-    n = r.varint(f"{what} packed length", r.remaining())
-    at = r.offset
-    packed = bytes(r.take(n, what))
-    if method == PACK_STORED:
-        if n != size:
-            raise r.error(f"{what}: stored length {n} is not its size {size}")
-        return packed
-    if method == PACK_ZSTD:
-        return decompress_exact(packed, size, what, offset=at, chunk=LAYOUT)
-    if method == PACK_LZMA2:
-        if size > (n + 1) * (1 << 16):
-            raise FormatError(f"{what}: {size} bytes from {n} packed", offset=at, chunk=LAYOUT)
-        d = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=_LZMA_FILTERS)
-        try:
-            out = d.decompress(packed, max_length=size)
-        except lzma.LZMAError as exc:
-            raise FormatError(f"{what} is not an LZMA2 stream: {exc}", offset=at, chunk=LAYOUT) from exc
-        if len(out) != size or not d.eof or d.unused_data:
-            raise FormatError(f"{what}: the LZMA2 stream does not hold exactly {size} bytes", offset=at, chunk=LAYOUT)
-        return out
-    raise r.error(f"unknown packing {method} of {what}")
-
-
-def _planes(words: np.ndarray) -> bytes:
-    """Words as byte planes, least significant byte first (each plane compresses on its own)."""
-    b = np.ascontiguousarray(words).astype(words.dtype.newbyteorder("<")).view(np.uint8)
-    return b.reshape(-1, words.dtype.itemsize).T.tobytes()
-
-
-def _unplanes(blob: bytes, dtype: np.dtype, n: int) -> np.ndarray:
-    size = np.dtype(dtype).itemsize
-    b = np.frombuffer(blob, dtype=np.uint8).reshape(size, n).T
-    return np.ascontiguousarray(b).view(np.dtype(dtype).newbyteorder("<")).ravel().astype(dtype)
 
 
 # --------------------------------------------------------------------------- writing
@@ -109,10 +48,10 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
     w.u8(layout.processor)
     w.u8(STORAGE_INTEGER if layout.integer else STORAGE_FLOAT)
     w.varint(layout.analog_words)
-    _pack(w, layout.prefix)
-    _pack(w, layout.tail)
+    pack(w, layout.prefix)
+    pack(w, layout.tail)
     fields, odd = fourth_fields(layout)
-    _pack(w, _planes(np.ascontiguousarray(fields.T)))
+    pack(w, byte_planes(np.ascontiguousarray(fields.T)))
     missing = ~np.isfinite(points_mm).all(axis=-1)
     predicted = _predicted(layout, points_mm, analogs, fields, missing)
     # A lossy file keeps no coordinate word of a missing sample (they decode as NaN words, 0 in an
@@ -128,7 +67,7 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
         packed = []
         for mode, values in ((HIDDEN_RAW, series[hidden]), (HIDDEN_DELTA, delta[hidden])):
             trial = ByteWriter()
-            _pack(trial, _planes(values))
+            pack(trial, byte_planes(values))
             packed.append((len(trial.getvalue()), mode, trial.getvalue()))
         _, mode, blob = min(packed)  # (the stored words on a tie)
         best = (mode, blob)
@@ -146,8 +85,8 @@ def payload(layout: SourceLayout, points_mm: np.ndarray, analogs: np.ndarray | N
     e.varint(len(positions))
     for gap in np.diff(np.concatenate([[-1], positions])) - 1:
         e.varint(int(gap))
-    e.raw(_planes(layout.words.ravel()[positions]))
-    _pack(w, e.getvalue())
+    e.raw(byte_planes(layout.words.ravel()[positions]))
+    pack(w, e.getvalue())
     return w.getvalue()
 
 
@@ -175,8 +114,8 @@ def read(payload_bytes: bytes, offset: int, template: dict, points_mm: np.ndarra
     analogs = np.zeros((0, 0)) if analogs is None else analogs
     if n_analog * n_frames != analogs.size:
         raise r.error(f"{n_analog} analog words per frame do not hold the {analogs.size} decoded samples")
-    prefix = _unpack(r, MAX_PREFIX_BYTES, "prefix")
-    tail = _unpack(r, MAX_TAIL_BYTES, "tail")
+    prefix = unpack(r, MAX_PREFIX_BYTES, "prefix")
+    tail = unpack(r, MAX_TAIL_BYTES, "tail")
     integer = storage == STORAGE_INTEGER
     dtype = np.dtype(np.uint16 if integer else np.uint32)
     n_words = POINT_WORDS * n_points + n_analog
@@ -193,10 +132,10 @@ def read(payload_bytes: bytes, offset: int, template: dict, points_mm: np.ndarra
         mm_per_unit=template["mm_per_unit"],
         analog_scaling=template["analog_scaling"],
     )
-    fields_blob = _unpack(r, 2 * n_frames * n_points, "residual/camera fields")
+    fields_blob = unpack(r, 2 * n_frames * n_points, "residual/camera fields")
     if len(fields_blob) != 2 * n_frames * n_points:
         raise r.error("the residual/camera fields are not one per sample")
-    fields = _unplanes(fields_blob, np.uint16, n_frames * n_points).reshape(n_points, n_frames).T
+    fields = from_byte_planes(fields_blob, np.uint16, n_frames * n_points).reshape(n_points, n_frames).T
     if not integer and (fields > MISSING_FIELD).any():
         raise r.error("a float residual/camera field above the missing field")
     missing = ~np.isfinite(points_mm).all(axis=-1)
@@ -208,18 +147,18 @@ def read(payload_bytes: bytes, offset: int, template: dict, points_mm: np.ndarra
         word = 0 if integer else int(float32_to_words(np.array([np.nan], dtype=np.float32), processor)[0])
         hidden, mode = np.full(n_hidden, word, dtype=dtype), HIDDEN_RAW
     else:
-        hidden_blob = _unpack(r, n_hidden * dtype.itemsize, "hidden coordinate words")
+        hidden_blob = unpack(r, n_hidden * dtype.itemsize, "hidden coordinate words")
         if len(hidden_blob) != n_hidden * dtype.itemsize:
             raise r.error("the hidden coordinate words are not three per missing sample")
-        hidden = _unplanes(hidden_blob, dtype, n_hidden)
+        hidden = from_byte_planes(hidden_blob, dtype, n_hidden)
     words = _predicted(layout, points_mm, analogs, fields, missing)
-    exceptions = ByteReader(_unpack(r, 9 * words.size + 16, "exceptions"), r.offset, LAYOUT)
+    exceptions = ByteReader(unpack(r, 9 * words.size + 16, "exceptions"), r.offset, LAYOUT)
     count = exceptions.varint("exception count", words.size)
     gaps = np.array([exceptions.varint("exception gap", words.size) for _ in range(count)], dtype=np.int64)
     positions = np.cumsum(gaps + 1) - 1
     if count and positions[-1] >= words.size:
         raise r.error("an exception position is past the data")
-    values = _unplanes(bytes(exceptions.take(count * dtype.itemsize, "exception words")), dtype, count)
+    values = from_byte_planes(bytes(exceptions.take(count * dtype.itemsize, "exception words")), dtype, count)
     exceptions.expect_end("exceptions")
     r.expect_end("CLAY chunk")
     flat = words.ravel()
@@ -258,8 +197,8 @@ def read_prefix(
     if n_analog * shape[0] != n_samples:
         raise r.error(f"{n_analog} analog words per frame do not hold the {n_samples} decoded samples")
     word = 2 if storage == STORAGE_INTEGER else 4
-    prefix = _unpack(r, MAX_PREFIX_BYTES, "prefix")
-    return prefix, shape[0] * (POINT_WORDS * shape[1] + n_analog) * word, _unpack(r, MAX_TAIL_BYTES, "tail")
+    prefix = unpack(r, MAX_PREFIX_BYTES, "prefix")
+    return prefix, shape[0] * (POINT_WORDS * shape[1] + n_analog) * word, unpack(r, MAX_TAIL_BYTES, "tail")
 
 
 def _fill_hidden(words: np.ndarray, n_points: int, missing: np.ndarray, hidden: np.ndarray, mode: int) -> None:

@@ -17,11 +17,11 @@ from ..model import runs
 from ..model.bases import block_diagonal, householder_basis
 from ..motion import XYZ
 
-FORMAT_MAJOR = 5
+FORMAT_MAJOR = 6
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
 #: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR);
-#: 5.0 adds EXAC kind 3 (FLOAT32_LATTICE_MAJOR).
-READABLE_MAJORS = (2, 3, 4, 5)
+#: 5.0 adds EXAC kind 3 (FLOAT32_LATTICE_MAJOR); 6.0 the stored file (FILE, format/stored.py).
+READABLE_MAJORS = (2, 3, 4, 5, 6)
 FORMAT_MINOR = 0
 #: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
 SHARED_MAJOR = 3
