@@ -442,3 +442,21 @@ def test_check_options_refuses_what_encode_refuses_without_any_data():
         with pytest.raises(UsageError) as encoded:
             bstcodec.encode(motion, **wrong)
         assert str(checked.value) == str(encoded.value)
+
+
+@pytest.mark.parametrize("rmse", [1.0, 2.0])
+def test_a_static_recording_spends_its_budget_on_the_mean(rmse, monkeypatch):
+    """Markers that do not move (a probe at rest, 0.3 mm of noise): the file keeps the mean alone, whose
+    step takes the whole budget instead of the step rule's share; smaller than without that, within it."""
+    rng = np.random.default_rng(7)
+    points = rng.uniform(-800, 800, (1, 30, 3)) + rng.normal(0, 0.3, (200, 30, 3))
+    motion = bstcodec.Motion(points, [f"m{i}" for i in range(30)], 100.0)
+    data = bstcodec.encode(motion, rmse=rmse)
+    achieved = bstcodec.error_of(motion, bstcodec.decode(data))[0]
+    assert 0.6 * rmse < achieved <= rmse
+    monkeypatch.setattr(budget.Solver, "_mean_only", lambda self, best, target: best)
+    rule = bstcodec.encode(motion, rmse=rmse)
+    assert len(data) < len(rule) and bstcodec.error_of(motion, bstcodec.decode(rule))[0] < achieved
+    paper = bstcodec.encode(motion, rmse=rmse, model="paper")  # (the paper's model keeps its rule)
+    monkeypatch.undo()
+    assert bstcodec.encode(motion, rmse=rmse, model="paper") == paper

@@ -22,7 +22,7 @@ from ..errors import BudgetError, UsageError
 from ..format import bitstream
 from ..format.values import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
 from . import bilinear
-from .encoder import Plan, coef_error, finish, prepare, reconstruct, sum_of_squares
+from .encoder import Plan, coef_error, finish, largest_mean_step, prepare, reconstruct, sum_of_squares
 from .quantisation import ROUND_NEAREST, representable_step
 
 #: The paper's default share of shape basis vectors ("20-80").
@@ -154,7 +154,8 @@ class ModelChoice:
     ``runs`` lets the auto model code the identity basis by mask-adaptive runs
     when samples are missing; ``groups`` lets it try one PCA basis per subject
     (:func:`marker_groups`), and ``shared`` one basis for subjects with the same
-    marker set (:func:`shared_sources`).
+    marker set (:func:`shared_sources`); ``mean_alone`` a recording that moves less than its budget as
+    its mean alone (:meth:`Solver._mean_only`).
     """
 
     kind: str = "auto"
@@ -166,6 +167,7 @@ class ModelChoice:
     runs: bool = True
     groups: bool = True
     shared: bool = True
+    mean_alone: bool = True
 
 
 class EnergyHistogram:
@@ -323,7 +325,24 @@ class Solver:
         smallest = min(r.size for r in solved)
         # The refill moves sizes by a few percent: every candidate that close to the smallest is refilled.
         close = [r for r in solved if r.size <= smallest * (1 + REFILL_CANDIDATE_MARGIN)]
-        return min((self._finish(r, target) for r in close), key=lambda r: r.size)
+        return self._mean_only(min((self._finish(r, target) for r in close), key=lambda r: r.size), target)
+
+    def _mean_only(self, best: Result, target: float) -> Result:
+        """``best``, or the auto model's file of the mean alone (no coefficient) when the recording moves
+        so little that it meets ``target`` and is smaller: the mean's step then takes the whole budget
+        (the step rule leaves the mean MEAN_ERROR_SHARE of it, for the coefficients' sake)."""
+        if self.choice.kind != "auto" or not self.choice.mean_alone or best.plan.runs:
+            return best
+        step = largest_mean_step(self.analysis, best.coded.shape.mean_step, target)
+        if step is None:
+            return best
+        plan = Plan(segment=best.plan.segment, shape=SHAPE_IDENTITY, kt=0)
+        stage = prepare(self.analysis, plan, best.coded.coef_step, target, mean_step=step)
+        candidate = finish(stage, best.coded.coef_step, self.header, self.labels)
+        recon = reconstruct(candidate)
+        err = self.analysis.squared_error(recon)
+        size = len(bitstream.write(candidate))
+        return Result(candidate, size, err, recon, plan) if err <= target and size < best.size else best
 
     def resolve(self, best: Result, rmse: float) -> Result:
         """:meth:`solve_rmse` for a tighter ``rmse``, keeping the plan ``best`` was solved with."""

@@ -52,6 +52,11 @@ NONZERO_BITS = 2.5
 BASIS_ENTRY_BITS = 2.0
 #: Largest share of the error budget the mean shape's quantisation may take.
 MEAN_ERROR_SHARE = 0.05
+#: A file of the mean alone takes a mean step within this factor of the rule's, found to this ratio.
+MEAN_STEP_SPAN = 1 << 20
+MEAN_STEP_TOLERANCE = 1.01
+#: Frames at a time in a pass over the samples that should not copy the recording.
+MOMENT_ROWS = 4096
 #: Default dead-zone rounding offset of the coefficient quantiser (0.5 = nearest).
 DEADZONE_ROUNDING = 0.4
 
@@ -335,6 +340,51 @@ def coef_error(stage: Stage, step: float) -> float:
 def sum_of_squares(a: np.ndarray) -> float:
     """Sum of squares of a 1-D or 2-D array."""
     return float(np.einsum("ij,ij->", a, a) if a.ndim == 2 else np.einsum("i,i->", a, a))
+
+
+def largest_mean_step(analysis: bilinear.Analysis, start: float, target: float) -> float | None:
+    """The largest mean step (within MEAN_STEP_SPAN of ``start``, either way) whose mean alone, every
+    frame the mean shape, keeps the squared error on the valid samples within ``target``; None when
+    none does. Bisected on the exact error, from each column's valid count n, mean c and squared
+    deviation E: a mean m errs by E + n (m - c)^2 in its column."""
+    n, c, deviation = _column_moments(analysis)
+    if deviation > target:
+        return None
+
+    def fits(step: float) -> bool:
+        step = representable_step(analysis.mean, step)
+        mean = quantise(analysis.mean, step) * step
+        return deviation + float(n @ (mean - c) ** 2) <= target
+
+    lo = start
+    while not fits(lo):
+        lo /= 2
+        if lo < start / MEAN_STEP_SPAN:
+            return None
+    hi = lo
+    while hi < start * MEAN_STEP_SPAN and fits(hi * 2):
+        hi *= 2
+    lo, hi = hi, hi * 2
+    while hi / lo > MEAN_STEP_TOLERANCE:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return representable_step(analysis.mean, lo)
+
+
+def _column_moments(analysis: bilinear.Analysis) -> tuple[np.ndarray, np.ndarray, float]:
+    """(valid count, valid mean) per column, and the squared deviation from those means summed over
+    every valid sample: two passes over MOMENT_ROWS frames at a time."""
+    x, valid = analysis.x, analysis.valid_coords
+    n = valid.sum(axis=0).astype(np.float64)
+    total = np.zeros(analysis.dim)
+    for a in range(0, analysis.n_frames, MOMENT_ROWS):
+        total += np.where(valid[a : a + MOMENT_ROWS], x[a : a + MOMENT_ROWS], 0.0).sum(axis=0)
+    c = np.divide(total, n, out=np.zeros_like(total), where=n > 0)
+    deviation = 0.0
+    for a in range(0, analysis.n_frames, MOMENT_ROWS):
+        d = np.where(valid[a : a + MOMENT_ROWS], x[a : a + MOMENT_ROWS] - c, 0.0)
+        deviation += float(np.einsum("ij,ij->", d, d))
+    return n, c, deviation
 
 
 def finish(
