@@ -1,0 +1,78 @@
+"""Sweep one of the encoder's step rules and print the file sizes it gives (issue 28's A/B).
+
+    python tools/rule_sweep.py rounding 0.4,0.3,0.35,0.45
+    python tools/rule_sweep.py basis_factor 1,0.7,1.4,2 --recordings qualisys,vicon_analogs,optotrak
+
+A rule is a default of :class:`bstcodec.model.encoder.Plan` (``rounding``: the coefficient
+quantiser's dead-zone offset; ``basis_factor``: the basis columns' step factor). Each value is
+set as the default, and each recording's points (without analogs and parameters) are encoded at
+0.5, 1 and 2 mm without copy search. Printed: the sizes per value, and the geometric mean of
+(size with the first value) / (size with this one): above 1, this value gives smaller files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import warnings
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
+
+import bstcodec  # noqa: E402
+from bstcodec.model import encoder  # noqa: E402
+
+SHARED = ROOT.parent / "shared" / "data" / "mocap"
+TARGETS_MM = (0.5, 1.0, 2.0)
+RULES = ("rounding", "basis_factor")
+
+
+def set_default(rule: str, value: float) -> None:
+    """Make ``value`` the default of the Plan field ``rule``."""
+    names = [f.name for f in dataclasses.fields(encoder.Plan) if f.default is not dataclasses.MISSING]
+    defaults = list(encoder.Plan.__init__.__defaults__)
+    defaults[names.index(rule)] = value
+    encoder.Plan.__init__.__defaults__ = tuple(defaults)
+
+
+def sizes(motions: list[bstcodec.Motion]) -> list[int]:
+    """Bytes of every recording at every target."""
+    return [len(bstcodec.encode(m, rmse=t, find_copies=False)) for m in motions for t in TARGETS_MM]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("rule", choices=RULES)
+    parser.add_argument("values", help="comma-separated values, the first the reference")
+    parser.add_argument("--recordings", help="comma-separated names in ../shared/data/mocap (default: all)")
+    args = parser.parse_args(argv)
+    paths = (
+        [SHARED / f"{name}.c3d" for name in args.recordings.split(",")]
+        if args.recordings
+        else sorted(SHARED.glob("*.c3d"))
+    )
+    motions = []
+    for path in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            motion = bstcodec.read(path)
+        motion.extras = None
+        motions.append(motion)
+    values = [float(v) for v in args.values.split(",")]
+    results = {}
+    for value in values:
+        set_default(args.rule, value)
+        results[value] = sizes(motions)
+    reference = results[values[0]]
+    print(f"{args.rule}: {len(paths)} recordings x {len(TARGETS_MM)} targets")
+    for value in values:
+        gain = math.exp(sum(math.log(a / b) for a, b in zip(reference, results[value], strict=True)) / len(reference))
+        print(f"  {value:g}: {sum(results[value])} bytes in all, reference / this = {gain:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
