@@ -6,7 +6,8 @@
 The base is the bundled Optotrak sample cut to its first frames and markers,
 written by ``bstcodec.write`` as C3D, TRC, CSV, ``.npy``, ``.npz`` and ``.h5``.
 Each mutant (bit flips, a truncation, inserted bytes, or boundary bytes in the
-first KiB, the formats' headers; formats in turn) is read with
+first KiB, the formats' headers; formats in turn; a ``.bst`` one is a C3D mutant stored in a
+``.bst``, spec §19, whose decode reads it as a C3D) is read with
 ``bstcodec.read(path, rate=100)`` in a forked child under a time limit and an
 address-space cap. The read must return a Motion or raise a
 :class:`bstcodec.BstError` (warnings are allowed: a damaged file may be read
@@ -33,10 +34,15 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
+from bstcodec.format import container, stored  # noqa: E402
+from bstcodec.format.bitstream import read_head  # noqa: E402
+from bstcodec.format.values import Header  # noqa: E402
 from bstcodec.io.samples import SMALL_SAMPLE  # noqa: E402
 
-#: Suffixes of the base files: every format ``bstcodec.read`` takes but ``.bst`` (tools/fuzz/ has its own).
-SUFFIXES = (".c3d", ".trc", ".csv", ".npy", ".npz", ".h5")
+#: Suffixes of the base files: every format ``bstcodec.read`` takes; a ``.bst`` mutant is a mutant of the
+#: C3D stored in a ``.bst`` (FILE, spec §19: its decode reads the C3D; tools/fuzz/ fuzzes the others).
+STORED = ".bst"
+SUFFIXES = (".c3d", ".trc", ".csv", ".npy", ".npz", ".h5", STORED)
 #: Frames and markers of the base recording (small, so that a read takes milliseconds).
 BASE_FRAMES, BASE_MARKERS = 6, 3
 #: Frame rate given to the readers (.npy holds none).
@@ -66,13 +72,29 @@ def base_files(directory: Path) -> dict[str, bytes]:
         units=full.units,
     )
     out = {}
-    for suffix in SUFFIXES:
+    for suffix in (s for s in SUFFIXES if s != STORED):
         path = directory / f"base{suffix}"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", bstcodec.DataLossWarning)
             bstcodec.write(motion, path)
         out[suffix] = path.read_bytes()
+    out[STORED] = out[".c3d"]  # (mutated as a C3D, then stored: see stored_file)
     return out
+
+
+def stored_file(c3d_bytes: bytes, head: Header) -> bytes:
+    """A stored ``.bst`` (spec §19) holding ``c3d_bytes`` behind ``head`` (the base C3D's HEAD, so that a
+    mutant the C3D reader still reads decodes, and one it reads otherwise is refused against HEAD)."""
+    return stored.file(head, stored.payload(c3d_bytes, 0, 0, 0, (stored.FILTER_NONE,)))
+
+
+def _stored_head(c3d_bytes: bytes, directory: Path) -> Header:
+    path = directory / "head.c3d"
+    path.write_bytes(c3d_bytes)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data = bstcodec.encode(bstcodec.read(path), lossless=True)
+    return read_head(next(container.iter_chunks(data)))
 
 
 def mutant(kind: str, base: bytes, rng: random.Random) -> bytes:
@@ -149,11 +171,13 @@ def run(count: int, seed: int, keep: Path | None = None) -> list[Result]:
     with tempfile.TemporaryDirectory(prefix="bstc-input-mut-") as tmp:
         work = Path(tmp)
         bases = base_files(work)
+        head = _stored_head(bases[".c3d"], work)
         for i in range(count):
             suffix = SUFFIXES[i % len(SUFFIXES)]
             kind = KINDS[(i // len(SUFFIXES)) % len(KINDS)]
             path = work / f"mutant{suffix}"
-            path.write_bytes(mutant(kind, bases[suffix], rng))
+            data = mutant(kind, bases[suffix], rng)
+            path.write_bytes(stored_file(data, head) if suffix == STORED else data)
             result = Result(suffix, kind, isolated_outcome(path))
             results.append(result)
             if result.problem and keep is not None:
