@@ -460,3 +460,21 @@ def test_a_static_recording_spends_its_budget_on_the_mean(rmse, monkeypatch):
     paper = bstcodec.encode(motion, rmse=rmse, model="paper")  # (the paper's model keeps its rule)
     monkeypatch.undo()
     assert bstcodec.encode(motion, rmse=rmse, model="paper") == paper
+
+
+@given(seed=seeds, dim=st.integers(1, 60), share=st.floats(0.0, 1.0))
+def test_a_basis_built_in_numpy_is_lapacks(seed, dim, share):
+    """householder_basis: the reflections applied in numpy (small bases) and by LAPACK's dorgqr (large
+    ones) give the same orthonormal basis."""
+    from unittest import mock
+
+    from bstcodec.model import bases
+
+    rng = np.random.default_rng(seed)
+    ks = max(1, round(share * dim))
+    coords = [rng.normal(size=dim - j) for j in range(ks)]
+    small = bases.householder_basis(coords, dim)
+    with mock.patch.object(bases, "LAPACK_WORK", -1):
+        large = bases.householder_basis(coords, dim)
+    np.testing.assert_allclose(small, large, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(small.T @ small, np.eye(ks), rtol=0, atol=1e-12)

@@ -24,6 +24,9 @@ from .. import threads
 #: What a transform costs per sample, in multiply-adds of a matrix product (how
 #: :func:`bstcodec.threads.run_parts` weighs work): about 6 ns against 0.05 ns on a 2-core AMD EPYC.
 DCT_WORK_PER_SAMPLE = 100
+#: Bases of at most this many multiply-adds (D Ks^2) are built in numpy, larger ones by LAPACK: numpy
+#: takes 2 ms for 165 x 53 (55 markers), 145 ms against LAPACK's 57 ms for 1000 x 300.
+LAPACK_WORK = 1 << 25
 
 
 def _split_axis(x: np.ndarray, axis: int) -> int | None:
@@ -224,12 +227,12 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     The D x D product is never formed: with R_j the reflection (acting on rows
     j..D-1) that maps e_j to the unit x_j, the basis is R_0 R_1 ... R_{Ks-1}
     applied to the first Ks columns of the identity, in O(D Ks) memory and
-    O(D Ks^2) time: one LAPACK ``dorgqr`` call (the reflections in its
-    ``I - tau v v^T`` form), or right to left in numpy when a reflection has
-    no such form (its first entry is 0).
+    O(D Ks^2) time: right to left in numpy up to LAPACK_WORK multiply-adds (a
+    motion-capture basis: milliseconds, where importing scipy.linalg takes a
+    third of a second), else one LAPACK ``dorgqr`` call (the reflections in its
+    ``I - tau v v^T`` form), which is 2-5 times faster on large bases but has
+    no form for a reflection whose first entry is 0.
     """
-    import scipy.linalg.lapack
-
     ks = len(coords)
     if ks == 0:
         return np.eye(dim, 0)
@@ -241,8 +244,10 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     w[:, 0] -= 1.0
     norm = np.einsum("ij,ij->i", w, w)
     head = w[:, 0]
-    if ((head == 0.0) & (norm > 0.0)).any():  # a reflection LAPACK's form (v[0] = 1) cannot hold
+    if dim * ks * ks <= LAPACK_WORK or ((head == 0.0) & (norm > 0.0)).any():  # (LAPACK's v[0] = 1 cannot hold it)
         return _reflect_columns(w, norm, dim)
+    import scipy.linalg.lapack
+
     # LAPACK's H = I - tau v v^T with v = w / w[0] and tau = 2 w[0]^2 / |w|^2 is the same reflection.
     used = norm > 0.0
     v = w / np.where(used, head, 1.0)[:, None]  # rows without a reflection are zero
