@@ -178,9 +178,15 @@ def smaller_stored(out: bytes, header: Header, layout: SourceLayout) -> bytes:
 
 
 def read_stored(data: bytes, frames: slice | None) -> Motion:
-    """The recording of a stored file: its C3D, read as :func:`bstcodec.io.c3d.read_c3d` reads one
-    (frames ``frames`` only, without layout, when given), checked against its HEAD."""
+    """The recording of a stored file (frames ``frames`` only, without layout, when given)."""
     header, source, _ = stored.open_file(data)
+    motion = stored_recording(header, source)
+    return motion if frames is None else _frames_of(motion, frames)
+
+
+def stored_recording(header: Header, source: bytes) -> Motion:
+    """The recording of a stored file's C3D ``source``, read as :func:`bstcodec.io.c3d.read_c3d` reads
+    one, checked against its ``header``."""
     fd, name = tempfile.mkstemp(suffix=".c3d")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -199,9 +205,7 @@ def read_stored(data: bytes, frames: slice | None) -> Motion:
             f"units {got[4]!r}) is not the recording HEAD describes",
             chunk=stored.STORED,
         )
-    if frames is None:
-        return motion
-    return _frames_of(motion, frames)
+    return motion
 
 
 def _frames_of(motion: Motion, frames: slice) -> Motion:

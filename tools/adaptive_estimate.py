@@ -32,6 +32,7 @@ sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
 from bstcodec.format import bitstream, container  # noqa: E402
+from bstcodec.format.values import COEFFICIENTS, FLAG_RUNS  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "mocap"
 BENCH_JSON = ROOT / "docs" / "bench" / "bench.json"
@@ -75,15 +76,16 @@ def segment_bits(q: np.ndarray, counts: dict) -> float:
 
 def estimate(data: bytes) -> tuple[int, float] | None:
     """(COEF bytes, estimated bytes) of a file; None when its coefficients are mask-adaptive runs."""
-    coded = bitstream.read(data).coded
-    if coded.flags & bstcodec.format.values.FLAG_RUNS:
+    parsed = bitstream.read(data)
+    coded = parsed.coded
+    if coded.flags & FLAG_RUNS:
         return None
-    coef_bytes = sum(len(c.payload) + container.CHUNK_OVERHEAD for c in container.iter_chunks(data) if c.type == "COEF")
+    coef_chunks = [c for c in parsed.chunks if c.type == COEFFICIENTS]
+    coef_bytes = sum(len(c.payload) + container.CHUNK_OVERHEAD for c in coef_chunks)
     counts: dict = {}
     bits = sum(segment_bits(np.asarray(seg.q), counts) for seg in coded.segments if seg.q is not None and seg.q.size)
-    n_chunks = sum(1 for c in container.iter_chunks(data) if c.type == "COEF")
     gains = sum(8 * len(seg.gains) for seg in coded.segments)  # (the segments' table gains, about a byte each)
-    return coef_bytes, (bits + gains) / 8 + n_chunks * container.CHUNK_OVERHEAD
+    return coef_bytes, (bits + gains) / 8 + len(coef_chunks) * container.CHUNK_OVERHEAD
 
 
 def best_peers() -> dict[tuple[str, float], int]:

@@ -101,11 +101,11 @@ def _head_fields(data: bytes, h: values.Header) -> dict:
 
 def _stored_summary(data: bytes) -> dict:
     """:func:`summary` of a stored file (FILE): its HEAD and what its C3D holds."""
-    motion = source.read_stored(data, None)
-    h = stored.open_file(data)[0]
+    h, source_bytes, chunks = stored.open_file(data)
+    motion = source.stored_recording(h, source_bytes)
     n_samples = h.n_frames * h.n_markers
-    n_source = len(motion.extras.layout.file_bytes()) if motion.extras.layout is not None else 0
-    chunk_bytes = {c.type: len(c.payload) + container.CHUNK_OVERHEAD for c in container.iter_chunks(data)}
+    n_source = len(source_bytes)
+    chunk_bytes = {c.type: len(c.payload) + container.CHUNK_OVERHEAD for c in chunks}
     return {
         **_head_fields(data, h),
         "missing_fraction": 1 - int(np.isfinite(motion.points).all(axis=2).sum()) / n_samples,

@@ -238,7 +238,8 @@ _LZMA_TUNED = ((3, 2), (3, 0), (0, 0), (4, 0))
 
 def _lzma2(blob: bytes, lc: int, pb: int) -> bytes:
     """A raw LZMA2 stream of ``blob``, its dictionary the power of two that holds it (the same bytes as
-    with LZMA_DICT; liblzma's match finder for 2^23 bytes takes about 100 MB and 15 ms to set up)."""
+    with LZMA_DICT, whose match finder liblzma allocates and clears in full: tens of MB a call, which
+    ``tests/test_stream.py``'s memory bound caught)."""
     dictionary = min(LZMA_DICT, max(LZMA_MIN_DICT, 1 << max(len(blob) - 1, 0).bit_length()))
     filters = [{"id": lzma.FILTER_LZMA2, "preset": _LZMA_PRESET, "dict_size": dictionary, "lc": lc, "pb": pb}]
     return lzma.compress(blob, format=lzma.FORMAT_RAW, filters=filters)

@@ -10,6 +10,8 @@ of 54 ``Marker_n`` labels 29 instead of 93 (``optotrak``). Before 6.0: one zstd 
 
 from __future__ import annotations
 
+import os
+
 from ..errors import FormatError
 from .binary import ByteReader, ByteWriter, decompress_exact, pack, unpack
 from .container import Chunk
@@ -87,9 +89,7 @@ def _front_codes(encoded: list[bytes]) -> bytes:
         if label == next_number(previous):
             w.varint(NEXT_NUMBER)
         else:
-            shared = 0
-            while shared < min(len(label), len(previous)) and label[shared] == previous[shared]:
-                shared += 1
+            shared = len(os.path.commonprefix([label, previous]))
             w.varint(shared + 1)
             w.varint(len(label) - shared)
             w.raw(label[shared:])

@@ -105,16 +105,15 @@ def is_stored(data: bytes) -> bool:
     return data[second + 4 : second + 8] == STORED.encode()
 
 
-def open_file(data: bytes) -> tuple[Header, bytes, list[str]]:
-    """(HEAD, the source bytes, the ancillary chunks' types) of a stored file."""
+def open_file(data: bytes) -> tuple[Header, bytes, list[container.Chunk]]:
+    """(HEAD, the source bytes, every chunk) of a stored file."""
     chunks = list(container.iter_chunks(data))
     if len(chunks) < 3 or chunks[0].type != container.HEAD or chunks[1].type != STORED:
         raise FormatError("a stored file is HEAD, FILE, ancillary chunks, BEND")
     header = read_head(chunks[0])
     if header.format_major < STORED_MAJOR:
         raise FormatError(f"a file of format {header.format_major}.x cannot hold FILE", chunk=STORED)
-    others = chunks[2:-1]
-    critical = next((c for c in others if c.critical), None)
+    critical = next((c for c in chunks[2:-1] if c.critical), None)
     if critical is not None:
         raise FormatError(f"a stored file cannot hold {critical.type}", offset=critical.offset - 8, chunk=critical.type)
-    return header, read(chunks[1]), [c.type for c in others]
+    return header, read(chunks[1]), chunks

@@ -24,8 +24,8 @@ from .. import threads
 #: What a transform costs per sample, in multiply-adds of a matrix product (how
 #: :func:`bstcodec.threads.run_parts` weighs work): about 6 ns against 0.05 ns on a 2-core AMD EPYC.
 DCT_WORK_PER_SAMPLE = 100
-#: Bases of at most this many multiply-adds (D Ks^2) are built in numpy, larger ones by LAPACK: numpy
-#: takes 2 ms for 165 x 53 (55 markers), 145 ms against LAPACK's 57 ms for 1000 x 300.
+#: Bases of at most this many multiply-adds (D Ks^2) are built in numpy, larger ones by LAPACK, whose
+#: import costs more than numpy's loop on a motion-capture basis (docs/speed.md has the timings).
 LAPACK_WORK = 1 << 25
 
 
@@ -228,10 +228,10 @@ def householder_basis(coords: list[np.ndarray], dim: int) -> np.ndarray:
     j..D-1) that maps e_j to the unit x_j, the basis is R_0 R_1 ... R_{Ks-1}
     applied to the first Ks columns of the identity, in O(D Ks) memory and
     O(D Ks^2) time: right to left in numpy up to LAPACK_WORK multiply-adds (a
-    motion-capture basis: milliseconds, where importing scipy.linalg takes a
-    third of a second), else one LAPACK ``dorgqr`` call (the reflections in its
-    ``I - tau v v^T`` form), which is 2-5 times faster on large bases but has
-    no form for a reflection whose first entry is 0.
+    motion-capture basis, where importing scipy.linalg costs more than the
+    loop), else one LAPACK ``dorgqr`` call (the reflections in its
+    ``I - tau v v^T`` form), which has no form for a reflection whose first
+    entry is 0.
     """
     ks = len(coords)
     if ks == 0:

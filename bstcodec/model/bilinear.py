@@ -27,6 +27,8 @@ FILL_COLUMN_BATCH = 8
 #: A reconstruction bounded in magnitude below this is finite (far below the largest float64, 2**1024:
 #: rounding cannot cross it); above it, :func:`synthesize` checks it sample by sample.
 FINITE_BOUND = 2.0**1000
+#: Frames at a time in a pass over the samples that should not copy the recording (:attr:`Analysis.valid_moments`).
+MOMENT_ROWS = 4096
 
 
 @dataclass
@@ -67,6 +69,22 @@ class Analysis:
     @cached_property
     def mean(self) -> np.ndarray:
         return self.x.mean(axis=0) if self.n_frames else np.zeros(self.dim)
+
+    @cached_property
+    def valid_moments(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(valid count, valid mean) per column, and the squared deviation from those means summed over
+        every valid sample: two passes over MOMENT_ROWS frames at a time (no copy of the recording)."""
+        x, valid = self.x, self.valid_coords
+        n = valid.sum(axis=0).astype(np.float64)
+        total = np.zeros(self.dim)
+        for a in range(0, self.n_frames, MOMENT_ROWS):
+            total += np.where(valid[a : a + MOMENT_ROWS], x[a : a + MOMENT_ROWS], 0.0).sum(axis=0)
+        c = np.divide(total, n, out=np.zeros_like(total), where=n > 0)
+        deviation = 0.0
+        for a in range(0, self.n_frames, MOMENT_ROWS):
+            d = np.where(valid[a : a + MOMENT_ROWS], x[a : a + MOMENT_ROWS] - c, 0.0)
+            deviation += float(np.einsum("ij,ij->", d, d))
+        return n, c, deviation
 
     @cached_property
     def centred(self) -> np.ndarray:

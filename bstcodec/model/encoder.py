@@ -55,8 +55,6 @@ MEAN_ERROR_SHARE = 0.05
 #: A file of the mean alone takes a mean step within this factor of the rule's, found to this ratio.
 MEAN_STEP_SPAN = 1 << 20
 MEAN_STEP_TOLERANCE = 1.01
-#: Frames at a time in a pass over the samples that should not copy the recording.
-MOMENT_ROWS = 4096
 #: Default dead-zone rounding offset of the coefficient quantiser (0.5 = nearest).
 DEADZONE_ROUNDING = 0.4
 
@@ -347,7 +345,7 @@ def largest_mean_step(analysis: bilinear.Analysis, start: float, target: float) 
     frame the mean shape, keeps the squared error on the valid samples within ``target``; None when
     none does. Bisected on the exact error, from each column's valid count n, mean c and squared
     deviation E: a mean m errs by E + n (m - c)^2 in its column."""
-    n, c, deviation = _column_moments(analysis)
+    n, c, deviation = analysis.valid_moments
     if deviation > target:
         return None
 
@@ -369,22 +367,6 @@ def largest_mean_step(analysis: bilinear.Analysis, start: float, target: float) 
         mid = math.sqrt(lo * hi)
         lo, hi = (mid, hi) if fits(mid) else (lo, mid)
     return representable_step(analysis.mean, lo)
-
-
-def _column_moments(analysis: bilinear.Analysis) -> tuple[np.ndarray, np.ndarray, float]:
-    """(valid count, valid mean) per column, and the squared deviation from those means summed over
-    every valid sample: two passes over MOMENT_ROWS frames at a time."""
-    x, valid = analysis.x, analysis.valid_coords
-    n = valid.sum(axis=0).astype(np.float64)
-    total = np.zeros(analysis.dim)
-    for a in range(0, analysis.n_frames, MOMENT_ROWS):
-        total += np.where(valid[a : a + MOMENT_ROWS], x[a : a + MOMENT_ROWS], 0.0).sum(axis=0)
-    c = np.divide(total, n, out=np.zeros_like(total), where=n > 0)
-    deviation = 0.0
-    for a in range(0, analysis.n_frames, MOMENT_ROWS):
-        d = np.where(valid[a : a + MOMENT_ROWS], x[a : a + MOMENT_ROWS] - c, 0.0)
-        deviation += float(np.einsum("ij,ij->", d, d))
-    return n, c, deviation
 
 
 def finish(
