@@ -112,7 +112,7 @@ def test_identity_basis_is_not_solved_when_the_pca_proxy_is_far_better():
     solver = budget.Solver(model.analyse(points), header, [""] * markers, budget.ModelChoice())
     plans = solver._auto_plans(1.0 * frames * markers)
     assert {plan.shape for plan, _, _ in plans} == {SHAPE_STORED}
-    assert 1 <= len(plans) <= budget.PLAN_CANDIDATES
+    assert 1 <= len(plans) <= budget.PLAN_CANDIDATES + 1  # (and an adaptive segmentation)
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -75,6 +75,8 @@ COPIES_CASE = 870
 COPY_LAG = -10
 COPY_OFFSET_MM = (250.0, -125.5, 0.0)
 SHARED_CASE = 880
+#: Seed of the vector whose segments have lengths of their own (adaptive segmentation).
+ADAPTIVE_CASE = 890
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -135,7 +137,8 @@ def _v2_cases() -> list[dict]:
 
 
 def _v3_cases() -> list[dict]:
-    """Format 3.0: a marker that copies another one 10 frames later, and two subjects sharing a basis."""
+    """Format 3.0: a marker that copies another one 10 frames later, and two subjects sharing a basis;
+    then (any version) segments of several lengths."""
     rng = _rng(COPIES_CASE)
     pts = _walk(80, 3, rng) + rng.normal(0, 0.2, (80, 3, 3))
     pts[10:, 2] = pts[:70, 0] + np.array(COPY_OFFSET_MM)
@@ -157,7 +160,18 @@ def _v3_cases() -> list[dict]:
         options=dict(rmse=0.3, segment=16),
         shape_kind=bstcodec.format.values.SHAPE_SHARED,
     )
-    return [copied, shared]
+    rng = _rng(ADAPTIVE_CASE)
+    t = np.arange(256)[:, None, None]
+    pts = _walk(1, 3, rng) + rng.normal(0, 0.05, (256, 3, 3))
+    pts = pts + np.where((t >= 128) & (t < 160), 60 * np.sin(2 * np.pi * t / rng.uniform(6, 9, (1, 3, 3))), 0.0)
+    adaptive = dict(
+        name="adaptive-segments",
+        about="segments of several lengths (§6): markers at rest but for a fast movement in frames 128-159",
+        motion=bstcodec.Motion(pts, ["p", "q", "r"], 100.0),
+        options=dict(rmse=0.5),
+        distinct_lengths=3,
+    )
+    return [copied, shared, adaptive]
 
 
 def twin_subjects(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
@@ -938,6 +952,9 @@ def _check_case(case: dict, data: bytes, decoded: bstcodec.Motion) -> None:
         raise RuntimeError(f"{case['name']}: the encoder wrote no {case['chunk']} chunk")
     if "shape_kind" in case and bstcodec.format.bitstream.read(data).coded.shape.kind != case["shape_kind"]:
         raise RuntimeError(f"{case['name']}: the encoder chose another shape basis kind")
+    lengths = bstcodec.format.bitstream.read(data).coded.segment_lengths if "distinct_lengths" in case else []
+    if len(set(np.asarray(lengths).tolist())) < case.get("distinct_lengths", 0):
+        raise RuntimeError(f"{case['name']}: the encoder chose fewer distinct segment lengths")
     if case.get("ties") and not _exact_ties(data):
         raise RuntimeError(f"{case['name']}: EXAC lists no tie any more: choose another seed")
     if case.get("exact") and not np.array_equal(decoded.points, case["motion"].points, equal_nan=True):

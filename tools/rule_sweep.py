@@ -1,11 +1,15 @@
-"""Sweep one of the encoder's step rules and print the file sizes it gives (issue 28's A/B).
+"""Sweep one of the encoder's step rules or choices and print the file sizes it gives (issue 28's A/B).
 
     python tools/rule_sweep.py rounding 0.4,0.3,0.35,0.45
     python tools/rule_sweep.py basis_factor 1,0.7,1.4,2 --recordings qualisys,vicon_analogs,optotrak
+    python tools/rule_sweep.py adaptive 1,0
+    python tools/rule_sweep.py rdo 1,0
 
 A rule is a default of :class:`bstcodec.model.encoder.Plan` (``rounding``: the coefficient
-quantiser's dead-zone offset; ``basis_factor``: the basis columns' step factor). Each value is
-set as the default, and each recording's points (without analogs and parameters) are encoded at
+quantiser's dead-zone offset; ``basis_factor``: the basis columns' step factor) or, 1 or 0, of
+:class:`bstcodec.model.budget.ModelChoice` (``adaptive``: adaptive segment lengths beside the
+uniform ones; ``rdo``: the chosen plan solved again with the rate–distortion quantiser). Each value
+is set as the default, and each recording's points (without analogs and parameters) are encoded at
 0.5, 1 and 2 mm without copy search. Printed: the sizes per value, and the geometric mean of
 (size with the first value) / (size with this one): above 1, this value gives smaller files.
 """
@@ -23,19 +27,26 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
-from bstcodec.model import encoder  # noqa: E402
+from bstcodec.model import budget, encoder  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "mocap"
 TARGETS_MM = (0.5, 1.0, 2.0)
-RULES = ("rounding", "basis_factor")
+#: Each rule and the class whose default it is.
+RULES = {
+    "rounding": encoder.Plan,
+    "basis_factor": encoder.Plan,
+    "adaptive": budget.ModelChoice,
+    "rdo": budget.ModelChoice,
+}
 
 
 def set_default(rule: str, value: float) -> None:
-    """Make ``value`` the default of the Plan field ``rule``."""
-    names = [f.name for f in dataclasses.fields(encoder.Plan) if f.default is not dataclasses.MISSING]
-    defaults = list(encoder.Plan.__init__.__defaults__)
-    defaults[names.index(rule)] = value
-    encoder.Plan.__init__.__defaults__ = tuple(defaults)
+    """Make ``value`` the default of the field ``rule`` (a bool for ModelChoice's)."""
+    owner = RULES[rule]
+    names = [f.name for f in dataclasses.fields(owner) if f.default is not dataclasses.MISSING]
+    defaults = list(owner.__init__.__defaults__)
+    defaults[names.index(rule)] = bool(value) if owner is budget.ModelChoice else value
+    owner.__init__.__defaults__ = tuple(defaults)
 
 
 def sizes(motions: list[bstcodec.Motion]) -> list[int]:

@@ -12,18 +12,31 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
 from .. import threads
+from ..coding import tablemodel
 from ..errors import BudgetError, UsageError
 from ..format import bitstream
 from ..format.values import SHAPE_IDENTITY, SHAPE_STORED, Coded, Header
 from . import bilinear
-from .encoder import Plan, coef_error, finish, largest_mean_step, prepare, reconstruct, sum_of_squares
+from .encoder import (
+    Plan,
+    coef_error,
+    finish,
+    largest_mean_step,
+    prepare,
+    rdo_quantise,
+    rdo_tables,
+    reconstruct,
+    segment_lengths_of,
+    sum_of_squares,
+)
 from .quantisation import ROUND_NEAREST, representable_step
+from .segmentation import adaptive_lengths
 
 #: The paper's default share of shape basis vectors ("20-80").
 PAPER_ALPHA = 0.2
@@ -63,6 +76,12 @@ PRUNING_RETRIES = 20
 REFERENCE_DRIFT = 1.5
 #: Candidate DCT segment lengths of the default model (plus one global DCT).
 SEGMENT_LENGTHS = (32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048)
+#: Leaf lengths of the adaptive segmentations' dyadic trees (:mod:`bstcodec.model.segmentation`,
+#: the cheaper tree is kept): 8, 16, 32 ... and 12, 24, 48 ... frames.
+ADAPTIVE_BASES = (8, 12)
+#: The adaptive segmentations are pruned at the best uniform length's step guess times each of these
+#: (the guess runs 5-40 % above the step solved; the lengths move with it).
+ADAPTIVE_STEP_FACTORS = (1.0, 0.8)
 #: Per basis kind, the segment lengths whose rate proxy is within this share of
 #: the best are solved exactly (at most PLAN_CANDIDATES of them): the proxy
 #: ignores the gaps, and real sizes differ by several % between close ranks.
@@ -142,6 +161,8 @@ class Result:
     sq_error: float
     reconstruction: np.ndarray
     plan: Plan
+    #: The solver of the analysis it was solved on (a refill's), to solve its plan again.
+    solver: Solver | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -155,7 +176,9 @@ class ModelChoice:
     when samples are missing; ``groups`` lets it try one PCA basis per subject
     (:func:`marker_groups`), and ``shared`` one basis for subjects with the same
     marker set (:func:`shared_sources`); ``mean_alone`` a recording that moves less than its budget as
-    its mean alone (:meth:`Solver._mean_only`).
+    its mean alone (:meth:`Solver._mean_only`); ``adaptive`` segment lengths of its own beside the
+    uniform ones (:meth:`Solver._adaptive_plan`); ``rdo`` the chosen plan solved again with the
+    rate–distortion quantiser (:meth:`Solver._finish`).
     """
 
     kind: str = "auto"
@@ -168,6 +191,8 @@ class ModelChoice:
     groups: bool = True
     shared: bool = True
     mean_alone: bool = True
+    adaptive: bool = True
+    rdo: bool = True
 
 
 class EnergyHistogram:
@@ -259,15 +284,20 @@ class Solver:
         """The centred data on the exact PCA basis."""
         return threads.matmul(self.analysis.centred, self.analysis.pca[1])
 
-    def full_coefs(self, shape: int, length: int) -> np.ndarray:
-        """Coefficients on the exact basis (PCA or identity) for segments of ``length``."""
+    def _data(self, shape: int) -> np.ndarray:
+        """What the shape kind transforms: the centred data on the exact PCA basis, or itself."""
+        return self._projected if shape == SHAPE_STORED else self.analysis.centred
+
+    def full_coefs(self, shape: int, length: int | tuple[int, ...]) -> np.ndarray:
+        """Coefficients on the exact basis (PCA or identity) for segments of ``length`` (a
+        uniform length, or the lengths themselves: :attr:`Plan.segmentation`)."""
         key = (shape, length)
         if key not in self._full:
-            w = self._projected if shape == SHAPE_STORED else self.analysis.centred
-            self._full[key] = bilinear.transform(w, bilinear.segment_lengths(self.analysis.n_frames, length))
+            lengths = segment_lengths_of(self.analysis.n_frames, length)
+            self._full[key] = bilinear.transform(self._data(shape), lengths)
         return self._full[key]
 
-    def histogram(self, shape: int, length: int) -> EnergyHistogram:
+    def histogram(self, shape: int, length: int | tuple[int, ...]) -> EnergyHistogram:
         """Energy histogram of the coefficients of ``full_coefs(shape, length)``.
 
         Above HIST_SAMPLES coefficients it is estimated from every n-th column
@@ -276,7 +306,7 @@ class Solver:
         """
         key = (shape, length)
         if key not in self._hist:
-            w = self._projected if shape == SHAPE_STORED else self.analysis.centred
+            w = self._data(shape)
             stride = max(1, w.size // HIST_SAMPLES)
             if key in self._full or stride == 1:
                 self._hist[key] = EnergyHistogram(self.full_coefs(shape, length))
@@ -284,7 +314,7 @@ class Solver:
                 if shape not in self._columns:  # the same columns for every length
                     self._columns[shape] = np.ascontiguousarray(w[:, ::stride])
                 columns = self._columns[shape]
-                sample = bilinear.transform(columns, bilinear.segment_lengths(self.analysis.n_frames, length))
+                sample = bilinear.transform(columns, segment_lengths_of(self.analysis.n_frames, length))
                 self._hist[key] = EnergyHistogram(sample, w.shape[1] / sample.shape[1])
         return self._hist[key]
 
@@ -336,7 +366,7 @@ class Solver:
         step = largest_mean_step(self.analysis, best.coded.shape.mean_step, target)
         if step is None:
             return best
-        plan = Plan(segment=best.plan.segment, shape=SHAPE_IDENTITY, kt=0)
+        plan = Plan(segment=self.analysis.n_frames, shape=SHAPE_IDENTITY, kt=0)  # (an empty segment costs its head)
         stage = prepare(self.analysis, plan, best.coded.coef_step, target, mean_step=step)
         candidate = finish(stage, best.coded.coef_step, self.header, self.labels)
         recon = reconstruct(candidate)
@@ -350,9 +380,18 @@ class Solver:
         return self._finish(self._solve(best.plan, target, best.coded.coef_step), target)
 
     def _finish(self, best: Result, target: float) -> Result:
+        """``best`` refilled when samples are missing, then its plan solved with the rate–distortion
+        quantiser (:meth:`_solve` with ``rdo``), whichever file is smaller."""
         if 1 - self._valid_share >= REFILL_MIN_MISSING and not best.plan.runs:  # runs do not code the gaps
             best = self._refill(best, target)
-        return best
+        if best.plan.paper or not self.choice.rdo:
+            return best
+        solver = best.solver or self
+        try:
+            polished = solver._solve(best.plan, target, best.coded.coef_step, rdo=True)
+        except BudgetError:
+            return best
+        return polished if polished.size < best.size else best
 
     def _paper_fallback(self, target: float) -> Result | None:
         """Larger paper models, when gaps make truncation cost more on valid samples than estimated."""
@@ -368,7 +407,7 @@ class Solver:
         plan = best.plan
         for _ in range(FILL_PASSES):
             solver = Solver(self.analysis.refilled(best.reconstruction), self.header, self.labels, self.choice)
-            guess = solver.histogram(plan.shape, plan.segment).step_for(target / self._valid_share)
+            guess = solver.histogram(plan.shape, plan.segmentation).step_for(target / self._valid_share)
             try:
                 result = solver._solve(plan, target, guess)
             except BudgetError:
@@ -378,8 +417,9 @@ class Solver:
             best = result
         return best
 
-    def _solve(self, plan: Plan, target: float, guess: float, expected: float = 0.0) -> Result:
-        """Largest step meeting ``target`` for ``plan``, verified by reconstruction."""
+    def _solve(self, plan: Plan, target: float, guess: float, expected: float = 0.0, rdo: bool = False) -> Result:
+        """Largest step meeting ``target`` for ``plan``, verified by reconstruction; with ``rdo``, of the
+        rate–distortion quantiser (:meth:`_rdo`) rather than the dead-zone one."""
         a = self.analysis
         share = 1.0 if plan.runs else self._valid_share  # runs: coef_error is the error on valid samples
         stage = self._stage(plan, guess, target / share, expected)
@@ -395,7 +435,8 @@ class Solver:
                     stage, step = moved, self._search_step(moved, target / share, step)
                 except BudgetError:
                     pass
-            coded = finish(stage, step, self.header, self.labels)
+            step, levels, all_err = self._rdo(stage, target / share, step) if rdo else (step, None, None)
+            coded = finish(stage, step, self.header, self.labels, levels=levels)
             # On a long recording the file is written (its size is needed when the error holds, as
             # it mostly does) in another thread while this one reconstructs.
             written = threads.Background(bitstream.write, coded) if self._in_two_threads else None
@@ -403,10 +444,10 @@ class Solver:
             err = a.squared_error(recon)
             if err <= target:
                 size = len(written.result() if written is not None else bitstream.write(coded))
-                return Result(coded, size, err, recon, plan)
+                return Result(coded, size, err, recon, plan, self)
             if written is not None:
                 written.wait()  # (its size is not needed; the thread is free for the next candidate)
-            all_err = coef_error(stage, step)
+            all_err = coef_error(stage, step) if all_err is None else all_err
             share = max(err / all_err * SHARE_MARGIN, share * SHARE_MARGIN) if all_err > 0 else share * 2
             guess = step
         raise BudgetError("the RMSE budget cannot be met (the model cannot reach it)")
@@ -418,7 +459,7 @@ class Solver:
         model's truncation); the quantised basis and mean may add at most
         OUTSIDE_SHARE of the rest.
         """
-        full = self.full_coefs(plan.shape, plan.segment) if not plan.paper and plan.shape == SHAPE_STORED else None
+        full = self.full_coefs(plan.shape, plan.segmentation) if not plan.paper and plan.shape == SHAPE_STORED else None
         allowed = expected + OUTSIDE_SHARE * (target_all - expected)
         stage = prepare(self.analysis, plan, reference, target_all, full)
         for _ in range(PRUNING_RETRIES):
@@ -429,8 +470,28 @@ class Solver:
             stage = prepare(self.analysis, plan, reference, target_all, full)
         return stage
 
-    def _search_step(self, stage, target_all: float, guess: float) -> float:
-        """Largest step with coef_error <= target_all, to within STEP_TOLERANCE.
+    def _rdo(self, stage, target_all: float, step: float) -> tuple[float, np.ndarray | None, float]:
+        """The step, levels and error over all entries of the rate–distortion quantiser
+        (:func:`encoder.rdo_quantise`, under the tables of the dead-zone levels at ``step``) meeting
+        ``target_all``, searched from the dead-zone ``step``; the paper model's rectangular blocks keep
+        the plain quantiser (levels None)."""
+        if stage.plan.paper:
+            return step, None, coef_error(stage, step)
+        tries: dict[float, tuple[np.ndarray, float]] = {}
+        tables = rdo_tables(stage, step)  # (they move little over the search's steps)
+
+        def error(s: float) -> float:
+            tries[s] = rdo_quantise(stage, s, tables)
+            return tries[s][1]
+
+        try:
+            found = self._search_step(stage, target_all, step, error)
+        except BudgetError:
+            return step, None, coef_error(stage, step)
+        return found, *tries[found]
+
+    def _search_step(self, stage, target_all: float, guess: float, error=None) -> float:
+        """Largest step with coef_error (or ``error(step)``) <= target_all, to within STEP_TOLERANCE.
 
         The error grows about as a power of the step: each try is the log-log
         secant of the bracket's ends (extrapolated while one end is missing),
@@ -443,7 +504,8 @@ class Solver:
         peak = stage.magnitudes[1]
         top = peak / (1 - stage.plan.rounding) * (1 + STEP_TOLERANCE) / 2
         top = max(top, self.min_rmse)
-        top_error = coef_error(stage, top)
+        error = error or (lambda s: coef_error(stage, s))
+        top_error = error(top)
         if top_error <= target_all:
             return top
         floor = representable_step(np.array([peak]), 0.0)
@@ -452,7 +514,7 @@ class Solver:
         for _ in range(STEP_ITERATIONS):
             if step < floor:
                 break
-            err = coef_error(stage, step)
+            err = error(step)
             passed = err <= target_all
             if passed and step > lo[0]:
                 lo = (step, err)
@@ -496,6 +558,13 @@ class Solver:
             best = ranked[0][0]
             close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
             kind = [(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close]
+            adaptive = []
+            for factor in ADAPTIVE_STEP_FACTORS:
+                found = self._adaptive_plan(shape, close[0][1], close[0][2] * factor)
+                if found is not None and found not in adaptive:
+                    adaptive.append(found)
+            # First: the basis-per-subject plans below follow the first one's lengths.
+            kind = [(p, close[0][2], 0.0) for p in adaptive] + kind
             if shape == SHAPE_IDENTITY and self.choice.runs and self._valid_share < 1:
                 # Runs pay on long gaps and lose on many short ones in smooth data (a run's DCT
                 # starts afresh): both are solved.
@@ -513,6 +582,19 @@ class Solver:
         if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:
             return plans[0]  # the identity basis cannot win: do not solve it
         return plans[0] + plans[1]
+
+    def _adaptive_plan(self, shape: int, length: int, step: float) -> Plan | None:
+        """The plan of adaptive segment lengths (:func:`segmentation.adaptive_lengths`) for ``shape``, or
+        None when they estimate no smaller than the uniform ``length`` at ``step``."""
+        f = self.analysis.n_frames
+        if not self.choice.adaptive or self.choice.segment or f < 2 * min(ADAPTIVE_BASES):
+            return None
+        plan = Plan(segment=length, shape=shape)
+        groups = (min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+        uniform = segment_lengths_of(f, length)
+        coefs = self.full_coefs(shape, length)
+        chosen = adaptive_lengths(self._data(shape), uniform, coefs, step, plan.rounding, groups, ADAPTIVE_BASES)
+        return None if chosen is None else plan.replace(lengths=tuple(int(n) for n in chosen))
 
     def _rank_lengths(self, shape: int, lengths: list[int], target_all: float) -> list[tuple[float, int, float]]:
         """(rate proxy, length, step guess) of segment lengths, best first, coarse to fine.
@@ -691,7 +773,7 @@ class Solver:
     def _solve_fixed(self, plan: Plan, rmse: float, refill: bool = False) -> Result:
         """The step of ``plan`` for an ``rmse`` budget; with ``refill``, refilled as :meth:`solve_rmse` does."""
         target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
-        guess = self.histogram(plan.shape, plan.segment).step_for(target / self._valid_share)
+        guess = self.histogram(plan.shape, plan.segmentation).step_for(target / self._valid_share)
         result = self._solve(plan, target, guess)
         return self._finish(result, target) if refill else result
 

@@ -38,7 +38,8 @@ from ..format.values import (
 from ..motion import XYZ
 from . import bilinear, runs
 from .bases import block_diagonal
-from .quantisation import basis_exponents, quantise, quantise_basis, representable_step
+from .quantisation import basis_exponents, quantise, quantise_basis, rdo_levels, representable_step
+from .segmentation import truncate_rows
 
 #: Rate–distortion slope used to drop PCA components that do not pay for their
 #: basis column: keep component k only if the squared error it removes exceeds
@@ -57,6 +58,13 @@ MEAN_STEP_SPAN = 1 << 20
 MEAN_STEP_TOLERANCE = 1.01
 #: Default dead-zone rounding offset of the coefficient quantiser (0.5 = nearest).
 DEADZONE_ROUNDING = 0.4
+
+
+def segment_lengths_of(n_frames: int, segmentation: int | tuple[int, ...]) -> np.ndarray:
+    """Segment lengths of ``n_frames`` frames: uniform segments of an int, or the lengths of a tuple."""
+    if isinstance(segmentation, tuple):
+        return np.array(segmentation, dtype=np.int64)
+    return bilinear.segment_lengths(n_frames, segmentation)
 
 
 @dataclass(frozen=True)
@@ -92,6 +100,9 @@ class Plan:
     sources
         With ``groups``: per group 0, or s > 0 when group g uses group g - s's
         basis (one PCA of both groups' data; ``SHAPE_SHARED``).
+    lengths
+        The segment lengths (summing to the frame count) when they are not all ``segment``
+        (:mod:`bstcodec.model.segmentation`); ``segment`` is then the uniform length they came from.
     """
 
     segment: int
@@ -107,10 +118,20 @@ class Plan:
     runs: bool = False
     groups: tuple[int, ...] | None = None
     sources: tuple[int, ...] | None = None
+    lengths: tuple[int, ...] | None = None
 
     @property
     def paper(self) -> bool:
         return self.ks is not None
+
+    @property
+    def segmentation(self) -> int | tuple[int, ...]:
+        """What the segment lengths follow from: ``lengths``, or the uniform ``segment``."""
+        return self.segment if self.lengths is None else self.lengths
+
+    def segment_lengths(self, n_frames: int) -> np.ndarray:
+        """The lengths of the plan's segments of a recording of ``n_frames`` frames."""
+        return segment_lengths_of(n_frames, self.segmentation)
 
     def replace(self, **changes) -> Plan:
         return replace(self, **changes)
@@ -180,7 +201,7 @@ def prepare(
     coefficients on the quantised basis, without another transform (:func:`_on_basis`).
     """
     f, d = analysis.n_frames, analysis.dim
-    lengths = bilinear.segment_lengths(f, plan.segment)
+    lengths = plan.segment_lengths(f)
     if mean_step is None:
         cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
         mean_step = min(plan.mean_factor * reference_step / math.sqrt(f), cap)
@@ -369,30 +390,66 @@ def largest_mean_step(analysis: bilinear.Analysis, start: float, target: float) 
     return representable_step(analysis.mean, lo)
 
 
+def _blocks(stage: Stage, q_all: np.ndarray) -> tuple[runs.Layout | None, list, list]:
+    """The layout, per-segment blocks and table-fitting cells of the levels ``q_all`` (``stage.coefs``'s layout)."""
+    plan, lay = stage.plan, stage.layout
+    if lay is not None and not q_all.any():  # decodes as the mean either way; empty dense segments are smaller
+        blocks = [np.zeros((0, stage.ks), dtype=np.int64) for _ in stage.lengths]
+        return None, blocks, blocks
+    if lay is not None:
+        bounds = np.cumsum(lay.counts)[:-1]
+        blocks = np.split(q_all, bounds)
+        return lay, blocks, list(zip(blocks, np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
+    split = bilinear.split_segments(q_all, stage.lengths)
+    blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [truncate_rows(q) for q in split]
+    return None, blocks, blocks
+
+
+def _fit_tables(stage: Stage, cells: list) -> tuple[tablemodel.TableModel, np.ndarray]:
+    plan = stage.plan
+    return tablemodel.fit(cells, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+
+
+def rdo_tables(stage: Stage, step: float) -> np.ndarray:
+    """The table of each of ``stage.coefs`` (its layout) under the table model fitted to its dead-zone
+    levels at ``step``: the bits :func:`rdo_quantise` weighs."""
+    lay, _, cells = _blocks(stage, quantise(stage.coefs, step, stage.plan.rounding))
+    model, gains = _fit_tables(stage, cells)
+    if lay is not None:
+        bounds = np.cumsum(lay.counts)[:-1]
+        parts = zip(gains, np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True)
+        return np.concatenate([tablemodel.entry_tables(model, g, col, band) for g, col, band in parts])
+    if stage.layout is not None:  # every level 0 (runs need none): any table
+        return np.full(stage.coefs.shape, tablemodel.P_START, dtype=np.uint8)
+    return tablemodel.segment_tables(model, gains, stage.lengths, stage.lengths)
+
+
+def rdo_quantise(stage: Stage, step: float, tables: np.ndarray) -> tuple[np.ndarray, float]:
+    """The levels of ``stage.coefs`` by rate–distortion (:func:`quantisation.rdo_levels` with weight
+    RD_SLOPE, the bits under ``tables``, from :func:`rdo_tables`), and their squared error over all
+    entries (:func:`coef_error`'s measure)."""
+    q = rdo_levels(stage.coefs, step, tables, RD_SLOPE)
+    error = np.abs(stage.coefs) - np.abs(q) * step
+    return q, stage.outside + sum_of_squares(error)
+
+
 def finish(
-    stage: Stage, step: float, header: Header, labels: list[str], tables: tablemodel.TableModel | None = None
+    stage: Stage,
+    step: float,
+    header: Header,
+    labels: list[str],
+    tables: tablemodel.TableModel | None = None,
+    levels: np.ndarray | None = None,
 ) -> Coded:
-    """Quantise the coefficients with ``step`` and choose their tables.
+    """Quantise the coefficients with ``step`` (or take their ``levels``) and choose their tables.
 
     With ``tables`` (a block of a longer recording) only the segment gains are fitted.
     """
     plan = stage.plan
-    q_all = quantise(stage.coefs, step, plan.rounding)
-    lay = stage.layout
-    if lay is not None and not q_all.any():  # decodes as the mean either way; empty dense segments are smaller
-        lay = None
-        blocks = [np.zeros((0, stage.ks), dtype=np.int64) for _ in stage.lengths]
-        cells = blocks
-    elif lay is not None:
-        bounds = np.cumsum(lay.counts)[:-1]
-        blocks = np.split(q_all, bounds)
-        cells = list(zip(blocks, np.split(lay.col, bounds), np.split(lay.band, bounds), strict=True))
-    else:
-        split = bilinear.split_segments(q_all, stage.lengths)
-        blocks = [q[: plan.kt] for q in split] if plan.kt is not None else [_truncate_rows(q) for q in split]
-        cells = blocks
+    q_all = quantise(stage.coefs, step, plan.rounding) if levels is None else levels
+    lay, blocks, cells = _blocks(stage, q_all)
     if tables is None:
-        tables, gains = tablemodel.fit(cells, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
+        tables, gains = _fit_tables(stage, cells)
     else:
         gains = tablemodel.fit_gains(cells, stage.lengths, tables)
     return Coded(
@@ -409,12 +466,6 @@ def finish(
         layout_cache=lay,
         shared_chunks=stage.analysis.shared_chunks(labels),
     )
-
-
-def _truncate_rows(q: np.ndarray) -> np.ndarray:
-    """Keep the rows up to the last non-zero one."""
-    rows = np.flatnonzero(q.any(axis=1))
-    return q[: int(rows[-1]) + 1 if rows.size else 0]
 
 
 def reconstruct(coded: Coded) -> np.ndarray:

@@ -103,8 +103,9 @@ def encode_blocks(motion: Motion, rmse: float, header: Header, choice: ModelChoi
     sample = _block(points, *bounds[0], modelled, fallback).with_model(mean, pca)
     sample_header = Header(sample.n_frames, motion.n_markers, motion.rate)
     # Blocks share one table model and basis and write their own COEF chunks: dense segments, one basis,
-    # and coefficients (a first block at rest must not make the others the mean alone).
-    block_choice = replace(choice, runs=False, groups=False, mean_alone=False)
+    # and coefficients (a first block at rest must not make the others the mean alone), uniform
+    # segments (the first block's lengths fit no other).
+    block_choice = replace(choice, runs=False, groups=False, mean_alone=False, adaptive=False)
     planned = Solver(sample, sample_header, motion.labels, block_choice).solve_rmse(rmse)
     first = planned.coded
     plan = planned.plan.replace(components=first.ks)
