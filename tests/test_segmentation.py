@@ -126,7 +126,7 @@ def test_rate_distortion_error_is_the_levels_error(runs):
     analysis = bilinear.analyse(points)
     plan = Plan(segment=64, shape=SHAPE_IDENTITY, runs=runs)
     stage = prepare(analysis, plan, 1.0, 1.0)
-    q, error = rdo_quantise(stage, 1.5, rdo_tables(stage, 1.5))
+    q, error = rdo_quantise(stage, 1.5, rdo_tables(stage, quantise(stage.coefs, 1.5, 0.4)))
     assert q.shape == stage.coefs.shape
     assert np.isclose(error, stage.outside + float(((stage.coefs - q * 1.5) ** 2).sum()), rtol=1e-12)
 

@@ -4,13 +4,15 @@
     python tools/rule_sweep.py basis_factor 1,0.7,1.4,2 --recordings qualisys,vicon_analogs,optotrak
     python tools/rule_sweep.py adaptive 1,0
     python tools/rule_sweep.py rdo 1,0
+    python tools/rule_sweep.py rdo_weight 0.1155,0.09,0.14,0.17
 
 A rule is a default of :class:`bstcodec.model.encoder.Plan` (``rounding``: the coefficient
 quantiser's dead-zone offset; ``basis_factor``: the basis columns' step factor) or, 1 or 0, of
 :class:`bstcodec.model.budget.ModelChoice` (``adaptive``: adaptive segment lengths beside the
-uniform ones; ``rdo``: the chosen plan solved again with the rate–distortion quantiser). Each value
-is set as the default, and each recording's points (without analogs and parameters) are encoded at
-0.5, 1 and 2 mm without copy search. Printed: the sizes per value, and the geometric mean of
+uniform ones; ``rdo``: the chosen plan solved again with the rate–distortion quantiser) or a constant
+of :mod:`bstcodec.model.encoder` (``rdo_weight``: RDO_WEIGHT, the rate–distortion quantiser's price of
+a bit). Each value is set as the default, and each recording's points (without analogs and
+parameters) are encoded at 0.5, 1 and 2 mm without copy search. Printed: the sizes per value, and the geometric mean of
 (size with the first value) / (size with this one): above 1, this value gives smaller files.
 """
 
@@ -37,12 +39,16 @@ RULES = {
     "basis_factor": encoder.Plan,
     "adaptive": budget.ModelChoice,
     "rdo": budget.ModelChoice,
+    "rdo_weight": encoder,
 }
 
 
 def set_default(rule: str, value: float) -> None:
-    """Make ``value`` the default of the field ``rule`` (a bool for ModelChoice's)."""
+    """Make ``value`` the default of the field ``rule`` (a bool for ModelChoice's), or the constant."""
     owner = RULES[rule]
+    if owner is encoder:
+        setattr(encoder, rule.upper(), value)
+        return
     names = [f.name for f in dataclasses.fields(owner) if f.default is not dataclasses.MISSING]
     defaults = list(owner.__init__.__defaults__)
     defaults[names.index(rule)] = bool(value) if owner is budget.ModelChoice else value

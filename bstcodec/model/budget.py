@@ -35,7 +35,7 @@ from .encoder import (
     segment_lengths_of,
     sum_of_squares,
 )
-from .quantisation import ROUND_NEAREST, representable_step
+from .quantisation import ROUND_NEAREST, quantise, representable_step
 from .segmentation import adaptive_lengths
 
 #: The paper's default share of shape basis vectors ("20-80").
@@ -478,7 +478,9 @@ class Solver:
         if stage.plan.paper:
             return step, None, coef_error(stage, step)
         tries: dict[float, tuple[np.ndarray, float]] = {}
-        tables = rdo_tables(stage, step)  # (they move little over the search's steps)
+        # The tables move little over the search's steps. (A second search, under the tables of the
+        # first one's levels, was tried: it did not pay for its time.)
+        tables = rdo_tables(stage, quantise(stage.coefs, step, stage.plan.rounding))
 
         def error(s: float) -> float:
             tries[s] = rdo_quantise(stage, s, tables)

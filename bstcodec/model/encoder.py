@@ -46,6 +46,9 @@ from .segmentation import truncate_rows
 #: RD_SLOPE * step² per bit it costs (high-rate slope of an entropy-coded
 #: uniform quantiser: 2 ln 2 / 12).
 RD_SLOPE = 2 * math.log(2) / 12
+#: The rate–distortion quantiser's price of a bit, in squared steps (:func:`rdo_quantise`): the
+#: high-rate slope again (`python tools/rule_sweep.py rdo_weight 0.1155,0.09,0.14,0.17`).
+RDO_WEIGHT = RD_SLOPE
 #: Estimated bits of a zero and (beyond log2 |q|) of a non-zero coefficient.
 ZERO_BITS = 0.2
 NONZERO_BITS = 2.5
@@ -410,10 +413,10 @@ def _fit_tables(stage: Stage, cells: list) -> tuple[tablemodel.TableModel, np.nd
     return tablemodel.fit(cells, stage.lengths, stage.ks, min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
 
 
-def rdo_tables(stage: Stage, step: float) -> np.ndarray:
-    """The table of each of ``stage.coefs`` (its layout) under the table model fitted to its dead-zone
-    levels at ``step``: the bits :func:`rdo_quantise` weighs."""
-    lay, _, cells = _blocks(stage, quantise(stage.coefs, step, stage.plan.rounding))
+def rdo_tables(stage: Stage, levels: np.ndarray) -> np.ndarray:
+    """The table of each of ``stage.coefs`` (its layout) under the table model fitted to ``levels`` (its
+    dead-zone levels at some step, or rate–distortion ones): the bits :func:`rdo_quantise` weighs."""
+    lay, _, cells = _blocks(stage, levels)
     model, gains = _fit_tables(stage, cells)
     if lay is not None:
         bounds = np.cumsum(lay.counts)[:-1]
@@ -426,9 +429,9 @@ def rdo_tables(stage: Stage, step: float) -> np.ndarray:
 
 def rdo_quantise(stage: Stage, step: float, tables: np.ndarray) -> tuple[np.ndarray, float]:
     """The levels of ``stage.coefs`` by rate–distortion (:func:`quantisation.rdo_levels` with weight
-    RD_SLOPE, the bits under ``tables``, from :func:`rdo_tables`), and their squared error over all
+    RDO_WEIGHT, the bits under ``tables``, from :func:`rdo_tables`), and their squared error over all
     entries (:func:`coef_error`'s measure)."""
-    q = rdo_levels(stage.coefs, step, tables, RD_SLOPE)
+    q = rdo_levels(stage.coefs, step, tables, RDO_WEIGHT)
     error = np.abs(stage.coefs) - np.abs(q) * step
     return q, stage.outside + sum_of_squares(error)
 
