@@ -352,24 +352,32 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
         layers = sorted({max(rmse, floor) for rmse in layers})
     else:
         layers = [target_rmse] if target_rmse is not None else [bound * f for f in MAX_ERROR_LAYER_SHARES]
-    best, refusal = None, None
-    for rmse in layers:
-        try:
-            coded = solver.solve_rmse(rmse).coded
-        except BudgetError as exc:
-            refusal = exc
-            continue
+
+    def layered(coded: Coded) -> tuple[int, Coded, list]:
+        """The file of ``coded`` with its EXAC chunk: (size, coded, chunks)."""
         decoded = _decode_own(bitstream.write(coded, extra), coded).points
         if bound is None:
             payload = exact.lossless_payload(motion.points, decoded, valid, factor, kind, q)
         else:
             payload = exact.max_error_payload(motion.points, decoded, valid, bound)
         chunks = extra + [(exact.EXACT, payload)]
-        size = len(bitstream.write(coded, chunks))
-        if best is None or size < best[0]:
-            best = (size, coded, chunks)
+        return len(bitstream.write(coded, chunks)), coded, chunks
+
+    best, kept, refusal = None, None, None
+    for rmse in layers:  # the layers of the dead-zone quantiser; the one kept is then polished
+        try:
+            result = solver.solve_rmse(rmse, polish=False)
+        except BudgetError as exc:
+            refusal = exc
+            continue
+        tried = layered(result.coded)
+        if best is None or tried[0] < best[0]:
+            best, kept = tried, (result, rmse)
     if best is None:
         raise BudgetError(f"no lossy layer could be built for the exact encoding: {refusal}")
+    polished = solver.polish(*kept)
+    if polished is not kept[0]:
+        best = min(best, layered(polished.coded), key=lambda found: found[0])
     return best[1], best[2]
 
 

@@ -47,17 +47,22 @@ def test_a_pruned_tree_covers_the_frames_and_costs_what_its_segments_cost(seed, 
     assert bits <= min(leaves, root) * (1 + 1e-12)
 
 
-def test_segment_costs_are_the_coded_size_of_each_segment():
-    """A segment's estimate is its Kt, gains and coefficients under the tables the format gives them."""
+@pytest.mark.parametrize("step", [0.5, 0.004, 40.0])
+def test_segment_costs_are_the_coded_size_of_each_segment(step):
+    """A segment's estimate is its Kt, gains and coefficients under the tables the format gives them
+    (levels from 0 to beyond 2**16, and segments with no non-zero level)."""
     rng = np.random.default_rng(3)
     w = np.cumsum(rng.normal(0, 2, (300, 5)), axis=0)
+    w[200:] = 0.0  # (a last segment with no level at all)
     lengths = np.array([64, 136, 100])
-    model, t_gain = _model(w, 64, 0.5)
-    costs = segment_costs(w, lengths, 0.5, 0.4, model, t_gain)
-    q = quantise(bilinear.transform(w, lengths), 0.5, 0.4)
+    model, t_gain = _model(w, 64, step)
+    costs = segment_costs(w, lengths, step, 0.4, model, t_gain)
+    q = quantise(bilinear.transform(w, lengths), step, 0.4)
+    assert q.max() > 1 << 16 if step < 0.01 else True
     blocks = [truncate_rows(b) for b in bilinear.split_segments(q, lengths)]
     gains = tablemodel.fit_gains(blocks, lengths, model)
     table = cost_table()
+    assert blocks[-1].size == 0
     for s, block in enumerate(blocks):
         direct = table[FIXED_TABLE, tokens_of(np.array([len(block)]))].sum()
         direct += table[t_gain, tokens_of(gains[s])].sum()

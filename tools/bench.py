@@ -781,15 +781,17 @@ def run_speed(folder: Path, reps: int, sz3_reps: int, system_allocator: bool = F
 
 def synthesis_calls(data: bytes, reps: int) -> dict[str, tuple[Callable[[], object], int]]:
     """The synthesis' two library calls alone, for :func:`median_times`, on one thread and on arrays
-    of the shapes of the one segment of ``data``: ``idct``, scipy's inverse DCT of Ks x F
+    of the shapes of the segments of ``data``: ``idct``, scipy's inverse DCT of each segment's Ks x L
     coefficients, and ``product``, numpy's F x (Ks + 1) by (Ks + 1) x D product (the mean rides on
     the last row). What they take is a floor for a decoder of this file that synthesises with them.
     """
     coded = bstcodec.format.bitstream.read(data).coded
-    (segment,) = coded.segments
-    ks, frames = coded.ks, segment.length
-    coefs = np.zeros((ks, frames))
-    coefs[:, : segment.q.shape[0]] = segment.q.T
+    ks, frames = coded.ks, int(coded.segment_lengths.sum())
+    blocks = []
+    for segment in coded.segments:
+        block = np.zeros((ks, segment.length))
+        block[:, : segment.q.shape[0]] = segment.q.T
+        blocks.append(block)
     weights, basis = np.ones((frames, ks + 1)), np.ones((ks + 1, coded.dim))
 
     def product() -> np.ndarray:
@@ -797,7 +799,7 @@ def synthesis_calls(data: bytes, reps: int) -> dict[str, tuple[Callable[[], obje
             return np.matmul(weights, basis)
 
     return {
-        "idct": (lambda: scipy.fft.idct(coefs, type=2, norm="ortho", axis=1), reps),
+        "idct": (lambda: [scipy.fft.idct(block, type=2, norm="ortho", axis=1) for block in blocks], reps),
         "product": (product, reps),
     }
 

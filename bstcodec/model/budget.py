@@ -320,8 +320,10 @@ class Solver:
 
     # ------------------------------------------------------------------ RMSE budget
 
-    def solve_rmse(self, rmse: float) -> Result:
-        """Smallest file whose 3D RMSE over the valid samples is <= ``rmse``."""
+    def solve_rmse(self, rmse: float, polish: bool = True) -> Result:
+        """Smallest file whose 3D RMSE over the valid samples is <= ``rmse``; without ``polish``, of the
+        dead-zone quantiser alone (:meth:`polish` finishes it: a caller comparing several solves
+        polishes the one it keeps)."""
         if rmse < self.min_rmse:
             raise BudgetError(
                 f"an RMSE of {rmse:g} mm is below what the lossy coder resolves for coordinates that spread "
@@ -355,7 +357,7 @@ class Solver:
         smallest = min(r.size for r in solved)
         # The refill moves sizes by a few percent: every candidate that close to the smallest is refilled.
         close = [r for r in solved if r.size <= smallest * (1 + REFILL_CANDIDATE_MARGIN)]
-        return self._mean_only(min((self._finish(r, target) for r in close), key=lambda r: r.size), target)
+        return self._mean_only(min((self._finish(r, target, polish) for r in close), key=lambda r: r.size), target)
 
     def _mean_only(self, best: Result, target: float) -> Result:
         """``best``, or the auto model's file of the mean alone (no coefficient) when the recording moves
@@ -379,11 +381,19 @@ class Solver:
         target = rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN)
         return self._finish(self._solve(best.plan, target, best.coded.coef_step), target)
 
-    def _finish(self, best: Result, target: float) -> Result:
-        """``best`` refilled when samples are missing, then its plan solved with the rate–distortion
-        quantiser (:meth:`_solve` with ``rdo``), whichever file is smaller."""
+    def polish(self, result: Result, rmse: float) -> Result:
+        """``result`` (of ``solve_rmse(rmse, polish=False)``) as :meth:`solve_rmse` would finish it."""
+        return self._polished(result, rmse * rmse * self.analysis.n_valid * (1 - TARGET_MARGIN))
+
+    def _finish(self, best: Result, target: float, polish: bool = True) -> Result:
+        """``best`` refilled when samples are missing, then (with ``polish``) :meth:`_polished`."""
         if 1 - self._valid_share >= REFILL_MIN_MISSING and not best.plan.runs:  # runs do not code the gaps
             best = self._refill(best, target)
+        return self._polished(best, target) if polish else best
+
+    def _polished(self, best: Result, target: float) -> Result:
+        """``best``, or its plan solved with the rate–distortion quantiser (:meth:`_solve` with ``rdo``),
+        whichever file is smaller."""
         if best.plan.paper or not self.choice.rdo:
             return best
         solver = best.solver or self

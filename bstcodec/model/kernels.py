@@ -10,6 +10,8 @@
   step (the step search's inner loop, :func:`bstcodec.model.encoder.coef_error`).
 - :func:`component_gains`: what each PCA component's coefficients remove and cost
   (:func:`bstcodec.model.encoder.useful_components`), in one pass.
+- :func:`segment_gain_costs`: the coded size of every segment of a segmentation under each of its
+  candidate table gains (:func:`bstcodec.model.segmentation.segment_costs`), in one pass.
 - :func:`point_distances`: the squared 3D distance of every (frame, marker) sample of two
   recordings, whatever their memory layouts (:func:`bstcodec.motion.squared_distances`).
 - :func:`radix_order`: the order that sorts 64-bit keys (the copy search's window hashes), by a
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..coding.entropy import CLASS_FIRST_OCTAVE, CLASSES_PER_OCTAVE, DIRECT_MAX
 from ..coding.jit import compiled
 
 #: :func:`radix_order` sorts 64-bit keys by digits of this many bits.
@@ -233,6 +236,70 @@ def component_gains(full, step, rounding):  # pragma: no cover
                 nonzero[j] += 1
                 bits[j] += np.log2(m + 1.0)
     return energy - error, nonzero, bits
+
+
+@compiled
+def segment_gain_costs(  # pragma: no cover
+    c, starts, row_band, levels, gain_group, n_g, offsets, cost_by_token, step, rounding, max_level
+):
+    """Bits of the dead-zone levels of ``c`` (F x K, transform layout; segment s is rows starts[s] to
+    starts[s + 1]) up to each segment's last non-zero row, per (segment, gain group) key and offset.
+
+    A value of row r (band ``row_band[r]``) in column k has table levels[band, k] + offset, clipped,
+    and key s * n_g + gain_group[band]; its token is that of :func:`bstcodec.coding.entropy.tokens_of`
+    (magnitudes capped at ``max_level``), its bits ``cost_by_token[token, table]`` (the cost table
+    transposed: a value's tables are then neighbours in memory). Returns the (segments x n_g, offsets) bits and each
+    segment's Kt. (Compiled: coverage cannot see it.)
+    """
+    n_seg = starts.size - 1
+    n_tables = cost_by_token.shape[1]
+    ks = c.shape[1]
+    out = np.zeros((n_seg * n_g, offsets.size))
+    # Zeros (most values) are counted per (key, level) and costed once per pair at the end; a level
+    # beyond the offsets' reach of the tables' ends costs as the end does.
+    reach = max(abs(offsets[0]), abs(offsets[-1]))
+    zeros = np.zeros((n_seg * n_g, n_tables + 2 * reach), dtype=np.int64)
+    kt = np.zeros(n_seg, dtype=np.int64)
+    for s in range(n_seg):
+        last = -1
+        for r in range(starts[s + 1] - 1, starts[s] - 1, -1):
+            for k in range(ks):
+                if abs(c[r, k]) / step + rounding >= 1.0:
+                    last = r
+                    break
+            if last >= 0:
+                break
+        kt[s] = last - starts[s] + 1 if last >= 0 else 0
+        for r in range(starts[s], last + 1):
+            band = row_band[r]
+            key = s * n_g + gain_group[band]
+            row = out[key]
+            for k in range(ks):
+                x = c[r, k]
+                m = np.int64(np.floor(min(abs(x) / step + rounding, max_level)))
+                if m == 0:
+                    zeros[key, min(max(levels[band, k], -reach), n_tables - 1 + reach) + reach] += 1
+                    continue
+                cls = m
+                if m > DIRECT_MAX:  # two classes per octave: e = floor(log2 m), then the bit below it
+                    e = np.int64(np.floor(np.log2(np.float64(m))))
+                    while (np.int64(1) << (e + 1)) <= m:
+                        e += 1
+                    while (np.int64(1) << e) > m:
+                        e -= 1
+                    cls = DIRECT_MAX + 1 + CLASSES_PER_OCTAVE * (e - CLASS_FIRST_OCTAVE) + ((m >> (e - 1)) & 1)
+                tok = 2 * cls - 1 + (1 if x < 0 else 0)
+                level = levels[band, k]
+                bits = cost_by_token[tok]
+                for j in range(offsets.size):
+                    row[j] += bits[min(max(level + offsets[j], 0), n_tables - 1)]
+    zero_bits = cost_by_token[0]
+    for key in range(n_seg * n_g):
+        for i in range(zeros.shape[1]):
+            if zeros[key, i]:
+                for j in range(offsets.size):
+                    out[key, j] += zeros[key, i] * zero_bits[min(max(i - reach + offsets[j], 0), n_tables - 1)]
+    return out, kt
 
 
 @compiled

@@ -15,9 +15,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..coding import tablemodel
-from ..coding.entropy import FIXED_TABLE, best_table, cost_table, tokens_of
+from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, best_table, cost_table, tokens_of
 from . import bilinear
 from .quantisation import quantise
+
+#: The trees are costed on at most this many values (frames x columns): a long recording's on its
+#: leading columns only, so that each level's transient arrays stay a few times 32 MiB.
+MAX_VALUES = 1 << 22
 
 
 def truncate_rows(q: np.ndarray) -> np.ndarray:
@@ -36,21 +40,39 @@ def segment_costs(
 ) -> np.ndarray:
     """Estimated bits of each segment of ``lengths`` when ``w`` (F x K) is coded with ``step``.
 
-    A segment costs its Kt, its table gains (fitted for it under ``model``, coded with table
-    ``t_gain``) and its coefficients under the tables they give.
+    A segment costs its Kt, its table gains (the cheapest for it under ``model``, as
+    :func:`tablemodel.fit_gains` chooses them, coded with table ``t_gain``) and its coefficients
+    under the tables they give: every segment at once, one compiled pass over the coded values.
     """
-    q = quantise(bilinear.transform(w, lengths), step, rounding)
-    blocks = [truncate_rows(b) for b in bilinear.split_segments(q, lengths)]
-    gains = tablemodel.fit_gains(blocks, lengths, model)
-    kt = np.array([b.shape[0] for b in blocks], dtype=np.int64)
+    from .kernels import segment_gain_costs
+
+    c = bilinear.transform(w, lengths)
+    n_seg = len(lengths)
+    starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    segment = np.repeat(np.arange(n_seg), lengths)
+    row_band = tablemodel.band_of(np.arange(len(segment)) - starts[segment], lengths[segment])
+    every = np.arange(tablemodel.N_BANDS)
+    levels = np.ascontiguousarray(model.p[:, tablemodel.group(every, model.n_p)].T + model.b[:, None], dtype=np.int64)
+    offsets = tablemodel.GAIN_OFFSETS
     table = cost_table()
-    bits = table[FIXED_TABLE, tokens_of(kt)] + table[t_gain, tokens_of(gains.ravel())].reshape(gains.shape).sum(axis=1)
-    if kt.sum():
-        coded = np.concatenate(blocks)
-        tables = tablemodel.segment_tables(model, gains, kt, lengths)
-        row_bits = table[tables, tokens_of(coded.ravel()).reshape(coded.shape)].sum(axis=1)
-        bits += np.bincount(np.repeat(np.arange(len(kt)), kt), weights=row_bits, minlength=len(kt))
-    return bits
+    costs, kt = segment_gain_costs(
+        c,
+        starts,
+        row_band,
+        levels,
+        tablemodel.group(every, model.n_g),
+        model.n_g,
+        offsets,
+        np.ascontiguousarray(table.T),
+        step,
+        rounding,
+        float(MAX_MAGNITUDE),
+    )
+    present = costs.any(axis=1)  # (a key with a coded value: every token costs some bits)
+    gains = np.where(present, offsets[np.argmin(costs, axis=1)], 0).reshape(n_seg, model.n_g)
+    values = np.where(present, costs.min(axis=1), 0.0).reshape(n_seg, model.n_g).sum(axis=1)
+    heads = table[FIXED_TABLE, tokens_of(kt)] + table[t_gain, tokens_of(gains.ravel())].reshape(gains.shape).sum(axis=1)
+    return heads + values
 
 
 def tree_lengths(
@@ -102,9 +124,12 @@ def adaptive_lengths(
     """Segment lengths for ``w`` (F x K) pruned from a tree for each of ``bases`` (the cheapest kept),
     under the table model fitted to the ``uniform`` lengths (whose transform is ``coefs``; ``groups``:
     the model's band groups NP, NG); None when they estimate no smaller than those. (Pruning again
-    under the model refitted to the pruned lengths moved the files of seven long shared recordings
-    by -0.8 to +0.1 %.)"""
+    under the model refitted to the pruned lengths was tried: it did not pay for its time.)"""
     q = quantise(coefs, step, rounding)
+    # Columns whose levels are all 0 at the uniform lengths are left out (the encoder drops such PCA
+    # components), and at most MAX_VALUES // F columns costed (PCA: the leading, most energetic ones).
+    columns = np.flatnonzero(q.any(axis=0))[: max(1, MAX_VALUES // max(w.shape[0], 1))]
+    w, q = w[:, columns], q[:, columns]
     model, gains = tablemodel.fit(
         [truncate_rows(b) for b in bilinear.split_segments(q, uniform)], uniform, w.shape[1], *groups
     )
