@@ -16,7 +16,7 @@ from bstcodec.format.values import SHAPE_IDENTITY
 from bstcodec.model import bilinear, budget
 from bstcodec.model.encoder import Plan, prepare, rdo_quantise, rdo_tables
 from bstcodec.model.quantisation import quantise, rdo_levels
-from bstcodec.model.segmentation import segment_costs, tree_lengths, truncate_rows
+from bstcodec.model.segmentation import Pricing, segment_costs, tree_lengths, truncate_rows
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -37,7 +37,7 @@ def test_a_pruned_tree_covers_the_frames_and_costs_what_its_segments_cost(seed, 
     rng = np.random.default_rng(seed)
     w = np.cumsum(rng.normal(0, rng.uniform(0.1, 5), (frames, int(rng.integers(1, 7)))), axis=0)
     model, t_gain = _model(w, max(base, 32), step)
-    lengths, bits = tree_lengths(w, base, step, 0.4, model, t_gain)
+    ((lengths, bits),) = tree_lengths(w, base, [Pricing(step, model, t_gain)], 0.4)
     assert int(lengths.sum()) == frames and (lengths > 0).all()
     powers = lengths[:-1] // base
     assert (lengths[:-1] % base == 0).all() and (powers & (powers - 1) == 0).all()
@@ -92,7 +92,7 @@ def test_a_burst_between_rests_gets_short_segments_and_a_smaller_file(rmse, monk
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     inside = lengths[(starts + lengths > 500) & (starts < 640)]
     assert len(set(lengths.tolist())) > 1 and inside.max() < lengths.max()
-    monkeypatch.setattr(budget.Solver, "_adaptive_plan", lambda self, shape, length, step: None)
+    monkeypatch.setattr(budget.Solver, "_adaptive_plans", lambda self, shape, length, step: [])
     uniform = bstcodec.encode(motion, rmse=rmse)
     assert len(set(bitstream.read(uniform).coded.segment_lengths[:-1].tolist())) == 1
     assert len(data) < len(uniform)
@@ -111,8 +111,9 @@ def test_rate_distortion_levels_never_cost_more_than_the_dead_zone_levels(seed, 
     rng = np.random.default_rng(seed)
     c = rng.laplace(0, rng.uniform(0.01, 30), size=int(rng.integers(1, 500)))
     tables = rng.integers(0, N_TABLES, size=c.shape)
-    q = rdo_levels(c, step, tables, weight)
+    q, error = rdo_levels(c, step, tables, weight)
     a = np.abs(c) / step
+    assert np.isclose(error, float(((np.abs(c) - np.abs(q) * step) ** 2).sum()), rtol=1e-9, atol=1e-12)
     assert ((q == 0) | (np.abs(q) == np.floor(a)) | (np.abs(q) == np.floor(a) + 1)).all()
     assert (np.sign(q) * np.sign(c) >= 0).all()
 

@@ -177,7 +177,7 @@ class ModelChoice:
     (:func:`marker_groups`), and ``shared`` one basis for subjects with the same
     marker set (:func:`shared_sources`); ``mean_alone`` a recording that moves less than its budget as
     its mean alone (:meth:`Solver._mean_only`); ``adaptive`` segment lengths of its own beside the
-    uniform ones (:meth:`Solver._adaptive_plan`); ``rdo`` the chosen plan solved again with the
+    uniform ones (:meth:`Solver._adaptive_plans`); ``rdo`` the chosen plan solved again with the
     rate–distortion quantiser (:meth:`Solver._finish`).
     """
 
@@ -554,7 +554,7 @@ class Solver:
         f = self.analysis.n_frames
         lengths = [self.choice.segment] if self.choice.segment else [n for n in SEGMENT_LENGTHS if n < f] + [f]
         target_all = target / self._valid_share
-        plans, proxies = [], []
+        plans = []
         # The two kinds' rankings are independent (transforms and histograms of their own columns):
         # on a long recording the identity basis's runs in another thread meanwhile.
         _ = self.analysis.centred  # (both use it: built before the other thread starts)
@@ -565,24 +565,21 @@ class Solver:
         rankings[SHAPE_IDENTITY] = (
             identity.result() if identity is not None else self._rank_lengths(SHAPE_IDENTITY, lengths, target_all)
         )
-        for shape in (SHAPE_STORED, SHAPE_IDENTITY):
+        stored, identity = (rankings[shape][0][0] for shape in (SHAPE_STORED, SHAPE_IDENTITY))
+        # The identity basis cannot win: it is not solved (nor its adaptive lengths proposed).
+        skip_identity = stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored
+        for shape in (SHAPE_STORED,) if skip_identity else (SHAPE_STORED, SHAPE_IDENTITY):
             ranked = rankings[shape]
             best = ranked[0][0]
             close = [r for r in ranked if r[0] <= best * (1 + PLAN_PROXY_MARGIN)][:PLAN_CANDIDATES]
             kind = [(Plan(segment=length, shape=shape), step, 0.0) for _, length, step in close]
-            adaptive = []
-            for factor in ADAPTIVE_STEP_FACTORS:
-                found = self._adaptive_plan(shape, close[0][1], close[0][2] * factor)
-                if found is not None and found not in adaptive:
-                    adaptive.append(found)
             # First: the basis-per-subject plans below follow the first one's lengths.
-            kind = [(p, close[0][2], 0.0) for p in adaptive] + kind
+            kind = [(p, close[0][2], 0.0) for p in self._adaptive_plans(shape, close[0][1], close[0][2])] + kind
             if shape == SHAPE_IDENTITY and self.choice.runs and self._valid_share < 1:
                 # Runs pay on long gaps and lose on many short ones in smooth data (a run's DCT
                 # starts afresh): both are solved.
                 kind += [(plan.replace(runs=True), step, expected) for plan, step, expected in kind]
             plans.append(kind)
-            proxies.append(best)
         groups = marker_groups(self.labels, self.analysis.modelled) if self.choice.groups else None
         if groups is not None:  # the proxy ignores the basis, which is what grouping saves: solve it
             plan, step, expected = plans[0][0]
@@ -590,23 +587,27 @@ class Solver:
             sources = shared_sources(self.labels, self.analysis.modelled, groups) if self.choice.shared else None
             if sources is not None:
                 plans[0].append((plan.replace(groups=groups, sources=sources), step, expected))
-        stored, identity = proxies
-        if stored >= SHAPE_SKIP_MIN_BITS and identity >= SHAPE_SKIP_RATIO * stored:
-            return plans[0]  # the identity basis cannot win: do not solve it
-        return plans[0] + plans[1]
+        return [plan for kind in plans for plan in kind]
 
-    def _adaptive_plan(self, shape: int, length: int, step: float) -> Plan | None:
-        """The plan of adaptive segment lengths (:func:`segmentation.adaptive_lengths`) for ``shape``, or
-        None when they estimate no smaller than the uniform ``length`` at ``step``."""
+    def _adaptive_plans(self, shape: int, length: int, step: float) -> list[Plan]:
+        """Plans of adaptive segment lengths (:func:`segmentation.adaptive_lengths`) for ``shape``, pruned at
+        ``step`` times each of ADAPTIVE_STEP_FACTORS: those that estimate smaller than the uniform ``length``."""
         f = self.analysis.n_frames
         if not self.choice.adaptive or self.choice.segment or f < 2 * min(ADAPTIVE_BASES):
-            return None
+            return []
         plan = Plan(segment=length, shape=shape)
         groups = (min(plan.n_p, tablemodel.N_BANDS), plan.n_g)
-        uniform = segment_lengths_of(f, length)
-        coefs = self.full_coefs(shape, length)
-        chosen = adaptive_lengths(self._data(shape), uniform, coefs, step, plan.rounding, groups, ADAPTIVE_BASES)
-        return None if chosen is None else plan.replace(lengths=tuple(int(n) for n in chosen))
+        steps = tuple(step * factor for factor in ADAPTIVE_STEP_FACTORS)
+        found = adaptive_lengths(
+            self._data(shape),
+            segment_lengths_of(f, length),
+            self.full_coefs(shape, length),
+            steps,
+            plan.rounding,
+            groups,
+            ADAPTIVE_BASES,
+        )
+        return [plan.replace(lengths=tuple(int(n) for n in lengths)) for lengths in found]
 
     def _rank_lengths(self, shape: int, lengths: list[int], target_all: float) -> list[tuple[float, int, float]]:
         """(rate proxy, length, step guess) of segment lengths, best first, coarse to fine.

@@ -431,9 +431,8 @@ def rdo_quantise(stage: Stage, step: float, tables: np.ndarray) -> tuple[np.ndar
     """The levels of ``stage.coefs`` by rate–distortion (:func:`quantisation.rdo_levels` with weight
     RDO_WEIGHT, the bits under ``tables``, from :func:`rdo_tables`), and their squared error over all
     entries (:func:`coef_error`'s measure)."""
-    q = rdo_levels(stage.coefs, step, tables, RDO_WEIGHT)
-    error = np.abs(stage.coefs) - np.abs(q) * step
-    return q, stage.outside + sum_of_squares(error)
+    q, error = rdo_levels(stage.coefs, step, tables, RDO_WEIGHT)
+    return q, stage.outside + error
 
 
 def finish(

@@ -10,6 +10,7 @@
   step (the step search's inner loop, :func:`bstcodec.model.encoder.coef_error`).
 - :func:`component_gains`: what each PCA component's coefficients remove and cost
   (:func:`bstcodec.model.encoder.useful_components`), in one pass.
+- :func:`rdo_levels`: the rate–distortion quantiser's levels (:func:`bstcodec.model.quantisation.rdo_levels`).
 - :func:`segment_gain_costs`: the coded size of every segment of a segmentation under each of its
   candidate table gains (:func:`bstcodec.model.segmentation.segment_costs`), in one pass.
 - :func:`point_distances`: the squared 3D distance of every (frame, marker) sample of two
@@ -239,6 +240,46 @@ def component_gains(full, step, rounding):  # pragma: no cover
 
 
 @compiled
+def _token(m, negative):  # pragma: no cover
+    """The token of the level ``m`` > 0 (``negative``: of -m), as :func:`bstcodec.coding.entropy.tokens_of`."""
+    cls = m
+    if m > DIRECT_MAX:  # two classes per octave: e = floor(log2 m), then the bit below it
+        e = np.int64(np.floor(np.log2(np.float64(m))))
+        while (np.int64(1) << (e + 1)) <= m:
+            e += 1
+        while (np.int64(1) << e) > m:
+            e -= 1
+        cls = DIRECT_MAX + 1 + CLASSES_PER_OCTAVE * (e - CLASS_FIRST_OCTAVE) + ((m >> (e - 1)) & 1)
+    return 2 * cls - 1 + (1 if negative else 0)
+
+
+@compiled
+def rdo_levels(c, step, tables, weight, cost_by_token, levels):  # pragma: no cover
+    """The rate–distortion levels of ``c`` (flat) written to ``levels`` (see
+    :func:`bstcodec.model.quantisation.rdo_levels`), and their squared error in units of step²
+    ((|c| / step - |level|)² summed). (Compiled: coverage cannot see it.)"""
+    error = 0.0
+    for i in range(c.size):
+        x = c[i]
+        a = abs(x) / step
+        t = tables[i]
+        best = 0
+        best_cost = a * a + weight * cost_by_token[0, t]
+        low = np.int64(np.floor(a))
+        for level in (low, low + 1):
+            if level == 0:
+                continue
+            d = a - level
+            cost = d * d + weight * cost_by_token[_token(level, x < 0), t]
+            if cost < best_cost:
+                best, best_cost = level, cost
+        levels[i] = -best if x < 0 else best
+        d = a - best
+        error += d * d
+    return error
+
+
+@compiled
 def segment_gain_costs(  # pragma: no cover
     c, starts, row_band, levels, gain_group, n_g, offsets, cost_by_token, step, rounding, max_level
 ):
@@ -280,15 +321,7 @@ def segment_gain_costs(  # pragma: no cover
                 if m == 0:
                     zeros[key, min(max(levels[band, k], -reach), n_tables - 1 + reach) + reach] += 1
                     continue
-                cls = m
-                if m > DIRECT_MAX:  # two classes per octave: e = floor(log2 m), then the bit below it
-                    e = np.int64(np.floor(np.log2(np.float64(m))))
-                    while (np.int64(1) << (e + 1)) <= m:
-                        e += 1
-                    while (np.int64(1) << e) > m:
-                        e -= 1
-                    cls = DIRECT_MAX + 1 + CLASSES_PER_OCTAVE * (e - CLASS_FIRST_OCTAVE) + ((m >> (e - 1)) & 1)
-                tok = 2 * cls - 1 + (1 if x < 0 else 0)
+                tok = _token(m, x < 0)
                 level = levels[band, k]
                 bits = cost_by_token[tok]
                 for j in range(offsets.size):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..coding.entropy import MAX_MAGNITUDE, cost_table, tokens_of
+from ..coding.entropy import MAX_MAGNITUDE, cost_table
 from ..errors import BudgetError
 from ..format.values import MAX_STEP_EXPONENT
 
@@ -28,29 +28,24 @@ def quantise(x: np.ndarray, step: float, rounding: float = ROUND_NEAREST) -> np.
     return (np.sign(x) * np.floor(scaled)).astype(np.int64)
 
 
-def rdo_levels(c: np.ndarray, step: float, tables: np.ndarray, weight: float) -> np.ndarray:
+def rdo_levels(c: np.ndarray, step: float, tables: np.ndarray, weight: float) -> tuple[np.ndarray, float]:
     """Rate–distortion quantiser: each value takes the level l among 0, floor(|c| / step) and
     floor(|c| / step) + 1 (sign of c) that minimises (|c| / step - l)² + weight * bits(l), its bits
-    under its table (``tables``, the shape of ``c``). Reconstruction is ``q * step``.
+    under its table (``tables``, the shape of ``c``; the first of equal costs, in that order).
+    Reconstruction is ``q * step``. Returns the levels and their squared error, sum (|c| - |q| step)².
 
     A dead-zone quantiser zeroes below one fixed threshold; this one zeroes a value where a
     non-zero level is dear (a table that expects zeros) and keeps it where it is cheap.
     """
-    scaled = np.abs(c).ravel() / step
-    if scaled.size and not np.all(scaled + 1 <= MAX_MAGNITUDE):
+    from .kernels import rdo_levels as levels_of
+
+    flat = np.ascontiguousarray(c, dtype=np.float64).ravel()
+    if flat.size and not float(np.abs(flat).max()) / step + 1 <= MAX_MAGNITUDE:
         raise BudgetError("quantiser step too small for the data range (use a larger error budget)")
-    sign = np.sign(c).ravel().astype(np.int64)
-    t = np.asarray(tables).ravel()
-    costs = cost_table()
-    floor = np.floor(scaled).astype(np.int64)
-    best = np.zeros_like(floor)
-    best_cost = scaled * scaled + weight * costs[t, 0]
-    for level in (floor, floor + 1):
-        cost = (scaled - level) ** 2 + weight * costs[t, tokens_of(sign * level)]
-        better = cost < best_cost
-        best = np.where(better, level, best)
-        best_cost = np.where(better, cost, best_cost)
-    return (sign * best).reshape(np.shape(c))
+    out = np.empty(flat.size, dtype=np.int64)
+    t = np.ascontiguousarray(tables, dtype=np.int64).ravel()
+    error = levels_of(flat, float(step), t, float(weight), np.ascontiguousarray(cost_table().T), out)
+    return out.reshape(np.shape(c)), error * step * step
 
 
 def representable_step(values: np.ndarray, step: float) -> float:

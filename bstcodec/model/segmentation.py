@@ -12,6 +12,8 @@ then solves the pruned lengths exactly beside the uniform ones, so the estimate 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..coding import tablemodel
@@ -42,11 +44,26 @@ def segment_costs(
 
     A segment costs its Kt, its table gains (the cheapest for it under ``model``, as
     :func:`tablemodel.fit_gains` chooses them, coded with table ``t_gain``) and its coefficients
-    under the tables they give: every segment at once, one compiled pass over the coded values.
+    under the tables they give.
     """
+    return transformed_costs(bilinear.transform(w, lengths), lengths, Pricing(step, model, t_gain), rounding)
+
+
+@dataclass(frozen=True)
+class Pricing:
+    """How the levels of one step are costed: the step, the table model and the gains' table."""
+
+    step: float
+    model: tablemodel.TableModel
+    t_gain: int
+
+
+def transformed_costs(c: np.ndarray, lengths: np.ndarray, pricing: Pricing, rounding: float) -> np.ndarray:
+    """:func:`segment_costs` of ``c``, the transform of the data in segments of ``lengths``: every segment
+    at once, one compiled pass over the coded values."""
     from .kernels import segment_gain_costs
 
-    c = bilinear.transform(w, lengths)
+    model = pricing.model
     n_seg = len(lengths)
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     segment = np.repeat(np.arange(n_seg), lengths)
@@ -64,37 +81,38 @@ def segment_costs(
         model.n_g,
         offsets,
         np.ascontiguousarray(table.T),
-        step,
+        pricing.step,
         rounding,
         float(MAX_MAGNITUDE),
     )
     present = costs.any(axis=1)  # (a key with a coded value: every token costs some bits)
     gains = np.where(present, offsets[np.argmin(costs, axis=1)], 0).reshape(n_seg, model.n_g)
     values = np.where(present, costs.min(axis=1), 0.0).reshape(n_seg, model.n_g).sum(axis=1)
-    heads = table[FIXED_TABLE, tokens_of(kt)] + table[t_gain, tokens_of(gains.ravel())].reshape(gains.shape).sum(axis=1)
-    return heads + values
+    gain_bits = table[pricing.t_gain, tokens_of(gains.ravel())].reshape(gains.shape).sum(axis=1)
+    return table[FIXED_TABLE, tokens_of(kt)] + gain_bits + values
 
 
-def tree_lengths(
-    w: np.ndarray,
-    base: int,
-    step: float,
-    rounding: float,
-    model: tablemodel.TableModel,
-    t_gain: int,
-) -> tuple[np.ndarray, float]:
-    """The pruned dyadic segmentation of ``w``'s frames from leaves of ``base`` frames, and its estimated bits."""
+def tree_lengths(w: np.ndarray, base: int, pricings: list[Pricing], rounding: float) -> list[tuple[np.ndarray, float]]:
+    """Per pricing, the pruned dyadic segmentation of ``w``'s frames from leaves of ``base`` frames and its
+    estimated bits (each level transformed once for all of them)."""
     n_frames = w.shape[0]
     levels, length = [], base
     while True:
         lengths = bilinear.segment_lengths(n_frames, length)
-        levels.append((lengths, segment_costs(w, lengths, step, rounding, model, t_gain)))
+        c = bilinear.transform(w, lengths)
+        levels.append((lengths, [transformed_costs(c, lengths, p, rounding) for p in pricings]))
         if len(lengths) == 1:
             break
         length *= 2
-    best = levels[0][1].copy()
+    return [_pruned(levels, i) for i in range(len(pricings))]
+
+
+def _pruned(levels: list, which: int) -> tuple[np.ndarray, float]:
+    """The cheapest segmentation of the tree ``levels`` under pricing ``which``, and its bits."""
+    best = levels[0][1][which].copy()
     split: list[np.ndarray] = [np.zeros(len(best), dtype=bool)]
-    for _, own in levels[1:]:
+    for _, costs in levels[1:]:
+        own = costs[which]
         halves = np.bincount(np.arange(len(best)) // 2, weights=best, minlength=len(own))
         split.append(halves < own)
         best = np.minimum(own, halves)
@@ -116,24 +134,38 @@ def adaptive_lengths(
     w: np.ndarray,
     uniform: np.ndarray,
     coefs: np.ndarray,
-    step: float,
+    steps: tuple[float, ...],
     rounding: float,
     groups: tuple[int, int],
     bases: tuple[int, ...],
-) -> np.ndarray | None:
-    """Segment lengths for ``w`` (F x K) pruned from a tree for each of ``bases`` (the cheapest kept),
-    under the table model fitted to the ``uniform`` lengths (whose transform is ``coefs``; ``groups``:
-    the model's band groups NP, NG); None when they estimate no smaller than those. (Pruning again
-    under the model refitted to the pruned lengths was tried: it did not pay for its time.)"""
-    q = quantise(coefs, step, rounding)
-    # Columns whose levels are all 0 at the uniform lengths are left out (the encoder drops such PCA
-    # components), and at most MAX_VALUES // F columns costed (PCA: the leading, most energetic ones).
-    columns = np.flatnonzero(q.any(axis=0))[: max(1, MAX_VALUES // max(w.shape[0], 1))]
-    w, q = w[:, columns], q[:, columns]
-    model, gains = tablemodel.fit(
-        [truncate_rows(b) for b in bilinear.split_segments(q, uniform)], uniform, w.shape[1], *groups
-    )
-    t_gain = best_table(gains.ravel())
-    against = float(segment_costs(w, uniform, step, rounding, model, t_gain).sum())
-    lengths, bits = min((tree_lengths(w, b, step, rounding, model, t_gain) for b in bases), key=lambda x: x[1])
-    return None if bits >= against or np.array_equal(lengths, uniform) else lengths
+) -> list[np.ndarray]:
+    """Segment lengths for ``w`` (F x K), one set per step of ``steps`` (distinct, those that estimate
+    smaller than the ``uniform`` lengths), each pruned from a tree for each of ``bases`` (the cheapest
+    kept) under the table model fitted to its step's levels at the uniform lengths (whose transform is
+    ``coefs``; ``groups``: the model's band groups NP, NG). (Pruning again under the model refitted to
+    the pruned lengths was tried: it did not pay for its time.)
+
+    Columns with no non-zero level at the finest step are left out (the encoder drops such PCA
+    components), and at most MAX_VALUES // F columns costed (PCA: the leading, most energetic ones).
+    """
+    finest = quantise(coefs, min(steps), rounding)
+    columns = np.flatnonzero(finest.any(axis=0))[: max(1, MAX_VALUES // max(w.shape[0], 1))]
+    w, coefs = w[:, columns], coefs[:, columns]
+    pricings, against = [], []
+    for step in steps:
+        q = quantise(coefs, step, rounding)
+        blocks = [truncate_rows(b) for b in bilinear.split_segments(q, uniform)]
+        model, gains = tablemodel.fit(blocks, uniform, w.shape[1], *groups)
+        pricings.append(Pricing(step, model, best_table(gains.ravel())))
+        against.append(float(transformed_costs(coefs, uniform, pricings[-1], rounding).sum()))
+    trees = [tree_lengths(w, base, pricings, rounding) for base in bases]
+    found: list[np.ndarray] = []
+    for i in range(len(steps)):
+        lengths, bits = min((tree[i] for tree in trees), key=lambda x: x[1])
+        if (
+            bits < against[i]
+            and not np.array_equal(lengths, uniform)
+            and not any(np.array_equal(lengths, f) for f in found)
+        ):
+            found.append(lengths)
+    return found
