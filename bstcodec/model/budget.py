@@ -178,7 +178,7 @@ class ModelChoice:
     marker set (:func:`shared_sources`); ``mean_alone`` a recording that moves less than its budget as
     its mean alone (:meth:`Solver._mean_only`); ``adaptive`` segment lengths of its own beside the
     uniform ones (:meth:`Solver._adaptive_plans`); ``rdo`` the chosen plan solved again with the
-    rate–distortion quantiser (:meth:`Solver._finish`).
+    rate–distortion quantiser (:meth:`Solver._polished`).
     """
 
     kind: str = "auto"
