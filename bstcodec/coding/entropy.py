@@ -204,6 +204,13 @@ def cost_table() -> np.ndarray:
 
 
 @functools.cache
+def token_costs() -> np.ndarray:
+    """:func:`cost_table` transposed, C-contiguous (N_TOKENS, N_TABLES): a value's bits under neighbouring
+    tables lie side by side, as the compiled loops that price one value under several tables read them."""
+    return np.ascontiguousarray(cost_table().T)
+
+
+@functools.cache
 def coding_tables() -> tuple[np.ndarray, ...]:
     """What the rANS kernels code with (:func:`bstcodec.coding.kernels.decode_read`; the first three for
     :func:`bstcodec.coding.kernels.encode_runs`).

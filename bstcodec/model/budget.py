@@ -80,7 +80,7 @@ SEGMENT_LENGTHS = (32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 204
 #: the cheaper tree is kept): 8, 16, 32 ... and 12, 24, 48 ... frames.
 ADAPTIVE_BASES = (8, 12)
 #: The adaptive segmentations are pruned at the best uniform length's step guess times each of these
-#: (the guess runs 5-40 % above the step solved; the lengths move with it).
+#: (the histogram's guess runs above the step finally solved, and the lengths move with the step).
 ADAPTIVE_STEP_FACTORS = (1.0, 0.8)
 #: Per basis kind, the segment lengths whose rate proxy is within this share of
 #: the best are solved exactly (at most PLAN_CANDIDATES of them): the proxy

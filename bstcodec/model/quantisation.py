@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..coding.entropy import MAX_MAGNITUDE, cost_table
+from ..coding.entropy import MAX_MAGNITUDE, token_costs
 from ..errors import BudgetError
 from ..format.values import MAX_STEP_EXPONENT
 
@@ -44,7 +44,7 @@ def rdo_levels(c: np.ndarray, step: float, tables: np.ndarray, weight: float) ->
         raise BudgetError("quantiser step too small for the data range (use a larger error budget)")
     out = np.empty(flat.size, dtype=np.int64)
     t = np.ascontiguousarray(tables, dtype=np.int64).ravel()
-    error = levels_of(flat, float(step), t, float(weight), np.ascontiguousarray(cost_table().T), out)
+    error = levels_of(flat, float(step), t, float(weight), token_costs(), out)
     return out.reshape(np.shape(c)), error * step * step
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..coding import tablemodel
-from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, best_table, cost_table, tokens_of
+from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, best_table, cost_table, token_costs, tokens_of
 from . import bilinear
 from .quantisation import quantise
 
@@ -80,7 +80,7 @@ def transformed_costs(c: np.ndarray, lengths: np.ndarray, pricing: Pricing, roun
         tablemodel.group(every, model.n_g),
         model.n_g,
         offsets,
-        np.ascontiguousarray(table.T),
+        token_costs(),
         pricing.step,
         rounding,
         float(MAX_MAGNITUDE),
