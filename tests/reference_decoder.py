@@ -39,7 +39,9 @@ ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
 AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
 CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "CLAY", "COEF", "BEND"}
 #: §4: majors read; §16: what major 2 may not hold; from major 4, HEAD's varints and SHAP's mean differences.
-MAJORS = (2, 3, 4, 5, 6)
+MAJORS = (2, 3, 4, 5, 6, 7)
+#: §2, §6, §8: from major 7 on, chunks carry a varint length and the file one CRC, steps are f32.
+SMALL = 7
 #: §19: the first major with FILE (a stored file).
 STORED_MAJOR = 6
 COMPACT = 4
@@ -244,9 +246,39 @@ class SymbolBlock:
             raise ValueError("bad extra-bit padding")
 
 
+def legacy_framing(data: bytes) -> bool:
+    """§2: a file of majors 2 to 6 frames its chunks as u32 length, type, payload, CRC."""
+    return data[8:12] != b"HEAD"
+
+
 def chunks(data: bytes):
     if data[:8] != SIGNATURE:
         raise ValueError("bad signature")
+    if legacy_framing(data):
+        yield from legacy_chunks(data)
+        return
+    pos, listed = 8, []
+    while True:
+        ctype = data[pos : pos + 4]
+        if len(ctype) < 4 or not ctype.isalpha():
+            raise ValueError("bad chunk")
+        r = Reader(data[pos + 4 : pos + 13])
+        length = r.varint()
+        start = pos + 4 + r.pos
+        if length >= 2**31 or length > len(data) - start:
+            raise ValueError("bad chunk")
+        listed.append((ctype.decode(), data[start : start + length]))
+        pos = start + length
+        if ctype == b"BEND":
+            if length != 4 or pos != len(data):
+                raise ValueError("bad end")
+            if zlib.crc32(data[: pos - 4]) != struct.unpack_from("<I", data, pos - 4)[0]:
+                raise ValueError("CRC mismatch")
+            yield from listed
+            return
+
+
+def legacy_chunks(data: bytes):
     pos = 8
     while True:
         if len(data) - pos < 12:
@@ -725,15 +757,24 @@ def read_labels(payload: bytes, n_markers: int, major: int) -> list[str]:
         coding = r.unpack("B")
         blob = _packed(r)
         r.done()
-    if coding not in (0, 1):
+    if coding not in (0, 1, 2) or (coding == 2 and major < SMALL):
         raise ValueError("unknown label coding")
     lr = Reader(blob)
+    codes = [lr.varint() for _ in range(n_markers)] if coding == 2 else None
+    if coding == 2:  # §5: the codes, then every suffix ended by a newline
+        rest = lr.take(lr.remaining())
+        if rest and not rest.endswith(b"\n"):
+            raise ValueError("label suffixes must end with a newline")
+        suffixes = rest.split(b"\n")[:-1] if rest else []
+        if len(suffixes) != sum(1 for c in codes if c):
+            raise ValueError("label suffixes do not match the codes")
+        suffixes.reverse()
     labels, prev = [], b""
-    for _ in range(n_markers):
+    for i in range(n_markers):
         if coding == 0:
             label = lr.take(lr.varint())
         else:
-            c = lr.varint()
+            c = lr.varint() if codes is None else codes[i]
             if c == 0:
                 digits = len(prev) - len(prev.rstrip(b"0123456789"))
                 if not digits:
@@ -742,7 +783,7 @@ def read_labels(payload: bytes, n_markers: int, major: int) -> list[str]:
             else:
                 if c - 1 > len(prev):
                     raise ValueError("shared prefix longer than the previous label")
-                label = prev[: c - 1] + lr.take(lr.varint())
+                label = prev[: c - 1] + (lr.take(lr.varint()) if codes is None else suffixes.pop())
         if len(label) > 4096:
             raise ValueError("label too long")
         labels.append(label.decode("utf-8"))  # (UnicodeDecodeError is a ValueError)
@@ -751,17 +792,19 @@ def read_labels(payload: bytes, n_markers: int, major: int) -> list[str]:
     return labels
 
 
-def _head(payload: bytes, file_size: int) -> tuple:
-    """§4 HEAD: (major, F, P, rate, first frame, mm per unit, units)."""
+def _head(payload: bytes, file_size: int, legacy: bool) -> tuple:
+    """§4 HEAD: (major, F, P, rate, first frame, mm per unit, units); ``legacy``: the file's framing (§2)."""
     r = Reader(payload)
     major, _minor = r.unpack("H"), r.unpack("H")
     if major not in MAJORS:
         raise ValueError("unsupported version")
+    if legacy != (major < SMALL):
+        raise ValueError("framing of another major")
     if major >= COMPACT:
         n_frames, n_markers, flags = r.varint(), r.varint(), r.unpack("B")
-        if flags & ~7 or n_frames >= HEAD_NUMBER_LIMIT:
+        if flags & ~(15 if major >= SMALL else 7) or flags & 9 == 9 or n_frames >= HEAD_NUMBER_LIMIT:
             raise ValueError("bad HEAD")
-        rate = _head_number(r) if flags & 1 else r.unpack("d")
+        rate = _head_number(r) if flags & 1 else r.unpack("f" if flags & 8 else "d")
         if flags & 4:
             z = r.varint()
             first_frame = z // 2 if z % 2 == 0 else -(z + 1) // 2
@@ -783,10 +826,12 @@ def _head(payload: bytes, file_size: int) -> tuple:
 def decode(data: bytes) -> dict:
     listed = list(chunks(data))
     if len(listed) > 1 and listed[1][0] == "FILE":
-        return decode_stored(listed, len(data))
+        return decode_stored(listed, len(data), legacy_framing(data))
     parts = _chunk_parts(data)
 
-    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(parts["HEAD"][0], len(data))
+    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(
+        parts["HEAD"][0], len(data), legacy_framing(data)
+    )
     if major == 2 and "COPY" in parts:
         raise ValueError("COPY in a 2.x file")
     if "COPY" in parts and "EXAC" in parts:
@@ -796,10 +841,13 @@ def decode(data: bytes) -> dict:
 
     r = Reader(parts["MODL"][0])  # §6
     kind, flags = r.unpack("B"), r.unpack("B")
-    if kind != 0 or flags & ~3:
+    if kind != 0 or flags & ~(7 if major >= SMALL else 3):
         raise ValueError("bad model kind or flags")
+    stride = 3 if flags & 4 else 1  # §6: levels predicted from the row 3 above (7.0 flag bit 2)
     adaptive = bool(flags & 2)
-    step = r.unpack("d")
+    step = r.unpack("f" if major >= SMALL else "d")
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError("bad coefficient step")
     sb = SymbolBlock(r)
     pm, ks, ns, n_p, n_g, t_marker, t_length, t_p, t_b, t_gain = sb.read(10, FIXED)
     table_indices([t_marker, t_length, t_p, t_b, t_gain])
@@ -819,7 +867,10 @@ def decode(data: bytes) -> dict:
     if min(lengths) < 1 or sum(lengths) != n_frames:
         raise ValueError("segment lengths")
     dp = sb.read(ks * n_p, t_p)
-    level_p = np.cumsum(np.array(dp, dtype=np.int64).reshape(ks, n_p), axis=0) + FIXED
+    level_p = np.array(dp, dtype=np.int64).reshape(ks, n_p)
+    for k in range(stride, ks):
+        level_p[k] += level_p[k - stride]
+    level_p += FIXED
     level_b = np.cumsum(np.array(sb.read(N_BANDS, t_b), dtype=np.int64))
     if np.abs(level_p).max(initial=0) > LEVEL_LIMIT or np.abs(level_b).max(initial=0) > LEVEL_LIMIT:
         raise ValueError("levels")
@@ -854,7 +905,10 @@ def decode(data: bytes) -> dict:
 
     r = Reader(parts["SHAP"][0])  # §8
     kind = r.unpack("B")
-    mean_step, basis_step = r.unpack("d"), r.unpack("d")
+    if major >= SMALL:  # f32 steps, none for the identity basis
+        mean_step, basis_step = r.unpack("f"), (1.0 if kind == 0 else r.unpack("f"))
+    else:
+        mean_step, basis_step = r.unpack("d"), r.unpack("d")
     sb = SymbolBlock(r)
     (t_mean,) = table_indices(sb.read(1, FIXED))
     m = sb.read(d, t_mean)
@@ -1060,7 +1114,7 @@ def _extras(parts: dict[str, list[bytes]], n_frames: int, n_markers: int, major:
     if "CLAY" in parts:
         out["source_layout"] = read_source_layout(parts["CLAY"][0], n_frames, n_markers)
     if "stat" in parts:
-        out["stats"] = read_stats(parts["stat"][-1])
+        out["stats"] = read_stats(parts["stat"][-1], major)
     return out
 
 
@@ -1119,14 +1173,15 @@ def read_source_layout(payload: bytes, n_frames: int, n_markers: int) -> dict:
     return out
 
 
-def read_stats(payload: bytes) -> dict:
-    """§11 ``stat``: model, rule, four f32, two varints, the encoder's name and (from 4.0) the worst
-    sample: ``worst_marker`` and ``worst_frame`` are -1 when not recorded."""
+def read_stats(payload: bytes, major: int = MAJORS[-1]) -> dict:
+    """§11 ``stat``: model, rule, alpha (from 7.0 only for rule 1), three f32, two varints, the encoder's
+    name and (from 4.0) the worst sample: ``worst_marker`` and ``worst_frame`` are -1 when not recorded."""
     r = Reader(payload)
     out = {"model": r.unpack("B"), "rule": r.unpack("B")}
     if out["model"] > 1 or out["rule"] > 3:
         raise ValueError("unknown model or rule in stat")
-    for name in ("alpha", "rmse_mm", "max_error_mm", "target_rmse_mm"):
+    out["alpha"] = r.unpack("f") if major < SMALL or out["rule"] == 1 else 0.0
+    for name in ("rmse_mm", "max_error_mm", "target_rmse_mm"):
         out[name] = r.unpack("f")
     out.update(target_bytes=r.varint(), source_bytes=r.varint(), encoder=r.text())
     if len(out["encoder"].encode()) > MAX_TEXT_BYTES:
@@ -1166,12 +1221,12 @@ def _result(points, labels, rate, first_frame, units, mm_per_unit) -> dict:
     }
 
 
-def decode_stored(listed: list[tuple[str, bytes]], file_size: int) -> dict:
+def decode_stored(listed: list[tuple[str, bytes]], file_size: int, legacy: bool) -> dict:
     """§19 a stored file: HEAD, FILE, ancillary chunks, BEND. ``stored_source`` is the C3D file; its
     values are read with the ``c3d`` package (the C3D format defines them, not this one)."""
     if listed[0][0] != "HEAD" or any(t[0].isupper() for t, _ in listed[2:-1]):
         raise ValueError("a stored file is HEAD, FILE, ancillary chunks, BEND")
-    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(listed[0][1], file_size)
+    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(listed[0][1], file_size, legacy)
     if major < STORED_MAJOR:
         raise ValueError("FILE before 6.0")
     r = Reader(listed[1][1])

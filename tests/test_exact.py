@@ -157,12 +157,8 @@ def test_float32_lattice_beats_float32_residuals():
 
 def test_float32_lattice_is_refused_in_a_major_4_file():
     """EXAC kind 3 came with format 5.0: in a 4.x file both decoders refuse it."""
-    chunks = [(c.type, c.payload) for c in container.iter_chunks(VECTOR_FLOAT32_LATTICE.read_bytes())]
-    assert chunks[0][0] == "HEAD" and chunks[-1][0] == "BEND"
-    chunks[0] = ("HEAD", (4).to_bytes(2, "little") + chunks[0][1][2:])
-    labels = bstcodec.decode(VECTOR_FLOAT32_LATTICE.read_bytes()).labels
-    chunks = [(t, make_vectors.old_labels(labels) if t == "LABL" else p) for t, p in chunks]  # (4.x labels)
-    data = container.assemble(chunks[:-1])
+    data = make_vectors.as_major(VECTOR_FLOAT32_LATTICE.read_bytes(), 4)
+    assert "EXAC" in {c.type for c in container.iter_chunks(data)}
     with pytest.raises(bstcodec.FormatError, match="kind 3"):
         bstcodec.decode(data)
     with pytest.raises(ValueError):

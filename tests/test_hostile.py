@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import struct
 import time
-import zlib
 
 import numpy as np
 import pytest
@@ -18,6 +17,9 @@ from hypothesis import strategies as st
 import bstcodec
 from bstcodec.format import container, values
 from bstcodec.format.binary import ByteWriter
+from tools import make_vectors
+
+from . import reference_decoder
 
 #: A decode of these small files must finish well within this (seconds).
 DECODE_TIME_LIMIT = 1.0
@@ -136,7 +138,9 @@ def test_huge_declared_sizes_are_refused_before_allocating():
         (_head(2**32, 1), "frame count"),
         (_head(0, 1), "at least 1"),
         (_head(10, 65536), "exceeds"),
-        (_head(10, 1, flags=8), "HEAD flags"),
+        (_head(10, 1, flags=16), "HEAD flags"),
+        (_head(10, 1, flags=9, rest=b"\x64" + struct.pack("<qd", 0, 1.0)), "HEAD flags"),
+        (_head(10, 1, flags=8, rest=struct.pack("<fqd", -1.0, 0, 1.0)), "frame rate must be positive"),
         (_head(10, 1, flags=1, rest=b"\x00" + struct.pack("<qd", 0, 1.0)), "frame rate must be positive"),
         (_head(10, 1, flags=1, rest=b"\x80\x80\x80\x80\x10" + struct.pack("<qd", 0, 1.0)), "frame rate"),
         (_head(10, 1, flags=2, rest=struct.pack("<dq", 100.0, 0) + b"\x00"), "millimetres per unit must be positive"),
@@ -158,30 +162,77 @@ def test_compact_head_numbers_decode():
     np.testing.assert_array_equal(np.isnan(got.points), np.isnan(motion.points))
 
 
+def _varint(n: int) -> bytes:
+    w = ByteWriter()
+    w.varint(n)
+    return w.getvalue()
+
+
 def test_oversized_chunk_length_is_refused():
+    head = CHUNKS[0]
+    for length, message in ((len(SAMPLE), "remain"), (container.MAX_CHUNK_PAYLOAD + 1, "limit")):
+        data = SAMPLE[: head.start + container.TYPE_BYTES] + _varint(length) + SAMPLE[head.offset :]
+        with pytest.raises(bstcodec.FormatError, match=message):
+            bstcodec.decode(data)
+
+
+def test_the_file_crc_covers_every_byte():
+    """One CRC-32 in BEND covers the signature's chunks, their types and lengths (§2): any flip is refused."""
+    for at in (CHUNKS[1].start + 3, CHUNKS[1].start + container.TYPE_BYTES, CHUNKS[2].offset, len(SAMPLE) - 6):
+        data = bytearray(SAMPLE)
+        data[at] ^= 0x01
+        with pytest.raises(bstcodec.FormatError):
+            bstcodec.decode(bytes(data))
     data = bytearray(SAMPLE)
-    pos = len(container.SIGNATURE)
-    data[pos : pos + 4] = (2**31).to_bytes(4, "little")
-    with pytest.raises(bstcodec.FormatError, match="remain"):
+    data[CHUNKS[1].start + 3] ^= 0x01  # a type still of letters: the CRC is what refuses it
+    with pytest.raises(bstcodec.IntegrityError, match="CRC"):
         bstcodec.decode(bytes(data))
 
 
-def test_crc_covers_the_type():
-    data = bytearray(SAMPLE)
-    pos = len(container.SIGNATURE) + 4
-    data[pos : pos + 4] = b"HEAE"
-    with pytest.raises(bstcodec.FormatError):
-        bstcodec.decode(bytes(data))
-    assert zlib.crc32(b"HEAD" + CHUNKS[0].payload) != zlib.crc32(b"HEAE" + CHUNKS[0].payload)
+def test_a_major_framed_as_another_is_refused():
+    """§2: a 7.0 HEAD framed with a CRC per chunk, or a 6.0 HEAD in 7.0 framing, is refused by both decoders."""
+    chunks = [(c.type, c.payload) for c in CHUNKS[:-1]]
+    legacy = make_vectors.legacy_assemble(chunks)
+    six = [("HEAD", struct.pack("<H", 6) + chunks[0][1][2:])] + chunks[1:]
+    for data in (legacy, container.assemble(six)):
+        with pytest.raises(bstcodec.FormatError, match="frame its chunks"):
+            bstcodec.decode(data)
+        with pytest.raises(ValueError):
+            reference_decoder.decode(data)
+
+
+def test_7_0_fields_are_refused_in_a_6_x_file():
+    """MODL flag bit 2 and LABL coding 2 came with 7.0 (§6, §5): a 6.x file holding them is refused."""
+    from pathlib import Path
+
+    vectors = Path(__file__).resolve().parents[1] / "spec" / "vectors"
+    for name, chunk_type in (("identity-gaps", "MODL"), ("split-labels", "LABL")):
+        data = (vectors / f"{name}.bst").read_bytes()
+        new = {c.type: c.payload for c in container.iter_chunks(data)}
+        assert new["MODL"][1] & 4 if chunk_type == "MODL" else new["LABL"][0] == 2
+        chunks = [(c.type, c.payload) for c in container.iter_chunks(make_vectors.as_major(data, 6))][:-1]
+        if chunk_type == "MODL":  # the 6.x MODL (f64 step) with the flag set
+            new["MODL"] = next(p[:1] + bytes([p[1] | 4]) + p[2:] for t, p in chunks if t == "MODL")
+        bad = make_vectors.legacy_assemble([(t, new[t] if t == chunk_type else p) for t, p in chunks])
+        with pytest.raises(bstcodec.FormatError):
+            bstcodec.decode(bad)
+        with pytest.raises(ValueError):
+            reference_decoder.decode(bad)
 
 
 def test_error_names_chunk_and_offset():
+    model = CHUNKS[2]
+    assert model.type == "MODL"
+    with pytest.raises(bstcodec.FormatError) as info:  # unknown model flags, the CRC right
+        bstcodec.decode(_rebuild(2, model.payload[:1] + b"\x80" + model.payload[2:]))
+    assert info.value.chunk == "MODL"
+    assert model.offset <= info.value.offset <= model.offset + 2
     data = bytearray(SAMPLE)
-    data[CHUNKS[2].offset + 3] ^= 0xFF
+    data[model.offset + 3] ^= 0xFF
     with pytest.raises(bstcodec.IntegrityError) as info:
         bstcodec.decode(bytes(data))
-    assert info.value.chunk == CHUNKS[2].type
-    assert info.value.offset == CHUNKS[2].offset - 8
+    assert info.value.chunk == container.END
+    assert info.value.offset == CHUNKS[-1].offset
 
 
 @pytest.mark.parametrize("name", ["pca-segments.bst", "identity-runs.bst", "paper-model.bst"])
@@ -199,7 +250,14 @@ def test_the_magnitude_bound_holds_and_a_huge_step_is_refused(name):
     longest = int(coded.segment_lengths.max())
     bound = model.magnitude_bound(coded, longest)
     assert np.abs(model.synthesize_modelled(coded)).max() <= bound < model.FINITE_BOUND
-    coded.coef_step, coded.chunk_cache, coded.synthesis = np.finfo(np.float64).max, None, None
-    assert model.magnitude_bound(coded, longest) >= model.FINITE_BOUND
+    coded.coef_step, coded.chunk_cache, coded.synthesis = float(np.finfo(np.float32).max), None, None
+    assert model.magnitude_bound(coded, longest) < model.FINITE_BOUND  # (7.0: steps are float32)
+    bstcodec.decode(bitstream.write(coded))
+    # A 6.x file's f64 step can make the reconstruction overflow.
+    chunks = [(c.type, c.payload) for c in container.iter_chunks(make_vectors.as_major(data, 6))][:-1]
+    huge = struct.pack("<d", np.finfo(np.float64).max)
+    chunks = [(t, p[:2] + huge + p[10:] if t == "MODL" else p) for t, p in chunks]
+    old = bitstream.read(make_vectors.legacy_assemble(chunks)).coded
+    assert model.magnitude_bound(old, longest) >= model.FINITE_BOUND
     with pytest.raises(bstcodec.FormatError, match="not finite"):
-        bstcodec.decode(bitstream.write(coded))
+        bstcodec.decode(make_vectors.legacy_assemble(chunks))

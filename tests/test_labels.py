@@ -1,5 +1,5 @@
-"""LABL (spec §5, 6.0): the labels as a text list or front codes; every list comes back verbatim,
-in both decoders, and a damaged one is refused."""
+"""LABL (spec §5, 6.0): the labels as a text list or front codes (split into codes and suffix lines
+from 7.0); every list comes back verbatim, in both decoders, and a damaged one is refused."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from bstcodec import FormatError
 from bstcodec.format import labels
 from bstcodec.format.binary import ByteWriter, pack
 from bstcodec.format.container import Chunk
-from bstcodec.format.values import MAX_LABEL_BYTES
+from bstcodec.format.values import FORMAT_MAJOR, MAX_LABEL_BYTES
 
 from . import reference_decoder
 
-MAJOR = labels.PACKED_LABELS_MAJOR
+MAJOR = FORMAT_MAJOR
 
 #: Labels as labs name markers: subjects, numbers (zero-padded or not), repeats, empties, non-ASCII.
 LABEL = st.one_of(
@@ -98,4 +98,39 @@ def test_a_label_past_the_limit_is_refused():
 
 def test_an_unknown_coding_is_refused():
     with pytest.raises(FormatError):
-        labels.read(_chunk(_coded(2, b"")), 0, MAJOR)
+        labels.read(_chunk(_coded(3, b"")), 0, MAJOR)
+    with pytest.raises(FormatError):  # (split front codes came with 7.0)
+        labels.read(_chunk(_coded(labels.CODING_SPLIT, b"")), 0, labels.PACKED_LABELS_MAJOR)
+    with pytest.raises(ValueError):
+        reference_decoder.read_labels(_coded(labels.CODING_SPLIT, b""), 0, labels.PACKED_LABELS_MAJOR)
+
+
+def test_one_subjects_joints_take_the_split_front_codes():
+    """Codes first, then the suffixes as lines: shorter than coding 1 for these (§5, coding 2)."""
+    joints = [f"ann:{side}{joint}" for side in ("Left", "Right") for joint in ("Shoulder", "Elbow", "Wrist", "Hip")]
+    payload = labels.payload(joints)
+    assert payload[0] == labels.CODING_SPLIT
+    assert labels.read(_chunk(payload), len(joints), MAJOR) == joints
+    assert reference_decoder.read_labels(payload, len(joints), MAJOR) == joints
+    with_newline = [*joints[:-1], "ann:Right\nHip"]  # (a suffix holding the line end: never coding 2)
+    payload = labels.payload(with_newline)
+    assert payload[0] != labels.CODING_SPLIT
+    assert labels.read(_chunk(payload), len(joints), MAJOR) == with_newline
+
+
+@pytest.mark.parametrize(
+    "blob",
+    [
+        b"\x01\x01ab\n",  # one suffix for two labels that need one each
+        b"\x01\x00a\nb\n",  # a suffix for a label coded as the next number (of "a")
+        b"\x01\x01a\nb",  # the last suffix without its line end
+        b"\x01\x01a\nb\nc\n",  # a third suffix
+    ],
+    ids=["too-few", "next-of-letters", "no-line-end", "too-many"],
+)
+def test_damaged_split_front_codes_are_refused(blob):
+    payload = _coded(labels.CODING_SPLIT, blob)
+    with pytest.raises(FormatError):
+        labels.read(_chunk(payload), 2, MAJOR)
+    with pytest.raises(ValueError):
+        reference_decoder.read_labels(payload, 2, MAJOR)

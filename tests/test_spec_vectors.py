@@ -159,11 +159,12 @@ def test_vectors_cover_every_channel_mode_and_exact_kind():
     assert {kind for kind, n in exact if n > 0} == ALL_EXACT_KINDS
 
 
-def test_vectors_cover_both_label_codings_and_both_stored_filters():
-    """LABL codings 0 and 1 (§5) and FILE filters 0 and 1 (§19), each in some valid vector."""
+def test_vectors_cover_every_label_coding_both_stored_filters_and_both_level_predictions():
+    """LABL codings 0, 1 and 2 (§5), FILE filters 0 and 1 (§19) and MODL's level predictions (flag bit 2
+    clear and set, §6), each in some valid vector."""
     from bstcodec.format import stored
 
-    label_codings, filters = set(), set()
+    label_codings, filters, axis = set(), set(), set()
     for entry in VALID:
         data = (VECTORS / entry["file"]).read_bytes()
         found = {c.type: c.payload for c in bstcodec.format.container.iter_chunks(data)}
@@ -171,7 +172,8 @@ def test_vectors_cover_both_label_codings_and_both_stored_filters():
             filters.add(found[stored.STORED][0])
         elif int.from_bytes(found["HEAD"][:2], "little") >= 6:
             label_codings.add(found["LABL"][0])
-    assert label_codings == {0, 1} and filters == {0, 1}
+            axis.add(bool(found["MODL"][1] & bstcodec.format.values.FLAG_AXIS_LEVELS))
+    assert label_codings == {0, 1, 2} and filters == {0, 1} and axis == {False, True}
 
 
 def test_token_tables_are_the_spec_tables():
@@ -219,14 +221,16 @@ def test_encoder_reproduces_the_vector_up_to_float_rounding():
     assert rmse <= case["options"]["rmse"]
 
 
+@pytest.mark.parametrize("major", [2, 6])
 @pytest.mark.parametrize("name", ["pca-segments", "identity-runs", "pca-groups", "lossless-float32"])
-def test_a_2x_file_decodes_as_before(name):
-    """Format 3.0 only adds COPY and SHAP kind 3: a 2.0 file without them decodes to the same values, both decoders."""
+def test_an_older_file_decodes_as_before(name, major):
+    """Format 3.0 only adds COPY and SHAP kind 3: a 2.0 file without them decodes to the same values, both
+    decoders; so does a 6.0 file (a CRC per chunk, f64 steps: §2, §16)."""
     from bstcodec.apps import info
 
-    data = make_vectors.as_major((VECTORS / f"{name}.bst").read_bytes(), 2)
+    data = make_vectors.as_major((VECTORS / f"{name}.bst").read_bytes(), major)
     expected = _expected(f"{name}.json")["points"]
-    assert info.summary(data)["format_version"] == "2.0"
+    assert info.summary(data)["format_version"] == f"{major}.0"
     np.testing.assert_allclose(bstcodec.decode(data).points, expected, atol=TOLERANCE_MM)
     np.testing.assert_allclose(reference_decoder.decode(data)["points"], expected, atol=TOLERANCE_MM)
 

@@ -19,7 +19,9 @@ from bstcodec.apps import info
 from bstcodec.extras import Extras
 from bstcodec.format import container, stored
 from bstcodec.format.bitstream import head_payload, read_head
+from bstcodec.format.values import FORMAT_MAJOR, SMALL_MAJOR
 from bstcodec.io import c3d
+from tools import make_vectors
 
 from . import reference_decoder
 from .conftest import SHARED_MOCAP
@@ -128,8 +130,10 @@ def _with_head(data: bytes, **changes) -> bytes:
 
 
 def _with_major(data: bytes, major: int) -> bytes:
+    """``data`` declaring ``major``, framed as that major frames its chunks."""
     chunks = _chunks(data)
-    return container.assemble([("HEAD", struct.pack("<H", major) + chunks[0][1][2:])] + chunks[1:])
+    assemble = container.assemble if major >= SMALL_MAJOR else make_vectors.legacy_assemble
+    return assemble([("HEAD", struct.pack("<H", major) + chunks[0][1][2:])] + chunks[1:])
 
 
 def _with_file(data: bytes, payload: bytes) -> bytes:
@@ -184,8 +188,8 @@ def test_a_file_chunk_in_a_model_file_is_refused(tmp_path):
 
 def test_the_head_major_is_the_format_major(tmp_path):
     data = _file(tmp_path)
-    (major,) = struct.unpack_from("<H", data, len(container.SIGNATURE) + 8)
-    assert major == stored.STORED_MAJOR
+    (major,) = struct.unpack_from("<H", next(container.iter_chunks(data)).payload)
+    assert major == FORMAT_MAJOR
 
 
 def test_the_cli_round_trip_of_a_stored_file(tmp_path):

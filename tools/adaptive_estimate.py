@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
-from bstcodec.format import bitstream, container  # noqa: E402
+from bstcodec.format import bitstream  # noqa: E402
 from bstcodec.format.values import COEFFICIENTS, FLAG_RUNS  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data" / "mocap"
@@ -81,11 +81,12 @@ def estimate(data: bytes) -> tuple[int, float] | None:
     if coded.flags & FLAG_RUNS:
         return None
     coef_chunks = [c for c in parsed.chunks if c.type == COEFFICIENTS]
-    coef_bytes = sum(len(c.payload) + container.CHUNK_OVERHEAD for c in coef_chunks)
+    coef_bytes = sum(c.framed for c in coef_chunks)
+    framing = coef_bytes - sum(len(c.payload) for c in coef_chunks)
     counts: dict = {}
     bits = sum(segment_bits(np.asarray(seg.q), counts) for seg in coded.segments if seg.q is not None and seg.q.size)
     gains = sum(8 * len(seg.gains) for seg in coded.segments)  # (the segments' table gains, about a byte each)
-    return coef_bytes, (bits + gains) / 8 + len(coef_chunks) * container.CHUNK_OVERHEAD
+    return coef_bytes, (bits + gains) / 8 + framing
 
 
 def best_peers() -> dict[tuple[str, float], int]:

@@ -16,7 +16,7 @@ For each C3D file (a folder: every ``*.c3d`` under it, ``formats/`` included):
   and xz -9e of the whole file;
 - xz -9e and zstd -19 of the whole file, for reference.
 
-The .bst's chunks (``bstcodec.format.container.iter_chunks``, 12 bytes of framing each) are
+The .bst's chunks (``bstcodec.format.container.iter_chunks``, their framing included) are
 counted by stream: points = MODL, MASK, SHAP, COEF, COPY, EXAC; analogs = ANLG; rest = every
 other chunk (HEAD, LABL, CLAY, PARM, PMET, evnt, stat, BEND) and the 8-byte signature, so that
 the three add up to the whole file.
@@ -48,7 +48,7 @@ import pcodec.standalone
 import zstandard
 
 import bstcodec
-from bstcodec.format.container import CHUNK_OVERHEAD, SIGNATURE, iter_chunks
+from bstcodec.format.container import SIGNATURE, iter_chunks
 from bstcodec.format.stored import is_stored
 from bstcodec.io import c3d, c3draw
 
@@ -176,7 +176,7 @@ def bst_streams(bst: bytes) -> tuple[dict[str, int], int]:
     sizes["rest"] = len(SIGNATURE)
     clay = 0
     for chunk in iter_chunks(bst):
-        size = len(chunk.payload) + CHUNK_OVERHEAD
+        size = chunk.framed
         stream = "points" if chunk.type in POINT_CHUNKS else "analogs" if chunk.type in ANALOG_CHUNKS else "rest"
         sizes[stream] += size
         clay += size if chunk.type in (LAYOUT_CHUNK, STORED_CHUNK) else 0

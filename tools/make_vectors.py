@@ -77,6 +77,10 @@ COPY_OFFSET_MM = (250.0, -125.5, 0.0)
 SHARED_CASE = 880
 #: Seed of the vector whose segments have lengths of their own (adaptive segmentation).
 ADAPTIVE_CASE = 890
+#: Generator case of the split-labels vector (7.0).
+SPLIT_LABELS_CASE = 900
+#: Its labels: one subject's joints, left then right (split front codes are the shortest coding).
+JOINTS = ("Shoulder", "Elbow", "Wrist", "Hand", "Hip", "Knee")
 #: Invalid vectors of the first release (their manifest entries come first).
 FIRST_INVALID = 6
 #: Analog samples per frame of the analog vectors.
@@ -171,7 +175,15 @@ def _v3_cases() -> list[dict]:
         options=dict(rmse=0.5),
         distinct_lengths=3,
     )
-    return [copied, shared, adaptive]
+    rng = _rng(SPLIT_LABELS_CASE)
+    joints = [f"ann:{side}{joint}" for side in ("Left", "Right") for joint in JOINTS]
+    split = dict(
+        name="split-labels",
+        about="labels as split front codes (§5, coding 2, 7.0): ann:LeftShoulder ... ann:RightKnee",
+        motion=bstcodec.Motion(_walk(8, len(joints), rng), joints, 100.0),
+        options=dict(rmse=1.0),
+    )
+    return [copied, shared, adaptive, split]
 
 
 def twin_subjects(rng: np.random.Generator, frames: int, markers: int) -> np.ndarray:
@@ -247,8 +259,8 @@ def _point_cases() -> list[dict]:
     out.append(
         dict(
             name="unmodelled-marker",
-            about="a marker never valid (not modelled), duplicate and empty labels, metres, first frame 5",
-            motion=bstcodec.Motion(pts, ["dup", "", "dup"], 60.0, first_frame=5, units="m"),
+            about="a marker never valid (not modelled), duplicate and empty labels, metres, first frame 5, 69.5 Hz",
+            motion=bstcodec.Motion(pts, ["dup", "", "dup"], 69.5, first_frame=5, units="m"),
             options=dict(rmse=1.0),
         )
     )
@@ -519,7 +531,7 @@ def _exact_ties(data: bytes) -> int:
 
 def _lattice_motion(rng: np.random.Generator) -> bstcodec.Motion:
     """Integers times POINT:SCALE (mm), with gaps: an integer C3D."""
-    pts = np.round(_walk(10, 3, rng) / LATTICE_SCALE) * LATTICE_SCALE
+    pts = np.round(_walk(10, 3, rng) / LATTICE_SCALE) * LATTICE_SCALE + 0.0  # (no -0: a C3D's integers have none)
     pts[4:6, 0] = np.nan
     params = {"POINT": _group(SCALE=_param(TYPE_FLOAT, np.array([LATTICE_SCALE]), "the lattice quantum"))}
     return bstcodec.Motion(pts, ["p", "q", "r"], 100.0, extras=Extras(parameters=params))
@@ -626,7 +638,7 @@ def _stored_in_5(data: bytes) -> bytes:
     chunks = _chunk_list(data)
     head = bytearray(chunks[0][1])
     head[0:2] = struct.pack("<H", stored.STORED_MAJOR - 1)
-    return container.assemble([("HEAD", bytes(head))] + chunks[1:])
+    return legacy_assemble([("HEAD", bytes(head))] + chunks[1:])
 
 
 def _stored_beside_labels(data: bytes) -> bytes:
@@ -635,7 +647,7 @@ def _stored_beside_labels(data: bytes) -> bytes:
 
 def _bad_crc(data: bytes) -> bytes:
     broken = bytearray(data)
-    broken[len(container.SIGNATURE) + 8 + 2] ^= 0x01  # a bit inside the HEAD payload
+    broken[len(container.SIGNATURE) + container.TYPE_BYTES + 1 + 2] ^= 0x01  # a bit inside the HEAD payload
     return bytes(broken)
 
 
@@ -752,26 +764,56 @@ def old_labels(labels: list[str]) -> bytes:
     return w.getvalue()
 
 
+def legacy_assemble(chunks: list[tuple[str, bytes]]) -> bytes:
+    """A file framed as majors 2 to 6 frame it (spec §2): u32 length, type, payload, CRC-32 of type and
+    payload, for each of ``chunks`` and an empty BEND."""
+    parts = [container.SIGNATURE]
+    for chunk_type, payload in [*chunks, (container.END, b"")]:
+        raw = chunk_type.encode("ascii")
+        parts.append(struct.pack("<I", len(payload)) + raw + payload + struct.pack("<I", zlib.crc32(raw + payload)))
+    return b"".join(parts)
+
+
 def as_major(data: bytes, major: int) -> bytes:
-    """``data`` (this encoder's major) as a file of an older ``major`` (2 or 3): HEAD in their layout
-    (u32 counts, f64 rate, i64 first frame, f64 millimetres per unit), LABL as one zstd frame and
-    SHAP's mean as coordinates.
+    """``data`` (this encoder's major) as a file of an older ``major`` (2 to 6): framed with a CRC per
+    chunk, the steps of MODL and SHAP as f64 (SHAP's basis step even for the identity basis), MODL's
+    levels from the row above, stat with alpha, and
+    before 6.0 LABL as one zstd frame; before 4.0 HEAD in their layout (u32 counts, f64 rate, i64 first
+    frame, f64 millimetres per unit) and SHAP's mean as coordinates.
     """
     from unittest import mock
 
     coded = bitstream.read(data).coded
     h = coded.header
     head = ByteWriter()
-    head.u16(major)
-    head.u16(0)
-    for value, fmt in ((h.n_frames, "<I"), (h.n_markers, "<I"), (h.rate, "<d"), (h.first_frame, "<q")):
-        head.raw(struct.pack(fmt, value))
-    head.f64(h.mm_per_unit)
-    head.text(h.units)
-    with mock.patch.object(bitstream, "mean_differences", lambda m: np.asarray(m, dtype=np.int64)):
+    if major >= bstcodec.format.values.COMPACT_MAJOR:
+        head.raw(struct.pack("<H", major) + bitstream.head_payload(h)[2:])
+    else:
+        head.u16(major)
+        head.u16(0)
+        for value, fmt in ((h.n_frames, "<I"), (h.n_markers, "<I"), (h.rate, "<d"), (h.first_frame, "<q")):
+            head.raw(struct.pack(fmt, value))
+        head.f64(h.mm_per_unit)
+        head.text(h.units)
+    if major >= bstcodec.format.values.COMPACT_MAJOR:
         shape = bitstream.shape_payload(coded)
-    swap = {"HEAD": head.getvalue(), "SHAP": shape, "LABL": old_labels(coded.labels)}
-    return container.assemble([(t, swap.get(t, p)) for t, p in _chunk_list(data)])
+    else:
+        with mock.patch.object(bitstream, "mean_differences", lambda m: np.asarray(m, dtype=np.int64)):
+            shape = bitstream.shape_payload(coded)
+    sh = coded.shape
+    steps = 4 if sh.kind == bitstream.SHAPE_IDENTITY else 8
+    shape = shape[:1] + struct.pack("<dd", sh.mean_step, sh.basis_step) + shape[1 + steps :]
+    model = bitstream._model_payload_with(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
+    model = model[:2] + struct.pack("<d", coded.coef_step) + model[6:]
+    swap = {"HEAD": head.getvalue(), "SHAP": shape, "MODL": model}
+    if coded.stats is not None and coded.stats.rule != bitstream.STATS_ALPHA_RULE:  # (every rule's alpha)
+        stat = next(p for t, p in _chunk_list(data) if t == bitstream.STATS)
+        swap[bitstream.STATS] = stat[:2] + struct.pack("<f", coded.stats.alpha) + stat[2:]
+    if major >= bstcodec.format.values.COMPACT_MAJOR and not bitstream._head_integer(h.rate):
+        raise ValueError("as_major: a rate that is not a whole number (7.0 may store it as f32) is not converted")
+    if major < 6:
+        swap["LABL"] = old_labels(coded.labels)
+    return legacy_assemble([(t, swap.get(t, p)) for t, p in _chunk_list(data)])
 
 
 def _copy_in_version_2(data: bytes) -> bytes:
@@ -864,7 +906,7 @@ INVALID = (
     ("bad-crc", "pca-segments", _bad_crc, "one bit of HEAD flipped: CRC mismatch"),
     ("truncated", "pca-segments", lambda d: d[:-5], "the last 5 bytes missing: no complete BEND chunk"),
     ("unknown-critical", "pca-segments", _unknown_critical, "an unknown critical chunk 'ZZZZ'"),
-    ("bad-version", "pca-segments", _bad_version, "format major version 7 (this decoder reads 2.x to 6.x)"),
+    ("bad-version", "pca-segments", _bad_version, "format major version 8 (this decoder reads 2.x to 7.x)"),
     ("not-bst", "pca-segments", lambda d: b"\x02\x50" + bytes(510), "a C3D header renamed to .bst"),
     ("empty", "pca-segments", lambda d: b"", "an empty file"),
     ("parm-twice", "analog-channels", lambda d: _twice(d, "PARM"), "PARM twice (at most once, §2)"),

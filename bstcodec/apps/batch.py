@@ -20,7 +20,7 @@ Outputs
     leaves only complete files.
 Resume
     An existing output is skipped (status ``skipped``) unless ``--force``. For
-    encode it must be a sound ``.bst`` file (every CRC and chunk parsed) whose
+    encode it must be a sound ``.bst`` file (its CRC and every chunk parsed) whose
     ``stat`` chunk records a source of the same size and the same RMSE or size
     budget (other options are not recorded, so not compared); otherwise the
     file is a failure (exit status 4) and is left untouched.

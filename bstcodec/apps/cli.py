@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     info.set_defaults(func=cmd_info)
 
-    ver = sub.add_parser("verify", parents=[common], help="check every CRC and decode (exit 0 only if sound)")
+    ver = sub.add_parser("verify", parents=[common], help="check the CRC and decode (exit 0 only if sound)")
     ver.add_argument("inputs", nargs="+", help=".bst files")
     ver.set_defaults(func=cmd_verify)
 

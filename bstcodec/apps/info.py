@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from .. import source
-from ..format import bitstream, container, layoutchunk, stored, values
+from ..format import bitstream, layoutchunk, stored, values
 from ..format.values import GROUPED_KINDS, SHAPE_SHARED, SHAPE_STORED
 from ..model import copies
 from ..motion import XYZ
@@ -32,7 +32,7 @@ def summary(data: bytes) -> dict:
     n_samples = h.n_frames * h.n_markers
     chunk_bytes: dict[str, int] = {}
     for chunk in parsed.chunks:
-        chunk_bytes[chunk.type] = chunk_bytes.get(chunk.type, 0) + len(chunk.payload) + container.CHUNK_OVERHEAD
+        chunk_bytes[chunk.type] = chunk_bytes.get(chunk.type, 0) + chunk.framed
     kt_max = int(kts.max()) if kts.size else 0
     ks = coded.ks
     repeated = copies.of_file(parsed)
@@ -105,7 +105,7 @@ def _stored_summary(data: bytes) -> dict:
     motion = source.stored_recording(h, source_bytes)
     n_samples = h.n_frames * h.n_markers
     n_source = len(source_bytes)
-    chunk_bytes = {c.type: len(c.payload) + container.CHUNK_OVERHEAD for c in chunks}
+    chunk_bytes = {c.type: c.framed for c in chunks}
     return {
         **_head_fields(data, h),
         "missing_fraction": 1 - int(np.isfinite(motion.points).all(axis=2).sum()) / n_samples,

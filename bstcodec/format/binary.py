@@ -24,7 +24,7 @@ _VARINT_PAYLOAD_BITS = 7
 VARINT_LIMIT = 1 << (_VARINT_PAYLOAD_BITS * VARINT_MAX_BYTES)
 _VARINT_CONTINUE = 0x80
 #: The fixed-width little-endian fields.
-_U16, _U32, _I64, _F64 = (struct.Struct(f) for f in ("<H", "<I", "<q", "<d"))
+_U16, _U32, _I64, _F32, _F64 = (struct.Struct(f) for f in ("<H", "<I", "<q", "<f", "<d"))
 
 
 class ByteWriter:
@@ -44,6 +44,13 @@ class ByteWriter:
 
     def i64(self, value: int) -> None:
         self._parts.append(struct.pack("<q", value))
+
+    def f32(self, value: float) -> None:
+        """Append ``value``, which must be a float32 exactly."""
+        packed = _F32.pack(value)
+        if _F32.unpack(packed)[0] != value:
+            raise ValueError(f"{value!r} is not a float32")
+        self._parts.append(packed)
 
     def f64(self, value: float) -> None:
         self._parts.append(struct.pack("<d", value))
@@ -136,9 +143,12 @@ class ByteReader:
     def f64(self, what: str = "f64") -> float:
         return self._unpack(_F64, what)
 
-    def finite(self, what: str, *, positive: bool = False) -> float:
-        """Read an f64 that must be finite (and > 0 when ``positive``)."""
-        value = self.f64(what)
+    def f32(self, what: str = "f32") -> float:
+        return self._unpack(_F32, what)
+
+    def finite(self, what: str, *, positive: bool = False, single: bool = False) -> float:
+        """Read an f64 (an f32 when ``single``) that must be finite (and > 0 when ``positive``)."""
+        value = self.f32(what) if single else self.f64(what)
         if not math.isfinite(value) or (positive and value <= 0):
             raise self.error(f"{what} must be {'positive and ' if positive else ''}finite, got {value!r}")
         return value

@@ -24,6 +24,7 @@ from . import container, labels
 from .binary import ByteReader, ByteWriter
 from .coefficients import coef_payload, coefficients_beside, gain_table, read_coef_chunks, run_cells
 from .values import (
+    AXIS_STRIDE,
     BACKGROUND_SEGMENT_BYTES,
     BASIS_WORK_ALLOWANCE,
     BASIS_WORK_PER_BYTE,
@@ -31,11 +32,13 @@ from .values import (
     COMPACT_MAJOR,
     COPY,
     EXPANSION_ALLOWANCE,
+    FLAG_AXIS_LEVELS,
     FLAG_PAPER,
     FLAG_RUNS,
     FORMAT_MAJOR,
     FORMAT_MINOR,
     GROUPED_KINDS,
+    HEAD_F32_RATE,
     HEAD_FIRST_LIMIT,
     HEAD_FLAGS,
     HEAD_INTEGER_LIMIT,
@@ -59,6 +62,7 @@ from .values import (
     SHAPE_SHARED,
     SHAPE_STORED,
     SHARED_MAJOR,
+    SMALL_MAJOR,
     STATS,
     STATS_MODELS,
     STATS_RULES,
@@ -70,7 +74,9 @@ from .values import (
 )
 
 T = TypeVar("T")
-_STATS_FLOATS = struct.Struct("<ffff")
+_STATS_FLOAT, _STATS_FLOATS = struct.Struct("<f"), struct.Struct("<fff")
+#: The rule whose alpha ``stat`` stores (7.0; every rule's before).
+STATS_ALPHA_RULE = "alpha"
 
 # =========================================================================== writing
 
@@ -120,14 +126,19 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
 def head_payload(h: Header) -> bytes:
     """HEAD (§4) of ``h``, in this encoder's format version."""
     integer_rate, integer_scale = _head_integer(h.rate), _head_integer(h.mm_per_unit)
+    single_rate = not integer_rate and float(np.float32(h.rate)) == h.rate
     varint_first = abs(h.first_frame) < HEAD_FIRST_LIMIT
     w = ByteWriter()
     w.u16(FORMAT_MAJOR)
     w.u16(FORMAT_MINOR)
     w.varint(h.n_frames)
     w.varint(h.n_markers)
-    w.u8(integer_rate * HEAD_INTEGER_RATE | integer_scale * HEAD_INTEGER_SCALE | varint_first * HEAD_VARINT_FIRST)
-    w.varint(int(h.rate)) if integer_rate else w.f64(h.rate)
+    flags = integer_rate * HEAD_INTEGER_RATE | integer_scale * HEAD_INTEGER_SCALE | varint_first * HEAD_VARINT_FIRST
+    w.u8(flags | single_rate * HEAD_F32_RATE)
+    if integer_rate:
+        w.varint(int(h.rate))
+    else:
+        w.f32(h.rate) if single_rate else w.f64(h.rate)
     w.varint(zigzag(h.first_frame)) if varint_first else w.i64(h.first_frame)
     w.varint(int(h.mm_per_unit)) if integer_scale else w.f64(h.mm_per_unit)
     w.text(h.units)
@@ -153,21 +164,35 @@ def _deltas(values: np.ndarray, start: int) -> np.ndarray:
     return np.diff(np.concatenate([[start], np.asarray(values, dtype=np.int64)])).astype(np.int64)
 
 
-def _p_deltas(p: np.ndarray) -> np.ndarray:
-    """P predicted from the previous component's row (the first from P_START)."""
-    prev = np.vstack([np.full((1, p.shape[1]), P_START), p[:-1]]) if p.size else p
+def _p_deltas(p: np.ndarray, stride: int = 1) -> np.ndarray:
+    """P predicted from the row ``stride`` above (the first rows from P_START)."""
+    prev = np.vstack([np.full((min(stride, len(p)), p.shape[1]), P_START), p[:-stride]])[: len(p)]
     return (p - prev).ravel()
 
 
+def _p_sums(deltas: np.ndarray, stride: int) -> np.ndarray:
+    """Inverse of :func:`_p_deltas`: ``deltas`` (Ks x NP) summed down every ``stride``-th row."""
+    p = np.empty_like(deltas)
+    for first in range(min(stride, len(deltas))):
+        p[first::stride] = np.cumsum(deltas[first::stride], axis=0) + P_START
+    return p
+
+
 def _model_payload(coded: Coded) -> bytes:
+    """MODL (§6), its component levels predicted from the row above or (FLAG_AXIS_LEVELS) from the
+    same axis of the previous marker, whichever is shorter."""
+    return min((_model_payload_with(coded, axis) for axis in (False, True)), key=len)
+
+
+def _model_payload_with(coded: Coded, axis: bool) -> bytes:
     tm = coded.tables
     w = ByteWriter()
     w.u8(MODEL_BILINEAR)
-    w.u8(coded.flags)
-    w.f64(coded.coef_step)
+    w.u8(coded.flags | (FLAG_AXIS_LEVELS if axis else 0))
+    w.f32(coded.coef_step)
     gaps = _deltas(coded.modelled, -1) - 1
     lengths = coded.segment_lengths
-    p_d, b_d = _p_deltas(tm.p), _deltas(tm.b, 0)
+    p_d, b_d = _p_deltas(tm.p, AXIS_STRIDE if axis else 1), _deltas(tm.b, 0)
     t = [best_table(x) for x in (gaps, lengths, p_d, b_d)] + [gain_table(coded)]
     s = SymbolWriter()
     s.add([coded.n_modelled, coded.ks, len(lengths), tm.n_p, tm.n_g, *t], FIXED_TABLE)
@@ -240,8 +265,9 @@ def shape_payload(coded: Coded) -> bytes:
     sh = coded.shape
     w = ByteWriter()
     w.u8(sh.kind)
-    w.f64(sh.mean_step)
-    w.f64(sh.basis_step)
+    w.f32(sh.mean_step)
+    if sh.kind != SHAPE_IDENTITY:
+        w.f32(sh.basis_step)
     stored = mean_differences(sh.mean_q)
     t_mean = best_table(stored)
     s = SymbolWriter()
@@ -287,7 +313,9 @@ def stats_payload(st: Stats) -> bytes:
     w = ByteWriter()
     w.u8(STATS_MODELS.index(st.model))
     w.u8(STATS_RULES.index(st.rule))
-    w.raw(_STATS_FLOATS.pack(st.alpha, st.rmse_mm, st.max_error_mm, st.target_rmse_mm))
+    if st.rule == STATS_ALPHA_RULE:  # (7.0: alpha only for the 20-80 rule)
+        w.raw(_STATS_FLOAT.pack(st.alpha))
+    w.raw(_STATS_FLOATS.pack(st.rmse_mm, st.max_error_mm, st.target_rmse_mm))
     w.varint(st.target_bytes)
     w.varint(st.source_bytes)
     w.text(st.encoder)
@@ -348,19 +376,19 @@ def read(data: bytes, *, frames: slice | None = None, coefficients: bool = True)
 def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> ParsedFile:
     chunks = list(container.iter_chunks(data))
     if chunks[0].type != container.HEAD:
-        raise FormatError(f"first chunk is {chunks[0].type}, expected HEAD", offset=chunks[0].offset - 8)
+        raise FormatError(f"first chunk is {chunks[0].type}, expected HEAD", offset=chunks[0].start)
     known = {container.HEAD, LABELS, MODEL, MASK, SHAPE, COEFFICIENTS, STATS, container.END} | EXTRA_CHUNK_TYPES
     by_type: dict[str, list[container.Chunk]] = {}
     for chunk in chunks:
         by_type.setdefault(chunk.type, []).append(chunk)
         if chunk.type not in known and chunk.critical:
-            raise FormatError(f"unknown critical chunk {chunk.type}", offset=chunk.offset - 8, chunk=chunk.type)
+            raise FormatError(f"unknown critical chunk {chunk.type}", offset=chunk.start, chunk=chunk.type)
     for required in (container.HEAD, LABELS, MODEL, MASK, SHAPE):
         if required not in by_type:
             raise FormatError(f"missing {required} chunk")
     for single in (container.HEAD, LABELS, MODEL, MASK, SHAPE, *sorted(EXTRA_CHUNK_TYPES)):
         if len(by_type.get(single, [])) > 1:
-            raise FormatError(f"more than one {single} chunk", offset=by_type[single][1].offset - 8, chunk=single)
+            raise FormatError(f"more than one {single} chunk", offset=by_type[single][1].start, chunk=single)
     header = read_head(by_type[container.HEAD][0])
     if "CLAY" in by_type and header.format_major < LAYOUT_MAJOR:
         raise FormatError("a file before 4.0 cannot hold CLAY", chunk="CLAY")
@@ -407,7 +435,7 @@ def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> Parse
     missing = [i for i, s in enumerate(segments) if s is None]
     if missing:
         raise FormatError(f"no COEF data for segment {missing[0]} (of {len(lengths)})")
-    stats = _read_stats(by_type[STATS][-1]) if STATS in by_type else None
+    stats = _read_stats(by_type[STATS][-1], header.format_major) if STATS in by_type else None
     coded = Coded(
         header=header,
         labels=marker_labels,
@@ -459,11 +487,15 @@ def read_head(chunk: container.Chunk) -> Header:
         names = [f"{m}.x" for m in READABLE_MAJORS]
         readable = ", ".join(names[:-1]) + " and " + names[-1]
         raise FormatError(f"format version {major}.{minor} is not supported (this decoder reads {readable})")
+    if chunk.legacy != (major < SMALL_MAJOR):
+        framing = "a CRC per chunk" if chunk.legacy else "one CRC for the file"
+        raise FormatError(f"a file of format {major}.{minor} cannot frame its chunks with {framing}", chunk=chunk.type)
     if major >= COMPACT_MAJOR:
         n_frames = r.varint("frame count", MAX_FRAMES)
         n_markers = r.varint("marker count")
         flags = r.u8("HEAD flags")
-        if flags & ~HEAD_FLAGS:
+        known = HEAD_FLAGS | (HEAD_F32_RATE if major >= SMALL_MAJOR else 0)
+        if flags & ~known or (flags & HEAD_INTEGER_RATE and flags & HEAD_F32_RATE):
             raise r.error(f"unknown HEAD flags {flags:#x}")
     else:
         n_frames, n_markers, flags = r.u32("frame count"), r.u32("marker count"), 0
@@ -471,7 +503,10 @@ def read_head(chunk: container.Chunk) -> Header:
         raise r.error("frame count must be at least 1")
     if n_markers > MAX_MARKERS:
         raise r.error(f"marker count {n_markers} exceeds {MAX_MARKERS}")
-    rate = _head_number(r, flags & HEAD_INTEGER_RATE, "frame rate")
+    if flags & HEAD_F32_RATE:
+        rate = r.finite("frame rate", positive=True, single=True)
+    else:
+        rate = _head_number(r, flags & HEAD_INTEGER_RATE, "frame rate")
     first_frame = unzigzag(r.varint("first frame")) if flags & HEAD_VARINT_FIRST else r.i64("first frame")
     mm = _head_number(r, flags & HEAD_INTEGER_SCALE, "millimetres per unit")
     units = r.text("units", limit=MAX_UNITS_BYTES)
@@ -510,9 +545,10 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
     if kind != MODEL_BILINEAR:
         raise FormatError(f"model kind {kind} is not supported")
     flags = r.u8("model flags")
-    if flags & ~(FLAG_PAPER | FLAG_RUNS):
+    if flags & ~(FLAG_PAPER | FLAG_RUNS | (FLAG_AXIS_LEVELS if header.format_major >= SMALL_MAJOR else 0)):
         raise r.error(f"unknown model flags {flags:#x}")
-    coef_step = r.finite("coefficient step", positive=True)
+    stride, flags = (AXIS_STRIDE if flags & FLAG_AXIS_LEVELS else 1), flags & ~FLAG_AXIS_LEVELS
+    coef_step = r.finite("coefficient step", positive=True, single=header.format_major >= SMALL_MAJOR)
     s = SymbolReader(r)
     n_modelled, ks, n_seg, n_p, n_g, *t = (int(v) for v in s.read(10, FIXED_TABLE, "model header"))
     if not 0 <= n_modelled <= header.n_markers:
@@ -533,7 +569,7 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
     lengths = s.read(n_seg, t[1], "segment lengths")
     if (lengths < 1).any() or int(lengths.sum()) != header.n_frames:
         raise r.error(f"segment lengths must be positive and sum to {header.n_frames}")
-    p = np.cumsum(s.read(ks * n_p, t[2], "component levels").reshape(ks, n_p), axis=0) + P_START
+    p = _p_sums(s.read(ks * n_p, t[2], "component levels").reshape(ks, n_p), stride)
     bb = np.cumsum(s.read(N_BANDS, t[3], "band levels"))
     if np.abs(p).max(initial=0) > 4 * N_TABLES or np.abs(bb).max(initial=0) > 4 * N_TABLES:
         raise r.error("table levels out of range")
@@ -598,8 +634,9 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int, major
         raise FormatError(f"shape basis kind {kind} is not supported")
     if kind == SHAPE_IDENTITY and ks != dim:
         raise r.error(f"identity shape basis needs Ks = {dim}, MODL says {ks}")
-    mean_step = r.finite("mean step", positive=True)
-    basis_step = r.finite("basis step", positive=True)
+    single = major >= SMALL_MAJOR
+    mean_step = r.finite("mean step", positive=True, single=single)
+    basis_step = 1.0 if single and kind == SHAPE_IDENTITY else r.finite("basis step", positive=True, single=single)
     s = SymbolReader(r)
     t_mean = int(s.read(1, FIXED_TABLE, "shape header")[0])
     _check_tables(r, [t_mean], "shape header")
@@ -650,12 +687,15 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
         shape.group_source = source
 
 
-def _read_stats(chunk: container.Chunk) -> Stats:
+def _read_stats(chunk: container.Chunk, major: int = FORMAT_MAJOR) -> Stats:
     r = chunk.reader()
     model, rule = r.u8("stats model"), r.u8("stats rule")
     if model >= len(STATS_MODELS) or rule >= len(STATS_RULES):
         raise r.error("unknown model or rule in stats")
-    alpha, rmse, worst, target = _STATS_FLOATS.unpack(r.take(_STATS_FLOATS.size, "stats values"))
+    alpha = 0.0
+    if major < SMALL_MAJOR or STATS_RULES[rule] == STATS_ALPHA_RULE:
+        (alpha,) = _STATS_FLOAT.unpack(r.take(_STATS_FLOAT.size, "stats alpha"))
+    rmse, worst, target = _STATS_FLOATS.unpack(r.take(_STATS_FLOATS.size, "stats values"))
     st = Stats(
         model=STATS_MODELS[model],
         rule=STATS_RULES[rule],

@@ -1,13 +1,16 @@
-"""The ``.bst`` container: signature, typed chunks with CRC-32, end chunk.
+"""The ``.bst`` container: signature, typed chunks, end chunk with the file's CRC-32.
 
-Layout (see ``spec/bst-format.md``)::
+Layout (see ``spec/bst-format.md`` §2)::
 
     signature  8 bytes  89 42 53 54 0D 0A 1A 0A
-    chunk*     u32 length | 4-byte type | payload | u32 CRC-32(type + payload)
+    chunk*     4-byte type | varint length | payload
+    BEND       "BEND" | 04 | u32 CRC-32 of every byte before it
 
 A type whose first letter is upper case is critical (a reader that does not know
 it must refuse the file); lower case is ancillary (may be skipped). The first
-chunk is ``HEAD``, the last ``BEND``.
+chunk is ``HEAD``, the last ``BEND``. Files of majors 2 to 6 frame each chunk as
+``u32 length | type | payload | u32 CRC-32(type + payload)`` (:data:`LEGACY_OVERHEAD`); a
+reader tells the two apart by the bytes after the signature (``HEAD`` starts a 7.0 file).
 """
 
 from __future__ import annotations
@@ -18,25 +21,32 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 from ..errors import FormatError, IntegrityError
-from .binary import ByteReader
+from .binary import ByteReader, ByteWriter
 
 SIGNATURE = b"\x89BST\r\n\x1a\n"
-#: Bytes of framing around each payload: length, type, CRC.
-CHUNK_OVERHEAD = 12
 #: Largest payload a chunk may declare (2**31 - 1, as in PNG).
 MAX_CHUNK_PAYLOAD = 2**31 - 1
 TYPE_BYTES = 4
 HEAD = "HEAD"
 END = "BEND"
+#: BEND's payload: the CRC-32 of the file before it.
+END_PAYLOAD = 4
+#: Bytes of framing around each payload in majors 2 to 6: length, type, CRC.
+LEGACY_OVERHEAD = 12
+_CRC = struct.Struct("<I")
 
 
 @dataclass(frozen=True)
 class Chunk:
-    """One chunk: its type, payload and the file offset of its payload."""
+    """One chunk: its type, payload, the file offset of its payload, of its first byte, and its bytes in the file."""
 
     type: str
     payload: bytes
     offset: int = 0
+    start: int = 0
+    framed: int = 0
+    #: Framed as in majors 2 to 6 (a CRC per chunk).
+    legacy: bool = False
 
     @property
     def critical(self) -> bool:
@@ -60,24 +70,32 @@ def _check_type(chunk_type: str) -> bytes:
 
 
 def frame(chunk_type: str, payload: bytes) -> bytes:
-    """Return one framed chunk."""
+    """Return one framed chunk: its type, the payload's length and the payload."""
     raw = _check_type(chunk_type)
     if len(payload) > MAX_CHUNK_PAYLOAD:
         raise ValueError("chunk payload too large")
-    crc = zlib.crc32(raw + payload)
-    return struct.pack("<I", len(payload)) + raw + payload + struct.pack("<I", crc)
+    w = ByteWriter()
+    w.raw(raw)
+    w.varint(len(payload))
+    return w.getvalue() + payload
+
+
+#: The BEND chunk's type and length, and its bytes with the CRC.
+_END_HEADER = frame(END, bytes(END_PAYLOAD))[:-END_PAYLOAD]
+END_BYTES = len(_END_HEADER) + END_PAYLOAD
 
 
 def assemble(chunks: Iterable[tuple[str, bytes]]) -> bytes:
-    """Return a whole file: signature, the given chunks, end chunk."""
+    """Return a whole file: signature, the given chunks, end chunk with the CRC of all before it."""
     parts = [SIGNATURE]
     parts.extend(frame(t, p) for t, p in chunks)
-    parts.append(frame(END, b""))
-    return b"".join(parts)
+    parts.append(_END_HEADER)
+    body = b"".join(parts)
+    return body + _CRC.pack(zlib.crc32(body))
 
 
 def iter_chunks(data: bytes | memoryview, *, verify_crc: bool = True) -> Iterator[Chunk]:
-    """Yield every chunk of a file up to and including ``BEND``.
+    """Yield every chunk of a file up to and including ``BEND``, once the file's CRC is checked.
 
     Raises :class:`FormatError` for a bad signature, a truncated or oversized
     chunk, a non-letter type, a chunk after the end or a missing end, and
@@ -86,30 +104,73 @@ def iter_chunks(data: bytes | memoryview, *, verify_crc: bool = True) -> Iterato
     view = memoryview(data)
     if len(view) < len(SIGNATURE) or bytes(view[: len(SIGNATURE)]) != SIGNATURE:
         raise FormatError(_signature_problem(bytes(view[:16])), offset=0)
+    at = len(SIGNATURE)
+    if bytes(view[at : at + TYPE_BYTES]) != HEAD.encode():
+        yield from _legacy_chunks(view, verify_crc)
+        return
+    chunks = _chunks(view)
+    end = chunks[-1]
+    (crc,) = _CRC.unpack(end.payload)
+    if verify_crc and zlib.crc32(view[: end.offset]) != crc:
+        raise IntegrityError("CRC-32 mismatch: the file is damaged", offset=end.offset, chunk=END)
+    yield from chunks
+
+
+def _chunks(view: memoryview) -> list[Chunk]:
+    """The chunks of a file framed as in 7.0, checked up to the end chunk (not its CRC)."""
+    out: list[Chunk] = []
+    pos = len(SIGNATURE)
+    while True:
+        if pos == len(view):
+            raise FormatError("file ends without a BEND chunk (truncated?)", offset=pos)
+        if len(view) - pos <= TYPE_BYTES:
+            raise FormatError(f"truncated chunk header ({len(view) - pos} bytes left)", offset=pos)
+        raw_type = bytes(view[pos : pos + TYPE_BYTES])
+        if not raw_type.isalpha() or not raw_type.isascii():
+            raise FormatError(f"chunk {len(out)} has an invalid type {raw_type!r}", offset=pos)
+        chunk_type = raw_type.decode("ascii")
+        r = ByteReader(view[pos + TYPE_BYTES : pos + TYPE_BYTES + 9], pos + TYPE_BYTES, chunk_type)
+        length = r.varint("chunk length", MAX_CHUNK_PAYLOAD)
+        start = r.offset
+        if length > len(view) - start:
+            message = f"chunk declares {length} payload bytes but only {len(view) - start} remain"
+            raise FormatError(message, offset=pos, chunk=chunk_type)
+        out.append(Chunk(chunk_type, bytes(view[start : start + length]), start, pos, start + length - pos))
+        pos = start + length
+        if chunk_type == END:
+            if length != END_PAYLOAD:
+                raise FormatError(f"BEND chunk must hold the {END_PAYLOAD}-byte CRC-32", offset=start, chunk=END)
+            if pos != len(view):
+                raise FormatError(f"{len(view) - pos} bytes after the BEND chunk", offset=pos)
+            return out
+
+
+def _legacy_chunks(view: memoryview, verify_crc: bool) -> Iterator[Chunk]:
+    """The chunks of a file of majors 2 to 6 (u32 length, type, payload, CRC-32 of type and payload)."""
     pos = len(SIGNATURE)
     index = 0
     while True:
-        if len(view) - pos < CHUNK_OVERHEAD:
+        if len(view) - pos < LEGACY_OVERHEAD:
             if pos == len(view):
                 raise FormatError("file ends without a BEND chunk (truncated?)", offset=pos)
             raise FormatError(f"truncated chunk header ({len(view) - pos} bytes left)", offset=pos)
-        (length,) = struct.unpack_from("<I", view, pos)
+        (length,) = _CRC.unpack_from(view, pos)
         raw_type = bytes(view[pos + 4 : pos + 8])
         if not raw_type.isalpha() or not raw_type.isascii():
             raise FormatError(f"chunk {index} has an invalid type {raw_type!r}", offset=pos + 4)
         chunk_type = raw_type.decode("ascii")
-        if length > MAX_CHUNK_PAYLOAD or length > len(view) - pos - CHUNK_OVERHEAD:
+        if length > MAX_CHUNK_PAYLOAD or length > len(view) - pos - LEGACY_OVERHEAD:
             raise FormatError(
-                f"chunk declares {length} payload bytes but only {len(view) - pos - CHUNK_OVERHEAD} remain",
+                f"chunk declares {length} payload bytes but only {len(view) - pos - LEGACY_OVERHEAD} remain",
                 offset=pos,
                 chunk=chunk_type,
             )
         start = pos + 8
         payload = bytes(view[start : start + length])
-        (crc,) = struct.unpack_from("<I", view, start + length)
+        (crc,) = _CRC.unpack_from(view, start + length)
         if verify_crc and zlib.crc32(raw_type + payload) != crc:
             raise IntegrityError("CRC-32 mismatch: the chunk is damaged", offset=pos, chunk=chunk_type)
-        yield Chunk(chunk_type, payload, start)
+        yield Chunk(chunk_type, payload, start, pos, length + LEGACY_OVERHEAD, legacy=True)
         pos = start + length + 4
         index += 1
         if chunk_type == END:
@@ -118,6 +179,15 @@ def iter_chunks(data: bytes | memoryview, *, verify_crc: bool = True) -> Iterato
             if pos != len(view):
                 raise FormatError(f"{len(view) - pos} bytes after the BEND chunk", offset=pos)
             return
+
+
+def leading_types(data: bytes, count: int) -> list[str]:
+    """The types of the first ``count`` chunks (fewer when the file ends first), their CRCs not checked."""
+    try:
+        chunks = iter_chunks(data, verify_crc=False)
+        return [next(chunks).type for _ in range(count)]
+    except (FormatError, StopIteration):
+        return []
 
 
 def _signature_problem(head: bytes) -> str:

@@ -19,8 +19,12 @@ from .values import MAX_LABEL_BYTES
 
 #: The first major whose LABL is a coding byte and a packed string.
 PACKED_LABELS_MAJOR = 6
-#: Codings of the label list: ``text`` values, or front codes.
-CODING_TEXT, CODING_FRONT = 0, 1
+#: Codings of the label list: ``text`` values, front codes, or (from 7.0) front codes split into their
+#: codes and their suffixes, each suffix ended by SUFFIX_END (a text compressor then sees text).
+CODING_TEXT, CODING_FRONT, CODING_SPLIT = 0, 1, 2
+#: The first major with CODING_SPLIT.
+SPLIT_LABELS_MAJOR = 7
+SUFFIX_END = b"\n"
 #: The front code of "the previous label, its trailing decimal number plus one".
 NEXT_NUMBER = 0
 #: Bytes of a front-coded or text label beyond its own (a varint code and a varint length), and of a
@@ -30,10 +34,14 @@ _DIGITS = b"0123456789"
 
 
 def payload(labels: list[str]) -> bytes:
-    """LABL of ``labels``: the smaller of the two codings."""
+    """LABL of ``labels``: the smallest of the codings (the split one when no suffix holds SUFFIX_END)."""
     encoded = [label.encode("utf-8") for label in labels]
+    codings = [(CODING_TEXT, _text_list(encoded)), (CODING_FRONT, _front_codes(encoded))]
+    split = _split_front_codes(encoded)
+    if split is not None:
+        codings.append((CODING_SPLIT, split))
     candidates = []
-    for coding, blob in ((CODING_TEXT, _text_list(encoded)), (CODING_FRONT, _front_codes(encoded))):
+    for coding, blob in codings:
         w = ByteWriter()
         w.u8(coding)
         pack(w, blob, tuned=True)
@@ -51,15 +59,17 @@ def read(chunk: Chunk, n_markers: int, major: int) -> list[str]:
         coding = CODING_TEXT
     else:
         coding = r.u8("label coding")
-        if coding not in (CODING_TEXT, CODING_FRONT):
+        if coding not in (CODING_TEXT, CODING_FRONT) and not (coding == CODING_SPLIT and major >= SPLIT_LABELS_MAJOR):
             raise r.error(f"unknown label coding {coding}")
         blob = unpack(r, limit, "labels")
         r.expect_end("LABL chunk")
     lr = ByteReader(blob, chunk.offset, chunk.type)
     if coding == CODING_TEXT:
         labels = [lr.text("label", MAX_LABEL_BYTES) for _ in range(n_markers)]
-    else:
+    elif coding == CODING_FRONT:
         labels = _read_front_codes(lr, n_markers)
+    else:
+        labels = _read_split_front_codes(lr, n_markers)
     lr.expect_end("labels")
     return labels
 
@@ -97,11 +107,53 @@ def _front_codes(encoded: list[bytes]) -> bytes:
     return w.getvalue()
 
 
+def _split_front_codes(encoded: list[bytes]) -> bytes | None:
+    """The front codes' varint codes, then the suffixes each ended by SUFFIX_END; None when a suffix holds it."""
+    codes, suffixes = ByteWriter(), []
+    previous = b""
+    for label in encoded:
+        if label == next_number(previous):
+            codes.varint(NEXT_NUMBER)
+        else:
+            shared = len(os.path.commonprefix([label, previous]))
+            if SUFFIX_END in label[shared:]:
+                return None
+            codes.varint(shared + 1)
+            suffixes.append(label[shared:] + SUFFIX_END)
+        previous = label
+    return codes.getvalue() + b"".join(suffixes)
+
+
 def _read_front_codes(r: ByteReader, n_markers: int) -> list[str]:
+    def suffix(shared: int) -> bytes:
+        return bytes(r.take(r.varint("label suffix length", MAX_LABEL_BYTES - shared), "label suffix"))
+
+    return _front_coded(r, n_markers, lambda: r.varint("label code", MAX_LABEL_BYTES + 1), suffix)
+
+
+def _read_split_front_codes(r: ByteReader, n_markers: int) -> list[str]:
+    codes = iter([r.varint("label code", MAX_LABEL_BYTES + 1) for _ in range(n_markers)])
+    suffixes = iter(bytes(r.rest()).split(SUFFIX_END))
+
+    def suffix(shared: int) -> bytes:
+        found = next(suffixes, None)
+        if found is None:
+            raise r.error("fewer label suffixes than labels that have one")
+        return found
+
+    labels = _front_coded(r, n_markers, lambda: next(codes), suffix)
+    if next(suffixes, None) != b"" or next(suffixes, None) is not None:
+        raise r.error("the label suffixes do not end with the last label's")
+    return labels
+
+
+def _front_coded(r: ByteReader, n_markers: int, next_code, next_suffix) -> list[str]:
+    """``n_markers`` labels from their front codes: ``next_code()`` gives each code and
+    ``next_suffix(shared)`` a suffix after ``shared`` bytes of the previous label."""
     labels = []
     previous = b""
     for _ in range(n_markers):
-        code = r.varint("label code", MAX_LABEL_BYTES + 1)
+        code = next_code()
         if code == NEXT_NUMBER:
             label = next_number(previous) if len(previous) < MAX_LABEL_BYTES else None
             if label is None:
@@ -110,8 +162,7 @@ def _read_front_codes(r: ByteReader, n_markers: int) -> list[str]:
             shared = code - 1
             if shared > len(previous):
                 raise r.error(f"a label shares {shared} bytes with a previous label of {len(previous)}")
-            n = r.varint("label suffix length", MAX_LABEL_BYTES - shared)
-            label = previous[:shared] + bytes(r.take(n, "label suffix"))
+            label = previous[:shared] + next_suffix(shared)
         if len(label) > MAX_LABEL_BYTES:
             raise r.error(f"a label of more than {MAX_LABEL_BYTES} bytes")
         try:

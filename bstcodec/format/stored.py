@@ -11,8 +11,6 @@ A stored file is ``HEAD``, ``FILE``, ancillary chunks, ``BEND``: its ``HEAD`` sa
 
 from __future__ import annotations
 
-import struct
-
 import numpy as np
 
 from ..errors import FormatError
@@ -97,12 +95,7 @@ def read(chunk: container.Chunk) -> bytes:
 
 def is_stored(data: bytes) -> bool:
     """True when ``data`` looks like a stored file (its second chunk is FILE); :func:`open_file` checks it."""
-    at = len(container.SIGNATURE)
-    if len(data) < at + 2 * container.CHUNK_OVERHEAD or data[at + 4 : at + 8] != container.HEAD.encode():
-        return False
-    (length,) = struct.unpack_from("<I", data, at)
-    second = at + container.CHUNK_OVERHEAD + length
-    return data[second + 4 : second + 8] == STORED.encode()
+    return container.leading_types(data, 2) == [container.HEAD, STORED]
 
 
 def open_file(data: bytes) -> tuple[Header, bytes, list[container.Chunk]]:
@@ -115,5 +108,5 @@ def open_file(data: bytes) -> tuple[Header, bytes, list[container.Chunk]]:
         raise FormatError(f"a file of format {header.format_major}.x cannot hold FILE", chunk=STORED)
     critical = next((c for c in chunks[2:-1] if c.critical), None)
     if critical is not None:
-        raise FormatError(f"a stored file cannot hold {critical.type}", offset=critical.offset - 8, chunk=critical.type)
+        raise FormatError(f"a stored file cannot hold {critical.type}", offset=critical.start, chunk=critical.type)
     return header, read(chunks[1]), chunks

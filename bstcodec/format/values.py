@@ -17,11 +17,12 @@ from ..model import runs
 from ..model.bases import block_diagonal, householder_basis
 from ..motion import XYZ
 
-FORMAT_MAJOR = 6
+FORMAT_MAJOR = 7
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
 #: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR);
-#: 5.0 adds EXAC kind 3 (FLOAT32_LATTICE_MAJOR); 6.0 the stored file (FILE, format/stored.py).
-READABLE_MAJORS = (2, 3, 4, 5, 6)
+#: 5.0 adds EXAC kind 3 (FLOAT32_LATTICE_MAJOR); 6.0 the stored file (FILE, format/stored.py);
+#: 7.0 frames chunks with one CRC for the file and stores the points' steps as f32 (SMALL_MAJOR).
+READABLE_MAJORS = (2, 3, 4, 5, 6, 7)
 FORMAT_MINOR = 0
 #: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
 SHARED_MAJOR = 3
@@ -31,12 +32,17 @@ COMPACT_MAJOR = 4
 LAYOUT_MAJOR = 4
 #: The first major with EXAC kind 3 (float32 values of integers times a quantum).
 FLOAT32_LATTICE_MAJOR = 5
+#: From this major on, chunks are framed with a varint length and one CRC-32 for the whole file
+#: (format/container.py), MODL and SHAP store their steps as f32, and an identity SHAP no basis step.
+SMALL_MAJOR = 7
 #: HEAD flags (major >= COMPACT_MAJOR): the rate, the millimetres per unit are whole numbers stored as
 #: varints (else f64); the first frame is a zigzag varint (else i64).
 HEAD_INTEGER_RATE = 1
 HEAD_INTEGER_SCALE = 2
 HEAD_VARINT_FIRST = 4
 HEAD_FLAGS = HEAD_INTEGER_RATE | HEAD_INTEGER_SCALE | HEAD_VARINT_FIRST
+#: From SMALL_MAJOR on: a rate that is not a whole number but a float32 is stored as an f32.
+HEAD_F32_RATE = 8
 #: Whole numbers below this are stored as varints in HEAD (exact in f64).
 HEAD_INTEGER_LIMIT = 1 << 32
 #: Zigzag first frames below this magnitude are stored as varints (the varint holds 63 bits).
@@ -63,6 +69,10 @@ GROUPED_KINDS = (SHAPE_GROUPED, SHAPE_SHARED)
 FLAG_PAPER = 1
 #: MODL flag: mask-adaptive DCT runs (identity shape basis only; :mod:`bstcodec.model.runs`).
 FLAG_RUNS = 2
+#: MODL flag (from SMALL_MAJOR on): each component's table levels are predicted from the row
+#: AXIS_STRIDE above (the same axis of the previous marker, for the identity basis), not the one above.
+FLAG_AXIS_LEVELS = 4
+AXIS_STRIDE = 3
 
 #: Largest marker count (C3D stores it in 16 bits).
 MAX_MARKERS = 65535

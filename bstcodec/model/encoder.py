@@ -38,7 +38,7 @@ from ..format.values import (
 from ..motion import XYZ
 from . import bilinear, runs
 from .bases import block_diagonal
-from .quantisation import basis_exponents, quantise, quantise_basis, rdo_levels, representable_step
+from .quantisation import basis_exponents, quantise, quantise_basis, rdo_levels, representable_step, stored_step
 from .segmentation import truncate_rows
 
 #: Rate–distortion slope used to drop PCA components that do not pay for their
@@ -205,10 +205,12 @@ def prepare(
     """
     f, d = analysis.n_frames, analysis.dim
     lengths = plan.segment_lengths(f)
+    reference_step = stored_step(reference_step)
     if mean_step is None:
         cap = math.sqrt(12 * MEAN_ERROR_SHARE * target_all / max(f * d, 1))
         mean_step = min(plan.mean_factor * reference_step / math.sqrt(f), cap)
         mean_step = representable_step(analysis.mean, mean_step if mean_step > 0 else 1.0)
+    mean_step = stored_step(mean_step)
     mean_q = quantise(analysis.mean, mean_step)
     xc = analysis.x - mean_q * mean_step
     if plan.runs:  # every valid coordinate is a coefficient: nothing lies outside, gaps cost nothing
@@ -448,6 +450,7 @@ def finish(
     With ``tables`` (a block of a longer recording) only the segment gains are fitted.
     """
     plan = stage.plan
+    step = stored_step(step)
     q_all = quantise(stage.coefs, step, plan.rounding) if levels is None else levels
     lay, blocks, cells = _blocks(stage, q_all)
     if tables is None:

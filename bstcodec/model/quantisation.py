@@ -49,9 +49,22 @@ def rdo_levels(c: np.ndarray, step: float, tables: np.ndarray, weight: float) ->
 
 
 def representable_step(values: np.ndarray, step: float) -> float:
-    """``step``, enlarged if needed so that every quantised value fits in a symbol."""
+    """``step``, enlarged if needed so that every quantised value fits in a symbol, as the file stores it
+    (:func:`stored_step`)."""
     peak = float(np.abs(values).max(initial=0.0))
-    return max(step, peak / STEP_HEADROOM)
+    return stored_step(max(step, peak / STEP_HEADROOM))
+
+
+#: The largest step a file stores (spec §6, §8: steps are float32).
+MAX_STORED_STEP = float(np.finfo(np.float32).max)
+
+
+def stored_step(step: float) -> float:
+    """``step`` as the file stores it: the nearest float32 at or above it (at most MAX_STORED_STEP)."""
+    single = np.float32(min(step, MAX_STORED_STEP))
+    if float(single) < step and single < np.float32(MAX_STORED_STEP):
+        single = np.nextafter(single, np.float32(np.inf))
+    return float(single)
 
 
 def pow2_exponents(ideal: np.ndarray, base: float) -> np.ndarray:

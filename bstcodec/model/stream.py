@@ -32,6 +32,7 @@ from . import bilinear
 from .bases import pca_of_scatter
 from .budget import TARGET_MARGIN, ModelChoice, Solver
 from .encoder import finish, prepare, reconstruct
+from .quantisation import stored_step
 
 #: Frames per block: a multiple of every segment length the solver chooses (<= 2048).
 BLOCK_FRAMES = 1 << 13
@@ -125,7 +126,7 @@ def encode_blocks(motion: Motion, rmse: float, header: Header, choice: ModelChoi
             masks.append(block.valid)
         if error <= target:
             break
-        step *= STEP_SHRINK * math.sqrt(target / error)
+        step = stored_step(step * STEP_SHRINK * math.sqrt(target / error))
     return Coded(
         header=header,
         labels=motion.labels,
