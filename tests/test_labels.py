@@ -68,18 +68,32 @@ def test_next_number(previous, following):
 
 
 @pytest.mark.parametrize(
-    "blob",
+    ("coding", "blob"),
     [
-        b"\x00",  # the next number of the empty first label
-        b"\x02\x01a",  # a prefix of 1 byte of the empty first label
-        b"\x01\x01a\x03\x00",  # a prefix of 2 bytes of "a"
-        b"\x01\x02\xff\xfe",  # not UTF-8
-        b"\x01\x01a\x01\x01b\x00",  # a third label the list does not declare
+        (labels.CODING_FRONT, b"\x00"),  # the next number of the empty first label
+        (labels.CODING_FRONT, b"\x02\x01a"),  # a prefix of 1 byte of the empty first label
+        (labels.CODING_FRONT, b"\x01\x01a\x03\x00"),  # a prefix of 2 bytes of "a"
+        (labels.CODING_FRONT, b"\x01\x02\xff\xfe"),  # not UTF-8
+        (labels.CODING_FRONT, b"\x01\x01a\x01\x01b\x00"),  # a third label the list does not declare
+        (labels.CODING_SPLIT, b"\x01\x01ab\n"),  # one suffix for two labels that need one each
+        (labels.CODING_SPLIT, b"\x01\x00a\nb\n"),  # a suffix for a label coded as the next number (of "a")
+        (labels.CODING_SPLIT, b"\x01\x01a\nb"),  # the last suffix without its line end
+        (labels.CODING_SPLIT, b"\x01\x01a\nb\nc\n"),  # a third suffix
     ],
-    ids=["next-of-empty", "prefix-of-empty", "prefix-too-long", "not-utf8", "trailing"],
+    ids=[
+        "next-of-empty",
+        "prefix-of-empty",
+        "prefix-too-long",
+        "not-utf8",
+        "trailing",
+        "split-too-few",
+        "split-next-of-letters",
+        "split-no-line-end",
+        "split-too-many",
+    ],
 )
-def test_damaged_front_codes_are_refused(blob):
-    payload = _coded(labels.CODING_FRONT, blob)
+def test_damaged_front_codes_are_refused(coding, blob):
+    payload = _coded(coding, blob)
     with pytest.raises(FormatError):
         labels.read(_chunk(payload), 2, MAJOR)
     with pytest.raises(ValueError):
@@ -116,21 +130,3 @@ def test_one_subjects_joints_take_the_split_front_codes():
     payload = labels.payload(with_newline)
     assert payload[0] != labels.CODING_SPLIT
     assert labels.read(_chunk(payload), len(joints), MAJOR) == with_newline
-
-
-@pytest.mark.parametrize(
-    "blob",
-    [
-        b"\x01\x01ab\n",  # one suffix for two labels that need one each
-        b"\x01\x00a\nb\n",  # a suffix for a label coded as the next number (of "a")
-        b"\x01\x01a\nb",  # the last suffix without its line end
-        b"\x01\x01a\nb\nc\n",  # a third suffix
-    ],
-    ids=["too-few", "next-of-letters", "no-line-end", "too-many"],
-)
-def test_damaged_split_front_codes_are_refused(blob):
-    payload = _coded(labels.CODING_SPLIT, blob)
-    with pytest.raises(FormatError):
-        labels.read(_chunk(payload), 2, MAJOR)
-    with pytest.raises(ValueError):
-        reference_decoder.read_labels(payload, 2, MAJOR)

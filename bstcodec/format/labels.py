@@ -92,36 +92,40 @@ def next_number(previous: bytes) -> bytes | None:
     return previous[:-digits] + str(int(number) + 1).zfill(digits).encode("ascii")
 
 
-def _front_codes(encoded: list[bytes]) -> bytes:
-    w = ByteWriter()
+def _front_code_parts(encoded: list[bytes]) -> list[tuple[int, bytes | None]]:
+    """Each label's front code and its suffix (None for the next number of the previous label)."""
+    parts: list[tuple[int, bytes | None]] = []
     previous = b""
     for label in encoded:
         if label == next_number(previous):
-            w.varint(NEXT_NUMBER)
+            parts.append((NEXT_NUMBER, None))
         else:
             shared = len(os.path.commonprefix([label, previous]))
-            w.varint(shared + 1)
-            w.varint(len(label) - shared)
-            w.raw(label[shared:])
+            parts.append((shared + 1, label[shared:]))
         previous = label
+    return parts
+
+
+def _front_codes(encoded: list[bytes]) -> bytes:
+    w = ByteWriter()
+    for code, suffix in _front_code_parts(encoded):
+        w.varint(code)
+        if suffix is not None:
+            w.varint(len(suffix))
+            w.raw(suffix)
     return w.getvalue()
 
 
 def _split_front_codes(encoded: list[bytes]) -> bytes | None:
     """The front codes' varint codes, then the suffixes each ended by SUFFIX_END; None when a suffix holds it."""
-    codes, suffixes = ByteWriter(), []
-    previous = b""
-    for label in encoded:
-        if label == next_number(previous):
-            codes.varint(NEXT_NUMBER)
-        else:
-            shared = len(os.path.commonprefix([label, previous]))
-            if SUFFIX_END in label[shared:]:
-                return None
-            codes.varint(shared + 1)
-            suffixes.append(label[shared:] + SUFFIX_END)
-        previous = label
-    return codes.getvalue() + b"".join(suffixes)
+    parts = _front_code_parts(encoded)
+    suffixes = [suffix for _, suffix in parts if suffix is not None]
+    if any(SUFFIX_END in suffix for suffix in suffixes):
+        return None
+    codes = ByteWriter()
+    for code, _ in parts:
+        codes.varint(code)
+    return codes.getvalue() + b"".join(suffix + SUFFIX_END for suffix in suffixes)
 
 
 def _read_front_codes(r: ByteReader, n_markers: int) -> list[str]:
