@@ -101,14 +101,13 @@ def iter_chunks(data: bytes | memoryview, *, verify_crc: bool = True) -> Iterato
     chunk, a non-letter type, a chunk after the end or a missing end, and
     :class:`IntegrityError` for a CRC mismatch.
     """
-    view = memoryview(data)
-    if len(view) < len(SIGNATURE) or bytes(view[: len(SIGNATURE)]) != SIGNATURE:
-        raise FormatError(_signature_problem(bytes(view[:16])), offset=0)
-    at = len(SIGNATURE)
-    if bytes(view[at : at + TYPE_BYTES]) != HEAD.encode():
+    view = _signed(data)
+    if _legacy(view):
         yield from _legacy_chunks(view, verify_crc)
         return
-    chunks = _chunks(view)
+    chunks = [
+        Chunk(t, bytes(view[start : start + n]), start, pos, start + n - pos) for t, pos, start, n in _frames(view)
+    ]
     end = chunks[-1]
     (crc,) = _CRC.unpack(end.payload)
     if verify_crc and zlib.crc32(view[: end.offset]) != crc:
@@ -116,10 +115,25 @@ def iter_chunks(data: bytes | memoryview, *, verify_crc: bool = True) -> Iterato
     yield from chunks
 
 
-def _chunks(view: memoryview) -> list[Chunk]:
-    """The chunks of a file framed as in 7.0, checked up to the end chunk (not its CRC)."""
-    out: list[Chunk] = []
+def _signed(data: bytes | memoryview) -> memoryview:
+    """``data`` as a view, once its signature is checked."""
+    view = memoryview(data)
+    if len(view) < len(SIGNATURE) or bytes(view[: len(SIGNATURE)]) != SIGNATURE:
+        raise FormatError(_signature_problem(bytes(view[:16])), offset=0)
+    return view
+
+
+def _legacy(view: memoryview) -> bool:
+    """Whether a file is framed as majors 2 to 6 frame it (``HEAD`` does not follow the signature)."""
+    at = len(SIGNATURE)
+    return bytes(view[at : at + TYPE_BYTES]) != HEAD.encode()
+
+
+def _frames(view: memoryview) -> Iterator[tuple[str, int, int, int]]:
+    """(type, first byte, payload offset, payload length) of each chunk of a file framed as in 7.0, checked
+    one by one up to the end chunk (not its CRC)."""
     pos = len(SIGNATURE)
+    index = 0
     while True:
         if pos == len(view):
             raise FormatError("file ends without a BEND chunk (truncated?)", offset=pos)
@@ -127,7 +141,7 @@ def _chunks(view: memoryview) -> list[Chunk]:
             raise FormatError(f"truncated chunk header ({len(view) - pos} bytes left)", offset=pos)
         raw_type = bytes(view[pos : pos + TYPE_BYTES])
         if not raw_type.isalpha() or not raw_type.isascii():
-            raise FormatError(f"chunk {len(out)} has an invalid type {raw_type!r}", offset=pos)
+            raise FormatError(f"chunk {index} has an invalid type {raw_type!r}", offset=pos)
         chunk_type = raw_type.decode("ascii")
         r = ByteReader(view[pos + TYPE_BYTES : pos + TYPE_BYTES + 9], pos + TYPE_BYTES, chunk_type)
         length = r.varint("chunk length", MAX_CHUNK_PAYLOAD)
@@ -135,14 +149,16 @@ def _chunks(view: memoryview) -> list[Chunk]:
         if length > len(view) - start:
             message = f"chunk declares {length} payload bytes but only {len(view) - start} remain"
             raise FormatError(message, offset=pos, chunk=chunk_type)
-        out.append(Chunk(chunk_type, bytes(view[start : start + length]), start, pos, start + length - pos))
-        pos = start + length
         if chunk_type == END:
             if length != END_PAYLOAD:
                 raise FormatError(f"BEND chunk must hold the {END_PAYLOAD}-byte CRC-32", offset=start, chunk=END)
-            if pos != len(view):
-                raise FormatError(f"{len(view) - pos} bytes after the BEND chunk", offset=pos)
-            return out
+            if start + length != len(view):
+                raise FormatError(f"{len(view) - start - length} bytes after the BEND chunk", offset=start + length)
+        yield chunk_type, pos, start, length
+        if chunk_type == END:
+            return
+        pos = start + length
+        index += 1
 
 
 def _legacy_chunks(view: memoryview, verify_crc: bool) -> Iterator[Chunk]:
@@ -182,10 +198,12 @@ def _legacy_chunks(view: memoryview, verify_crc: bool) -> Iterator[Chunk]:
 
 
 def leading_types(data: bytes, count: int) -> list[str]:
-    """The types of the first ``count`` chunks (fewer when the file ends first), their CRCs not checked."""
+    """The types of the first ``count`` chunks, read no further than them and their CRCs not checked
+    ([] when the file is not sound that far)."""
     try:
-        chunks = iter_chunks(data, verify_crc=False)
-        return [next(chunks).type for _ in range(count)]
+        view = _signed(data)
+        chunks = (c.type for c in _legacy_chunks(view, False)) if _legacy(view) else (f[0] for f in _frames(view))
+        return [next(chunks) for _ in range(count)]
     except (FormatError, StopIteration):
         return []
 
