@@ -61,8 +61,8 @@ def ppm_bits(data: bytes, order: int = ORDER) -> float:
 def blobs(names: list[str]) -> dict[str, bytes]:
     """The bytes LABL's codings would pack: lines of text, front codes, split front codes."""
     encoded = [name.encode("utf-8") for name in names]
-    out = {"lines": b"".join(e + labels.SUFFIX_END for e in encoded), "front": labels._front_codes(encoded)}
-    split = labels._split_front_codes(encoded)
+    out = {"lines": b"".join(e + labels.SUFFIX_END for e in encoded), "front": labels.front_codes(encoded)}
+    split = labels.split_front_codes(encoded)
     if split is not None:
         out["split"] = split
     return out

@@ -803,13 +803,13 @@ def as_major(data: bytes, major: int) -> bytes:
     sh = coded.shape
     steps = 4 if sh.kind == bitstream.SHAPE_IDENTITY else 8
     shape = shape[:1] + struct.pack("<dd", sh.mean_step, sh.basis_step) + shape[1 + steps :]
-    model = bitstream._model_payload_with(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
+    model = bitstream.model_payload(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
     model = model[:2] + struct.pack("<d", coded.coef_step) + model[6:]
     swap = {"HEAD": head.getvalue(), "SHAP": shape, "MODL": model}
     if coded.stats is not None and coded.stats.rule != bitstream.STATS_ALPHA_RULE:  # (every rule's alpha)
         stat = next(p for t, p in _chunk_list(data) if t == bitstream.STATS)
         swap[bitstream.STATS] = stat[:2] + struct.pack("<f", coded.stats.alpha) + stat[2:]
-    if major >= bstcodec.format.values.COMPACT_MAJOR and not bitstream._head_integer(h.rate):
+    if major >= bstcodec.format.values.COMPACT_MAJOR and not bitstream.head_integer(h.rate):
         raise ValueError("as_major: a rate that is not a whole number (7.0 may store it as f32) is not converted")
     if major < 6:
         swap["LABL"] = old_labels(coded.labels)

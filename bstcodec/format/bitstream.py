@@ -125,7 +125,7 @@ def core_chunks(coded: Coded) -> list[tuple[str, bytes]]:
 
 def head_payload(h: Header) -> bytes:
     """HEAD (§4) of ``h``, in this encoder's format version."""
-    integer_rate, integer_scale = _head_integer(h.rate), _head_integer(h.mm_per_unit)
+    integer_rate, integer_scale = head_integer(h.rate), head_integer(h.mm_per_unit)
     single_rate = not integer_rate and float(np.float32(h.rate)) == h.rate
     varint_first = abs(h.first_frame) < HEAD_FIRST_LIMIT
     w = ByteWriter()
@@ -145,7 +145,7 @@ def head_payload(h: Header) -> bytes:
     return w.getvalue()
 
 
-def _head_integer(x: float) -> bool:
+def head_integer(x: float) -> bool:
     """Whether HEAD stores ``x`` as a varint: a whole number in 1 .. HEAD_INTEGER_LIMIT - 1."""
     return 1 <= x < HEAD_INTEGER_LIMIT and x == int(x)
 
@@ -181,10 +181,12 @@ def _p_sums(deltas: np.ndarray, stride: int) -> np.ndarray:
 def _model_payload(coded: Coded) -> bytes:
     """MODL (§6), its component levels predicted from the row above or (FLAG_AXIS_LEVELS) from the
     same axis of the previous marker, whichever is shorter."""
-    return min((_model_payload_with(coded, axis) for axis in (False, True)), key=len)
+    return min((model_payload(coded, axis) for axis in (False, True)), key=len)
 
 
-def _model_payload_with(coded: Coded, axis: bool) -> bytes:
+def model_payload(coded: Coded, axis: bool) -> bytes:
+    """MODL (§6) with its component levels predicted from the row above, or with ``axis`` from the
+    same axis of the previous marker (FLAG_AXIS_LEVELS)."""
     tm = coded.tables
     w = ByteWriter()
     w.u8(MODEL_BILINEAR)

@@ -36,8 +36,8 @@ _DIGITS = b"0123456789"
 def payload(labels: list[str]) -> bytes:
     """LABL of ``labels``: the smallest of the codings (the split one when no suffix holds SUFFIX_END)."""
     encoded = [label.encode("utf-8") for label in labels]
-    codings = [(CODING_TEXT, _text_list(encoded)), (CODING_FRONT, _front_codes(encoded))]
-    split = _split_front_codes(encoded)
+    codings = [(CODING_TEXT, _text_list(encoded)), (CODING_FRONT, front_codes(encoded))]
+    split = split_front_codes(encoded)
     if split is not None:
         codings.append((CODING_SPLIT, split))
     candidates = []
@@ -106,7 +106,9 @@ def _front_code_parts(encoded: list[bytes]) -> list[tuple[int, bytes | None]]:
     return parts
 
 
-def _front_codes(encoded: list[bytes]) -> bytes:
+def front_codes(encoded: list[bytes]) -> bytes:
+    """Coding 1's bytes: each label's front code, then (unless it is the next number) its suffix's
+    length and bytes."""
     w = ByteWriter()
     for code, suffix in _front_code_parts(encoded):
         w.varint(code)
@@ -116,7 +118,7 @@ def _front_codes(encoded: list[bytes]) -> bytes:
     return w.getvalue()
 
 
-def _split_front_codes(encoded: list[bytes]) -> bytes | None:
+def split_front_codes(encoded: list[bytes]) -> bytes | None:
     """The front codes' varint codes, then the suffixes each ended by SUFFIX_END; None when a suffix holds it."""
     parts = _front_code_parts(encoded)
     suffixes = [suffix for _, suffix in parts if suffix is not None]
