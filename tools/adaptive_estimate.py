@@ -22,7 +22,6 @@ import argparse
 import json
 import math
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +32,8 @@ sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 import bstcodec  # noqa: E402
 from bstcodec.format import bitstream  # noqa: E402
 from bstcodec.format.values import COEFFICIENTS, FLAG_RUNS  # noqa: E402
+from tools import shared_recordings  # noqa: E402
 
-SHARED = ROOT.parent / "shared" / "data" / "mocap"
 BENCH_JSON = ROOT / "docs" / "bench" / "bench.json"
 TARGETS_MM = (0.5, 1.0, 2.0)
 #: Magnitude classes: 0, then the bit length of |q| (1 .. MAX_CLASS).
@@ -102,18 +101,14 @@ def best_peers() -> dict[tuple[str, float], int]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--recordings", help="comma-separated names in ../shared/data/mocap (default: all)")
+    shared_recordings.add_option(parser)
     args = parser.parse_args(argv)
-    names = args.recordings.split(",") if args.recordings else [p.stem for p in sorted(SHARED.glob("*.c3d"))]
     peers = best_peers()
     now, then = [], []
     print("| recording | target mm | file | COEF | COEF estimated | file with it |")
     print("|---|---|---|---|---|---|")
-    for name in names:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            motion = bstcodec.read(SHARED / f"{name}.c3d")
-        motion.extras = None
+    for name in shared_recordings.names(args.recordings):
+        motion = shared_recordings.read(name)
         for target in TARGETS_MM:
             data = bstcodec.encode(motion, rmse=target)
             found = estimate(data)

@@ -18,17 +18,15 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import warnings
 from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
-import bstcodec  # noqa: E402
 from bstcodec.format import labels  # noqa: E402
+from tools import shared_recordings  # noqa: E402
 
-SHARED = ROOT.parent / "shared" / "data" / "mocap"
 #: The model's longest context, in bytes.
 ORDER = 2
 #: Byte values the order -1 model spreads its probability over.
@@ -70,16 +68,13 @@ def blobs(names: list[str]) -> dict[str, bytes]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--recordings", help="comma-separated names in ../shared/data/mocap (default: all)")
+    shared_recordings.add_option(parser)
     args = parser.parse_args(argv)
-    names = args.recordings.split(",") if args.recordings else [p.stem for p in sorted(SHARED.glob("*.c3d"))]
     print(f"| recording | labels | LABL payload | PPM order {ORDER}: lines | front codes | split | saving |")
     print("|---|---|---|---|---|---|---|")
     total_now = total_ppm = 0.0
-    for name in names:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            motion = bstcodec.read(SHARED / f"{name}.c3d")
+    for name in shared_recordings.names(args.recordings):
+        motion = shared_recordings.read(name)
         now = len(labels.payload(motion.labels))
         ideal = {kind: ppm_bits(blob) / 8 for kind, blob in blobs(motion.labels).items()}
         best = min(min(ideal.values()), now)

@@ -22,7 +22,6 @@ import argparse
 import dataclasses
 import math
 import sys
-import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,8 +29,8 @@ sys.path.append(str(ROOT))  # after PYTHONPATH: a bstcodec given there wins
 
 import bstcodec  # noqa: E402
 from bstcodec.model import budget, encoder  # noqa: E402
+from tools import shared_recordings  # noqa: E402
 
-SHARED = ROOT.parent / "shared" / "data" / "mocap"
 TARGETS_MM = (0.5, 1.0, 2.0)
 #: Each rule and the class whose default it is.
 RULES = {
@@ -64,27 +63,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("rule", choices=RULES)
     parser.add_argument("values", help="comma-separated values, the first the reference")
-    parser.add_argument("--recordings", help="comma-separated names in ../shared/data/mocap (default: all)")
+    shared_recordings.add_option(parser)
     args = parser.parse_args(argv)
-    paths = (
-        [SHARED / f"{name}.c3d" for name in args.recordings.split(",")]
-        if args.recordings
-        else sorted(SHARED.glob("*.c3d"))
-    )
-    motions = []
-    for path in paths:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            motion = bstcodec.read(path)
-        motion.extras = None
-        motions.append(motion)
+    motions = [shared_recordings.read(name) for name in shared_recordings.names(args.recordings)]
     values = [float(v) for v in args.values.split(",")]
     results = {}
     for value in values:
         set_default(args.rule, value)
         results[value] = sizes(motions)
     reference = results[values[0]]
-    print(f"{args.rule}: {len(paths)} recordings x {len(TARGETS_MM)} targets")
+    print(f"{args.rule}: {len(motions)} recordings x {len(TARGETS_MM)} targets")
     for value in values:
         gain = math.exp(sum(math.log(a / b) for a, b in zip(reference, results[value], strict=True)) / len(reference))
         print(f"  {value:g}: {sum(results[value])} bytes in all, reference / this = {gain:.4f}")
