@@ -17,6 +17,7 @@ import numpy as np
 
 from .coding import channels
 from .format.binary import ByteReader, ByteWriter, compress, decompress_exact
+from .format.values import FORMAT_MAJOR, whole_words
 
 PARAMETERS = "PARM"
 ANALOGS = "ANLG"
@@ -313,9 +314,10 @@ def analogs_payload(extras: Extras) -> bytes:
     return channels.write_block(analog_channels(extras), extras.analogs.shape[1])
 
 
-def read_analogs(payload: bytes, offset: int, file_size: int, major: int = channels.HOLD_MAJOR) -> np.ndarray:
+def read_analogs(payload: bytes, offset: int, file_size: int, major: int = FORMAT_MAJOR) -> np.ndarray:
     """The analogs of an ANLG payload (its channel block of format ``major``)."""
-    chans = channels.read_block(ByteReader(payload, offset, ANALOGS), file_size=file_size, major=major)
+    r = ByteReader(payload, offset, ANALOGS)
+    chans = channels.read_block(r, file_size=file_size, major=major, whole_words=whole_words(major))
     if not chans:
         return np.zeros((0, 0))
     return channels.block_values(chans, chans[0].n_samples)
@@ -346,7 +348,7 @@ def read_point_meta(
     n_frames: int,
     n_markers: int,
     file_size: int,
-    major: int = channels.HOLD_MAJOR,
+    major: int = FORMAT_MAJOR,
 ) -> tuple:
     """(residuals, camera masks) of a PMET payload (its channel blocks of format ``major``)."""
     r = ByteReader(payload, offset, POINT_META)
@@ -370,7 +372,7 @@ def _read_columns(r: ByteReader, n_frames: int, n_markers: int, file_size: int, 
     """Read one channel block (stored as its own length-delimited part) of n_markers columns."""
     size = r.varint("channel block size", r.remaining())
     block = ByteReader(r.take(size, "channel block"), r.offset - size, r.chunk)
-    chans = channels.read_block(block, n_markers, n_frames, file_size, major)
+    chans = channels.read_block(block, n_markers, n_frames, file_size, major, whole_words(major))
     if not chans:
         return np.zeros((n_frames, 0))
     return np.ascontiguousarray(channels.block_values(chans, n_frames).T)  # frames x markers, C order as before

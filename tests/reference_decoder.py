@@ -19,6 +19,7 @@ here is marked ``SPEC:`` in a comment.
 
 from __future__ import annotations
 
+import itertools
 import lzma
 import math
 import struct
@@ -39,9 +40,16 @@ ONCE = ("HEAD", "LABL", "MODL", "MASK", "SHAP")
 AT_MOST_ONCE = ("COPY", "PARM", "ANLG", "PMET", "EXAC", "evnt")
 CRITICAL = {*ONCE, "COPY", "PARM", "ANLG", "PMET", "EXAC", "CLAY", "COEF", "BEND"}
 #: §4: majors read; §16: what major 2 may not hold; from major 4, HEAD's varints and SHAP's mean differences.
-MAJORS = (2, 3, 4, 5, 6, 7)
+MAJORS = (2, 3, 4, 5, 6, 7, 8)
 #: §2, §6, §8: from major 7 on, chunks carry a varint length and the file one CRC, steps are f32.
 SMALL = 7
+#: §2, §4, §11: from major 8 on, a chunk's type is one letter, HEAD's version two u8, stat's encoder a number.
+LETTER = 8
+#: §2: the letter of each chunk type from 8.0 on.
+LETTERS = {
+    "H": "HEAD", "L": "LABL", "M": "MODL", "K": "MASK", "S": "SHAP", "C": "COEF", "D": "COPY", "P": "PARM",
+    "A": "ANLG", "R": "PMET", "v": "evnt", "O": "CLAY", "X": "EXAC", "F": "FILE", "s": "stat", "E": "BEND",
+}  # fmt: skip
 #: §19: the first major with FILE (a stored file).
 STORED_MAJOR = 6
 COMPACT = 4
@@ -174,9 +182,19 @@ def class_of(m: int) -> int:
 class SymbolBlock:
     """§3: rANS tokens plus an extra-bit stream, read by successive reads."""
 
-    def __init__(self, r: Reader):
-        n = r.varint()
-        words = list(struct.unpack(f"<{n}I", r.take(4 * n)))
+    def __init__(self, r: Reader | None, major: int, stream: bytes | None = None):
+        """The block read from ``r``, or (``r`` None) a bare rANS ``stream`` stored as 8.0 stores one."""
+        if r is None or major >= LETTER:  # §3: the words' bytes, the last word's high zero bytes left out
+            if r is not None:
+                stream = r.take(r.varint())
+            if stream and stream[-1] == 0:
+                raise ValueError("rANS stream ends in a zero byte")
+            stream += bytes(-len(stream) % 4)
+            n = len(stream) // 4
+        else:
+            n = r.varint()
+            stream = r.take(4 * n)
+        words = list(struct.unpack(f"<{n}I", stream))
         if n and words[-1] == 0:
             raise ValueError("rANS stream ends in a zero word")
         if n == 0:
@@ -185,7 +203,7 @@ class SymbolBlock:
             self.head, self.stack = words[0], []
         else:
             self.head, self.stack = (words[-1] << 32) | words[-2], words[:-2]
-        raw = r.take(r.varint())
+        raw = r.take(r.varint()) if r is not None else b""
         self.bits = "".join(f"{b:08b}" for b in raw)
         self.bitpos = 0
 
@@ -246,30 +264,37 @@ class SymbolBlock:
             raise ValueError("bad extra-bit padding")
 
 
-def legacy_framing(data: bytes) -> bool:
-    """§2: a file of majors 2 to 6 frames its chunks as u32 length, type, payload, CRC."""
-    return data[8:12] != b"HEAD"
+def framing(data: bytes) -> int:
+    """§2: the first major of the file's framing, told by the 4 bytes after the signature: "HEAD" for
+    major 7 (4-letter types); two zero bytes last for majors 2 to 6 (u32 length, type, payload, CRC);
+    else 8 (1-letter types)."""
+    if data[8:12] == b"HEAD":
+        return SMALL
+    return 2 if data[10:12] == b"\0\0" else LETTER
 
 
 def chunks(data: bytes):
     if data[:8] != SIGNATURE:
         raise ValueError("bad signature")
-    if legacy_framing(data):
+    kind = framing(data)
+    if kind == 2:
         yield from legacy_chunks(data)
         return
+    width = 1 if kind == LETTER else 4
     pos, listed = 8, []
     while True:
-        ctype = data[pos : pos + 4]
-        if len(ctype) < 4 or not ctype.isalpha():
+        ctype = data[pos : pos + width]
+        if len(ctype) < width or not ctype.isalpha() or not ctype.isascii():
             raise ValueError("bad chunk")
-        r = Reader(data[pos + 4 : pos + 13])
+        name = LETTERS.get(ctype.decode(), ctype.decode()) if kind == LETTER else ctype.decode()
+        r = Reader(data[pos + width : pos + width + 9])
         length = r.varint()
-        start = pos + 4 + r.pos
+        start = pos + width + r.pos
         if length >= 2**31 or length > len(data) - start:
             raise ValueError("bad chunk")
-        listed.append((ctype.decode(), data[start : start + length]))
+        listed.append((name, data[start : start + length]))
         pos = start + length
-        if ctype == b"BEND":
+        if name == "BEND":
             if length != 4 or pos != len(data):
                 raise ValueError("bad end")
             if zlib.crc32(data[: pos - 4]) != struct.unpack_from("<I", data, pos - 4)[0]:
@@ -407,7 +432,7 @@ def read_channel_block(r: Reader, major: int = MAJORS[-1]) -> ChannelBlock:
     if n_channels * 17 > r.remaining():
         raise ValueError("channel headers past the end")
     heads = [ChannelHeader(r) for _ in range(n_channels)]
-    sb = SymbolBlock(r)
+    sb = SymbolBlock(r, major)
     orders = sb.read(n_channels, FIXED)
     codings = sb.read(n_channels, FIXED)
     tabs = sb.read(n_channels, FIXED)
@@ -593,14 +618,16 @@ def read_point_meta(payload: bytes, n_frames: int, n_markers: int, major: int = 
 # --- §17 COPY ----------------------------------------------------------------------------------------
 
 
-def apply_copies(payload: bytes, points: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def apply_copies(
+    payload: bytes, points: np.ndarray, valid: np.ndarray, major: int = MAJORS[-1]
+) -> tuple[np.ndarray, np.ndarray]:
     """§17: the points with every copy filled in, and the validity including the copied samples."""
     n_frames, n_markers = valid.shape
     r = Reader(payload)
     step = r.finite()
     if not step > 0:
         raise ValueError("copy step")
-    sb = SymbolBlock(r)
+    sb = SymbolBlock(r, major)
     (n,) = sb.read(1, FIXED)
     if not 1 <= n <= n_frames * n_markers:
         raise ValueError("copy count")
@@ -659,7 +686,7 @@ def apply_exact(
     # SPEC: "in frame order, then marker order" read as frame-major (all markers of frame 0 first).
     frames, markers = np.nonzero(valid)
     n_valid = len(frames)
-    sb = SymbolBlock(r)
+    sb = SymbolBlock(r, major)
     n, t_positions, t_tables = sb.read(3, FIXED)
     table_indices([t_positions, t_tables])
     limit = n_valid if kind == KIND_MAX_ERROR else 3 * n_valid
@@ -792,17 +819,19 @@ def read_labels(payload: bytes, n_markers: int, major: int) -> list[str]:
     return labels
 
 
-def _head(payload: bytes, file_size: int, legacy: bool) -> tuple:
-    """§4 HEAD: (major, F, P, rate, first frame, mm per unit, units); ``legacy``: the file's framing (§2)."""
+def _head(payload: bytes, file_size: int, kind: int) -> tuple:
+    """§4 HEAD: (major, F, P, rate, first frame, mm per unit, units); ``kind``: the file's framing (§2)."""
     r = Reader(payload)
-    major, _minor = r.unpack("H"), r.unpack("H")
+    major, _minor = (r.unpack("B"), r.unpack("B")) if kind == LETTER else (r.unpack("H"), r.unpack("H"))
     if major not in MAJORS:
         raise ValueError("unsupported version")
-    if legacy != (major < SMALL):
+    if kind != (LETTER if major >= LETTER else SMALL if major >= SMALL else 2):
         raise ValueError("framing of another major")
     if major >= COMPACT:
         n_frames, n_markers, flags = r.varint(), r.varint(), r.unpack("B")
-        if flags & ~(15 if major >= SMALL else 7) or flags & 9 == 9 or n_frames >= HEAD_NUMBER_LIMIT:
+        known = 63 if major >= LETTER else 15 if major >= SMALL else 7
+        unit = (flags >> 4) & 3  # §4 (8.0): 1 mm, 2 m, 3 cm, neither the scale nor the name stored
+        if flags & ~known or flags & 9 == 9 or (unit and flags & 2) or n_frames >= HEAD_NUMBER_LIMIT:
             raise ValueError("bad HEAD")
         rate = _head_number(r) if flags & 1 else r.unpack("f" if flags & 8 else "d")
         if flags & 4:
@@ -810,27 +839,63 @@ def _head(payload: bytes, file_size: int, legacy: bool) -> tuple:
             first_frame = z // 2 if z % 2 == 0 else -(z + 1) // 2
         else:
             first_frame = r.unpack("q")
-        mm_per_unit = _head_number(r) if flags & 2 else r.unpack("d")
+        if unit:
+            units, mm_per_unit = {1: ("mm", 1.0), 2: ("m", 1000.0), 3: ("cm", 10.0)}[unit]
+        else:
+            mm_per_unit = _head_number(r) if flags & 2 else r.unpack("d")
     else:
-        n_frames, n_markers = r.unpack("I"), r.unpack("I")
+        n_frames, n_markers, unit = r.unpack("I"), r.unpack("I"), 0
         rate, first_frame, mm_per_unit = r.unpack("d"), r.unpack("q"), r.unpack("d")
     if not (math.isfinite(rate) and rate > 0 and math.isfinite(mm_per_unit) and mm_per_unit > 0):
         raise ValueError("bad rate or units")
-    units = r.text()
+    if not unit:
+        units = r.text()
     r.done()
     if n_frames < 1 or n_markers > 65535 or 3 * n_frames * n_markers > 65536 * file_size + 2**20:
         raise ValueError("bad sizes")
     return major, n_frames, n_markers, rate, first_frame, mm_per_unit, units
 
 
+def _mask(payload: bytes, n_frames: int, pm: int, major: int) -> np.ndarray:
+    """§7 MASK: the (F, Pm) valid samples; an empty payload (8.0) means all of them."""
+    if major >= LETTER and not payload:
+        return np.ones((n_frames, pm), dtype=bool)
+    r = Reader(payload)
+    sb = SymbolBlock(r, major)
+    t_count, t_valid, t_gap = table_indices(sb.read(3, FIXED))
+    counts = [c + 1 for c in sb.read(pm, t_count)]
+    if any(c > n_frames + 1 for c in counts):
+        raise ValueError("run count")
+    last_valid = [(c - 1) % 2 == 0 for c in counts]
+    nv = sum((c + 1) // 2 - lv for c, lv in zip(counts, last_valid, strict=True))
+    ng = sum(c // 2 - (1 - lv) for c, lv in zip(counts, last_valid, strict=True))
+    valid_runs = iter(sb.read(nv, t_valid))
+    gap_runs = iter(g + 1 for g in sb.read(ng, t_gap))
+    sb.finish()
+    r.done()
+    mask = np.zeros((n_frames, pm), dtype=bool)
+    for i, c in enumerate(counts):
+        runs = [next(valid_runs) if j % 2 == 0 else next(gap_runs) for j in range(c - 1)]
+        if any(x < 0 for x in runs) or any(x < 1 for x in runs[1:]):
+            raise ValueError("bad run")
+        runs.append(n_frames - sum(runs))
+        if runs[-1] < 1:
+            raise ValueError("runs exceed F")
+        f = 0
+        for j, run in enumerate(runs):
+            mask[f : f + run, i] = j % 2 == 0
+            f += run
+    return mask
+
+
 def decode(data: bytes) -> dict:
     listed = list(chunks(data))
     if len(listed) > 1 and listed[1][0] == "FILE":
-        return decode_stored(listed, len(data), legacy_framing(data))
+        return decode_stored(listed, len(data), framing(data))
     parts = _chunk_parts(data)
 
     major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(
-        parts["HEAD"][0], len(data), legacy_framing(data)
+        parts["HEAD"][0], len(data), framing(data)
     )
     if major == 2 and "COPY" in parts:
         raise ValueError("COPY in a 2.x file")
@@ -848,7 +913,7 @@ def decode(data: bytes) -> dict:
     step = r.unpack("f" if major >= SMALL else "d")
     if not (math.isfinite(step) and step > 0):
         raise ValueError("bad coefficient step")
-    sb = SymbolBlock(r)
+    sb = SymbolBlock(r, major)
     pm, ks, ns, n_p, n_g, t_marker, t_length, t_p, t_b, t_gain = sb.read(10, FIXED)
     table_indices([t_marker, t_length, t_p, t_b, t_gain])
     d = 3 * pm
@@ -877,31 +942,7 @@ def decode(data: bytes) -> dict:
     sb.finish()
     r.done()
 
-    r = Reader(parts["MASK"][0])  # §7
-    sb = SymbolBlock(r)
-    t_count, t_valid, t_gap = table_indices(sb.read(3, FIXED))
-    counts = [c + 1 for c in sb.read(pm, t_count)]
-    if any(c > n_frames + 1 for c in counts):
-        raise ValueError("run count")
-    last_valid = [(c - 1) % 2 == 0 for c in counts]
-    nv = sum((c + 1) // 2 - lv for c, lv in zip(counts, last_valid, strict=True))
-    ng = sum(c // 2 - (1 - lv) for c, lv in zip(counts, last_valid, strict=True))
-    valid_runs = iter(sb.read(nv, t_valid))
-    gap_runs = iter(g + 1 for g in sb.read(ng, t_gap))
-    sb.finish()
-    r.done()
-    mask = np.zeros((n_frames, pm), dtype=bool)
-    for i, c in enumerate(counts):
-        runs = [next(valid_runs) if j % 2 == 0 else next(gap_runs) for j in range(c - 1)]
-        if any(x < 0 for x in runs) or any(x < 1 for x in runs[1:]):
-            raise ValueError("bad run")
-        runs.append(n_frames - sum(runs))
-        if runs[-1] < 1:
-            raise ValueError("runs exceed F")
-        f = 0
-        for j, run in enumerate(runs):
-            mask[f : f + run, i] = j % 2 == 0
-            f += run
+    mask = _mask(parts["MASK"][0], n_frames, pm, major)
 
     r = Reader(parts["SHAP"][0])  # §8
     kind = r.unpack("B")
@@ -909,7 +950,7 @@ def decode(data: bytes) -> dict:
         mean_step, basis_step = r.unpack("f"), (1.0 if kind == 0 else r.unpack("f"))
     else:
         mean_step, basis_step = r.unpack("d"), r.unpack("d")
-    sb = SymbolBlock(r)
+    sb = SymbolBlock(r, major)
     (t_mean,) = table_indices(sb.read(1, FIXED))
     m = sb.read(d, t_mean)
     if major >= COMPACT:  # differences from the previous marker's same axis
@@ -946,10 +987,17 @@ def decode(data: bytes) -> dict:
                         raise ValueError("group source")
         stored = [g for g, o in enumerate(owner) if o == g]
         n_stored = sum(groups[g][1] for g in stored)
-        exps = sb.read(n_stored, FIXED)
+        if major >= LETTER:  # exponents and scales (table + 4 x exponent) as deltas, each with its table
+            t_exp, t_scale = table_indices(sb.read(2, FIXED))
+            exps = list(itertools.accumulate(sb.read(n_stored, t_exp)))
+            scales = list(itertools.accumulate(sb.read(n_stored, t_scale)))
+            tabs = [c - 4 * e for c, e in zip(scales, exps, strict=True)]
+        else:
+            exps = sb.read(n_stored, FIXED)
+            tabs = sb.read(n_stored, FIXED)
         if any(abs(e) > 60 for e in exps):
             raise ValueError("exponent")
-        tabs = table_indices(sb.read(n_stored, FIXED))
+        tabs = table_indices(tabs)
         sizes = [3 * groups[g][0] - j for g in stored for j in range(groups[g][1])]
         values = sb.read(sum(sizes), [t for t, n in zip(tabs, sizes, strict=True) for _ in range(n)])
         coords, pos = [], 0
@@ -982,7 +1030,7 @@ def decode(data: bytes) -> dict:
             if s in coefs:
                 raise ValueError("segment twice")
             br = Reader(r.take(r.varint()))
-            sb = SymbolBlock(br)
+            sb = SymbolBlock(br, major)
             if adaptive:
                 coefs[s] = _run_segment(sb, n_g, t_gain, mask[starts[s] : starts[s] + lengths[s]], level_p, level_b)
                 sb.finish()
@@ -1026,7 +1074,7 @@ def decode(data: bytes) -> dict:
     valid = np.zeros((n_frames, n_markers), dtype=bool)
     valid[:, modelled] = mask
     if "COPY" in parts:  # §17
-        points, valid = apply_copies(parts["COPY"][0], points, valid)
+        points, valid = apply_copies(parts["COPY"][0], points, valid, major)
     exact = None
     if "EXAC" in parts:  # §14
         points, exact = apply_exact(parts["EXAC"][0], points, valid, mm_per_unit, major)
@@ -1131,7 +1179,46 @@ def _packed(r: Reader) -> bytes:
         out = d.decompress(blob, max_length=size)
         if len(out) == size and d.eof and not d.unused_data:
             return out
+    if method == 3 and size <= 4096:
+        return text_model(blob, size)
     raise ValueError("bad packed string")
+
+
+def text_model(stream: bytes, size: int) -> bytes:
+    """§3.6: ``size`` bytes of the order-3 context model, decoded from the rANS ``stream``."""
+    sb = SymbolBlock(None, LETTER, stream)
+    counts: dict[bytes, dict[int, int]] = {}  # context (its k bytes, k = 0 .. 3) -> byte -> count
+    out = b""
+    for i in range(size):
+        excluded: set[int] = set()
+        byte = None
+        for k in range(min(3, i), -1, -1):
+            seen = counts.get(out[i - k : i], {})
+            offered = sorted(x for x in seen if x not in excluded)
+            if not offered:
+                continue
+            total = sum(seen[x] for x in offered) + len(offered)
+            freq = [(seen[x] << 24) // total for x in offered]
+            freq.append((1 << 24) - sum(freq))  # the escape, last
+            s = sb.symbol(freq, list(itertools.accumulate(freq, initial=0))[:-1])
+            if s < len(offered):
+                byte = offered[s]
+                break
+            excluded.update(offered)
+        if byte is None:
+            rest = [x for x in range(256) if x not in excluded]
+            freq = [(1 << 24) // len(rest)] * len(rest)
+            freq[-1] += (1 << 24) - sum(freq)
+            byte = rest[sb.symbol(freq, list(itertools.accumulate(freq, initial=0))[:-1])]
+        for k in range(min(3, i) + 1):
+            seen = counts.setdefault(out[i - k : i], {})
+            seen[byte] = seen.get(byte, 0) + 1
+            if sum(seen.values()) > 1 << 13:
+                for x in seen:
+                    seen[x] = (seen[x] + 1) // 2
+        out += bytes([byte])
+    sb.finish()
+    return out
 
 
 def _planes(blob: bytes, n: int, width: int) -> np.ndarray:
@@ -1174,25 +1261,39 @@ def read_source_layout(payload: bytes, n_frames: int, n_markers: int) -> dict:
 
 
 def read_stats(payload: bytes, major: int = MAJORS[-1]) -> dict:
-    """§11 ``stat``: model, rule, alpha (from 7.0 only for rule 1), three f32, two varints, the encoder's
-    name and (from 4.0) the worst sample: ``worst_marker`` and ``worst_frame`` are -1 when not recorded."""
+    """§11 ``stat``: model and rule (from 8.0 with the spike flag and whether the encoder is bstcodec in
+    one byte), alpha (from 7.0 only for rule 1), three f32, two varints, the encoder's name and (from
+    4.0) the worst sample: ``worst_marker`` and ``worst_frame`` are -1 when not recorded."""
     r = Reader(payload)
-    out = {"model": r.unpack("B"), "rule": r.unpack("B")}
+    kinds = spike = 0
+    if major >= LETTER:
+        kinds = r.unpack("B")
+        if kinds & ~31:
+            raise ValueError("unknown stat kinds")
+        out = {"model": kinds & 1, "rule": (kinds >> 1) & 3}
+        spike = (kinds >> 3) & 1
+    else:
+        out = {"model": r.unpack("B"), "rule": r.unpack("B")}
     if out["model"] > 1 or out["rule"] > 3:
         raise ValueError("unknown model or rule in stat")
     out["alpha"] = r.unpack("f") if major < SMALL or out["rule"] == 1 else 0.0
     for name in ("rmse_mm", "max_error_mm", "target_rmse_mm"):
         out[name] = r.unpack("f")
-    out.update(target_bytes=r.varint(), source_bytes=r.varint(), encoder=r.text())
-    if len(out["encoder"].encode()) > MAX_TEXT_BYTES:
+    out.update(target_bytes=r.varint(), source_bytes=r.varint())
+    text = r.text()
+    if len(text.encode()) > MAX_TEXT_BYTES:
         raise ValueError("encoder name too long")
+    out["encoder"] = ("bstcodec " if kinds & 16 else "") + text
     out.update(worst_marker=-1, worst_frame=-1, worst_spike=False)
+    marker = frame = -1
     if r.remaining():  # SPEC: absent before 4.0
-        marker, frame, spike = r.varint() - 1, r.varint(), r.unpack("B")
-        if spike > 1 or (marker < 0 and (frame or spike)):
-            raise ValueError("bad worst sample in stat")
-        if marker >= 0:
-            out.update(worst_marker=marker, worst_frame=frame, worst_spike=bool(spike))
+        marker, frame = r.varint() - 1, r.varint()
+        if major < LETTER:
+            spike = r.unpack("B")
+    if spike > 1 or (marker < 0 and (frame > 0 or spike)):
+        raise ValueError("bad worst sample in stat")
+    if marker >= 0:
+        out.update(worst_marker=marker, worst_frame=frame, worst_spike=bool(spike))
     r.done()
     return out
 
@@ -1221,12 +1322,12 @@ def _result(points, labels, rate, first_frame, units, mm_per_unit) -> dict:
     }
 
 
-def decode_stored(listed: list[tuple[str, bytes]], file_size: int, legacy: bool) -> dict:
+def decode_stored(listed: list[tuple[str, bytes]], file_size: int, kind: int) -> dict:
     """§19 a stored file: HEAD, FILE, ancillary chunks, BEND. ``stored_source`` is the C3D file; its
     values are read with the ``c3d`` package (the C3D format defines them, not this one)."""
     if listed[0][0] != "HEAD" or any(t[0].isupper() for t, _ in listed[2:-1]):
         raise ValueError("a stored file is HEAD, FILE, ancillary chunks, BEND")
-    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(listed[0][1], file_size, legacy)
+    major, n_frames, n_markers, rate, first_frame, mm_per_unit, units = _head(listed[0][1], file_size, kind)
     if major < STORED_MAJOR:
         raise ValueError("FILE before 6.0")
     r = Reader(listed[1][1])

@@ -98,7 +98,7 @@ def test_payload_mutations_with_valid_crc(index, data):
 @settings(max_examples=100)
 @given(
     types=st.lists(
-        st.sampled_from(["HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "stat", "BEND", "Xyzw", "abcd"]), max_size=8
+        st.sampled_from(["HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "stat", "BEND", "Q", "q"]), max_size=8
     ),
     payloads=st.lists(st.binary(max_size=40), min_size=8, max_size=8),
 )
@@ -117,8 +117,8 @@ def _head(n_frames: int, n_markers: int, flags: int = 0, rest: bytes = b"") -> b
     """A HEAD payload of this format (spec §4): varint F and P, flags; by default f64 rate, i64 first frame,
     f64 scale."""
     w = ByteWriter()
-    w.u16(values.FORMAT_MAJOR)
-    w.u16(0)
+    w.u8(values.FORMAT_MAJOR)
+    w.u8(0)
     w.varint(n_frames)
     w.varint(n_markers)
     w.u8(flags)
@@ -138,7 +138,8 @@ def test_huge_declared_sizes_are_refused_before_allocating():
         (_head(2**32, 1), "frame count"),
         (_head(0, 1), "at least 1"),
         (_head(10, 65536), "exceeds"),
-        (_head(10, 1, flags=16), "HEAD flags"),
+        (_head(10, 1, flags=64), "HEAD flags"),
+        (_head(10, 1, flags=2 | 16, rest=struct.pack("<dq", 100.0, 0) + b"\x01"), "HEAD flags"),
         (_head(10, 1, flags=9, rest=b"\x64" + struct.pack("<qd", 0, 1.0)), "HEAD flags"),
         (_head(10, 1, flags=8, rest=struct.pack("<fqd", -1.0, 0, 1.0)), "frame rate must be positive"),
         (_head(10, 1, flags=1, rest=b"\x00" + struct.pack("<qd", 0, 1.0)), "frame rate must be positive"),
@@ -171,30 +172,39 @@ def _varint(n: int) -> bytes:
 def test_oversized_chunk_length_is_refused():
     head = CHUNKS[0]
     for length, message in ((len(SAMPLE), "remain"), (container.MAX_CHUNK_PAYLOAD + 1, "limit")):
-        data = SAMPLE[: head.start + container.TYPE_BYTES] + _varint(length) + SAMPLE[head.offset :]
+        data = SAMPLE[: head.start + 1] + _varint(length) + SAMPLE[head.offset :]  # (after its letter)
         with pytest.raises(bstcodec.FormatError, match=message):
             bstcodec.decode(data)
 
 
 def test_the_file_crc_covers_every_byte():
     """One CRC-32 in BEND covers the signature's chunks, their types and lengths (§2): any flip is refused."""
-    for at in (CHUNKS[1].start + 3, CHUNKS[1].start + container.TYPE_BYTES, CHUNKS[2].offset, len(SAMPLE) - 6):
+    for at in (CHUNKS[1].start, CHUNKS[1].start + 1, CHUNKS[2].offset, len(SAMPLE) - 6):
         data = bytearray(SAMPLE)
         data[at] ^= 0x01
         with pytest.raises(bstcodec.FormatError):
             bstcodec.decode(bytes(data))
     data = bytearray(SAMPLE)
-    data[CHUNKS[1].start + 3] ^= 0x01  # a type still of letters: the CRC is what refuses it
+    data[CHUNKS[1].start] ^= 0x20  # a type still a letter (L -> l): the CRC is what refuses it
     with pytest.raises(bstcodec.IntegrityError, match="CRC"):
         bstcodec.decode(bytes(data))
 
 
 def test_a_major_framed_as_another_is_refused():
-    """§2: a 7.0 HEAD framed with a CRC per chunk, or a 6.0 HEAD in 7.0 framing, is refused by both decoders."""
+    """§2: a HEAD framed as another major frames its chunks is refused by both decoders: an 8.0 HEAD with
+    4-letter types, a 7.0 HEAD (u16 version) with a CRC per chunk or with 1-letter types, a 6.0 one in
+    7.0 framing."""
     chunks = [(c.type, c.payload) for c in CHUNKS[:-1]]
-    legacy = make_vectors.legacy_assemble(chunks)
-    six = [("HEAD", struct.pack("<H", 6) + chunks[0][1][2:])] + chunks[1:]
-    for data in (legacy, container.assemble(six)):
+    seven = make_vectors.as_major(SAMPLE, 7)
+    seven_chunks = [(c.type, c.payload) for c in container.iter_chunks(seven)][:-1]
+    six = [("HEAD", struct.pack("<HH", 6, 0) + chunks[0][1][2:])] + seven_chunks[1:]
+    framed = (
+        make_vectors.names_assemble(chunks),
+        make_vectors.legacy_assemble(seven_chunks),
+        container.assemble(seven_chunks),
+        make_vectors.names_assemble(six),
+    )
+    for data in framed:
         with pytest.raises(bstcodec.FormatError, match="frame its chunks"):
             bstcodec.decode(data)
         with pytest.raises(ValueError):
@@ -206,7 +216,7 @@ def test_7_0_fields_are_refused_in_a_6_x_file():
     from pathlib import Path
 
     vectors = Path(__file__).resolve().parents[1] / "spec" / "vectors"
-    for name, chunk_type in (("identity-gaps", "MODL"), ("split-labels", "LABL")):
+    for name, chunk_type in (("identity-runs", "MODL"), ("split-labels", "LABL")):
         data = (vectors / f"{name}.bst").read_bytes()
         new = {c.type: c.payload for c in container.iter_chunks(data)}
         assert new["MODL"][1] & 4 if chunk_type == "MODL" else new["LABL"][0] == 2
@@ -261,3 +271,47 @@ def test_the_magnitude_bound_holds_and_a_huge_step_is_refused(name):
     assert model.magnitude_bound(old, longest) >= model.FINITE_BOUND
     with pytest.raises(bstcodec.FormatError, match="not finite"):
         bstcodec.decode(make_vectors.legacy_assemble(chunks))
+
+
+def test_a_rans_stream_ending_in_a_zero_byte_is_refused():
+    """§3 (8.0): a block's rANS bytes leave out only the last word's high zero bytes, so its last byte is
+    not 0; both decoders refuse one that is, and read the rest of a word from fewer bytes."""
+    from bstcodec.coding import entropy
+    from bstcodec.format.binary import ByteReader
+
+    for values_ in ([0], [5, -3, 1000], list(range(-40, 40))):
+        w = entropy.SymbolWriter()
+        w.add(values_, 40)
+        block = w.getvalue()
+        n = block[0]  # (under 128 bytes: a one-byte varint)
+        assert n % 4 or not n or block[n] != 0
+        assert list(entropy.SymbolReader(ByteReader(block)).read(len(values_), 40)) == values_
+        assert reference_decoder.SymbolBlock(reference_decoder.Reader(block), 8).read(len(values_), 40) == values_
+        padded = bytes([n + 1]) + block[1 : 1 + n] + b"\0" + block[1 + n :]
+        with pytest.raises(bstcodec.FormatError, match="zero byte"):
+            entropy.SymbolReader(ByteReader(padded))
+        with pytest.raises(ValueError):
+            reference_decoder.SymbolBlock(reference_decoder.Reader(padded), 8)
+
+
+def test_basis_scales_giving_a_table_out_of_range_are_refused():
+    """§8 (8.0): the basis tables are the scales less 4 times the exponents; one outside 0..95 is refused."""
+    from unittest import mock
+
+    from bstcodec.format import bitstream
+
+    data = (make_vectors.OUT / "pca-segments.bst").read_bytes()
+    coded = bitstream.read(data).coded
+
+    def bad_heads(s, exps, tables):
+        s.add([48, 48], 48)
+        s.add(np.diff(exps, prepend=0), 48)
+        s.add(np.diff(4 * exps - 1, prepend=0), 48)  # every table -1
+
+    with mock.patch.object(bitstream, "basis_heads", bad_heads):
+        shape = bitstream.shape_payload(coded)
+    bad = make_vectors._replace(data, "SHAP", shape)
+    with pytest.raises(bstcodec.FormatError, match="table index out of range"):
+        bstcodec.decode(bad)
+    with pytest.raises(ValueError):
+        reference_decoder.decode(bad)

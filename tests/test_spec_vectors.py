@@ -221,11 +221,12 @@ def test_encoder_reproduces_the_vector_up_to_float_rounding():
     assert rmse <= case["options"]["rmse"]
 
 
-@pytest.mark.parametrize("major", [2, 6])
+@pytest.mark.parametrize("major", [2, 6, 7])
 @pytest.mark.parametrize("name", ["pca-segments", "identity-runs", "pca-groups", "lossless-float32"])
 def test_an_older_file_decodes_as_before(name, major):
     """Format 3.0 only adds COPY and SHAP kind 3: a 2.0 file without them decodes to the same values, both
-    decoders; so does a 6.0 file (a CRC per chunk, f64 steps: §2, §16)."""
+    decoders; so do a 6.0 file (a CRC per chunk, f64 steps: §2, §16) and a 7.0 one (4-letter types, a u16
+    version, stat's encoder as one text)."""
     from bstcodec.apps import info
 
     data = make_vectors.as_major((VECTORS / f"{name}.bst").read_bytes(), major)

@@ -19,7 +19,7 @@ from bstcodec.apps import info
 from bstcodec.extras import Extras
 from bstcodec.format import container, stored
 from bstcodec.format.bitstream import head_payload, read_head
-from bstcodec.format.values import FORMAT_MAJOR, SMALL_MAJOR
+from bstcodec.format.values import FORMAT_MAJOR, LETTER_MAJOR, SMALL_MAJOR
 from bstcodec.io import c3d
 from tools import make_vectors
 
@@ -132,8 +132,11 @@ def _with_head(data: bytes, **changes) -> bytes:
 def _with_major(data: bytes, major: int) -> bytes:
     """``data`` declaring ``major``, framed as that major frames its chunks."""
     chunks = _chunks(data)
-    assemble = container.assemble if major >= SMALL_MAJOR else make_vectors.legacy_assemble
-    return assemble([("HEAD", struct.pack("<H", major) + chunks[0][1][2:])] + chunks[1:])
+    if major >= LETTER_MAJOR:
+        return container.assemble([("HEAD", bytes([major]) + chunks[0][1][1:])] + chunks[1:])
+    assemble = make_vectors.names_assemble if major >= SMALL_MAJOR else make_vectors.legacy_assemble
+    header = read_head(next(container.iter_chunks(data)))
+    return assemble([("HEAD", make_vectors.head_of_major(header, major))] + chunks[1:])
 
 
 def _with_file(data: bytes, payload: bytes) -> bytes:

@@ -117,7 +117,7 @@ def test_a_coefficient_head_error_comes_after_the_mask_error(n_threads, mask_too
     chunks = {c.type: c.payload for c in LONG_CHUNKS[:-1]}
     chunks[values.COEFFICIENTS] = b"\x7f" + chunks[values.COEFFICIENTS][1:]  # first segment 127 of 1
     if mask_too:
-        chunks[values.MASK] = b""
+        chunks[values.MASK] = b"\x05"  # (5 stream bytes declared, none there)
     damaged = container.assemble(list(chunks.items()))
     outcomes = []
     for count in (1, 2):
@@ -138,7 +138,7 @@ def test_a_coefficient_error_comes_after_the_mask_error(n_threads, count):
     chunks[values.COEFFICIENTS] = bytes(coef)
     n_threads(count)
     coef_only = _outcome(container.assemble(list(chunks.items())))
-    chunks[values.MASK] = b""
+    chunks[values.MASK] = b"\x05"  # (5 stream bytes declared, none there)
     both = _outcome(container.assemble(list(chunks.items())))
     # (refused by the coefficients' read itself, after the segment heads)
     assert not isinstance(coef_only, np.ndarray) and "segment symbols" in coef_only[0], coef_only

@@ -16,6 +16,7 @@ from bstcodec.apps import info
 from bstcodec.format import bitstream, container, values
 from bstcodec.io.samples import DEMO_SAMPLE
 from bstcodec.motion import SPIKE_RATIO, spike_jump, worst_sample
+from tools import make_vectors
 
 from . import reference_decoder
 
@@ -57,17 +58,21 @@ def test_the_worst_sample_fields_round_trip(worst):
 
 
 def test_a_stat_payload_from_before_the_worst_sample_records_none():
-    st = values.Stats(encoder="old", worst_marker=3, worst_frame=7, worst_spike=True)
+    st = values.Stats(encoder="old", worst_marker=3, worst_frame=7)
     payload = bitstream.stats_payload(st)
-    old = payload[:-3]  # (marker 4, frame 7 and the spike flag: one byte each)
+    old = payload[:-2]  # (marker 4 and frame 7: one byte each)
     got = bitstream._read_stats(_chunk(old))
     assert (got.worst_marker, got.worst_frame, got.worst_spike) == (-1, -1, False)
     assert reference_decoder.read_stats(old)["worst_marker"] == -1
 
 
-@pytest.mark.parametrize("tail", [b"\x01\x05\x02", b"\x00\x05\x00", b"\x00\x00\x01"])
-def test_malformed_worst_sample_fields_are_refused(tail):
-    payload = bitstream.stats_payload(values.Stats(encoder="x"))[:-3] + tail
+@pytest.mark.parametrize(
+    "kinds, tail",
+    [(0, b"\x00\x05"), (bitstream.STATS_SPIKE, b"\x00\x00"), (bitstream.STATS_SPIKE, b""), (32, b"\x01\x05")],
+)
+def test_malformed_worst_sample_fields_are_refused(kinds, tail):
+    """A frame or a spike flag without a marker, or an unknown bit of the kinds byte (§11), is refused."""
+    payload = bytes([kinds]) + bitstream.stats_payload(values.Stats(encoder="x"))[1:-2] + tail
     with pytest.raises(bstcodec.FormatError):
         bitstream._read_stats(_chunk(payload))
     with pytest.raises(ValueError):
@@ -181,3 +186,29 @@ def test_a_file_without_the_fields_says_nothing_of_a_worst_sample(demo_file):
     summary = info.summary(bitstream.write(coded))
     assert "worst_marker" not in summary
     assert not any(line.startswith("worst") for line in info.render(summary, "x.bst").splitlines())
+
+
+@pytest.mark.parametrize("encoder", ["bstcodec 1.0.0.dev0", "bstcodec ", "someone else's 2.1", ""])
+def test_the_encoder_round_trips_by_its_bit_or_name(encoder):
+    """§11 (8.0): when the encoder is bstcodec, a bit of the kinds byte says so and its version is
+    stored alone; any other name is stored whole."""
+    payload = bitstream.stats_payload(values.Stats(encoder=encoder))
+    named = encoder.startswith(bitstream.STATS_ENCODER_NAME)
+    assert bool(payload[0] & bitstream.STATS_THIS_ENCODER) == named
+    assert (b"bstcodec" in payload) == (not named and "bstcodec" in encoder)
+    assert bitstream._read_stats(_chunk(payload)).encoder == encoder
+    assert reference_decoder.read_stats(payload)["encoder"] == encoder
+
+
+def test_a_7_0_stat_reads_as_before():
+    """Before 8.0: u8 model, u8 rule, the encoder as one text, the worst sample with a u8 spike flag."""
+    st = values.Stats(
+        model="paper", rule="search", encoder="bstcodec 0.9", worst_marker=2, worst_frame=9, worst_spike=True
+    )
+    coded = bitstream.read((make_vectors.OUT / "pca-segments.bst").read_bytes()).coded
+    coded.stats, coded.chunk_cache = st, None
+    old = make_vectors._stat_with_text(bitstream.write(coded))
+    assert old[:2] == b"\x01\x02" and old[-1] == 1
+    assert bitstream._read_stats(_chunk(old), major=7) == st
+    ref = reference_decoder.read_stats(old, 7)
+    assert (ref["encoder"], ref["worst_frame"], ref["worst_spike"]) == ("bstcodec 0.9", 9, True)

@@ -620,25 +620,24 @@ def _chunk_list(data: bytes) -> list[tuple[str, bytes]]:
 
 def _ancillary(data: bytes) -> bytes:
     """The same file with an unknown ancillary chunk before BEND: decoders must skip it."""
-    return container.assemble(_chunk_list(data) + [("zzzz", b"a chunk a decoder must skip")])
+    return container.assemble(_chunk_list(data) + [("z", b"a chunk a decoder must skip")])
 
 
 def _unknown_critical(data: bytes) -> bytes:
-    return container.assemble(_chunk_list(data) + [("ZZZZ", b"a chunk a decoder must not skip")])
+    return container.assemble(_chunk_list(data) + [("Z", b"a chunk a decoder must not skip")])
 
 
 def _bad_version(data: bytes) -> bytes:
     chunks = _chunk_list(data)
     head = bytearray(chunks[0][1])
-    head[0:2] = struct.pack("<H", bstcodec.format.values.FORMAT_MAJOR + 1)
+    head[0] = bstcodec.format.values.FORMAT_MAJOR + 1
     return container.assemble([("HEAD", bytes(head))] + chunks[1:])
 
 
 def _stored_in_5(data: bytes) -> bytes:
     chunks = _chunk_list(data)
-    head = bytearray(chunks[0][1])
-    head[0:2] = struct.pack("<H", stored.STORED_MAJOR - 1)
-    return legacy_assemble([("HEAD", bytes(head))] + chunks[1:])
+    head = head_of_major(bitstream.read_head(next(container.iter_chunks(data))), stored.STORED_MAJOR - 1)
+    return legacy_assemble([("HEAD", head)] + chunks[1:])
 
 
 def _stored_beside_labels(data: bytes) -> bytes:
@@ -647,7 +646,7 @@ def _stored_beside_labels(data: bytes) -> bytes:
 
 def _bad_crc(data: bytes) -> bytes:
     broken = bytearray(data)
-    broken[len(container.SIGNATURE) + container.TYPE_BYTES + 1 + 2] ^= 0x01  # a bit inside the HEAD payload
+    broken[len(container.SIGNATURE) + 1 + 1 + 2] ^= 0x01  # a bit inside the HEAD payload
     return bytes(broken)
 
 
@@ -774,9 +773,122 @@ def legacy_assemble(chunks: list[tuple[str, bytes]]) -> bytes:
     return b"".join(parts)
 
 
+def names_assemble(chunks: list[tuple[str, bytes]]) -> bytes:
+    """A file framed as major 7 frames it (spec §2): each chunk's 4-letter type, varint length and
+    payload, then BEND with the CRC-32 of every byte before its payload."""
+    w = ByteWriter()
+    w.raw(container.SIGNATURE)
+    for chunk_type, payload in [*chunks, (container.END, None)]:
+        w.raw(chunk_type.encode("ascii"))
+        w.varint(container.END_PAYLOAD if payload is None else len(payload))
+        w.raw(b"" if payload is None else payload)
+    body = w.getvalue()
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def _stat_with_text(data: bytes) -> bytes | None:
+    """The stat payload of ``data`` as 7.0 lays it out (u8 model, u8 rule, alpha for rule 1, the errors,
+    the budgets, the encoder as one text, the worst sample and its u8 spike flag), or None without stat."""
+    st = bitstream.read(data).coded.stats
+    if st is None:
+        return None
+    located = st.worst_marker >= 0 and st.worst_frame >= 0
+    w = ByteWriter()
+    w.u8(bitstream.STATS_MODELS.index(st.model))
+    w.u8(bitstream.STATS_RULES.index(st.rule))
+    if st.rule == bitstream.STATS_ALPHA_RULE:
+        w.raw(struct.pack("<f", st.alpha))
+    w.raw(struct.pack("<fff", st.rmse_mm, st.max_error_mm, st.target_rmse_mm))
+    w.varint(st.target_bytes)
+    w.varint(st.source_bytes)
+    w.text(st.encoder)
+    w.varint(st.worst_marker + 1 if located else 0)
+    w.varint(st.worst_frame if located else 0)
+    w.u8(int(located and st.worst_spike))
+    return w.getvalue()
+
+
+def _whole_words(words: np.ndarray) -> bytes:
+    """A symbol block's rANS words as files before 8.0 store them: ``varint n_words`` and the words."""
+    w = ByteWriter()
+    w.varint(len(words))
+    w.raw(np.asarray(words, dtype="<u4").tobytes())
+    return w.getvalue()
+
+
+def _pack_before_8(w: ByteWriter, blob: bytes, *, tuned: bool = False, text: bool = False) -> None:
+    """A packed string as files before 8.0 hold them: no text model (method 3)."""
+    bstcodec.format.binary.pack(w, blob, tuned=tuned)
+
+
+def _fixed_basis_heads(s: entropy.SymbolWriter, exps: np.ndarray, tables: np.ndarray) -> None:
+    """SHAP's basis exponents and tables as files before 8.0 store them: each in the fixed table."""
+    s.add(exps, entropy.FIXED_TABLE)
+    s.add(tables, entropy.FIXED_TABLE)
+
+
+#: Chunks :func:`as_major` writes again from the decoded values (the others' symbol blocks are converted).
+_REBUILT = {"HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", bitstream.STATS}
+
+
+def _converted_chunks(data: bytes) -> list[tuple[str, bytes]]:
+    """The chunks of ``data`` (but BEND), every top-level symbol block of those not in _REBUILT stored
+    in whole words (before 8.0, spec §3); the blocks are found by decoding the file."""
+    from unittest import mock
+
+    blocks: dict[int, tuple[int, np.ndarray]] = {}
+    read = entropy._read_words
+
+    def spy(r: ByteReader, whole_words: bool) -> np.ndarray:
+        start = r.offset
+        words = read(r, whole_words)
+        blocks[start] = (r.offset, words)
+        return words
+
+    with mock.patch.object(entropy, "_read_words", spy):
+        bstcodec.decode(data)
+    out = []
+    for c in list(container.iter_chunks(data))[:-1]:
+        if c.type in _REBUILT:
+            out.append((c.type, c.payload))
+            continue
+        if c.type == "PMET":  # (its blocks carry their sizes)
+            raise ValueError("as_major: PMET is not converted")
+        payload, at = bytearray(), c.offset
+        for start in sorted(b for b in blocks if c.offset <= b < c.offset + len(c.payload)):
+            end, words = blocks[start]
+            payload += data[at:start] + _whole_words(words)
+            at = end
+        payload += data[at : c.offset + len(c.payload)]
+        out.append((c.type, bytes(payload)))
+    return out
+
+
+def head_of_major(h: bstcodec.format.values.Header, major: int) -> bytes:
+    """A HEAD payload of ``h`` as a file of an older ``major`` (2 to 7) lays it out: a u16 major and minor,
+    no unit codes (8.0); before 4.0 u32 counts, f64 rate, i64 first frame, f64 millimetres per unit."""
+    from unittest import mock
+
+    head = ByteWriter()
+    if major >= bstcodec.format.values.COMPACT_MAJOR:
+        with mock.patch.object(bitstream, "HEAD_UNITS", {}):
+            head.raw(struct.pack("<HH", major, 0) + bitstream.head_payload(h)[2:])
+        return head.getvalue()
+    head.u16(major)
+    head.u16(0)
+    for value, fmt in ((h.n_frames, "<I"), (h.n_markers, "<I"), (h.rate, "<d"), (h.first_frame, "<q")):
+        head.raw(struct.pack(fmt, value))
+    head.f64(h.mm_per_unit)
+    head.text(h.units)
+    return head.getvalue()
+
+
 def as_major(data: bytes, major: int) -> bytes:
-    """``data`` (this encoder's major) as a file of an older ``major`` (2 to 6): framed with a CRC per
-    chunk, the steps of MODL and SHAP as f64 (SHAP's basis step even for the identity basis), MODL's
+    """``data`` (this encoder's major) as a file of an older ``major`` (2 to 7): framed with 4-letter
+    types, HEAD's version as two u16 and no unit codes, stat as 7.0 lays it out, symbol blocks in whole
+    words, SHAP's basis exponents and tables in the fixed table, MASK never empty and LABL without the
+    text model; before 7.0 with a CRC per chunk,
+    the steps of MODL and SHAP as f64 (SHAP's basis step even for the identity basis), MODL's
     levels from the row above, stat with alpha, and
     before 6.0 LABL as one zstd frame; before 4.0 HEAD in their layout (u32 counts, f64 rate, i64 first
     frame, f64 millimetres per unit) and SHAP's mean as coordinates.
@@ -784,36 +896,43 @@ def as_major(data: bytes, major: int) -> bytes:
     from unittest import mock
 
     coded = bitstream.read(data).coded
+    coded.chunk_cache = None
     h = coded.header
     head = ByteWriter()
-    if major >= bstcodec.format.values.COMPACT_MAJOR:
-        head.raw(struct.pack("<H", major) + bitstream.head_payload(h)[2:])
-    else:
-        head.u16(major)
-        head.u16(0)
-        for value, fmt in ((h.n_frames, "<I"), (h.n_markers, "<I"), (h.rate, "<d"), (h.first_frame, "<q")):
-            head.raw(struct.pack(fmt, value))
-        head.f64(h.mm_per_unit)
-        head.text(h.units)
-    if major >= bstcodec.format.values.COMPACT_MAJOR:
-        shape = bitstream.shape_payload(coded)
-    else:
-        with mock.patch.object(bitstream, "mean_differences", lambda m: np.asarray(m, dtype=np.int64)):
-            shape = bitstream.shape_payload(coded)
+    head.raw(head_of_major(h, major))
+    stat = _stat_with_text(data)
+    chunks = _converted_chunks(data)
+    mean = (lambda m: np.asarray(m, dtype=np.int64)) if major < bstcodec.format.values.COMPACT_MAJOR else None
+    with (
+        mock.patch.object(entropy, "stream_bytes", _whole_words),
+        mock.patch.object(bitstream, "basis_heads", _fixed_basis_heads),
+        mock.patch.object(bitstream, "mean_differences", mean or bitstream.mean_differences),
+        mock.patch.object(bitstream, "_mask_payload", bitstream.mask_symbols),  # (8.0: empty when all valid)
+        mock.patch.object(bstcodec.format.labels, "pack", _pack_before_8),
+    ):
+        core = bitstream.core_chunks(coded)
+        model = bitstream.model_payload(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
+    coefs = iter(p for t, p in core if t == "COEF")
+    rebuilt = {t: p for t, p in core if t != "COEF"}
+    if stat is not None:
+        rebuilt[bitstream.STATS] = stat
+    chunks = [(t, next(coefs) if t == "COEF" else rebuilt.get(t, p)) for t, p in chunks]
+    swap = {"HEAD": head.getvalue()}
+    if major == bstcodec.format.values.SMALL_MAJOR:
+        return names_assemble([(t, swap.get(t, p)) for t, p in chunks])
+    shape = rebuilt["SHAP"]
     sh = coded.shape
     steps = 4 if sh.kind == bitstream.SHAPE_IDENTITY else 8
-    shape = shape[:1] + struct.pack("<dd", sh.mean_step, sh.basis_step) + shape[1 + steps :]
-    model = bitstream.model_payload(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
-    model = model[:2] + struct.pack("<d", coded.coef_step) + model[6:]
-    swap = {"HEAD": head.getvalue(), "SHAP": shape, "MODL": model}
-    if coded.stats is not None and coded.stats.rule != bitstream.STATS_ALPHA_RULE:  # (every rule's alpha)
-        stat = next(p for t, p in _chunk_list(data) if t == bitstream.STATS)
-        swap[bitstream.STATS] = stat[:2] + struct.pack("<f", coded.stats.alpha) + stat[2:]
+    swap["SHAP"] = shape[:1] + struct.pack("<dd", sh.mean_step, sh.basis_step) + shape[1 + steps :]
+    swap["MODL"] = model[:2] + struct.pack("<d", coded.coef_step) + model[6:]
+    if stat is not None:
+        alpha = coded.stats.rule != bitstream.STATS_ALPHA_RULE  # (before 7.0 every rule's alpha)
+        swap[bitstream.STATS] = stat[:2] + struct.pack("<f", coded.stats.alpha) + stat[2:] if alpha else stat
     if major >= bstcodec.format.values.COMPACT_MAJOR and not bitstream.head_integer(h.rate):
         raise ValueError("as_major: a rate that is not a whole number (7.0 may store it as f32) is not converted")
     if major < 6:
         swap["LABL"] = old_labels(coded.labels)
-    return legacy_assemble([(t, swap.get(t, p)) for t, p in _chunk_list(data)])
+    return legacy_assemble([(t, swap.get(t, p)) for t, p in chunks])
 
 
 def _copy_in_version_2(data: bytes) -> bytes:

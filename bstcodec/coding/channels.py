@@ -421,9 +421,11 @@ def read_block(
     expected_samples: int | None = None,
     file_size: int = 0,
     major: int = HOLD_MAJOR,
+    whole_words: bool = False,
 ) -> list[Channel]:
     """Parse a channel block written by :func:`write_block`, of a file of format ``major`` (before
-    HOLD_MAJOR: no hold reads, no pcodec). The channels come back unheld (``ints`` per sample).
+    HOLD_MAJOR: no hold reads, no pcodec; ``whole_words``: its symbol block's, spec §3). The channels
+    come back unheld (``ints`` per sample).
 
     Its samples are charged to the decode's symbol budget (:func:`entropy.symbol_budget`).
     """
@@ -435,7 +437,7 @@ def read_block(
     if expected_samples is not None and n_samples != expected_samples:
         raise r.error(f"{n_samples} samples per channel, expected {expected_samples}")
     channels = _read_headers(r, n_ch)
-    s = SymbolReader(r)
+    s = SymbolReader(r, whole_words)
     orders = s.read(n_ch, FIXED_TABLE, "prediction orders")
     codings = s.read(n_ch, FIXED_TABLE, "channel codings")
     tables = s.read(n_ch, FIXED_TABLE, "channel tables")

@@ -290,6 +290,18 @@ def _pack_bits(values: np.ndarray, widths: np.ndarray) -> bytes:
     return np.packbits(bits).tobytes()
 
 
+def stream_bytes(words: np.ndarray) -> bytes:
+    """A symbol block's rANS words as it stores them (§3): ``varint n_bytes`` and their bytes, the last
+    word's high zero bytes left out (the last word is not 0)."""
+    from .interpreted import stream_of_words
+
+    stream = stream_of_words(words)
+    out = ByteWriter()
+    out.varint(len(stream))
+    out.raw(stream)
+    return out.getvalue()
+
+
 class SymbolWriter:
     """Collects groups of integers and serialises them as one symbol block.
 
@@ -334,7 +346,8 @@ class SymbolWriter:
         self._extra.append((np.abs(sorted_values[classed]) - _CLASS_BASE[t], EXTRA_BITS[t]))
 
     def getvalue(self) -> bytes:
-        """Return ``varint n_words | n_words x u32 | varint n_raw | raw bytes``."""
+        """Return ``varint n_bytes | the rANS words (u32) as bytes, the last one's high zero bytes dropped |
+        varint n_raw | raw bytes``."""
         from .kernels import encode_runs
 
         if self._tokens:
@@ -347,8 +360,7 @@ class SymbolWriter:
         else:
             words, raw = np.zeros(0, dtype="<u4"), b""
         out = ByteWriter()
-        out.varint(len(words))
-        out.raw(words.tobytes())
+        out.raw(stream_bytes(words))
         out.varint(len(raw))
         out.raw(raw)
         return out.getvalue()
@@ -467,6 +479,24 @@ class BudgetShare:
             charge(self._start - self._left[0], reader, what)
 
 
+def _read_words(r: ByteReader, whole_words: bool) -> np.ndarray:
+    """The rANS words of a symbol block (§3): ``varint n_bytes`` and the words' bytes, the last word's
+    high zero bytes left out (none of it 0), or with ``whole_words`` ``varint n_words`` and the words."""
+    if whole_words:
+        n_words = r.varint("rANS word count", r.remaining() // _WORD_BYTES)
+        w = np.frombuffer(r.take(n_words * _WORD_BYTES, "rANS words"), dtype="<u4")
+        if n_words and w[-1] == 0:
+            raise r.error("rANS stream ends in a zero word")
+        return w
+    from .interpreted import words_of_stream
+
+    n_bytes = r.varint("rANS byte count", r.remaining())
+    stream = r.take(n_bytes, "rANS words")
+    if n_bytes and stream[-1] == 0:
+        raise r.error("rANS stream ends in a zero byte")
+    return words_of_stream(stream)
+
+
 class SymbolReader:
     """Reads symbol blocks written by :class:`SymbolWriter`: one, or several side by side.
 
@@ -475,7 +505,8 @@ class SymbolReader:
     order they were written, then :meth:`finish`, which checks that every block was consumed exactly.
     """
 
-    def __init__(self, reader: ByteReader | list[ByteReader]):
+    def __init__(self, reader: ByteReader | list[ByteReader], whole_words: bool = False):
+        """``whole_words``: the blocks store whole u32 words (``varint n_words``), as before format 8.0."""
         from . import interpreted as kernels  # (its initial states and error codes are the kernels')
 
         #: The decoder chosen for every read (:data:`_decoder`), or None: :meth:`_pick` chooses.
@@ -484,11 +515,7 @@ class SymbolReader:
         self._readers = [reader] if isinstance(reader, ByteReader) else list(reader)
         words, raws = [], []
         for r in self._readers:
-            n_words = r.varint("rANS word count", r.remaining() // _WORD_BYTES)
-            w = np.frombuffer(r.take(n_words * _WORD_BYTES, "rANS words"), dtype="<u4")
-            if n_words and w[-1] == 0:
-                raise r.error("rANS stream ends in a zero word")
-            words.append(w)
+            words.append(_read_words(r, whole_words))
             raws.append(np.frombuffer(r.take(r.varint("extra-bit byte count", r.remaining()), "extra bits"), np.uint8))
         # Copies in native order, writable, one block after the other: what the kernels are compiled
         # for; per block [head, stack size] and [next bit, bits in the block] (one block: one row).

@@ -39,6 +39,17 @@ _MASK = (1 << PRECISION_BITS) - 1
 _LOW = 1 << WORD_BITS
 
 
+def stream_of_words(words: np.ndarray) -> bytes:
+    """rANS words as a symbol block stores them (spec §3, 8.0): little-endian, the last word's high zero
+    bytes left out (the last word is not 0)."""
+    return np.asarray(words, dtype="<u4").tobytes().rstrip(b"\0")
+
+
+def words_of_stream(stream: bytes) -> np.ndarray:
+    """The words of ``stream`` (:func:`stream_of_words`), the last one's left-out bytes 0."""
+    return np.frombuffer(bytes(stream) + bytes(-len(stream) % (WORD_BITS // 8)), dtype="<u4")
+
+
 def initial_state(words: np.ndarray) -> np.ndarray:
     """[head, stack size] of a stream of 32-bit ``words`` (spec §3.3, step 1)."""
     n = len(words)

@@ -32,6 +32,8 @@
   (:class:`bstcodec.model.budget.EnergyHistogram`), in two passes.
 - :func:`unique_counts`: the distinct (cell, token) codes the table model is fitted on,
   with their counts, by a radix sort.
+- :func:`text_decode`: the text model of packed strings (spec §3.6, :mod:`bstcodec.coding.text`,
+  which holds the same decoder in plain Python), byte by byte.
 
 Importing this module imports numba (a fraction of a second, :mod:`.jit`): the codec imports
 it only where a kernel runs.
@@ -538,3 +540,118 @@ def unique_counts(codes, bits):  # pragma: no cover
             counts[m] = 1
             m += 1
     return values[:m].copy(), counts[:m].copy()
+
+
+@compiled
+def text_decode(words, size, order, max_count, out):  # pragma: no cover
+    """The text model of :mod:`bstcodec.coding.text` (spec §3.6): decode ``size`` bytes into ``out``
+    from the rANS ``words`` (uint32); True when the stream then is exhausted. Contexts (at most
+    ``order`` + 1 per byte) are found by open addressing on their order and bytes; their counts are
+    dense rows of 256. (Compiled: coverage cannot see it.)"""
+    one = np.int64(1) << PRECISION_BITS
+    mask = np.uint64(one - 1)
+    shift = np.uint64(PRECISION_BITS)
+    low = np.uint64(1 << WORD_BITS)
+    word_shift = np.uint64(WORD_BITS)
+    n = words.size
+    stack = max(n - 2, 0)
+    if n >= 2:
+        head = (np.uint64(words[n - 1]) << word_shift) | np.uint64(words[n - 2])
+    else:
+        head = np.uint64(words[0]) if n else np.uint64(0)
+    n_rows = (order + 1) * size + 1
+    slots = 1
+    while slots < 2 * n_rows:
+        slots *= 2
+    keys = np.full(slots, -1, dtype=np.int64)
+    rows = np.zeros(slots, dtype=np.int64)
+    counts = np.zeros((n_rows, 256), dtype=np.int32)  # (at most max_count + 1: far below 2**31)
+    totals = np.zeros(n_rows, dtype=np.int64)
+    used = 0
+    excluded = np.zeros(256, dtype=np.bool_)
+    for i in range(size):
+        depth = min(order, i)
+        excluded[:] = False
+        byte = -1
+        for k in range(depth, -1, -1):
+            key = np.int64(k)
+            for j in range(k):
+                key = (key << 8) | out[i - k + j]
+            h = (key * np.int64(0x9E3779B97F4A7C15)) & (slots - 1)
+            while keys[h] != -1 and keys[h] != key:
+                h = (h + 1) & (slots - 1)
+            if keys[h] == -1:
+                continue
+            row = rows[h]
+            total, offered = np.int64(0), np.int64(0)
+            for b in range(256):
+                if counts[row, b] > 0 and not excluded[b]:
+                    total += counts[row, b]
+                    offered += 1
+            if offered == 0:
+                continue
+            t = total + offered
+            x = np.int64(head & mask)
+            cum = np.int64(0)
+            f = np.int64(0)
+            for b in range(256):
+                if counts[row, b] > 0 and not excluded[b]:
+                    f = (np.int64(counts[row, b]) << PRECISION_BITS) // t
+                    if x < cum + f:
+                        byte = b
+                        break
+                    cum += f
+            if byte < 0:
+                f = one - cum
+                for b in range(256):
+                    if counts[row, b] > 0:
+                        excluded[b] = True
+            head = (head >> shift) * np.uint64(f) + np.uint64(x - cum)
+            if head < low and stack > 0:
+                stack -= 1
+                head = (head << word_shift) | np.uint64(words[stack])
+            if byte >= 0:
+                break
+        if byte < 0:
+            m = np.int64(0)
+            for b in range(256):
+                if not excluded[b]:
+                    m += 1
+            share = one // m
+            x = np.int64(head & mask)
+            j = min(x // share, m - 1)
+            cum = j * share
+            f = share if j < m - 1 else one - cum
+            seen = np.int64(-1)
+            for b in range(256):
+                if not excluded[b]:
+                    seen += 1
+                    if seen == j:
+                        byte = b
+                        break
+            head = (head >> shift) * np.uint64(f) + np.uint64(x - cum)
+            if head < low and stack > 0:
+                stack -= 1
+                head = (head << word_shift) | np.uint64(words[stack])
+        out[i] = byte
+        for k in range(depth + 1):
+            key = np.int64(k)
+            for j in range(k):
+                key = (key << 8) | out[i - k + j]
+            h = (key * np.int64(0x9E3779B97F4A7C15)) & (slots - 1)
+            while keys[h] != -1 and keys[h] != key:
+                h = (h + 1) & (slots - 1)
+            if keys[h] == -1:
+                keys[h] = key
+                rows[h] = used
+                used += 1
+            row = rows[h]
+            counts[row, byte] += 1
+            totals[row] += 1
+            if totals[row] > max_count:
+                total = np.int64(0)
+                for b in range(256):
+                    counts[row, b] = (counts[row, b] + 1) // 2
+                    total += counts[row, b]
+                totals[row] = total
+    return head == 0 and stack == 0

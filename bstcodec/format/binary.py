@@ -231,8 +231,9 @@ def decompress_exact(
 
 # --------------------------------------------------------------------------- packed strings (§18)
 
-#: Packed byte strings: stored, one zstd frame, or one raw LZMA2 stream (dictionary LZMA_DICT bytes).
-PACK_STORED, PACK_ZSTD, PACK_LZMA2 = 0, 1, 2
+#: Packed byte strings: stored, one zstd frame, one raw LZMA2 stream (dictionary LZMA_DICT bytes), or
+#: (8.0) the text model's rANS stream (:mod:`bstcodec.coding.text`, at most text.MAX_BYTES bytes).
+PACK_STORED, PACK_ZSTD, PACK_LZMA2, PACK_TEXT = 0, 1, 2, 3
 LZMA_DICT = 1 << 23
 #: The smallest dictionary liblzma takes.
 LZMA_MIN_DICT = 1 << 12
@@ -255,13 +256,17 @@ def _lzma2(blob: bytes, lc: int, pb: int) -> bytes:
     return lzma.compress(blob, format=lzma.FORMAT_RAW, filters=filters)
 
 
-def pack(w: ByteWriter, blob: bytes, *, tuned: bool = False) -> None:
-    """u8 method, varint size, varint packed length, packed bytes: the smallest of the three methods
-    (``tuned``: of several LZMA2 settings too)."""
+def pack(w: ByteWriter, blob: bytes, *, tuned: bool = False, text: bool = False) -> None:
+    """u8 method, varint size, varint packed length, packed bytes: the smallest of the methods
+    (``tuned``: of several LZMA2 settings too; ``text``: the text model too, up to its length limit)."""
+    from ..coding import text as text_model
+
     candidates = [(PACK_STORED, blob)]
     if blob:
         candidates.append((PACK_ZSTD, compress(blob)))
         candidates += [(PACK_LZMA2, _lzma2(blob, lc, pb)) for lc, pb in (_LZMA_TUNED if tuned else _LZMA_DEFAULT)]
+    if blob and text and len(blob) <= text_model.MAX_BYTES:
+        candidates.append((PACK_TEXT, text_model.encode(blob)))
     method, packed = min(candidates, key=lambda c: (len(c[1]), c[0]))
     w.u8(method)
     w.varint(len(blob))
@@ -292,6 +297,17 @@ def unpack(r: ByteReader, limit: int, what: str) -> bytes:
             raise FormatError(f"{what} is not an LZMA2 stream: {exc}", offset=at, chunk=r.chunk) from exc
         if len(out) != size or not d.eof or d.unused_data:
             raise FormatError(f"{what}: the LZMA2 stream does not hold exactly {size} bytes", offset=at, chunk=r.chunk)
+        return out
+    if method == PACK_TEXT:
+        from ..coding import text as text_model
+
+        if size > text_model.MAX_BYTES:
+            message = f"{what}: {size} bytes for the text model (at most {text_model.MAX_BYTES})"
+            raise FormatError(message, offset=at, chunk=r.chunk)
+        out = text_model.decode(packed, size)
+        if out is None:
+            message = f"{what}: the text model's stream does not hold exactly {size} bytes"
+            raise FormatError(message, offset=at, chunk=r.chunk)
         return out
     raise r.error(f"unknown packing {method} of {what}")
 

@@ -44,9 +44,13 @@ from .values import (
     HEAD_INTEGER_LIMIT,
     HEAD_INTEGER_RATE,
     HEAD_INTEGER_SCALE,
+    HEAD_UNIT_MASK,
+    HEAD_UNIT_SHIFT,
+    HEAD_UNITS,
     HEAD_VARINT_FIRST,
     LABELS,
     LAYOUT_MAJOR,
+    LETTER_MAJOR,
     MASK,
     MAX_EXPANSION,
     MAX_FRAMES,
@@ -71,6 +75,7 @@ from .values import (
     Segment,
     Shape,
     Stats,
+    whole_words,
 )
 
 T = TypeVar("T")
@@ -129,19 +134,23 @@ def head_payload(h: Header) -> bytes:
     single_rate = not integer_rate and float(np.float32(h.rate)) == h.rate
     varint_first = abs(h.first_frame) < HEAD_FIRST_LIMIT
     w = ByteWriter()
-    w.u16(FORMAT_MAJOR)
-    w.u16(FORMAT_MINOR)
+    w.u8(FORMAT_MAJOR)
+    w.u8(FORMAT_MINOR)
     w.varint(h.n_frames)
     w.varint(h.n_markers)
     flags = integer_rate * HEAD_INTEGER_RATE | integer_scale * HEAD_INTEGER_SCALE | varint_first * HEAD_VARINT_FIRST
-    w.u8(flags | single_rate * HEAD_F32_RATE)
+    unit = next((code for code, named in HEAD_UNITS.items() if named == (h.units, h.mm_per_unit)), 0)
+    if unit:
+        flags &= ~HEAD_INTEGER_SCALE
+    w.u8(flags | single_rate * HEAD_F32_RATE | unit << HEAD_UNIT_SHIFT)
     if integer_rate:
         w.varint(int(h.rate))
     else:
         w.f32(h.rate) if single_rate else w.f64(h.rate)
     w.varint(zigzag(h.first_frame)) if varint_first else w.i64(h.first_frame)
-    w.varint(int(h.mm_per_unit)) if integer_scale else w.f64(h.mm_per_unit)
-    w.text(h.units)
+    if not unit:
+        w.varint(int(h.mm_per_unit)) if integer_scale else w.f64(h.mm_per_unit)
+        w.text(h.units)
     return w.getvalue()
 
 
@@ -253,6 +262,12 @@ def _mask_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _mask_payload(mask: np.ndarray) -> bytes:
+    """MASK (§7): empty when every sample is valid (8.0), else :func:`mask_symbols`."""
+    return b"" if mask.all() else mask_symbols(mask)
+
+
+def mask_symbols(mask: np.ndarray) -> bytes:
+    """The symbol block of MASK (§7): the runs of each marker."""
     counts, valid_runs, gap_runs = mask_runs(mask)
     t_count, t_valid, t_gap = best_table(counts - 1), best_table(valid_runs), best_table(gap_runs - 1)
     s = SymbolWriter()
@@ -286,11 +301,38 @@ def shape_payload(coded: Coded) -> bytes:
         values = np.concatenate(sh.basis_q) if sh.basis_q else np.zeros(0, dtype=np.int64)
         column = np.repeat(np.arange(len(sizes)), sizes)
         tables = best_tables(values, column, len(sizes))[0]  # the cheapest table of each column
-        s.add(sh.basis_exp, FIXED_TABLE)
-        s.add(tables, FIXED_TABLE)
+        basis_heads(s, np.asarray(sh.basis_exp, dtype=np.int64), tables)
         s.add(values, tables[column])
     w.raw(s.getvalue())
     return w.getvalue()
+
+
+def basis_heads(s: SymbolWriter, exps: np.ndarray, tables: np.ndarray) -> None:
+    """SHAP's basis step exponents and tables (§8, 8.0): the exponents' deltas, and the deltas of each
+    column's scale ``table + BASIS_SCALE_PER_EXPONENT * exponent`` (the log scale of its entries, which
+    the columns of unit vectors share), each after its best table."""
+    exps_d = _deltas(exps, 0)
+    scale_d = _deltas(tables + BASIS_SCALE_PER_EXPONENT * exps, 0)
+    heads = [best_table(exps_d), best_table(scale_d)]
+    s.add(heads, FIXED_TABLE)
+    s.add(exps_d, heads[0])
+    s.add(scale_d, heads[1])
+
+
+def _read_basis_heads(r: ByteReader, s: SymbolReader, ks: int, major: int) -> tuple[np.ndarray, np.ndarray]:
+    """The basis step exponents and tables of SHAP (§8; as deltas from 8.0 on), checked."""
+    if major >= LETTER_MAJOR:
+        heads = s.read(2, FIXED_TABLE, "basis head tables")
+        _check_tables(r, heads, "basis head tables")
+        exps = np.cumsum(s.read(ks, int(heads[0]), "basis step exponents"))
+        tables = np.cumsum(s.read(ks, int(heads[1]), "basis scales")) - BASIS_SCALE_PER_EXPONENT * exps
+    else:
+        exps = s.read(ks, FIXED_TABLE, "basis step exponents")
+        tables = s.read(ks, FIXED_TABLE, "basis tables")
+    if np.abs(exps).max(initial=0) > MAX_STEP_EXPONENT:
+        raise r.error("basis step exponent out of range")
+    _check_tables(r, tables, "basis tables")
+    return exps, tables
 
 
 def mean_differences(mean_q: np.ndarray) -> np.ndarray:
@@ -311,20 +353,35 @@ def mean_sums(stored: np.ndarray) -> np.ndarray:
     return out
 
 
+#: stat's kinds byte (8.0): bit 0 the model, bits 1-2 the rule, bit 3 the worst sample's spike flag,
+#: bit 4 set when the encoder is this one (the text is then its version alone, STATS_ENCODER_NAME left out).
+STATS_RULE_SHIFT = 1
+STATS_SPIKE = 8
+STATS_THIS_ENCODER = 16
+STATS_KINDS = 31
+STATS_ENCODER_NAME = "bstcodec "
+
+
 def stats_payload(st: Stats) -> bytes:
+    """stat (§11, 8.0): the kinds byte (model, rule, worst spike, whether the encoder is this one), alpha
+    for the 20-80 rule, the three errors, the budgets, the encoder and the worst sample."""
+    located = st.worst_marker >= 0 and st.worst_frame >= 0
+    named = st.encoder.startswith(STATS_ENCODER_NAME)
     w = ByteWriter()
-    w.u8(STATS_MODELS.index(st.model))
-    w.u8(STATS_RULES.index(st.rule))
+    w.u8(
+        STATS_MODELS.index(st.model)
+        | STATS_RULES.index(st.rule) << STATS_RULE_SHIFT
+        | (located and st.worst_spike) * STATS_SPIKE
+        | named * STATS_THIS_ENCODER
+    )
     if st.rule == STATS_ALPHA_RULE:  # (7.0: alpha only for the 20-80 rule)
         w.raw(_STATS_FLOAT.pack(st.alpha))
     w.raw(_STATS_FLOATS.pack(st.rmse_mm, st.max_error_mm, st.target_rmse_mm))
     w.varint(st.target_bytes)
     w.varint(st.source_bytes)
-    w.text(st.encoder)
-    located = st.worst_marker >= 0 and st.worst_frame >= 0
+    w.text(st.encoder[len(STATS_ENCODER_NAME) :] if named else st.encoder)
     w.varint(st.worst_marker + 1 if located else 0)
     w.varint(st.worst_frame if located else 0)
-    w.u8(int(located and st.worst_spike))
     return w.getvalue()
 
 
@@ -412,7 +469,7 @@ def _read(data: bytes, frames: slice | None, coefficients: bool = True) -> Parse
     shapes: dict[int, tuple[int, ...]] | None = None if coefficients else {}
 
     def mask_and_shape() -> tuple[np.ndarray, Shape, np.ndarray | None]:
-        mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled)
+        mask = _read_mask(by_type[MASK][0], header.n_frames, n_modelled, header.format_major)
         shape = _read_shape(by_type[SHAPE][0], mdl["ks"], XYZ * n_modelled, len(data), header.format_major)
         if header.format_major < SHARED_MAJOR and (shape.kind == SHAPE_SHARED or COPY in by_type):
             raise FormatError(f"a {header.format_major}.x file cannot hold shared basis groups or COPY (added in 3.0)")
@@ -469,6 +526,7 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
         "ks": coded.ks,
         "t_gain": parsed.t_gain,
         "flags": coded.flags,
+        "whole_words": whole_words(coded.header.format_major),
         "cells": run_cells(coded.runs_layout()) if coded.flags & FLAG_RUNS else None,
     }
     fresh: list[Segment | None] = [None] * len(coded.segments)
@@ -484,20 +542,26 @@ def decode_segments(parsed: ParsedFile, wanted: range) -> None:
 def read_head(chunk: container.Chunk) -> Header:
     """The HEAD chunk's header (§4), of any readable major."""
     r = chunk.reader()
-    major, minor = r.u16("format major version"), r.u16("format minor version")
+    if chunk.framing == container.FRAMING_LETTERS:
+        major, minor = r.u8("format major version"), r.u8("format minor version")
+    else:
+        major, minor = r.u16("format major version"), r.u16("format minor version")
     if major not in READABLE_MAJORS:
         names = [f"{m}.x" for m in READABLE_MAJORS]
         readable = ", ".join(names[:-1]) + " and " + names[-1]
         raise FormatError(f"format version {major}.{minor} is not supported (this decoder reads {readable})")
-    if chunk.legacy != (major < SMALL_MAJOR):
-        framing = "a CRC per chunk" if chunk.legacy else "one CRC for the file"
+    if chunk.framing != framing_of(major):
+        framing = FRAMING_TEXT[chunk.framing]
         raise FormatError(f"a file of format {major}.{minor} cannot frame its chunks with {framing}", chunk=chunk.type)
     if major >= COMPACT_MAJOR:
         n_frames = r.varint("frame count", MAX_FRAMES)
         n_markers = r.varint("marker count")
         flags = r.u8("HEAD flags")
         known = HEAD_FLAGS | (HEAD_F32_RATE if major >= SMALL_MAJOR else 0)
-        if flags & ~known or (flags & HEAD_INTEGER_RATE and flags & HEAD_F32_RATE):
+        known |= HEAD_UNIT_MASK if major >= LETTER_MAJOR else 0
+        unit = (flags & HEAD_UNIT_MASK) >> HEAD_UNIT_SHIFT
+        clash = (flags & HEAD_INTEGER_RATE and flags & HEAD_F32_RATE) or (unit and flags & HEAD_INTEGER_SCALE)
+        if flags & ~known or clash:
             raise r.error(f"unknown HEAD flags {flags:#x}")
     else:
         n_frames, n_markers, flags = r.u32("frame count"), r.u32("marker count"), 0
@@ -510,10 +574,32 @@ def read_head(chunk: container.Chunk) -> Header:
     else:
         rate = _head_number(r, flags & HEAD_INTEGER_RATE, "frame rate")
     first_frame = unzigzag(r.varint("first frame")) if flags & HEAD_VARINT_FIRST else r.i64("first frame")
-    mm = _head_number(r, flags & HEAD_INTEGER_SCALE, "millimetres per unit")
-    units = r.text("units", limit=MAX_UNITS_BYTES)
+    if flags & HEAD_UNIT_MASK:
+        units, mm = HEAD_UNITS[(flags & HEAD_UNIT_MASK) >> HEAD_UNIT_SHIFT]
+    else:
+        mm = _head_number(r, flags & HEAD_INTEGER_SCALE, "millimetres per unit")
+        units = r.text("units", limit=MAX_UNITS_BYTES)
     r.expect_end("HEAD chunk")
     return Header(n_frames, n_markers, rate, first_frame, units, mm, minor, major)
+
+
+#: SHAP (8.0): a column's scale is its table plus this many times its step exponent (table t has scale
+#: 2 ** (t / 4) steps, up to a constant: the scale in units of the basis step).
+BASIS_SCALE_PER_EXPONENT = 4
+
+#: How an error names each framing of the container (spec §2).
+FRAMING_TEXT = {
+    container.FRAMING_LEGACY: "a CRC per chunk",
+    container.FRAMING_NAMES: "4-letter types",
+    container.FRAMING_LETTERS: "1-letter types",
+}
+
+
+def framing_of(major: int) -> int:
+    """The container framing of files of ``major`` (spec §2)."""
+    if major >= LETTER_MAJOR:
+        return container.FRAMING_LETTERS
+    return container.FRAMING_NAMES if major >= SMALL_MAJOR else container.FRAMING_LEGACY
 
 
 def _head_number(r: ByteReader, integer: int, what: str) -> float:
@@ -551,7 +637,7 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
         raise r.error(f"unknown model flags {flags:#x}")
     stride, flags = (AXIS_STRIDE if flags & FLAG_AXIS_LEVELS else 1), flags & ~FLAG_AXIS_LEVELS
     coef_step = r.finite("coefficient step", positive=True, single=header.format_major >= SMALL_MAJOR)
-    s = SymbolReader(r)
+    s = SymbolReader(r, whole_words(header.format_major))
     n_modelled, ks, n_seg, n_p, n_g, *t = (int(v) for v in s.read(10, FIXED_TABLE, "model header"))
     if not 0 <= n_modelled <= header.n_markers:
         raise r.error(f"{n_modelled} modelled markers out of {header.n_markers}")
@@ -585,12 +671,15 @@ def _read_model(chunk: container.Chunk, header: Header) -> dict:
         "lengths": lengths.astype(np.int64),
         "tables": TableModel(n_p, n_g, p.astype(np.int64), bb.astype(np.int64)),
         "t_gain": t[4],
+        "whole_words": whole_words(header.format_major),
     }
 
 
-def _read_mask(chunk: container.Chunk, n_frames: int, n_modelled: int) -> np.ndarray:
+def _read_mask(chunk: container.Chunk, n_frames: int, n_modelled: int, major: int = FORMAT_MAJOR) -> np.ndarray:
     r = chunk.reader()
-    s = SymbolReader(r)
+    if major >= LETTER_MAJOR and not r.remaining():  # (every sample valid)
+        return np.ones((n_frames, n_modelled), dtype=bool)
+    s = SymbolReader(r, whole_words(major))
     t = [int(v) for v in s.read(3, FIXED_TABLE, "mask header")]
     _check_tables(r, t, "mask header")
     counts = s.read(n_modelled, t[0], "run counts") + 1
@@ -639,7 +728,7 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int, major
     single = major >= SMALL_MAJOR
     mean_step = r.finite("mean step", positive=True, single=single)
     basis_step = 1.0 if single and kind == SHAPE_IDENTITY else r.finite("basis step", positive=True, single=single)
-    s = SymbolReader(r)
+    s = SymbolReader(r, whole_words(major))
     t_mean = int(s.read(1, FIXED_TABLE, "shape header")[0])
     _check_tables(r, [t_mean], "shape header")
     mean_q = s.read(dim, t_mean, "mean shape")
@@ -651,11 +740,7 @@ def _read_shape(chunk: container.Chunk, ks: int, dim: int, file_size: int, major
         _read_groups(r, s, shape, ks, dim // XYZ)
         stored_ks = sum(k for _, _, k, _ in shape.stored(dim))
     if kind in (SHAPE_STORED, *GROUPED_KINDS):
-        shape.basis_exp = s.read(stored_ks, FIXED_TABLE, "basis step exponents")
-        if np.abs(shape.basis_exp).max(initial=0) > MAX_STEP_EXPONENT:
-            raise r.error("basis step exponent out of range")
-        tables = s.read(stored_ks, FIXED_TABLE, "basis tables")
-        _check_tables(r, tables, "basis tables")
+        shape.basis_exp, tables = _read_basis_heads(r, s, stored_ks, major)
         work = sum(d * k * k for d, _, k, _ in shape.stored(dim)) if kind in GROUPED_KINDS else dim * ks * ks
         if work > BASIS_WORK_PER_BYTE * file_size + BASIS_WORK_ALLOWANCE:
             raise r.error(f"a {dim} x {ks} basis is implausible for a {file_size}-byte file")
@@ -691,7 +776,14 @@ def _read_groups(r: ByteReader, s: SymbolReader, shape: Shape, ks: int, n_modell
 
 def _read_stats(chunk: container.Chunk, major: int = FORMAT_MAJOR) -> Stats:
     r = chunk.reader()
-    model, rule = r.u8("stats model"), r.u8("stats rule")
+    kinds = spike = 0
+    if major >= LETTER_MAJOR:
+        kinds = r.u8("stats kinds")
+        if kinds & ~STATS_KINDS:
+            raise r.error(f"unknown stats kinds {kinds:#x}")
+        model, rule, spike = kinds & 1, (kinds >> STATS_RULE_SHIFT) & 3, int(bool(kinds & STATS_SPIKE))
+    else:
+        model, rule = r.u8("stats model"), r.u8("stats rule")
     if model >= len(STATS_MODELS) or rule >= len(STATS_RULES):
         raise r.error("unknown model or rule in stats")
     alpha = 0.0
@@ -707,14 +799,19 @@ def _read_stats(chunk: container.Chunk, major: int = FORMAT_MAJOR) -> Stats:
         target_rmse_mm=target,
         target_bytes=r.varint("target bytes"),
         source_bytes=r.varint("source bytes"),
-        encoder=r.text("encoder", limit=MAX_UNITS_BYTES),
     )
+    name = STATS_ENCODER_NAME if kinds & STATS_THIS_ENCODER else ""
+    st.encoder = name + r.text("encoder", MAX_UNITS_BYTES)
+    marker = frame = -1
     if r.remaining():  # (a payload that ends here, before 4.0, records no worst sample)
         marker, frame = r.varint("worst marker") - 1, r.varint("worst frame")
-        spike = r.u8("worst spike")
+        if major < LETTER_MAJOR:
+            spike = r.u8("worst spike")
         if spike > 1 or (marker < 0 and (frame or spike)):
             raise r.error("bad worst sample in stats")
-        if marker >= 0:
-            st.worst_marker, st.worst_frame, st.worst_spike = marker, frame, bool(spike)
+    elif spike:
+        raise r.error("bad worst sample in stats")
+    if marker >= 0:
+        st.worst_marker, st.worst_frame, st.worst_spike = marker, frame, bool(spike)
     r.expect_end("stat chunk")
     return st

@@ -185,7 +185,7 @@ def _read_heads(blocks: list[tuple[int, ByteReader]], mdl: dict) -> PendingSegme
     lengths = mdl["lengths"][index]
     tables: TableModel = mdl["tables"]
     readers = [b for _, b in blocks]
-    sym = SymbolReader(readers)
+    sym = SymbolReader(readers, mdl["whole_words"])
     adaptive = mdl["flags"] & FLAG_RUNS
     if not adaptive:
         kt = sym.read_each(np.ones(len(blocks), dtype=np.int64), FIXED_TABLE, "segment header")

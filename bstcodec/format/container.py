@@ -3,14 +3,16 @@
 Layout (see ``spec/bst-format.md`` §2)::
 
     signature  8 bytes  89 42 53 54 0D 0A 1A 0A
-    chunk*     4-byte type | varint length | payload
-    BEND       "BEND" | 04 | u32 CRC-32 of every byte before it
+    chunk*     1-letter type | varint length | payload
+    BEND       "E" | 04 | u32 CRC-32 of every byte before it
 
-A type whose first letter is upper case is critical (a reader that does not know
-it must refuse the file); lower case is ancillary (may be skipped). The first
-chunk is ``HEAD``, the last ``BEND``. Files of majors 2 to 6 frame each chunk as
-``u32 length | type | payload | u32 CRC-32(type + payload)`` (:data:`LEGACY_OVERHEAD`); a
-reader tells the two apart by the bytes after the signature (``HEAD`` starts a 7.0 file).
+Each chunk type has a 4-letter name (``HEAD``, ``LABL``, ...), which the code and ``bstc info`` use,
+and a letter the file stores (:data:`LETTERS`). An upper-case letter is critical (a reader that does
+not know it must refuse the file), a lower-case one ancillary (may be skipped). The first chunk is
+``HEAD``, the last ``BEND``. Files of major 7 store the 4-letter name instead of the letter
+(:data:`FRAMING_NAMES`); files of majors 2 to 6 frame each chunk as ``u32 length | name | payload |
+u32 CRC-32(name + payload)`` (:data:`LEGACY_OVERHEAD`). A reader tells the three apart by the bytes
+after the signature.
 """
 
 from __future__ import annotations
@@ -26,9 +28,35 @@ from .binary import ByteReader, ByteWriter
 SIGNATURE = b"\x89BST\r\n\x1a\n"
 #: Largest payload a chunk may declare (2**31 - 1, as in PNG).
 MAX_CHUNK_PAYLOAD = 2**31 - 1
+#: Bytes of a chunk type's name (majors 2 to 7 store it).
 TYPE_BYTES = 4
 HEAD = "HEAD"
 END = "BEND"
+#: The letter each chunk type is stored as from 8.0 on (spec §2): the case of its name's first letter.
+LETTERS = {
+    HEAD: "H",
+    "LABL": "L",
+    "MODL": "M",
+    "MASK": "K",
+    "SHAP": "S",
+    "COEF": "C",
+    "COPY": "D",
+    "PARM": "P",
+    "ANLG": "A",
+    "PMET": "R",
+    "evnt": "v",
+    "CLAY": "O",
+    "EXAC": "X",
+    "FILE": "F",
+    "stat": "s",
+    END: "E",
+}
+NAMES = {letter: name for name, letter in LETTERS.items()}
+#: The framings, each named by the first major that uses it: a CRC per chunk (majors 2 to 6), the
+#: 4-letter name and a varint length (7), the letter and a varint length (8 on).
+FRAMING_LEGACY = 2
+FRAMING_NAMES = 7
+FRAMING_LETTERS = 8
 #: BEND's payload: the CRC-32 of the file before it.
 END_PAYLOAD = 4
 #: Bytes of framing around each payload in majors 2 to 6: length, type, CRC.
@@ -45,12 +73,17 @@ class Chunk:
     offset: int = 0
     start: int = 0
     framed: int = 0
-    #: Framed as in majors 2 to 6 (a CRC per chunk).
-    legacy: bool = False
+    #: The file's framing (FRAMING_LEGACY, FRAMING_NAMES or FRAMING_LETTERS).
+    framing: int = FRAMING_LETTERS
 
     @property
     def critical(self) -> bool:
         return is_critical(self.type)
+
+    @property
+    def legacy(self) -> bool:
+        """Framed as in majors 2 to 6 (a CRC per chunk)."""
+        return self.framing == FRAMING_LEGACY
 
     def reader(self) -> ByteReader:
         """A reader of the payload whose errors name this chunk and its offsets in the file."""
@@ -62,16 +95,18 @@ def is_critical(chunk_type: str) -> bool:
     return chunk_type[0].isupper()
 
 
-def _check_type(chunk_type: str) -> bytes:
-    raw = chunk_type.encode("ascii")
-    if len(raw) != TYPE_BYTES or not raw.isalpha():
-        raise ValueError(f"chunk type must be 4 ASCII letters, got {chunk_type!r}")
+def letter_of(chunk_type: str) -> bytes:
+    """The byte a chunk type is stored as: its letter (:data:`LETTERS`), or a type given as one letter
+    (a chunk this encoder does not know, for tests)."""
+    raw = LETTERS.get(chunk_type, chunk_type).encode("ascii")
+    if len(raw) != 1 or not raw.isalpha():
+        raise ValueError(f"chunk type must be a known name or one ASCII letter, got {chunk_type!r}")
     return raw
 
 
 def frame(chunk_type: str, payload: bytes) -> bytes:
-    """Return one framed chunk: its type, the payload's length and the payload."""
-    raw = _check_type(chunk_type)
+    """Return one framed chunk: its type's letter, the payload's length and the payload."""
+    raw = letter_of(chunk_type)
     if len(payload) > MAX_CHUNK_PAYLOAD:
         raise ValueError("chunk payload too large")
     w = ByteWriter()
@@ -102,11 +137,13 @@ def iter_chunks(data: bytes | memoryview, *, verify_crc: bool = True) -> Iterato
     :class:`IntegrityError` for a CRC mismatch.
     """
     view = _signed(data)
-    if _legacy(view):
+    framing = _framing(view)
+    if framing == FRAMING_LEGACY:
         yield from _legacy_chunks(view, verify_crc)
         return
     chunks = [
-        Chunk(t, bytes(view[start : start + n]), start, pos, start + n - pos) for t, pos, start, n in _frames(view)
+        Chunk(t, bytes(view[start : start + n]), start, pos, start + n - pos, framing)
+        for t, pos, start, n in _frames(view, framing)
     ]
     end = chunks[-1]
     (crc,) = _CRC.unpack(end.payload)
@@ -123,27 +160,35 @@ def _signed(data: bytes | memoryview) -> memoryview:
     return view
 
 
-def _legacy(view: memoryview) -> bool:
-    """Whether a file is framed as majors 2 to 6 frame it (``HEAD`` does not follow the signature)."""
+def _framing(view: memoryview) -> int:
+    """How a file frames its chunks, from the 4 bytes after the signature: ``HEAD`` in a file of
+    major 7; in one of majors 2 to 6 the HEAD payload's u32 length, under 2**16 (its last two bytes
+    0); else the letters of 8.0 on (``H``, a varint length, then HEAD's major, never 0)."""
     at = len(SIGNATURE)
-    return bytes(view[at : at + TYPE_BYTES]) != HEAD.encode()
+    lead = bytes(view[at : at + TYPE_BYTES])
+    if lead == HEAD.encode():
+        return FRAMING_NAMES
+    return FRAMING_LEGACY if lead[2:] == b"\0\0" else FRAMING_LETTERS
 
 
-def _frames(view: memoryview) -> Iterator[tuple[str, int, int, int]]:
-    """(type, first byte, payload offset, payload length) of each chunk of a file framed as in 7.0, checked
-    one by one up to the end chunk (not its CRC)."""
+def _frames(view: memoryview, framing: int = FRAMING_LETTERS) -> Iterator[tuple[str, int, int, int]]:
+    """(type, first byte, payload offset, payload length) of each chunk of a file framed with letters or
+    (FRAMING_NAMES) names and varint lengths, checked one by one up to the end chunk (not its CRC)."""
     pos = len(SIGNATURE)
+    width = 1 if framing == FRAMING_LETTERS else TYPE_BYTES
     index = 0
     while True:
         if pos == len(view):
             raise FormatError("file ends without a BEND chunk (truncated?)", offset=pos)
-        if len(view) - pos <= TYPE_BYTES:
+        if len(view) - pos <= width:
             raise FormatError(f"truncated chunk header ({len(view) - pos} bytes left)", offset=pos)
-        raw_type = bytes(view[pos : pos + TYPE_BYTES])
+        raw_type = bytes(view[pos : pos + width])
         if not raw_type.isalpha() or not raw_type.isascii():
             raise FormatError(f"chunk {index} has an invalid type {raw_type!r}", offset=pos)
         chunk_type = raw_type.decode("ascii")
-        r = ByteReader(view[pos + TYPE_BYTES : pos + TYPE_BYTES + 9], pos + TYPE_BYTES, chunk_type)
+        if framing == FRAMING_LETTERS:
+            chunk_type = NAMES.get(chunk_type, chunk_type)
+        r = ByteReader(view[pos + width : pos + width + 9], pos + width, chunk_type)
         length = r.varint("chunk length", MAX_CHUNK_PAYLOAD)
         start = r.offset
         if length > len(view) - start:
@@ -186,7 +231,7 @@ def _legacy_chunks(view: memoryview, verify_crc: bool) -> Iterator[Chunk]:
         (crc,) = _CRC.unpack_from(view, start + length)
         if verify_crc and zlib.crc32(raw_type + payload) != crc:
             raise IntegrityError("CRC-32 mismatch: the chunk is damaged", offset=pos, chunk=chunk_type)
-        yield Chunk(chunk_type, payload, start, pos, length + LEGACY_OVERHEAD, legacy=True)
+        yield Chunk(chunk_type, payload, start, pos, length + LEGACY_OVERHEAD, FRAMING_LEGACY)
         pos = start + length + 4
         index += 1
         if chunk_type == END:
@@ -202,7 +247,11 @@ def leading_types(data: bytes, count: int) -> list[str]:
     ([] when the file is not sound that far)."""
     try:
         view = _signed(data)
-        chunks = (c.type for c in _legacy_chunks(view, False)) if _legacy(view) else (f[0] for f in _frames(view))
+        framing = _framing(view)
+        if framing == FRAMING_LEGACY:
+            chunks = (c.type for c in _legacy_chunks(view, False))
+        else:
+            chunks = (f[0] for f in _frames(view, framing))
         return [next(chunks) for _ in range(count)]
     except (FormatError, StopIteration):
         return []

@@ -44,7 +44,7 @@ def payload(labels: list[str]) -> bytes:
     for coding, blob in codings:
         w = ByteWriter()
         w.u8(coding)
-        pack(w, blob, tuned=True)
+        pack(w, blob, tuned=True, text=True)
         candidates.append(w.getvalue())
     return min(candidates, key=len)
 

@@ -17,12 +17,15 @@ from ..model import runs
 from ..model.bases import block_diagonal, householder_basis
 from ..motion import XYZ
 
-FORMAT_MAJOR = 7
+FORMAT_MAJOR = 8
 #: Majors this decoder reads: 3.0 only adds to 2.0 (the COPY chunk, SHAP kind 3), so 2.x files decode unchanged;
 #: 4.0 changes the layout of HEAD and the mean of SHAP (COMPACT_MAJOR) and adds CLAY (LAYOUT_MAJOR);
 #: 5.0 adds EXAC kind 3 (FLOAT32_LATTICE_MAJOR); 6.0 the stored file (FILE, format/stored.py);
-#: 7.0 frames chunks with one CRC for the file and stores the points' steps as f32 (SMALL_MAJOR).
-READABLE_MAJORS = (2, 3, 4, 5, 6, 7)
+#: 7.0 frames chunks with one CRC for the file and stores the points' steps as f32 (SMALL_MAJOR);
+#: 8.0 stores each chunk's type as one letter, symbol blocks' rANS words as bytes, HEAD's version as two
+#: bytes and common units as a code, stat's kinds in one byte, SHAP's basis exponents and tables as deltas,
+#: an all-valid MASK as nothing, and packed strings (the labels) with a text model (LETTER_MAJOR).
+READABLE_MAJORS = (2, 3, 4, 5, 6, 7, 8)
 FORMAT_MINOR = 0
 #: The major that added COPY and SHAP kind 3 (a 2.x file holds neither).
 SHARED_MAJOR = 3
@@ -35,6 +38,16 @@ FLOAT32_LATTICE_MAJOR = 5
 #: From this major on, chunks are framed with a varint length and one CRC-32 for the whole file
 #: (format/container.py), MODL and SHAP store their steps as f32, and an identity SHAP no basis step.
 SMALL_MAJOR = 7
+#: From this major on, a chunk's type is one letter (format/container.py), a symbol block stores its
+#: rANS words as bytes, and the other 8.0 changes above hold.
+LETTER_MAJOR = 8
+
+
+def whole_words(major: int) -> bool:
+    """Whether the symbol blocks of a file of ``major`` store whole rANS words (before 8.0; spec §3)."""
+    return major < LETTER_MAJOR
+
+
 #: HEAD flags (major >= COMPACT_MAJOR): the rate, the millimetres per unit are whole numbers stored as
 #: varints (else f64); the first frame is a zigzag varint (else i64).
 HEAD_INTEGER_RATE = 1
@@ -43,6 +56,11 @@ HEAD_VARINT_FIRST = 4
 HEAD_FLAGS = HEAD_INTEGER_RATE | HEAD_INTEGER_SCALE | HEAD_VARINT_FIRST
 #: From SMALL_MAJOR on: a rate that is not a whole number but a float32 is stored as an f32.
 HEAD_F32_RATE = 8
+#: From LETTER_MAJOR on: HEAD flag bits 4-5 name common units (code 1 to 3; 0: the units and the
+#: millimetres per unit are stored), which then store neither.
+HEAD_UNIT_SHIFT = 4
+HEAD_UNIT_MASK = 3 << HEAD_UNIT_SHIFT
+HEAD_UNITS = {1: ("mm", 1.0), 2: ("m", 1000.0), 3: ("cm", 10.0)}
 #: Whole numbers below this are stored as varints in HEAD (exact in f64).
 HEAD_INTEGER_LIMIT = 1 << 32
 #: Zigzag first frames below this magnitude are stored as varints (the varint holds 63 bits).

@@ -25,7 +25,7 @@ import numpy as np
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, SymbolReader, SymbolWriter, best_table
 from ..errors import FormatError
 from ..format.binary import ByteReader, ByteWriter
-from ..format.values import COPY
+from ..format.values import COPY, whole_words
 from ..motion import XYZ, finite_samples, valid_mask
 
 #: Velocity grid (mm per frame) and length (frames) of the windows hashed to find copy candidates.
@@ -279,7 +279,7 @@ def payload(c: Copies) -> bytes:
     return w.getvalue()
 
 
-def read(data: bytes, offset: int, n_frames: int, valid: np.ndarray) -> Copies:
+def read(data: bytes, offset: int, n_frames: int, valid: np.ndarray, words: bool = False) -> Copies:
     """Parse and check a ``COPY`` payload against the (F, P) validity of ``MASK``.
 
     Raises :class:`FormatError` unless every copy lies inside the recording,
@@ -288,7 +288,7 @@ def read(data: bytes, offset: int, n_frames: int, valid: np.ndarray) -> Copies:
     """
     r = ByteReader(data, offset, COPY)
     step = r.finite("copy offset step", positive=True)
-    s = SymbolReader(r)
+    s = SymbolReader(r, words)
     n_markers = valid.shape[1]
     n = int(s.read(1, FIXED_TABLE, "copy count")[0])
     if not 1 <= n <= n_frames * n_markers:
@@ -327,7 +327,7 @@ def of_file(parsed) -> Copies | None:
     coded = parsed.coded
     valid = np.zeros((coded.header.n_frames, coded.header.n_markers), dtype=bool)
     valid[:, coded.modelled] = coded.mask
-    return read(found[0].payload, found[0].offset, coded.header.n_frames, valid)
+    return read(found[0].payload, found[0].offset, coded.header.n_frames, valid, whole_words(coded.header.format_major))
 
 
 def without(points: np.ndarray, copies: Copies | None) -> np.ndarray:

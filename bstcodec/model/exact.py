@@ -29,7 +29,7 @@ from ..coding.channels import float32_to_ordered, ordered_to_float32, same_bits
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, N_TABLES, SymbolReader, SymbolWriter, best_table, best_tables
 from ..errors import InputError
 from ..format.binary import ByteReader, ByteWriter
-from ..format.values import FLOAT32_LATTICE_MAJOR, FORMAT_MAJOR
+from ..format.values import FLOAT32_LATTICE_MAJOR, FORMAT_MAJOR, whole_words
 from ..motion import XYZ
 
 EXACT = "EXAC"
@@ -250,7 +250,7 @@ def apply(
         raise r.error(f"a {major}.x file cannot hold exactness kind 3 (added in {FLOAT32_LATTICE_MAJOR}.0)")
     q = r.finite("exactness step", positive=kind != KIND_FLOAT32)
     n_valid = int(valid.sum())
-    s = SymbolReader(r)
+    s = SymbolReader(r, whole_words(major))
     count, t_gaps, t_tables = (int(v) for v in s.read(3, FIXED_TABLE, "exactness header"))
     limit = n_valid if kind == KIND_MAX_ERROR else XYZ * n_valid
     if not 0 <= count <= limit or not (0 <= t_gaps < N_TABLES and 0 <= t_tables < N_TABLES):

@@ -44,8 +44,8 @@ INTERESTING_INTS: tuple[int, ...] = (
 )
 #: Chunk types a mutant may gain: known ones, an unknown critical and an unknown ancillary.
 CHUNK_TYPES: tuple[str, ...] = (
-    "HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "COPY", "PARM", "ANLG", "PMET", "EXAC", "stat", "BEND", "Xtra",
-    "xtra",
+    "HEAD", "LABL", "MODL", "MASK", "SHAP", "COEF", "COPY", "PARM", "ANLG", "PMET", "EXAC", "stat", "BEND", "Q",
+    "q",
 )
 # fmt: on
 #: Largest number of edits one mutant receives.
