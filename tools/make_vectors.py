@@ -910,8 +910,10 @@ def as_major(data: bytes, major: int) -> bytes:
         mock.patch.object(bitstream, "_mask_payload", bitstream.mask_symbols),  # (8.0: empty when all valid)
         mock.patch.object(bstcodec.format.labels, "pack", _pack_before_8),
     ):
+        bstcodec.format.labels._payload.cache_clear()  # (8.0's payloads, text model included, remembered)
         core = bitstream.core_chunks(coded)
         model = bitstream.model_payload(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
+    bstcodec.format.labels._payload.cache_clear()
     coefs = iter(p for t, p in core if t == "COEF")
     rebuilt = {t: p for t, p in core if t != "COEF"}
     if stat is not None:

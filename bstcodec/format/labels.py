@@ -10,6 +10,7 @@ of 54 ``Marker_n`` labels 29 instead of 93 (``optotrak``). Before 6.0: one zstd 
 
 from __future__ import annotations
 
+import functools
 import os
 
 from ..errors import FormatError
@@ -31,10 +32,20 @@ NEXT_NUMBER = 0
 #: text label before 6.0 (its varint length).
 LABEL_OVERHEAD, OLD_LABEL_OVERHEAD = 8, 2
 _DIGITS = b"0123456789"
+#: Label lists whose LABL payload :func:`payload` remembers.
+PAYLOADS_KEPT = 4
 
 
 def payload(labels: list[str]) -> bytes:
-    """LABL of ``labels``: the smallest of the codings (the split one when no suffix holds SUFFIX_END)."""
+    """LABL of ``labels``: the smallest of the codings (the split one when no suffix holds SUFFIX_END).
+
+    Remembered for the last few label lists: an encode writes its candidates' files to measure them,
+    each with the same labels, and packing them tries several coders (the text model in plain Python)."""
+    return _payload(tuple(labels))
+
+
+@functools.lru_cache(maxsize=PAYLOADS_KEPT)
+def _payload(labels: tuple[str, ...]) -> bytes:
     encoded = [label.encode("utf-8") for label in labels]
     codings = [(CODING_TEXT, _text_list(encoded)), (CODING_FRONT, front_codes(encoded))]
     split = split_front_codes(encoded)
