@@ -140,10 +140,10 @@ class _RecordingReader(SymbolReader):
 
     log: list[tuple[int, int, list[tuple[np.ndarray, np.ndarray]]]] = []
 
-    def __init__(self, reader) -> None:
+    def __init__(self, reader, whole_words: bool = False) -> None:
         readers = [reader] if isinstance(reader, ByteReader) else list(reader)
         starts = [r.offset for r in readers]
-        super().__init__(reader)
+        super().__init__(reader, whole_words)
         self._groups: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in readers]
         for r, start, groups in zip(readers, starts, self._groups, strict=True):
             _RecordingReader.log.append((start, r.offset, groups))
