@@ -542,6 +542,24 @@ def unique_counts(codes, bits):  # pragma: no cover
     return values[:m].copy(), counts[:m].copy()
 
 
+#: Multiplier of the text model's context hash (Fibonacci hashing: 2**64 over the golden ratio).
+_CONTEXT_HASH = 0x9E3779B97F4A7C15 - (1 << 64)
+
+
+@compiled
+def _context_slot(keys, out, i, k):  # pragma: no cover
+    """The slot of the context of order ``k`` before position ``i`` of ``out`` in the open-addressing
+    table ``keys`` (its own key, or the first free slot, -1, on its probe sequence), and its key."""
+    key = np.int64(k)
+    for j in range(k):
+        key = (key << 8) | out[i - k + j]
+    mask = keys.size - 1
+    h = (key * np.int64(_CONTEXT_HASH)) & mask
+    while keys[h] != -1 and keys[h] != key:
+        h = (h + 1) & mask
+    return h, key
+
+
 @compiled
 def text_decode(words, size, order, max_count, out):  # pragma: no cover
     """The text model of :mod:`bstcodec.coding.text` (spec §3.6): decode ``size`` bytes into ``out``
@@ -574,12 +592,7 @@ def text_decode(words, size, order, max_count, out):  # pragma: no cover
         excluded[:] = False
         byte = -1
         for k in range(depth, -1, -1):
-            key = np.int64(k)
-            for j in range(k):
-                key = (key << 8) | out[i - k + j]
-            h = (key * np.int64(0x9E3779B97F4A7C15)) & (slots - 1)
-            while keys[h] != -1 and keys[h] != key:
-                h = (h + 1) & (slots - 1)
+            h, key = _context_slot(keys, out, i, k)
             if keys[h] == -1:
                 continue
             row = rows[h]
@@ -635,12 +648,7 @@ def text_decode(words, size, order, max_count, out):  # pragma: no cover
                 head = (head << word_shift) | np.uint64(words[stack])
         out[i] = byte
         for k in range(depth + 1):
-            key = np.int64(k)
-            for j in range(k):
-                key = (key << 8) | out[i - k + j]
-            h = (key * np.int64(0x9E3779B97F4A7C15)) & (slots - 1)
-            while keys[h] != -1 and keys[h] != key:
-                h = (h + 1) & (slots - 1)
+            h, key = _context_slot(keys, out, i, k)
             if keys[h] == -1:
                 keys[h] = key
                 rows[h] = used
