@@ -606,6 +606,7 @@ class Solver:
             plan.rounding,
             groups,
             ADAPTIVE_BASES,
+            self._in_two_threads,
         )
         return [plan.replace(lengths=tuple(int(n) for n in lengths)) for lengths in found]
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import threads
 from ..coding import tablemodel
 from ..coding.entropy import FIXED_TABLE, MAX_MAGNITUDE, best_table, cost_table, token_costs, tokens_of
 from . import bilinear
@@ -138,12 +139,15 @@ def adaptive_lengths(
     rounding: float,
     groups: tuple[int, int],
     bases: tuple[int, ...],
+    side_by_side: bool = False,
 ) -> list[np.ndarray]:
     """Segment lengths for ``w`` (F x K), one set per step of ``steps`` (distinct, those that estimate
     smaller than the ``uniform`` lengths), each pruned from a tree for each of ``bases`` (the cheapest
     kept) under the table model fitted to its step's levels at the uniform lengths (whose transform is
     ``coefs``; ``groups``: the model's band groups NP, NG). (Pruning again under the model refitted to
     the pruned lengths was tried: it did not pay for its time.)
+
+    ``side_by_side``: the bases' trees on the codec's threads (:func:`bstcodec.threads.run_each`).
 
     Columns with no non-zero level at the finest step are left out (the encoder drops such PCA
     components), and at most MAX_VALUES // F columns costed (PCA: the leading, most energetic ones).
@@ -158,7 +162,12 @@ def adaptive_lengths(
         model, gains = tablemodel.fit(blocks, uniform, w.shape[1], *groups)
         pricings.append(Pricing(step, model, best_table(gains.ravel())))
         against.append(float(transformed_costs(coefs, uniform, pricings[-1], rounding).sum()))
-    trees = [tree_lengths(w, base, pricings, rounding) for base in bases]
+    # The trees of the bases are independent (transforms and compiled costings, most of the work,
+    # release the GIL): on a long recording they are built side by side on the codec's threads.
+    trees = threads.run_each(lambda base: tree_lengths(w, base, pricings, rounding), list(bases), side_by_side)
+    for tree in trees:
+        if isinstance(tree, Exception):
+            raise tree
     found: list[np.ndarray] = []
     for i in range(len(steps)):
         lengths, bits = min((tree[i] for tree in trees), key=lambda x: x[1])
