@@ -1,7 +1,7 @@
 """The shared recordings the estimate and sweep tools read: ``--recordings`` and the points of each.
 
-Not run on its own: ``tools/adaptive_estimate.py``, ``tools/labels_estimate.py`` and
-``tools/rule_sweep.py`` import it.
+Not run on its own: ``tools/adaptive_estimate.py``, ``tools/chunk_bytes.py``, ``tools/labels_estimate.py``
+and ``tools/rule_sweep.py`` import it.
 """
 
 from __future__ import annotations
