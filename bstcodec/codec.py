@@ -332,6 +332,10 @@ MAX_ERROR_LAYER_SHARES = (0.12, 0.2, 0.3, 0.45)
 #: A lossless layer finer than the coder resolves (coordinates that spread over many decades) is
 #: built at this multiple of the finest RMSE it resolves instead; EXAC's escapes take the residuals.
 LOSSLESS_FLOOR_MARGIN = 2.0
+#: When no layer of the lossless list is reached (one frame of coordinates so large that the mean's
+#: float32 step alone misses the finest one), the layer is built at this multiple of the points' RMS
+#: distance from the origin, which coding nothing at all would reach: lossless never refuses.
+LOSSLESS_FALLBACK_FACTOR = 2.0
 
 
 def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
@@ -373,6 +377,14 @@ def _exact_encoding(motion, solver, valid, header, extra, target_rmse, bound):
         tried = layered(result.coded)
         if best is None or tried[0] < best[0]:
             best, kept = tried, (result, rmse)
+    if best is None and bound is None and valid.any():
+        norms = np.sqrt(np.mean(np.sum(motion.points[valid] ** 2, axis=-1)))
+        rmse = LOSSLESS_FALLBACK_FACTOR * float(norms) + 1.0
+        try:
+            result = solver.solve_rmse(rmse, polish=False)
+            best, kept = layered(result.coded), (result, rmse)
+        except BudgetError as exc:
+            refusal = exc
     if best is None:
         raise BudgetError(f"no lossy layer could be built for the exact encoding: {refusal}")
     polished = solver.polish(*kept)

@@ -279,6 +279,17 @@ def test_lossless_never_refuses_float32_values(words):
     # coordinate, a float32 prediction depends on the decoder's rounding of x; spec §14.)
 
 
+def test_one_huge_sample_is_still_lossless():
+    """One frame, one marker at 3.9e13 mm (hypothesis found it): the mean's float32 step alone misses
+    every layer of the lossless list; the encoder falls back to a coarse layer and EXAC's escapes
+    carry the residuals (codec.LOSSLESS_FALLBACK_FACTOR) instead of refusing."""
+    values = np.array([[[3.86327191e13, 0.0, 0.0]]], dtype=np.float32).astype(np.float64)
+    source = bstcodec.Motion(values, ["m0"], 100.0)
+    data = bstcodec.encode(source, lossless=True)
+    assert np.array_equal(_bits(bstcodec.decode(data).points), _bits(values))
+    assert np.array_equal(_bits(reference_decoder.decode(data)["points"]), _bits(values))
+
+
 def test_float32_coordinates_across_zero_are_escaped():
     """Coordinates that spread over every decade (one sample at ±3e38 mm): the lossy layer cannot
     follow the small ones, whose residuals are escaped (EXAC kind bit 7) instead of refused."""
