@@ -80,19 +80,13 @@ def test_lossless_is_exact_on_bundled_samples(path, kind):
             assert getattr(decoded.extras, name).tobytes() == original.tobytes()
 
 
+@pytest.mark.skipif(not shared_recordings(), reason="../shared/data/mocap is not available on this machine")
 @pytest.mark.filterwarnings("ignore::bstcodec.DataLossWarning")
-def test_lossless_is_exact_on_every_shared_recording(shared_mocap):
-    paths = shared_recordings()
-    assert paths, f"no C3D file in {shared_mocap}"
-    failures = []
-    for path in paths:
-        source = bstcodec.read(path)
-        decoded = bstcodec.decode(bstcodec.encode(source, lossless=True, analogs="drop"))
-        try:
-            _assert_lossless(source, decoded)
-        except AssertionError:
-            failures.append(path.name)
-    assert not failures, f"not exact: {failures}"
+@pytest.mark.parametrize("path", shared_recordings(), ids=lambda p: p.name)
+def test_lossless_is_exact_on_every_shared_recording(path):
+    """(One test per recording, so that the test workers share them out.)"""
+    source = bstcodec.read(path)
+    _assert_lossless(source, bstcodec.decode(bstcodec.encode(source, lossless=True, analogs="drop")))
 
 
 def _float32_copy(motion: bstcodec.Motion) -> bstcodec.Motion:
