@@ -816,11 +816,6 @@ def _whole_words(words: np.ndarray) -> bytes:
     return w.getvalue()
 
 
-def _pack_before_8(w: ByteWriter, blob: bytes, *, tuned: bool = False, text: bool = False) -> None:
-    """A packed string as files before 8.0 hold them: no text model (method 3)."""
-    bstcodec.format.binary.pack(w, blob, tuned=tuned)
-
-
 def _fixed_basis_heads(s: entropy.SymbolWriter, exps: np.ndarray, tables: np.ndarray) -> None:
     """SHAP's basis exponents and tables as files before 8.0 store them: each in the fixed table."""
     s.add(exps, entropy.FIXED_TABLE)
@@ -898,8 +893,6 @@ def as_major(data: bytes, major: int) -> bytes:
     coded = bitstream.read(data).coded
     coded.chunk_cache = None
     h = coded.header
-    head = ByteWriter()
-    head.raw(head_of_major(h, major))
     stat = _stat_with_text(data)
     chunks = _converted_chunks(data)
     mean = (lambda m: np.asarray(m, dtype=np.int64)) if major < bstcodec.format.values.COMPACT_MAJOR else None
@@ -908,18 +901,16 @@ def as_major(data: bytes, major: int) -> bytes:
         mock.patch.object(bitstream, "basis_heads", _fixed_basis_heads),
         mock.patch.object(bitstream, "mean_differences", mean or bitstream.mean_differences),
         mock.patch.object(bitstream, "_mask_payload", bitstream.mask_symbols),  # (8.0: empty when all valid)
-        mock.patch.object(bstcodec.format.labels, "pack", _pack_before_8),
     ):
-        bstcodec.format.labels._payload.cache_clear()  # (8.0's payloads, text model included, remembered)
         core = bitstream.core_chunks(coded)
         model = bitstream.model_payload(coded, axis=False)  # (levels from the row above: 7.0 added bit 2)
-    bstcodec.format.labels._payload.cache_clear()
     coefs = iter(p for t, p in core if t == "COEF")
     rebuilt = {t: p for t, p in core if t != "COEF"}
+    rebuilt["LABL"] = bstcodec.format.labels.payload(coded.labels, text=False)  # (8.0 added the text model)
     if stat is not None:
         rebuilt[bitstream.STATS] = stat
     chunks = [(t, next(coefs) if t == "COEF" else rebuilt.get(t, p)) for t, p in chunks]
-    swap = {"HEAD": head.getvalue()}
+    swap = {"HEAD": head_of_major(h, major)}
     if major == bstcodec.format.values.SMALL_MAJOR:
         return names_assemble([(t, swap.get(t, p)) for t, p in chunks])
     shape = rebuilt["SHAP"]

@@ -9,9 +9,9 @@ nothing as the bytes go, the same way by encoder and decoder, and a context's co
 when they pass MAX_CONTEXT_COUNT. Each choice is one rANS symbol of 24-bit frequencies.
 
 Encoding is plain Python (the strings it takes are at most MAX_BYTES long). Decoding runs the
-compiled kernel (:func:`bstcodec.coding.kernels.text_decode`: a label list in a few hundredths of a
-millisecond) once the kernels are loaded, and the same model in plain Python before that (a short
-command such as ``bstc info`` does not load numba for a few milliseconds of labels).
+compiled kernel (:func:`bstcodec.coding.kernels.text_decode`, many times faster) once the kernels
+are loaded, and the same model in plain Python before that (a short command such as ``bstc info``
+does not load numba for a list of labels).
 """
 
 from __future__ import annotations

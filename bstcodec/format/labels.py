@@ -36,16 +36,17 @@ _DIGITS = b"0123456789"
 PAYLOADS_KEPT = 4
 
 
-def payload(labels: list[str]) -> bytes:
-    """LABL of ``labels``: the smallest of the codings (the split one when no suffix holds SUFFIX_END).
+def payload(labels: list[str], text: bool = True) -> bytes:
+    """LABL of ``labels``: the smallest of the codings (the split one when no suffix holds SUFFIX_END),
+    each packed by the smallest method (``text``: the text model among them, from 8.0).
 
     Remembered for the last few label lists: an encode writes its candidates' files to measure them,
     each with the same labels, and packing them tries several coders (the text model in plain Python)."""
-    return _payload(tuple(labels))
+    return _payload(tuple(labels), text)
 
 
 @functools.lru_cache(maxsize=PAYLOADS_KEPT)
-def _payload(labels: tuple[str, ...]) -> bytes:
+def _payload(labels: tuple[str, ...], text: bool) -> bytes:
     encoded = [label.encode("utf-8") for label in labels]
     codings = [(CODING_TEXT, _text_list(encoded)), (CODING_FRONT, front_codes(encoded))]
     split = split_front_codes(encoded)
@@ -55,7 +56,7 @@ def _payload(labels: tuple[str, ...]) -> bytes:
     for coding, blob in codings:
         w = ByteWriter()
         w.u8(coding)
-        pack(w, blob, tuned=True, text=True)
+        pack(w, blob, tuned=True, text=text)
         candidates.append(w.getvalue())
     return min(candidates, key=len)
 
